@@ -1,0 +1,2 @@
+backend: daqp
+damping: 1.0e-4
