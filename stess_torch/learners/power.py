@@ -1,0 +1,373 @@
+"""PoWER, time-invariant variant (paper sec. II-B; DESIGN.md sec. 3), behind ask/tell.
+
+Exploration. One noise draw per roll-out, E_j ~ N(0, γ·β) over the whole flat
+parameter vector (P,). For a local policy (RBF) only the parameters of the
+most active kernel k*(x_t) are perturbed at step t, ε_{j,t} = e_k* e_k*ᵀ E_j,
+so the command is y(x_t; θ_j + ε_{j,t}). For a global policy (MLP) all of E_j
+acts at every step. ``Exploration.act`` evaluates that and records k*(x_t).
+
+Update, after every roll-out once the ``n_initial`` initial ones are done,
+over the K = ``n_best_importance`` best roll-outs so far (ranked by their
+episode return), group by group (an RBF kernel's row θ_k is a group):
+
+    θ_k ← θ_k + Σ_j w_jk (θ̃_j − θ)_k / Σ_j w_jk
+
+with θ̃_j = θ_j + E_j the roll-out's absolute perturbed parameters, so the
+stored ε is always taken relative to the *current* θ. Weights:
+
+* ``weighting="per_step"`` (default for local policies): w_jk = Σ_{t∈A_jk} Q_{j,t},
+  A_jk the steps of roll-out j at which k was the most active kernel and
+  Q_{j,t} the reward-to-go. A group never active in the best roll-outs
+  (Σ_j w_jk = 0) stays unchanged.
+* ``weighting="episodic"`` (default for global policies): w_jk = R_j, the episode
+  return, for every group: θ ← θ + Σ_j ε_j R_j / Σ_j R_j.
+
+Noise level. β = 1 while fewer than ``n_initial`` roll-outs have been told (so
+the initial roll-outs are all drawn around the initial θ, 0 for an RBF);
+after that β = 1/Σ_{k≤K_β} r_k² over the K_β = ``n_best_beta`` best episode
+returns so far (β = 1 if that sum is 0). β is fixed at ``ask`` time.
+
+What is ranked: the ``episode_return`` passed to ``tell`` (default: the
+reward-to-go of the first step, i.e. the total return). The same number goes
+into ``history``, β and the K-best selection.
+
+Usage::
+
+    learner = PoWER(policy, gamma=0.2, n_initial=15, n_best_importance=5, n_best_beta=10, seed=0)
+    for _ in range(300):
+        exp = learner.ask()                       # noise drawn with the learner's own generator
+        x = x0
+        for t in range(T):
+            xdot = exp.act(policy, x)             # y(x_t; θ_j + ε_{j,t}); records k*(x_t)
+            ...                                   # step the system, collect rewards r_t
+        learner.tell(exp, returns_to_go=Q)        # Q (T,) reward-to-go; or episode_return=R too
+        y = policy(x)                             # the policy holds the updated, noise-free θ
+
+Several roll-outs may be asked before they are told (e.g. the initial ones in
+parallel); each keeps the θ and β it was drawn with.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import torch
+
+from ..policies.base import Policy
+
+_WEIGHTINGS = ("auto", "per_step", "episodic")
+
+
+@dataclass
+class Exploration:
+    """One roll-out's exploration: the parameters it started from and its noise draw.
+
+    base: (P,) θ_j, the learner's parameters at ``ask`` time; noise: (P,) E_j;
+    beta: the β it was drawn with; index: the roll-out's number (ask order).
+    """
+
+    base: torch.Tensor
+    noise: torch.Tensor
+    beta: float = 1.0
+    index: int = 0
+    _active: list[int] = field(default_factory=list, repr=False)
+
+    @property
+    def params(self) -> torch.Tensor:
+        """(P,) θ_j + E_j, the absolute perturbed parameters (what the update stores)."""
+        return self.base + self.noise
+
+    @property
+    def most_active(self) -> torch.Tensor:
+        """(T,) long: the active group (RBF: most active kernel) at each recorded step."""
+        return torch.tensor(self._active, dtype=torch.long)
+
+    @property
+    def n_steps(self) -> int:
+        return len(self._active)
+
+    def clear(self) -> None:
+        """Forget the recorded steps (to replay the same noise from the start)."""
+        self._active.clear()
+
+    def act(self, policy: Policy, x, record: bool = True) -> torch.Tensor:
+        """y(x; θ_j + ε_{j,t}) for states x (B, d_in) or (d_in,).
+
+        With ``record`` (the default) x must be one state, (d_in,) or (1, d_in):
+        one call is one step, and its active group is appended to ``most_active``.
+        Use ``record=False`` to evaluate the perturbed policy on a batch.
+        """
+        P = self.base.numel()
+        if policy.n_params != P:
+            raise ValueError(f"policy has {policy.n_params} parameters, this exploration has {P}")
+        xb, single = policy._check_input(x)
+        if record and xb.shape[0] != 1:
+            raise ValueError(
+                f"act(record=True) takes one state per step, shape ({policy.in_dim},) or (1, {policy.in_dim}); "
+                f"got {tuple(xb.shape)}; pass record=False to evaluate a batch"
+            )
+        base = self.base.to(dtype=policy.dtype, device=policy.device)
+        noise = self.noise.to(dtype=policy.dtype, device=policy.device)
+        if policy.local_exploration:
+            active = policy.active_group(xb)  # (B,)
+            mask = policy.exploration_groups().unsqueeze(0) == active.unsqueeze(1)  # (B, P)
+            theta = base + mask.to(noise.dtype) * noise
+        else:
+            active = torch.zeros(xb.shape[0], dtype=torch.long)
+            theta = base + noise
+        y = policy.forward_flat(xb, theta)
+        if record:
+            self._active.append(int(active[0]))
+        return y[0] if single else y
+
+
+@dataclass
+class _Memory:
+    """A roll-out kept for the importance sampler."""
+
+    params: torch.Tensor  # (P,) absolute perturbed parameters θ_j + E_j
+    weights: torch.Tensor  # (G,) w_jk, fixed at tell time
+    ret: float
+    index: int
+
+
+class PoWER:
+    """Time-invariant PoWER with β-scaled exploration (see the module docstring).
+
+    policy: any ``Policy``; the learner starts from its current parameters and
+        writes every update back into it (``set_flat``).
+    gamma: exploration rate, a float, a (D,) tensor (per output dimension,
+        mapped through ``policy.output_index()``; parameters feeding several
+        outputs get the mean of γ) or a (P,) tensor (per parameter). When
+        D == P the per-output reading is used.
+    n_initial: roll-outs drawn around the initial θ with β = 1 before the first update.
+    n_best_importance: K, how many best roll-outs the update averages over.
+    n_best_beta: K_β, how many best returns set β.
+    seed: seeds the learner's own ``torch.Generator``.
+    weighting: "auto", "per_step" or "episodic" (auto: per_step for a local policy).
+    """
+
+    def __init__(
+        self,
+        policy: Policy,
+        gamma,
+        n_initial: int = 15,
+        n_best_importance: int = 5,
+        n_best_beta: int = 10,
+        seed: int = 0,
+        weighting: str = "auto",
+    ):
+        if not isinstance(policy, Policy):
+            raise TypeError(f"policy must be a stess_torch Policy, got {type(policy).__name__}")
+        if int(n_initial) < 0:
+            raise ValueError(f"n_initial must be >= 0, got {n_initial}")
+        if int(n_best_importance) < 1 or int(n_best_beta) < 1:
+            raise ValueError(
+                f"n_best_importance and n_best_beta must be >= 1, got {n_best_importance}, {n_best_beta}"
+            )
+        if weighting not in _WEIGHTINGS:
+            raise ValueError(f"weighting must be one of {_WEIGHTINGS}, got {weighting!r}")
+        self.policy = policy
+        self.n_initial = int(n_initial)
+        self.n_best_importance = int(n_best_importance)
+        self.n_best_beta = int(n_best_beta)
+        self.seed = int(seed)
+        if weighting == "auto":
+            weighting = "per_step" if policy.local_exploration else "episodic"
+        self.weighting = weighting
+
+        self._theta = policy.get_flat()
+        self._groups = policy.exploration_groups()
+        self._n_groups = policy.n_groups
+        self.gamma = self._gamma_vector(gamma)
+        self._generator = torch.Generator(device="cpu")
+        self._generator.manual_seed(self.seed)
+        self.history: list[float] = []
+        self._best: list[_Memory] = []
+        self.n_asked = 0
+        self.n_updates = 0
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def theta(self) -> torch.Tensor:
+        """(P,) a copy of the current (noise-free) parameters."""
+        return self._theta.clone()
+
+    @property
+    def n_rollouts(self) -> int:
+        """Roll-outs told so far (initial ones included)."""
+        return len(self.history)
+
+    @property
+    def best_return(self) -> float:
+        """The best episode return told so far (-inf before any)."""
+        return max(self.history) if self.history else -math.inf
+
+    @property
+    def beta(self) -> float:
+        """The β the next ``ask`` will use."""
+        if self.n_rollouts < self.n_initial:
+            return 1.0
+        top = sorted(self.history, reverse=True)[: self.n_best_beta]
+        s = sum(r * r for r in top)
+        return 1.0 / s if s > 0 else 1.0
+
+    @property
+    def best_rollouts(self) -> list[tuple[int, float]]:
+        """(index, episode return) of the roll-outs the importance sampler holds, best first."""
+        return [(m.index, m.ret) for m in self._best]
+
+    # ---------------------------------------------------------------- ask / tell
+    def ask(self) -> Exploration:
+        """Draw the next roll-out's noise E ~ N(0, γβ) around the current θ."""
+        beta = self.beta
+        std = (self.gamma * beta).sqrt()
+        eps = torch.randn(self._theta.numel(), generator=self._generator, dtype=torch.float64)
+        noise = (eps * std).to(dtype=self._theta.dtype, device=self._theta.device)
+        exp = Exploration(base=self._theta.clone(), noise=noise, beta=beta, index=self.n_asked)
+        self.n_asked += 1
+        return exp
+
+    def tell(self, exploration: Exploration, returns_to_go=None, episode_return=None, most_active=None) -> bool:
+        """Report a finished roll-out; updates θ (and the policy) once past the initial roll-outs.
+
+        returns_to_go: (T,) Q_{j,t} >= 0, required for per-step weighting.
+        episode_return: the number that is ranked and logged; defaults to
+            returns_to_go[0]. Required (and >= 0) for episodic weighting.
+        most_active: (T,) long active group per step; defaults to what
+            ``exploration.act`` recorded.
+        Returns True when θ was updated.
+        """
+        if not isinstance(exploration, Exploration):
+            raise TypeError(f"exploration must be an Exploration from ask(), got {type(exploration).__name__}")
+        P = self._theta.numel()
+        params = exploration.params.reshape(-1)
+        if params.numel() != P:
+            raise ValueError(f"exploration has {params.numel()} parameters, the learner {P}")
+
+        q = None
+        if returns_to_go is not None:
+            q = torch.as_tensor(returns_to_go, dtype=torch.float64).reshape(-1).cpu()
+            if q.numel() == 0 or not torch.isfinite(q).all():
+                raise ValueError(f"returns_to_go must be a non-empty finite (T,) tensor, got {q.tolist()}")
+        if episode_return is None:
+            if q is None:
+                raise ValueError("tell needs episode_return or returns_to_go")
+            episode_return = float(q[0])
+        ret = float(episode_return)
+        if not math.isfinite(ret):
+            raise ValueError(f"episode_return must be finite, got {episode_return}")
+
+        if self.weighting == "per_step":
+            if q is None:
+                raise ValueError("per-step weighting needs returns_to_go (T,)")
+            if (q < 0).any():
+                raise ValueError(f"returns_to_go must be >= 0 (they weight the update), got min {float(q.min())}")
+            k = exploration.most_active if most_active is None else torch.as_tensor(most_active)
+            k = k.reshape(-1).to(torch.long).cpu()
+            if k.numel() != q.numel():
+                raise ValueError(
+                    f"most_active has {k.numel()} steps but returns_to_go has {q.numel()}"
+                    + (" (did the roll-out call exploration.act every step?)" if most_active is None else "")
+                )
+            if k.numel() and (k.min() < 0 or k.max() >= self._n_groups):
+                raise ValueError(f"most_active must lie in [0, {self._n_groups}), got {k.min()}..{k.max()}")
+            weights = torch.zeros(self._n_groups, dtype=torch.float64).index_add_(0, k, q)
+        else:
+            if ret < 0:
+                raise ValueError(f"episodic weighting needs episode_return >= 0, got {ret}")
+            weights = torch.full((self._n_groups,), ret, dtype=torch.float64)
+
+        self.history.append(ret)
+        self._remember(_Memory(params.detach().clone(), weights, ret, exploration.index))
+        if self.n_rollouts < self.n_initial:
+            return False
+        self._update()
+        return True
+
+    # ------------------------------------------------------------------ internals
+    def _remember(self, mem: _Memory) -> None:
+        # Ranking by a fixed return means a roll-out that drops out never comes back,
+        # so only the K best are kept. Ties keep the earlier roll-out.
+        self._best.append(mem)
+        self._best.sort(key=lambda m: -m.ret)
+        del self._best[self.n_best_importance :]
+
+    def _update(self) -> None:
+        th = self._theta
+        params = torch.stack([m.params for m in self._best]).to(th)  # (J, P)
+        w = torch.stack([m.weights for m in self._best]).to(th)[:, self._groups]  # (J, P)
+        den = w.sum(0)
+        num = (w * (params - th)).sum(0)
+        step = torch.where(den > 0, num / torch.where(den > 0, den, torch.ones_like(den)), torch.zeros_like(num))
+        self._theta = th + step
+        self.policy.set_flat(self._theta)
+        self.n_updates += 1
+
+    def _gamma_vector(self, gamma) -> torch.Tensor:
+        g = torch.as_tensor(gamma, dtype=torch.float64).reshape(-1).cpu()
+        P, D = self._theta.numel(), self.policy.out_dim
+        if not (torch.isfinite(g).all() and (g >= 0).all()):
+            raise ValueError(f"gamma must be finite and >= 0, got {g.tolist()}")
+        if g.numel() == 1:
+            return g.expand(P).clone()
+        if g.numel() == D:
+            idx = self.policy.output_index().cpu()
+            return torch.where(idx >= 0, g[idx.clamp(min=0)], g.mean())
+        if g.numel() == P:
+            return g.clone()
+        raise ValueError(f"gamma must be a float, ({D},) per output or ({P},) per parameter; got {tuple(g.shape)}")
+
+    # -------------------------------------------------------------- checkpoints
+    def state_dict(self) -> dict:
+        """Everything needed to continue exactly: θ, memory, history, counters, RNG state."""
+        P, G = self._theta.numel(), self._n_groups
+        best = self._best
+        return {
+            "config": {
+                "n_params": P,
+                "n_groups": G,
+                "n_initial": self.n_initial,
+                "n_best_importance": self.n_best_importance,
+                "n_best_beta": self.n_best_beta,
+                "weighting": self.weighting,
+                "seed": self.seed,
+            },
+            "theta": self._theta.clone(),
+            "gamma": self.gamma.clone(),
+            "history": torch.tensor(self.history, dtype=torch.float64),
+            "best_params": torch.stack([m.params for m in best]) if best else torch.zeros(0, P, dtype=self._theta.dtype),
+            "best_weights": torch.stack([m.weights for m in best]) if best else torch.zeros(0, G, dtype=torch.float64),
+            "best_returns": torch.tensor([m.ret for m in best], dtype=torch.float64),
+            "best_index": torch.tensor([m.index for m in best], dtype=torch.long),
+            "n_asked": self.n_asked,
+            "n_updates": self.n_updates,
+            "rng_state": self._generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore a ``state_dict`` (the policy's parameters are set to the saved θ)."""
+        cfg = state["config"]
+        P, G = self._theta.numel(), self._n_groups
+        if cfg["n_params"] != P or cfg["n_groups"] != G:
+            raise ValueError(
+                f"checkpoint is for {cfg['n_params']} parameters / {cfg['n_groups']} groups, "
+                f"this learner has {P} / {G}"
+            )
+        self.n_initial = int(cfg["n_initial"])
+        self.n_best_importance = int(cfg["n_best_importance"])
+        self.n_best_beta = int(cfg["n_best_beta"])
+        self.weighting = cfg["weighting"]
+        self.seed = int(cfg["seed"])
+        self._theta = state["theta"].clone().to(self._theta)
+        self.gamma = state["gamma"].clone().to(torch.float64)
+        self.history = [float(r) for r in state["history"].tolist()]
+        self._best = [
+            _Memory(p.clone().to(self._theta), w.clone(), float(r), int(i))
+            for p, w, r, i in zip(state["best_params"], state["best_weights"], state["best_returns"], state["best_index"])
+        ]
+        self.n_asked = int(state["n_asked"])
+        self.n_updates = int(state["n_updates"])
+        self._generator.set_state(state["rng_state"].clone())
+        self.policy.set_flat(self._theta)

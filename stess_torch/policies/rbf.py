@@ -1,0 +1,160 @@
+"""The normalized RBF network policy of the paper (eq. 6).
+
+    y(x; θ) = Σ_i φ_i(x) θ_i,    φ(x) = softmax_i( −‖x − c_i‖² / (2σ_i²) )
+
+which equals Σ_i θ_i ρ_i(x) / Σ_i ρ_i(x) with Gaussian kernels
+ρ_i = exp(−‖x − c_i‖²/(2σ²)). The softmax form subtracts the largest exponent
+first, so a state far from every kernel gives the nearest kernel's θ instead
+of 0/0. θ is (N, D): one row of D outputs per kernel, starting at zero.
+
+Flat parameter layout (what learners see): θ row-major first (index i·D + d),
+then the centers (N·d_in) if ``learn_centers``, then log σ (N,) if
+``learn_widths`` (log so that any perturbation keeps σ > 0). Every parameter
+of kernel i is in exploration group i; the active group at x is the most
+active kernel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from .base import DEFAULT_DTYPE, Policy
+
+
+def default_sigma(centers: torch.Tensor) -> float:
+    """The paper's width d_max/√(2N), d_max the largest distance between two centers."""
+    c = torch.as_tensor(centers, dtype=DEFAULT_DTYPE)
+    n = c.shape[0]
+    d_max = float(torch.cdist(c, c).max()) if n > 1 else 0.0
+    if d_max <= 0.0:
+        raise ValueError(
+            f"default sigma needs at least two distinct kernel centers (got {n} center(s) with d_max={d_max}); "
+            "pass sigma explicitly"
+        )
+    return d_max / math.sqrt(2 * n)
+
+
+class RBFPolicy(Policy):
+    """Normalized RBF network: ``RBFPolicy(centers (N, d_in), out_dim, sigma=None)``.
+
+    sigma: float or (N,) kernel widths; default ``default_sigma(centers)``.
+    learn_centers / learn_widths: make the centers / log-widths trainable
+    parameters (then they are part of ``get_flat`` and explored by learners).
+    """
+
+    local_exploration = True
+
+    def __init__(
+        self,
+        centers,
+        out_dim: int,
+        sigma=None,
+        learn_centers: bool = False,
+        learn_widths: bool = False,
+        dtype: torch.dtype = DEFAULT_DTYPE,
+    ):
+        c = torch.as_tensor(centers, dtype=dtype)
+        if c.dim() != 2 or c.shape[0] < 1 or c.shape[1] < 1:
+            raise ValueError(f"centers must have shape (N, d_in) with N, d_in >= 1, got {tuple(c.shape)}")
+        if not torch.isfinite(c).all():
+            raise ValueError("centers must be finite")
+        n, d_in = c.shape
+        super().__init__(d_in, out_dim)
+        self.n_kernels = int(n)
+
+        s = torch.as_tensor(default_sigma(c) if sigma is None else sigma, dtype=dtype).reshape(-1)
+        if s.numel() == 1:
+            s = s.expand(n).clone()
+        if s.numel() != n:
+            raise ValueError(f"sigma must be a float or have shape ({n},), got {tuple(s.shape)}")
+        if not (torch.isfinite(s).all() and (s > 0).all()):
+            raise ValueError(f"sigma must be finite and positive, got {s.tolist()}")
+
+        # Registration order fixes the flat layout: weights, centers, log_sigma.
+        self.weights = nn.Parameter(torch.zeros(n, self.out_dim, dtype=dtype))
+        if learn_centers:
+            self.centers = nn.Parameter(c.clone())
+        else:
+            self.register_buffer("centers", c.clone())
+        if learn_widths:
+            self.log_sigma = nn.Parameter(s.log())
+        else:
+            self.register_buffer("log_sigma", s.log())
+
+    @property
+    def sigma(self) -> torch.Tensor:
+        """(N,) kernel widths."""
+        return self.log_sigma.detach().exp()
+
+    @property
+    def theta(self) -> torch.Tensor:
+        """(N, D) the kernel weights (a view of the parameter)."""
+        return self.weights
+
+    # ---------------------------------------------------------------- kernels
+    @staticmethod
+    def _logits(x: torch.Tensor, centers: torch.Tensor, log_sigma: torch.Tensor) -> torch.Tensor:
+        """−‖x − c‖²/(2σ²): x (B, d); centers (N, d) or (B, N, d); log_sigma (N,) or (B, N)."""
+        # Direct differences, not ‖x‖² − 2x·c + ‖c‖²: that expansion cancels badly far away.
+        sq = (x.unsqueeze(-2) - centers).pow(2).sum(-1)
+        return -0.5 * sq * torch.exp(-2.0 * log_sigma)
+
+    def activations(self, x) -> torch.Tensor:
+        """φ(x): (B, N) normalized kernel activations (rows sum to 1), or (N,)."""
+        xb, single = self._check_input(x)
+        phi = torch.softmax(self._logits(xb, self.centers, self.log_sigma), dim=-1)
+        return phi[0] if single else phi
+
+    def most_active(self, x) -> torch.Tensor:
+        """(B,) long index of the kernel with the largest activation (lowest index on ties), or ()."""
+        xb, single = self._check_input(x)
+        k = torch.argmax(self._logits(xb, self.centers, self.log_sigma), dim=-1)
+        return k[0] if single else k
+
+    def _forward(self, x: torch.Tensor) -> torch.Tensor:
+        phi = torch.softmax(self._logits(x, self.centers, self.log_sigma), dim=-1)
+        return phi @ self.weights
+
+    def forward_flat(self, x, theta) -> torch.Tensor:
+        """π(x; theta) for theta (P,) or (B, P), batched in closed form."""
+        xb, single = self._check_input(x)
+        th = self._check_theta(theta, xb.shape[0])
+        parts = self._unflatten(th)
+        w = parts["weights"]
+        c = parts.get("centers", self.centers)
+        ls = parts.get("log_sigma", self.log_sigma)
+        phi = torch.softmax(self._logits(xb, c, ls), dim=-1)
+        y = phi @ w if w.dim() == 2 else torch.einsum("bn,bnd->bd", phi, w)
+        return y[0] if single else y
+
+    # ---------------------------------------------------- exploration structure
+    @property
+    def n_groups(self) -> int:
+        return self.n_kernels
+
+    def exploration_groups(self) -> torch.Tensor:
+        pieces = []
+        for p in self.parameters():
+            # Every parameter tensor here has the kernel index as its first axis.
+            per_kernel = p.numel() // self.n_kernels
+            pieces.append(torch.arange(self.n_kernels, device=p.device).repeat_interleave(per_kernel))
+        return torch.cat(pieces)
+
+    def active_group(self, x) -> torch.Tensor:
+        return self.most_active(x)
+
+    def output_index(self) -> torch.Tensor:
+        pieces = []
+        for name, p in self.named_parameters():
+            if name == "weights":
+                pieces.append(torch.arange(self.out_dim, device=p.device).repeat(self.n_kernels))
+            else:
+                pieces.append(torch.full((p.numel(),), -1, dtype=torch.long, device=p.device))
+        return torch.cat(pieces)
+
+    def extra_repr(self) -> str:
+        learned = [n for n, _ in self.named_parameters() if n != "weights"]
+        return f"n_kernels={self.n_kernels}, in_dim={self.in_dim}, out_dim={self.out_dim}, learned={learned}"
