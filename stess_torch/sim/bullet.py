@@ -1,0 +1,365 @@
+"""BulletSim: the robot in PyBullet, joints under velocity control, gravity on.
+
+Each batch element is its own PyBullet world (a separate physics client, so
+several simulators coexist in one process); B worlds are stepped in turn.
+Clearances come from PyBullet's collision geometry (``getClosestPoints``), the
+simulator's own view of contact, as DESIGN.md 2.2 asks for ``min_clearance``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as pb
+import torch
+
+from stess_torch.geometry import Box, Cylinder, Plane, Sphere, matrix_to_quaternion
+from stess_torch.sim import Simulator
+from stess_torch.sim.scene import Scene
+
+_PALETTE = [
+    (0.85, 0.33, 0.10, 1.0),
+    (0.00, 0.45, 0.74, 1.0),
+    (0.47, 0.67, 0.19, 1.0),
+    (0.49, 0.18, 0.56, 1.0),
+    (0.93, 0.69, 0.13, 1.0),
+]
+
+DEFAULT_CAMERA = {"target": (0.3, -0.15, 0.3), "distance": 1.3, "yaw": 50.0, "pitch": -20.0, "fov": 60.0}
+
+
+def _z_to(axis) -> list[float]:
+    """Quaternion (x, y, z, w) turning the z axis onto unit ``axis`` (shapes are built along z)."""
+    a = np.asarray(axis, dtype=float)
+    c = float(a[2])
+    if c < -1 + 1e-12:  # opposite: any half turn about a horizontal axis
+        return [1.0, 0.0, 0.0, 0.0]
+    v = np.cross([0.0, 0.0, 1.0], a)
+    q = np.array([v[0], v[1], v[2], 1.0 + c])
+    return (q / np.linalg.norm(q)).tolist()
+
+
+def _off_chain_positions(robot) -> dict:
+    """Off-chain joint values (fingers) at which ``robot`` computed its collision spheres."""
+    pos = getattr(robot, "off_chain_joint_positions", None)
+    if pos is None:
+        # Robot does not expose them (yet): fall back to the table Robot.load builds from.
+        from stess_torch.robot import KNOWN_ROBOTS
+
+        pos = KNOWN_ROBOTS.get(getattr(robot, "name", None), {}).get("off_chain_joint_positions") or {}
+    return dict(pos)
+
+
+class BulletSim(Simulator):
+    """PyBullet simulation of ``robot`` (fixed base) among the scene's static obstacles.
+
+    Args:
+        robot: ``Robot``; its ``urdf_path`` is loaded and ``joint_names`` are
+            the velocity-controlled joints, in q's column order.
+        scene: obstacles (static bodies), base pose, target (drawn, no collision).
+        dt: control period (s); each :meth:`step` runs ``substeps`` physics steps of dt/substeps.
+        gui: open PyBullet's GUI for the first world (one GUI per process).
+        substeps: physics steps per control step.
+        max_force: motor force/torque cap of the velocity motors; high, so that
+            the arm tracks the commanded velocities (the hierarchy bounds q̇, not torque).
+        solver_residual, solver_iterations: PyBullet constraint-solver settings; the
+            tight residual is what makes velocity tracking accurate.
+        query_distance: how far (m) ``getClosestPoints`` looks; clearances beyond it are +inf.
+        extent: half size (m) of the finite bodies that stand in for infinite
+            primitives (a Cylinder's length is 2·extent; a Plane is exact in
+            collision, drawn as a 2·extent square).
+        obstacle_margin: Bullet collision margin (m) of the obstacles; 0 makes
+            clearances exact (Bullet's default rounds box edges by millimetres).
+        colors: obstacle name -> RGBA for drawing.
+        passive_positions: joint name -> start value of joints outside
+            ``robot.joint_names``; default: the values the robot placed its
+            off-chain collision spheres at, so both simulators see the same spheres.
+        on_limit, limit_tolerance: see :class:`~stess_torch.sim.Simulator`.
+            PyBullet itself stops joints at their URDF limits, so the default only records.
+
+    Joints of the URDF that are movable but not in ``robot.joint_names`` (the
+    gripper fingers) are held by position control; :meth:`set_gripper` moves
+    the prismatic ones.
+    """
+
+    name = "bullet"
+
+    def __init__(self, robot, scene: Scene, dt: float = 0.01, gui: bool = False, substeps: int = 1,
+                 max_force: float = 1000.0, query_distance: float = 2.0, extent: float = 2.0,
+                 solver_residual: float = 1e-12, solver_iterations: int = 50, obstacle_margin: float = 0.0,
+                 colors: dict | None = None, passive_positions: dict | None = None,
+                 on_limit: str = "record", limit_tolerance: float = 1e-6):
+        super().__init__(robot, scene, dt=dt, on_limit=on_limit, limit_tolerance=limit_tolerance)
+        if int(substeps) < 1:
+            raise ValueError(f"substeps must be a positive integer, got {substeps}")
+        self.gui = bool(gui)
+        self.substeps = int(substeps)
+        self.max_force = float(max_force)
+        self.query_distance = float(query_distance)
+        self.extent = float(extent)
+        self.obstacle_margin = float(obstacle_margin)
+        self.solver_residual = float(solver_residual)
+        self.solver_iterations = int(solver_iterations)
+        self.colors = dict(colors or {})
+        unknown = sorted(set(self.colors) - set(scene.obstacles))
+        if unknown:
+            raise ValueError(f"colors names unknown obstacles {unknown}; obstacles are {sorted(scene.obstacles)}")
+        self.urdf_path = str(robot.urdf_path)
+        self._worlds: list[dict] = []  # per batch element: client id, robot body id, obstacle body ids
+        try:
+            self._setup(robot, passive_positions)
+        except BaseException:
+            self.close()  # no physics client outlives a failed construction
+            raise
+
+    def _setup(self, robot, passive_positions) -> None:
+        self._add_world(gui=self.gui)
+        self._map_joints()
+        # Passive joints start where the robot's collision spheres assume them (fingers open for
+        # the YuMi), else at the admissible value nearest 0, and are held there.
+        start = _off_chain_positions(robot) if passive_positions is None else dict(passive_positions)
+        unknown = sorted(set(start) - set(self.passive_joint_names))
+        if unknown:
+            raise ValueError(f"passive_positions names {unknown}; the passive joints are {self.passive_joint_names}")
+        self._worlds[0]["passive_target"] = [
+            float(start[n]) if n in start else min(max(0.0, lo), hi)
+            for n, (lo, hi) in zip(self.passive_joint_names, self._passive_limits)
+        ]
+        self.reset(torch.as_tensor(robot.q_home, dtype=torch.float64))
+
+    # --- building the worlds ----------------------------------------------
+    def _add_world(self, gui: bool) -> None:
+        cid = pb.connect(pb.GUI if gui else pb.DIRECT)
+        if cid < 0:
+            raise RuntimeError("PyBullet could not open a physics client" + (" with GUI" if gui else ""))
+        kw = {"physicsClientId": cid}
+        pb.setGravity(0, 0, -9.81, **kw)
+        pb.setTimeStep(self.dt / self.substeps, **kw)
+        # Bullet's default residual threshold stops the solver early: the YuMi then drifts about
+        # 1e-3 rad per second off the commanded q̇; at 1e-12 the drift is a few 1e-6 rad per second.
+        pb.setPhysicsEngineParameter(solverResidualThreshold=self.solver_residual,
+                                     numSolverIterations=self.solver_iterations, **kw)
+        rid = pb.loadURDF(self.urdf_path, basePosition=self.scene.base_position,
+                          baseOrientation=self.scene.base_orientation, useFixedBase=True, **kw)
+        obstacles = {name: self._add_obstacle(cid, name, i, prim)
+                     for i, (name, prim) in enumerate(self.scene.obstacles.items())}
+        if self.scene.target is not None:
+            vis = pb.createVisualShape(pb.GEOM_SPHERE, radius=0.015, rgbaColor=(0.1, 0.8, 0.1, 0.8), **kw)
+            pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=-1, baseVisualShapeIndex=vis,
+                               basePosition=self.scene.target.tolist(), **kw)
+        self._worlds.append({"cid": cid, "robot": rid, "obstacles": obstacles,
+                             "passive_target": list(self._worlds[0]["passive_target"]) if self._worlds else []})
+
+    def _add_obstacle(self, cid: int, name: str, index: int, prim) -> int:
+        kw = {"physicsClientId": cid}
+        rgba = self.colors.get(name, _PALETTE[index % len(_PALETTE)])
+        orn = [0.0, 0.0, 0.0, 1.0]
+        if isinstance(prim, Box):
+            h = prim.half_extents.tolist()
+            col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=h, **kw)
+            vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=h, rgbaColor=rgba, **kw)
+            pos, orn = prim.center.tolist(), matrix_to_quaternion(prim.rotation)
+        elif isinstance(prim, Sphere):
+            col = pb.createCollisionShape(pb.GEOM_SPHERE, radius=prim.radius, **kw)
+            vis = pb.createVisualShape(pb.GEOM_SPHERE, radius=prim.radius, rgbaColor=rgba, **kw)
+            pos = prim.center.tolist()
+        elif isinstance(prim, Cylinder):
+            length = 2 * self.extent
+            col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=prim.radius, height=length, **kw)
+            vis = pb.createVisualShape(pb.GEOM_CYLINDER, radius=prim.radius, length=length, rgbaColor=rgba, **kw)
+            pos, orn = prim.point.tolist(), _z_to(prim.axis.tolist())
+        elif isinstance(prim, Plane):
+            n = prim.normal.tolist()
+            # The collision plane is a true half-space; it is drawn as a thin square just below its surface.
+            col = pb.createCollisionShape(pb.GEOM_PLANE, planeNormal=[0, 0, 1], **kw)
+            thick = 1e-3
+            vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[self.extent, self.extent, thick],
+                                       visualFramePosition=[0, 0, -thick], rgbaColor=rgba, **kw)
+            pos, orn = (prim.offset * prim.normal).tolist(), _z_to(n)
+        else:  # Scene validates types; this guards against a new primitive without a body
+            raise ValueError(f"obstacle {name!r}: BulletSim cannot build a {type(prim).__name__}")
+        body = pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
+                                  basePosition=pos, baseOrientation=orn, **kw)
+        # Bullet rounds convex shapes by a collision margin (boxes: edges off by up to ~0.7 mm);
+        # with none, clearances are the primitives' exact signed distances.
+        pb.changeDynamics(body, -1, collisionMargin=self.obstacle_margin, **kw)
+        return body
+
+    def _map_joints(self) -> None:
+        w = self._worlds[0]
+        by_name, movable = {}, []
+        for j in range(pb.getNumJoints(w["robot"], physicsClientId=w["cid"])):
+            info = pb.getJointInfo(w["robot"], j, physicsClientId=w["cid"])
+            name, jtype = info[1].decode(), info[2]
+            by_name[name] = j
+            if jtype != pb.JOINT_FIXED:
+                movable.append((name, j, jtype, float(info[8]), float(info[9]), float(info[10])))
+        missing = [n for n in self.joint_names if n not in by_name]
+        if missing:
+            raise ValueError(f"joints {missing} of robot.joint_names are not in {self.urdf_path}; "
+                             f"its movable joints are {[m[0] for m in movable]}")
+        self._joint_idx = [by_name[n] for n in self.joint_names]
+        passive = [m for m in movable if m[0] not in self.joint_names]
+        self.passive_joint_names = [m[0] for m in passive]
+        self._passive_idx = [m[1] for m in passive]
+        # PyBullet reports lower > upper for joints without limits.
+        self._passive_limits = [(lo, hi) if lo <= hi else (-math.inf, math.inf) for _, _, _, lo, hi, _ in passive]
+        self._passive_force = [f if f > 0 else self.max_force for *_, f in passive]
+        self.gripper_joint_names = [m[0] for m in passive if m[2] == pb.JOINT_PRISMATIC]
+        self._gripper = [i for i, m in enumerate(passive) if m[2] == pb.JOINT_PRISMATIC]
+
+    def _resize(self, batch: int) -> None:
+        while len(self._worlds) < batch:
+            self._add_world(gui=False)
+        while len(self._worlds) > batch:
+            pb.disconnect(physicsClientId=self._worlds.pop()["cid"])
+        self.batch_size = batch
+
+    # --- control -----------------------------------------------------------
+    def _hold_passive(self, w: dict) -> None:
+        if self._passive_idx:
+            pb.setJointMotorControlArray(w["robot"], self._passive_idx, pb.POSITION_CONTROL,
+                                         targetPositions=w["passive_target"], forces=self._passive_force,
+                                         physicsClientId=w["cid"])
+
+    def _command(self, w: dict, qdot_row: list[float]) -> None:
+        pb.setJointMotorControlArray(w["robot"], self._joint_idx, pb.VELOCITY_CONTROL, targetVelocities=qdot_row,
+                                     forces=[self.max_force] * self.n_dof, physicsClientId=w["cid"])
+
+    def _read(self) -> None:
+        pos, vel = [], []
+        for w in self._worlds:
+            states = pb.getJointStates(w["robot"], self._joint_idx, physicsClientId=w["cid"])
+            pos.append([s[0] for s in states])
+            vel.append([s[1] for s in states])
+        self._q = torch.tensor(pos, dtype=torch.float64)
+        self._qd = torch.tensor(vel, dtype=torch.float64)
+
+    def reset(self, q0) -> torch.Tensor:
+        """Put each of the B worlds at its row of q0 (B,n) (or (n,)), at rest. Returns q (B,n)."""
+        q, _ = self._batched(q0, "q0", None)
+        self.limit_excess = self._check_limits(q, "reset")
+        self._resize(q.shape[0])
+        for w, row in zip(self._worlds, q.tolist()):
+            for j, v in zip(self._joint_idx, row):
+                pb.resetJointState(w["robot"], j, v, targetVelocity=0.0, physicsClientId=w["cid"])
+            for j, v in zip(self._passive_idx, w["passive_target"]):
+                pb.resetJointState(w["robot"], j, v, targetVelocity=0.0, physicsClientId=w["cid"])
+            self._command(w, [0.0] * self.n_dof)
+            self._hold_passive(w)
+        self._read()
+        return self.q
+
+    def step(self, qdot) -> torch.Tensor:
+        """Command joint velocities qdot (B,n) (or (n,) when B = 1) for dt; returns the measured q, same rank."""
+        qd, unbatched = self._batched(qdot, "qdot", self.batch_size)
+        for w, row in zip(self._worlds, qd.tolist()):
+            self._command(w, row)
+            for _ in range(self.substeps):
+                pb.stepSimulation(physicsClientId=w["cid"])
+        self._read()
+        self.limit_excess = torch.maximum(self.limit_excess, self._check_limits(self._q, "step"))
+        return self._q[0] if unbatched else self._q
+
+    @property
+    def q(self) -> torch.Tensor:
+        return self._q
+
+    @property
+    def qd(self) -> torch.Tensor:
+        """Measured joint velocities (B,n)."""
+        return self._qd
+
+    def set_gripper(self, opening) -> None:
+        """Drive every gripper finger (prismatic passive joint) to ``opening`` (m, each finger's joint value).
+
+        ``opening`` is a float (all worlds) or (B,); it must lie in the fingers'
+        URDF limits. The fingers move under position control from the next step on.
+        """
+        if not self._gripper:
+            raise ValueError(f"robot {self.robot.name!r} has no gripper joints (prismatic joints outside joint_names)")
+        o = torch.as_tensor(opening, dtype=torch.float64).reshape(-1)
+        if o.numel() not in (1, self.batch_size):
+            raise ValueError(f"opening must be a float or have shape ({self.batch_size},), got {tuple(o.shape)}")
+        for g in self._gripper:
+            lo, hi = self._passive_limits[g]
+            if (o < lo - 1e-12).any() or (o > hi + 1e-12).any():
+                raise ValueError(f"opening {o.tolist()} outside the limits [{lo}, {hi}] "
+                                 f"of {self.passive_joint_names[g]!r}")
+        for w, val in zip(self._worlds, o.expand(self.batch_size).tolist()):
+            for g in self._gripper:
+                w["passive_target"][g] = val
+            self._hold_passive(w)
+
+    def gripper_opening(self) -> torch.Tensor:
+        """(B,) measured finger joint value (m), the mean over the gripper's fingers."""
+        if not self._gripper:
+            raise ValueError(f"robot {self.robot.name!r} has no gripper joints")
+        idx = [self._passive_idx[g] for g in self._gripper]
+        vals = [[s[0] for s in pb.getJointStates(w["robot"], idx, physicsClientId=w["cid"])] for w in self._worlds]
+        return torch.tensor(vals, dtype=torch.float64).mean(dim=1)
+
+    # --- collisions ----------------------------------------------------------
+    def clearances(self) -> dict[str, torch.Tensor]:
+        """Obstacle name -> (B,) min signed distance (m) over robot links (PyBullet; +inf beyond query_distance)."""
+        out = {}
+        for name in self.scene.obstacles:
+            vals = []
+            for w in self._worlds:
+                pts = pb.getClosestPoints(w["robot"], w["obstacles"][name], self.query_distance,
+                                          physicsClientId=w["cid"])
+                vals.append(min((p[8] for p in pts), default=math.inf))
+            out[name] = torch.tensor(vals, dtype=torch.float64)
+        return out
+
+    def contacts(self, index: int = 0) -> list[tuple[str, str, float]]:
+        """(robot link, obstacle, signed distance) of the contact points of world ``index`` found by the last step."""
+        w = self._worlds[index]
+        links = {-1: pb.getBodyInfo(w["robot"], physicsClientId=w["cid"])[0].decode()}
+        for j in range(pb.getNumJoints(w["robot"], physicsClientId=w["cid"])):
+            links[j] = pb.getJointInfo(w["robot"], j, physicsClientId=w["cid"])[12].decode()
+        out = []
+        for name, oid in w["obstacles"].items():
+            for p in pb.getContactPoints(w["robot"], oid, physicsClientId=w["cid"]):
+                out.append((links[p[3]], name, float(p[8])))
+        return out
+
+    # --- output ----------------------------------------------------------------
+    def render(self, width: int = 320, height: int = 240, camera: dict | None = None, index: int = 0) -> np.ndarray:
+        """RGB image (height, width, 3) uint8 of world ``index`` (software renderer: no display needed).
+
+        ``camera``: keys of :data:`DEFAULT_CAMERA` (target, distance, yaw, pitch,
+        fov in degrees) to override, or ``{"view": 16 floats, "projection": 16 floats}``.
+        """
+        if not 0 <= index < self.batch_size:
+            raise ValueError(f"index must be in [0, {self.batch_size}), got {index}")
+        cam = dict(DEFAULT_CAMERA, **(camera or {}))
+        unknown = sorted(set(cam) - set(DEFAULT_CAMERA) - {"view", "projection"})
+        if unknown:
+            raise ValueError(f"unknown camera keys {unknown}; use {sorted(DEFAULT_CAMERA)} or view/projection")
+        cid = self._worlds[index]["cid"]
+        view = cam.get("view") or pb.computeViewMatrixFromYawPitchRoll(
+            cameraTargetPosition=cam["target"], distance=cam["distance"], yaw=cam["yaw"], pitch=cam["pitch"],
+            roll=0.0, upAxisIndex=2, physicsClientId=cid)
+        proj = cam.get("projection") or pb.computeProjectionMatrixFOV(
+            fov=cam["fov"], aspect=width / height, nearVal=0.01, farVal=20.0, physicsClientId=cid)
+        img = pb.getCameraImage(int(width), int(height), viewMatrix=view, projectionMatrix=proj,
+                                renderer=pb.ER_TINY_RENDERER, physicsClientId=cid)
+        rgba = np.asarray(img[2], dtype=np.uint8).reshape(int(height), int(width), 4)
+        return np.ascontiguousarray(rgba[..., :3])
+
+    def close(self) -> None:
+        """Disconnect every physics client; idempotent."""
+        for w in self._worlds:
+            try:
+                pb.disconnect(physicsClientId=w["cid"])
+            except pb.error:  # already gone (e.g. the GUI window was closed)
+                pass
+        self._worlds = []
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass

@@ -1,0 +1,186 @@
+"""The scene a roll-out runs in: robot name and base pose, named obstacles, target.
+
+A :class:`Scene` is simulator-agnostic: both simulators build their collision
+world from it, and ``scene.json`` (DESIGN.md 2.2) records it so that a run can
+be rebuilt in either simulator later.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from stess_torch.geometry import Box, Cylinder, Plane, Sphere, primitive_from_dict, primitive_to_dict
+
+OBSTACLE_TYPES = (Box, Sphere, Plane, Cylinder)
+
+# scene.json stores URDF paths relative to the repository root (the folder above the package).
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def _floats(value, name: str, size: int) -> tuple[float, ...]:
+    t = torch.as_tensor(value, dtype=torch.float64).reshape(-1)
+    if t.numel() != size:
+        raise ValueError(f"Scene.{name} must have {size} elements, got shape {tuple(torch.as_tensor(value).shape)}")
+    if not torch.isfinite(t).all():
+        raise ValueError(f"Scene.{name} must be finite, got {t.tolist()}")
+    return tuple(t.tolist())
+
+
+def _auto_name(prim, taken: set[str]) -> str:
+    base = type(prim).__name__.lower()
+    i = 0
+    while f"{base}_{i}" in taken:
+        i += 1
+    return f"{base}_{i}"
+
+
+@dataclass(eq=False)
+class Scene:
+    """A robot placed in a world of static obstacles, with an optional reach target.
+
+    Args:
+        robot_name: the name ``Robot.load`` knows the robot by ("yumi_right", ...).
+        base_position: (3,) world position of the robot's URDF root frame.
+        base_orientation: (4,) unit quaternion (x, y, z, w) of that frame.
+        obstacles: name -> primitive (``geometry.Box``, ``Sphere``, ``Plane``,
+            ``Cylinder``); a list of primitives is accepted and named
+            ``box_0``, ``sphere_0``, ... in order.
+        target: (3,) world position the task reaches for, or None.
+        extra: free-form, JSON-serialisable experiment data written to scene.json.
+        urdf, joint_names: what a scene.json said about the robot; filled by
+            :meth:`from_json` so that a replay can check its column order.
+    """
+
+    robot_name: str
+    base_position: tuple = (0.0, 0.0, 0.0)
+    base_orientation: tuple = (0.0, 0.0, 0.0, 1.0)
+    obstacles: dict = field(default_factory=dict)
+    target: torch.Tensor | None = None
+    extra: dict = field(default_factory=dict)
+    urdf: str | None = None
+    joint_names: list[str] | None = None
+
+    def __post_init__(self):
+        if not isinstance(self.robot_name, str) or not self.robot_name:
+            raise ValueError(f"Scene.robot_name must be a non-empty string, got {self.robot_name!r}")
+        self.base_position = _floats(self.base_position, "base_position", 3)
+        quat = _floats(self.base_orientation, "base_orientation", 4)
+        norm = math.sqrt(sum(c * c for c in quat))
+        if abs(norm - 1.0) > 1e-6:
+            raise ValueError(f"Scene.base_orientation must be a unit quaternion (x, y, z, w), got norm {norm:.6g}")
+        self.base_orientation = tuple(c / norm for c in quat)
+        self.obstacles = self._named(self.obstacles)
+        if self.target is not None:
+            self.target = torch.tensor(_floats(self.target, "target", 3), dtype=torch.float64)
+        if not isinstance(self.extra, dict):
+            raise ValueError(f"Scene.extra must be a dict, got {type(self.extra).__name__}")
+
+    @staticmethod
+    def _named(obstacles) -> dict:
+        if isinstance(obstacles, dict):
+            items = list(obstacles.items())
+        else:
+            items, taken = [], set()
+            for prim in obstacles:
+                name = _auto_name(prim, taken)
+                taken.add(name)
+                items.append((name, prim))
+        out = {}
+        for name, prim in items:
+            if not isinstance(name, str) or not name:
+                raise ValueError(f"obstacle names must be non-empty strings, got {name!r}")
+            if name in out:
+                raise ValueError(f"obstacle name {name!r} is used twice")
+            if not isinstance(prim, OBSTACLE_TYPES):
+                raise ValueError(
+                    f"obstacle {name!r} is a {type(prim).__name__}; supported: "
+                    + ", ".join(t.__name__ for t in OBSTACLE_TYPES)
+                )
+            out[name] = prim
+        return out
+
+    @property
+    def has_identity_base(self) -> bool:
+        """True when the robot's root frame is the world frame."""
+        return all(abs(c) < 1e-12 for c in self.base_position) and abs(abs(self.base_orientation[3]) - 1) < 1e-12
+
+    def to_dict(self, robot) -> dict:
+        """The scene.json content (DESIGN.md 2.2) for ``robot``, whose name must match.
+
+        Keys: robot (name, urdf, base_position, base_orientation, joint_names),
+        obstacles (``geometry.primitive_to_dict`` entries, in insertion order),
+        target; plus ``extra`` when it is not empty.
+        """
+        if robot.name != self.robot_name:
+            raise ValueError(f"scene is for robot {self.robot_name!r}, got robot {robot.name!r}")
+        urdf = Path(robot.urdf_path).resolve()
+        # Relative inside the repository so that a run directory can move between machines.
+        urdf_str = str(urdf.relative_to(REPO_ROOT)) if urdf.is_relative_to(REPO_ROOT) else str(urdf)
+        out = {
+            "robot": {
+                "name": self.robot_name,
+                "urdf": urdf_str,
+                "base_position": list(self.base_position),
+                "base_orientation": list(self.base_orientation),
+                "joint_names": list(robot.joint_names),
+            },
+            "obstacles": [primitive_to_dict(name, prim) for name, prim in self.obstacles.items()],
+            "target": None if self.target is None else self.target.tolist(),
+        }
+        if self.extra:
+            out["extra"] = self.extra
+        return out
+
+    def to_json(self, path, robot) -> Path:
+        """Write scene.json for ``robot`` to ``path``; returns the path."""
+        path = Path(path)
+        path.write_text(json.dumps(self.to_dict(robot), indent=2) + "\n")
+        return path
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Scene":
+        """Inverse of :meth:`to_dict`."""
+        for key in ("robot", "obstacles"):
+            if key not in data:
+                raise ValueError(f"scene.json lacks key {key!r}")
+        rob = data["robot"]
+        if "name" not in rob:
+            raise ValueError("scene.json robot entry lacks key 'name'")
+        obstacles = []
+        for entry in data["obstacles"]:
+            if "name" not in entry:
+                raise ValueError(f"scene.json obstacle entry lacks key 'name': {entry}")
+            obstacles.append((entry["name"], primitive_from_dict(entry)))
+        names = [n for n, _ in obstacles]
+        dupes = sorted({n for n in names if names.count(n) > 1})
+        if dupes:
+            raise ValueError(f"scene.json obstacle names are not unique: {dupes}")
+        return cls(
+            robot_name=rob["name"],
+            base_position=rob.get("base_position", (0.0, 0.0, 0.0)),
+            base_orientation=rob.get("base_orientation", (0.0, 0.0, 0.0, 1.0)),
+            obstacles=dict(obstacles),
+            target=data.get("target"),
+            extra=data.get("extra", {}),
+            urdf=rob.get("urdf"),
+            joint_names=rob.get("joint_names"),
+        )
+
+    @classmethod
+    def from_json(cls, path) -> "Scene":
+        """Read a scene.json written by :meth:`to_json`."""
+        return cls.from_dict(json.loads(Path(path).read_text()))
+
+    def check_robot(self, robot) -> None:
+        """Raise if ``robot`` is not the robot this scene was made (or recorded) for."""
+        if robot.name != self.robot_name:
+            raise ValueError(f"scene is for robot {self.robot_name!r}, got robot {robot.name!r}")
+        if self.joint_names is not None and list(self.joint_names) != list(robot.joint_names):
+            raise ValueError(
+                f"scene.json joint_names {list(self.joint_names)} differ from robot.joint_names {list(robot.joint_names)}"
+            )
