@@ -1,0 +1,25 @@
+"""Task library: definitions (e, J, target interval) and dynamics (bounds on ė)."""
+
+from .definitions import (
+    AxisAlignment,
+    AxisPointsAtLine,
+    JointPositions,
+    PointBetweenPlanes,
+    PointCoordinates,
+    PointOnCylinder,
+    PointOnPlane,
+    PointOutsideSphere,
+    PointPosition,
+    SphereClearance,
+    TaskDefinition,
+)
+from .dynamics import FirstOrder, JointLimitDynamics, PolicyDynamics, TaskDynamics, VelocityBounds
+from .rows import TaskRows
+from .task import Task
+
+__all__ = [
+    "AxisAlignment", "AxisPointsAtLine", "JointPositions", "PointBetweenPlanes", "PointCoordinates",
+    "PointOnCylinder", "PointOnPlane", "PointOutsideSphere", "PointPosition", "SphereClearance",
+    "TaskDefinition", "FirstOrder", "JointLimitDynamics", "PolicyDynamics", "TaskDynamics",
+    "VelocityBounds", "TaskRows", "Task",
+]

@@ -1,0 +1,290 @@
+"""Task definitions: what a task measures.
+
+A definition maps the robot's kinematics to ``TaskRows``: the task function
+e(q) (B,m), its Jacobian J = ∂e/∂q (B,m,n) and the interval [e_lower, e_upper]
+that e should lie in. How fast e should move there is the job of a dynamics
+(``tasks.dynamics``), as in HiQP.
+
+Point tasks act on a point fixed on a link; ``link=None`` means the robot's
+end-effector point (``ee_link`` + ``tcp_offset``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from ..geometry import Box, Cylinder, Line, Plane, Sphere
+from .rows import TaskRows
+
+INF = math.inf
+
+
+class TaskDefinition:
+    """Base class: subclasses implement ``compute(kin) -> TaskRows``."""
+
+    dim: int
+
+    def compute(self, kin) -> TaskRows:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+def _interval(like: torch.Tensor, lower: float, upper: float, m: int):
+    lo = torch.full((1, m), lower, dtype=like.dtype, device=like.device)
+    hi = torch.full((1, m), upper, dtype=like.dtype, device=like.device)
+    return lo, hi
+
+
+class _PointTask(TaskDefinition):
+    """Shared: the position and Jacobian of the task's point."""
+
+    def __init__(self, link: str | None = None, point=None):
+        self.link = link
+        self.point = None if point is None else torch.as_tensor(point, dtype=torch.float64)
+
+    def _point(self, kin):
+        if self.link is None:
+            return kin.ee_position(), kin.ee_jacobian()
+        return kin.position(self.link, self.point), kin.point_jacobian(self.link, self.point)
+
+
+class PointPosition(_PointTask):
+    """Point–point (reach): e = p − target, wanted 0 (3 equality rows)."""
+
+    dim = 3
+
+    def __init__(self, target, link: str | None = None, point=None):
+        super().__init__(link, point)
+        self.target = torch.as_tensor(target, dtype=torch.float64).reshape(3)
+
+    def compute(self, kin) -> TaskRows:
+        p, Jp = self._point(kin)
+        e = p - self.target.to(p)
+        return TaskRows(e, Jp, *_interval(e, 0.0, 0.0, 3))
+
+
+class PointCoordinates(_PointTask):
+    """Coordinates of a point along given directions: e = D p, J = D J_p, no target.
+
+    The movement task that a policy drives: ``directions`` (k,3) span the space the
+    policy acts in (identity for Cartesian reaching, a plane's basis for a 2-D search).
+    """
+
+    def __init__(self, directions=None, link: str | None = None, point=None):
+        super().__init__(link, point)
+        D = torch.eye(3, dtype=torch.float64) if directions is None else torch.as_tensor(directions, dtype=torch.float64)
+        if D.ndim != 2 or D.shape[1] != 3:
+            raise ValueError(f"PointCoordinates.directions must be (k,3), got {tuple(D.shape)}")
+        self.directions = D
+        self.dim = D.shape[0]
+
+    def compute(self, kin) -> TaskRows:
+        p, Jp = self._point(kin)
+        D = self.directions.to(p)
+        e = p @ D.T
+        return TaskRows(e, D @ Jp, *_interval(e, -INF, INF, self.dim))
+
+
+class PointOnPlane(_PointTask):
+    """Point on / above / below a plane: e = n·p − d, wanted = 0, ≥ 0 or ≤ 0."""
+
+    dim = 1
+    _SIDES = {"on": (0.0, 0.0), "above": (0.0, INF), "below": (-INF, 0.0)}
+
+    def __init__(self, plane: Plane, side: str = "on", link: str | None = None, point=None, margin: float = 0.0):
+        super().__init__(link, point)
+        if side not in self._SIDES:
+            raise ValueError(f"PointOnPlane.side must be one of {sorted(self._SIDES)}, got {side!r}")
+        self.plane, self.side, self.margin = plane, side, float(margin)
+
+    def compute(self, kin) -> TaskRows:
+        p, Jp = self._point(kin)
+        n = self.plane.normal.to(p)
+        e = (self.plane.signed_distance(p)).unsqueeze(-1)
+        lo, hi = self._SIDES[self.side]
+        # The margin keeps the point that far off the plane on the wanted side.
+        lo = lo + self.margin if self.side == "above" else lo
+        hi = hi - self.margin if self.side == "below" else hi
+        return TaskRows(e, (n @ Jp).unsqueeze(1), *_interval(e, lo, hi, 1))
+
+
+class PointBetweenPlanes(_PointTask):
+    """Point between two parallel planes n·p = lower_offset and n·p = upper_offset."""
+
+    dim = 1
+
+    def __init__(self, normal, lower_offset: float, upper_offset: float, link: str | None = None, point=None):
+        super().__init__(link, point)
+        if not upper_offset >= lower_offset:
+            raise ValueError(f"PointBetweenPlanes: upper_offset {upper_offset} < lower_offset {lower_offset}")
+        self.plane = Plane(normal, lower_offset)
+        self.width = float(upper_offset - lower_offset)
+
+    def compute(self, kin) -> TaskRows:
+        p, Jp = self._point(kin)
+        e = self.plane.signed_distance(p).unsqueeze(-1)
+        return TaskRows(e, (self.plane.normal.to(p) @ Jp).unsqueeze(1), *_interval(e, 0.0, self.width, 1))
+
+
+class PointOnCylinder(_PointTask):
+    """Point on / inside / outside an infinite cylinder: e = ‖P⊥(p − c)‖ − R."""
+
+    dim = 1
+    _MODES = {"on": (0.0, 0.0), "inside": (-INF, 0.0), "outside": (0.0, INF)}
+
+    def __init__(self, cylinder: Cylinder, mode: str = "on", link: str | None = None, point=None):
+        super().__init__(link, point)
+        if mode not in self._MODES:
+            raise ValueError(f"PointOnCylinder.mode must be one of {sorted(self._MODES)}, got {mode!r}")
+        self.cylinder, self.mode = cylinder, mode
+
+    def compute(self, kin) -> TaskRows:
+        p, Jp = self._point(kin)
+        r = self.cylinder.line.offset(p)
+        rho = r.norm(dim=-1, keepdim=True)
+        if (rho < 1e-9).any():
+            raise ValueError("PointOnCylinder: the point lies on the cylinder axis, the radial direction is undefined")
+        e = rho - self.cylinder.radius
+        # r is orthogonal to the axis, so d‖r‖/dp = (r/‖r‖)ᵀ.
+        J = ((r / rho).unsqueeze(1) @ Jp)
+        return TaskRows(e, J, *_interval(e, *self._MODES[self.mode], 1))
+
+
+class PointOutsideSphere(_PointTask):
+    """Point outside a sphere with a margin: e = ‖p − c‖ − R ≥ margin."""
+
+    dim = 1
+
+    def __init__(self, sphere: Sphere, margin: float = 0.0, link: str | None = None, point=None):
+        super().__init__(link, point)
+        self.sphere, self.margin = sphere, float(margin)
+
+    def compute(self, kin) -> TaskRows:
+        p, Jp = self._point(kin)
+        e = self.sphere.signed_distance(p).unsqueeze(-1)
+        J = self.sphere.distance_gradient(p).unsqueeze(1) @ Jp
+        return TaskRows(e, J, *_interval(e, self.margin, INF, 1))
+
+
+class SphereClearance(TaskDefinition):
+    """Clearance of the robot's collision spheres from obstacles (avoidance with a margin).
+
+    One row per (sphere, obstacle) pair: e = sd_o(c_s) − r_s ≥ margin, with
+    J = ∇sd_o(c_s)ᵀ J_s. ``n_closest`` keeps only the k closest pairs per batch
+    element: a fixed-size level whose QP objects can be reused across steps.
+    """
+
+    def __init__(self, obstacles, radii, margin: float = 0.0, n_closest: int | None = None):
+        self.obstacles = list(obstacles.values()) if isinstance(obstacles, dict) else list(obstacles)
+        if not self.obstacles:
+            raise ValueError("SphereClearance needs at least one obstacle")
+        for o in self.obstacles:
+            if not isinstance(o, (Box, Sphere, Plane, Cylinder)):
+                raise ValueError(f"SphereClearance: unsupported obstacle type {type(o).__name__}")
+        self.radii = torch.as_tensor(radii, dtype=torch.float64).reshape(-1)
+        if self.radii.numel() == 0:
+            raise ValueError("SphereClearance: the robot has no collision spheres (robot.collision_spheres is empty)")
+        self.margin = float(margin)
+        total = self.radii.numel() * len(self.obstacles)
+        if n_closest is not None and not 1 <= n_closest <= total:
+            raise ValueError(f"SphereClearance.n_closest must be in [1, {total}], got {n_closest}")
+        self.n_closest = n_closest
+        self.dim = n_closest or total
+
+    @classmethod
+    def for_robot(cls, robot, obstacles, margin: float = 0.0, n_closest: int | None = None):
+        return cls(obstacles, [s.radius for s in robot.collision_spheres], margin, n_closest)
+
+    def clearances(self, centers: torch.Tensor) -> torch.Tensor:
+        """(B, S·O) clearance of each sphere from each obstacle, obstacle-major."""
+        r = self.radii.to(centers)
+        return torch.cat([o.signed_distance(centers) - r for o in self.obstacles], dim=1)
+
+    def compute(self, kin) -> TaskRows:
+        c, Jc = kin.sphere_centers(), kin.sphere_jacobians()  # (B,S,3), (B,S,3,n)
+        if c.shape[1] != self.radii.numel():
+            raise ValueError(f"SphereClearance: {self.radii.numel()} radii but the kinematics has {c.shape[1]} spheres")
+        e = self.clearances(c)
+        grads = torch.cat([o.distance_gradient(c) for o in self.obstacles], dim=1)  # (B,S·O,3)
+        Jrep = Jc.repeat(1, len(self.obstacles), 1, 1)
+        J = (grads.unsqueeze(2) @ Jrep).squeeze(2)  # (B,S·O,n)
+        if self.n_closest is not None:
+            idx = e.topk(self.n_closest, dim=1, largest=False).indices
+            e = e.gather(1, idx)
+            J = J.gather(1, idx.unsqueeze(-1).expand(-1, -1, J.shape[-1]))
+        return TaskRows(e, J, *_interval(e, self.margin, INF, self.dim))
+
+
+class AxisAlignment(TaskDefinition):
+    """Axis–axis alignment: e = a·v for a link axis a and a fixed direction v, wanted ≥ cos(max_angle)."""
+
+    dim = 1
+
+    def __init__(self, link: str, axis, direction, max_angle: float = 0.0):
+        self.link = link
+        self.axis_local = torch.as_tensor(axis, dtype=torch.float64).reshape(3)
+        v = torch.as_tensor(direction, dtype=torch.float64).reshape(3)
+        self.direction = v / v.norm()
+        self.cos_max = math.cos(max_angle)
+
+    def compute(self, kin) -> TaskRows:
+        a, Ja = kin.axis(self.link, self.axis_local), kin.axis_jacobian(self.link, self.axis_local)
+        v = self.direction.to(a)
+        e = (a @ v).unsqueeze(-1)
+        return TaskRows(e, (v @ Ja).unsqueeze(1), *_interval(e, self.cos_max, INF, 1))
+
+
+class AxisPointsAtLine(_PointTask):
+    """A link axis pointing at a line: e = a·u ≥ cos(max_angle), u the unit vector
+    from the point p perpendicular onto the line (the gripper approach axis aimed at
+    a cylinder's axis)."""
+
+    dim = 1
+
+    def __init__(self, axis_link: str, axis, line: Line, max_angle: float = 0.0, link: str | None = None, point=None):
+        super().__init__(link, point)
+        self.axis_link = axis_link
+        self.axis_local = torch.as_tensor(axis, dtype=torch.float64).reshape(3)
+        self.line = line
+        self.cos_max = math.cos(max_angle)
+
+    def compute(self, kin) -> TaskRows:
+        p, Jp = self._point(kin)
+        a, Ja = kin.axis(self.axis_link, self.axis_local), kin.axis_jacobian(self.axis_link, self.axis_local)
+        r = self.line.offset(p)
+        rho = r.norm(dim=-1, keepdim=True)
+        if (rho < 1e-9).any():
+            raise ValueError("AxisPointsAtLine: the point lies on the line, the direction to it is undefined")
+        r_hat = r / rho
+        u = -r_hat
+        # du/dp = −(P⊥ − r̂ r̂ᵀ)/‖r‖ with P⊥ the projector orthogonal to the line.
+        d = self.line.direction.to(p)
+        P = torch.eye(3, dtype=p.dtype, device=p.device) - torch.outer(d, d)
+        du_dp = -(P - r_hat.unsqueeze(-1) * r_hat.unsqueeze(-2)) / rho.unsqueeze(-1)
+        e = (a * u).sum(-1, keepdim=True)
+        J = (u.unsqueeze(1) @ Ja) + (a.unsqueeze(1) @ du_dp @ Jp)
+        return TaskRows(e, J, *_interval(e, self.cos_max, INF, 1))
+
+
+class JointPositions(TaskDefinition):
+    """Joint limits: e = q, J = I, wanted in [q_lower + margin, q_upper − margin]."""
+
+    def __init__(self, q_lower, q_upper, margin: float = 0.0):
+        self.q_lower = torch.as_tensor(q_lower, dtype=torch.float64).reshape(1, -1) + margin
+        self.q_upper = torch.as_tensor(q_upper, dtype=torch.float64).reshape(1, -1) - margin
+        if (self.q_lower > self.q_upper).any():
+            raise ValueError(f"JointPositions: margin {margin} leaves an empty joint range")
+        self.dim = self.q_lower.shape[1]
+
+    @classmethod
+    def for_robot(cls, robot, margin: float = 0.0):
+        return cls(robot.q_lower, robot.q_upper, margin)
+
+    def compute(self, kin) -> TaskRows:
+        q = kin.q
+        B, n = q.shape
+        if n != self.dim:
+            raise ValueError(f"JointPositions: limits for {self.dim} joints but q has {n}")
+        J = torch.eye(n, dtype=q.dtype, device=q.device).expand(B, n, n)
+        return TaskRows(q, J, self.q_lower.to(q), self.q_upper.to(q))

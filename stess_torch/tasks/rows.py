@@ -1,0 +1,36 @@
+"""TaskRows: what a task definition measures at one configuration."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+
+@dataclass
+class TaskRows:
+    """Task function values, Jacobian and the set the task wants e to lie in.
+
+    e (B,m), J (B,m,n) with ė = J q̇, and the target interval [e_lower, e_upper]
+    (B,m): equal bounds for an equality, an infinite bound for a one-sided row.
+    """
+
+    e: torch.Tensor
+    J: torch.Tensor
+    e_lower: torch.Tensor
+    e_upper: torch.Tensor
+
+    def __post_init__(self):
+        B, m = self.e.shape
+        if self.J.shape[:2] != (B, m):
+            raise ValueError(f"TaskRows: J has shape {tuple(self.J.shape)}, expected ({B}, {m}, n)")
+        self.e_lower = self.e_lower.expand(B, m)
+        self.e_upper = self.e_upper.expand(B, m)
+
+    @property
+    def m(self) -> int:
+        return self.e.shape[1]
+
+    def violation(self) -> torch.Tensor:
+        """(B,m) distance of e outside its target interval (0 where satisfied)."""
+        return (self.e_lower - self.e).clamp_min(0) + (self.e - self.e_upper).clamp_min(0)
