@@ -1,0 +1,265 @@
+"""The cascade loop shared by every backend, and the reduced QP it hands them.
+
+Level p of eq. 5 solves, in (q̇, w_p),
+
+    min ½‖w_p‖² + ½·damping·‖q̇‖²
+    s.t. lower_i + w_i* <= A_i q̇ <= upper_i + w_i*   (i < p, frozen)
+         lower_p <= A_p q̇ - w_p <= upper_p
+
+Three reformulations, exact up to solver tolerance, are applied before a
+backend sees a level (q̇_prev is the previous level's answer):
+
+* Skip: q̇_prev has the smallest ‖q̇‖ on the frozen set (it solved level p-1
+  with the same damping), so when it already meets level p's rows it *is*
+  level p's unique optimum, with w_p = 0. No QP is built.
+* Pinned rows: an equality row (lower == upper) stays an equality once frozen.
+  Stacked over levels such rows are often rank deficient (the same 3 reach rows
+  on two levels; more rows than joints), and their frozen right-hand sides
+  b_i + w_i* agree only to solver tolerance. Instead of handing a solver that
+  inconsistent, rank-deficient equality block, we keep their values at
+  A q̇_prev (consistent by construction) and move in their null space,
+  q̇ = q̇_prev + N z, N orthonormal from an SVD that decides the rank: dependent
+  rows cost nothing, the QP shrinks, a fully pinned level needs no QP.
+* Widening: the other frozen intervals [lower_i + w_i*, upper_i + w_i*] are
+  stretched to contain A_i q̇_prev, which meets them only to the previous
+  solve's tolerance. Then z = 0 is feasible in floating point: a level can never
+  be infeasible, and an "infeasible" verdict (which ProxQP's default detection
+  gives on degenerate frozen vertices) is always a solver error.
+
+The slack of a level is recomputed from its answer, w = A q̇ - clip(A q̇, l, u),
+which is its exact value for that q̇ (and 0, not 1e-12, on met rows).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ["SolverError", "LevelInfo", "ReducedLevel", "CascadeBackend"]
+
+
+class SolverError(RuntimeError):
+    """A level's QP did not reach an optimal solution.
+
+    ``level`` is the 0-based level index (highest priority first),
+    ``batch_index`` the batch element, ``status`` the solver's own status.
+    """
+
+    def __init__(self, level: int, batch_index: int, status, backend: str = "", detail: str = ""):
+        self.level = level
+        self.batch_index = batch_index
+        self.status = status
+        self.backend = backend
+        msg = f"{backend or 'cascade'}: level {level} (0-based), batch element {batch_index}: solver status {status}"
+        super().__init__(msg + (f" ({detail})" if detail else ""))
+
+
+class LevelInfo(NamedTuple):
+    """What happened at one level, per batch element."""
+
+    solved: np.ndarray       # (B,) bool: a QP was run (False: skipped, q̇_prev was optimal)
+    iterations: np.ndarray   # (B,) int: solver iterations (0 when skipped)
+
+
+class ReducedLevel:
+    """Level p for the k batch elements ``elems`` that need a QP, in z (dim r).
+
+        min  ½·damping·‖z‖² + cᵀz + ½‖w‖²
+        s.t. lo[:, :f] <= C[:, :f] z <= hi[:, :f]             (frozen rows; ±inf: inactive)
+             lo[:, f:] <= C[:, f:] z - w <= hi[:, f:]         (this level's rows)
+
+    and q̇ = q̇_prev + N z. ``lo == hi`` in the level part marks an equality row;
+    z = 0 is feasible. The arrays may be views of the caller's buffers: read only.
+    ``c`` (k, r); ``C`` (k, f+m, r): frozen rows, then this level's rows; ``lo``,
+    ``hi`` (k, f+m); ``f`` the number of frozen rows; ``eq`` and ``active``
+    (k, m) flag this level's equality rows and rows with a finite bound.
+    """
+
+    __slots__ = ("level", "elems", "damping", "c", "C", "lo", "hi", "f", "eq", "active")
+
+    def __init__(self, level, elems, damping, c, C, lo, hi, f, eq, active):
+        self.level, self.elems, self.damping, self.c = level, elems, damping, c
+        self.C, self.lo, self.hi, self.f = C, lo, hi, f
+        self.eq, self.active = eq, active
+
+    @property
+    def r(self) -> int:
+        return self.C.shape[2]
+
+    @property
+    def F(self):
+        return self.C[:, :self.f]
+
+    @property
+    def M(self):
+        return self.C[:, self.f:]
+
+    @property
+    def F_lo(self):
+        return self.lo[:, :self.f]
+
+    @property
+    def F_hi(self):
+        return self.hi[:, :self.f]
+
+    @property
+    def M_lo(self):
+        return self.lo[:, self.f:]
+
+    @property
+    def M_hi(self):
+        return self.hi[:, self.f:]
+
+
+def _bmv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Batched matrix-vector product (k,m,n) x (k,n) -> (k,m)."""
+    return np.matmul(A, x[:, :, None])[:, :, 0]
+
+
+_any_rows = np.logical_or.reduce   # (k, m) -> (k,) with axis=1; cheaper than ndarray.any
+
+
+def _clip(v, lo, up):
+    # Two ufuncs: about half the cost of np.clip's Python wrapper on small arrays.
+    return np.minimum(np.maximum(v, lo), up)
+
+
+class CascadeBackend:
+    """Runs eq. 5 level by level; subclasses solve one ``ReducedLevel``.
+
+    ``skip_satisfied`` turns the exact skip rule on (default); ``rank_tol`` is the
+    relative singular-value threshold of the pinned-row null space.
+    """
+
+    name = "base"
+
+    def __init__(self, damping: float = 1e-4, skip_satisfied: bool = True, rank_tol: float = 1e-10):
+        damping = float(damping)
+        if not np.isfinite(damping) or damping <= 0:
+            raise ValueError(f"damping must be a finite number > 0 (strictly convex levels), got {damping}")
+        self.damping = damping
+        self.skip_satisfied = bool(skip_satisfied)
+        self.rank_tol = float(rank_tol)
+
+    def reset(self) -> None:
+        """Forget cached solver objects (the next solve starts cold)."""
+
+    # -- subclass hook -------------------------------------------------------
+    def solve_reduced(self, prob: ReducedLevel, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
+        """Return (z (k,r), iterations (k,)); raise SolverError on any unsolved element."""
+        raise NotImplementedError
+
+    # -- the cascade ---------------------------------------------------------
+    def solve(self, As, los, ups):
+        """As[p] (B,m_p,n), los[p]/ups[p] (B,m_p) float64 -> (q̇ (B,n), slacks, infos)."""
+        P = len(As)
+        B, _, n = As[0].shape
+        offs = [0]
+        for A in As:
+            offs.append(offs[-1] + A.shape[1])
+        # All rows stacked once: level p's frozen rows are then rows [0, offs[p]).
+        C = As[0] if P == 1 else np.concatenate(As, axis=1)
+        LO = los[0] if P == 1 else np.concatenate(los, axis=1)
+        UP = ups[0] if P == 1 else np.concatenate(ups, axis=1)
+        # Frozen intervals lower + w*, upper + w*; a level that needs no QP has
+        # w* = 0, so they start as the bounds and only solved levels rewrite theirs.
+        FLO = LO.copy()
+        FHI = UP.copy()
+        EQ = LO == UP
+        ACT = (LO > -np.inf) | (UP < np.inf)
+        # While q̇ is still 0 (no level solved yet) every slack is -clip(0, l, u).
+        W0 = -_clip(0.0, LO, UP)
+        q = np.zeros((B, n))
+        moved = False
+        no_iters = np.zeros(B, dtype=np.int64)   # shared by the levels that need no QP
+        slacks, infos = [], []
+        for p in range(P):
+            o, o2 = offs[p], offs[p + 1]
+            A, lo, up = C[:, o:o2], LO[:, o:o2], UP[:, o:o2]
+            if moved:
+                v = _bmv(A, q)
+                w = v - _clip(v, lo, up)
+            else:
+                w = W0[:, o:o2]
+            need = _any_rows(w if self.skip_satisfied else ACT[:, o:o2], 1)
+            elems = need.nonzero()[0]
+            k = len(elems)
+            if k == 0:
+                slacks.append(w)
+                infos.append(LevelInfo(need, no_iters))
+                continue
+            iters = np.zeros(B, dtype=np.int64)
+            if k == B:
+                sel = slice(None)
+                Ck, qk = C[:, :o2], q
+            else:
+                sel = elems
+                Ck, qk = C[sel, :o2], q[sel]
+            # z = q̇ - q̇_prev: bounds shifted by the current row values; frozen ones
+            # stretched to contain them (min(., 0) / max(., 0)), see the module doc.
+            if moved:
+                vk = _bmv(Ck, qk)
+                Lk = FLO[sel, :o2] - vk
+                Hk = FHI[sel, :o2] - vk
+            else:
+                Lk = FLO[sel, :o2].copy()
+                Hk = FHI[sel, :o2].copy()
+            if o:
+                np.minimum(Lk[:, :o], 0.0, out=Lk[:, :o])
+                np.maximum(Hk[:, :o], 0.0, out=Hk[:, :o])
+                pinned = EQ[sel, :o]
+            eq, act = EQ[sel, o:o2], ACT[sel, o:o2]
+            if not o or not np.count_nonzero(pinned):
+                prob = ReducedLevel(p, elems, self.damping, self.damping * qk, Ck, Lk, Hk, o, eq, act)
+                z, it = self.solve_reduced(prob, B)
+                self._check_finite(z, prob)
+                q[sel] = qk + z
+            else:
+                q[sel], it = self._solve_pinned(p, elems, B, qk, Ck, Lk, Hk, o, pinned, eq, act)
+            moved = True
+            iters[sel] = it
+            v = _bmv(A, q)
+            w = v - _clip(v, lo, up)
+            slacks.append(w)
+            infos.append(LevelInfo(need, iters))
+            if p + 1 < P:
+                np.add(lo, w, out=FLO[:, o:o2])
+                np.add(up, w, out=FHI[:, o:o2])
+        return q, slacks, infos
+
+    def _check_finite(self, z, prob):
+        # A status of "solved" with NaN/inf in the answer must not pass either
+        # (one sum: NaN and inf propagate into it).
+        if not math.isfinite(z.sum()):
+            i = int(np.flatnonzero(~np.isfinite(z).all(axis=1))[0])
+            raise SolverError(prob.level, int(prob.elems[i]), "non-finite solution", self.name)
+
+    def _solve_pinned(self, p, elems, B, q, C, lo, hi, f, pinned, eq, act):
+        """Solve in the null space of the pinned frozen rows (they keep their values)."""
+        k, _, n = C.shape
+        P = np.where(pinned[:, :, None], C[:, :f], 0.0)
+        _, S, Vt = np.linalg.svd(P, full_matrices=True)
+        smax = S[:, :1] if S.shape[1] else np.zeros((k, 1))
+        rank = (S > self.rank_tol * np.maximum(smax, 1.0)).sum(axis=1)
+        lo = lo.copy()
+        hi = hi.copy()
+        lo[:, :f][pinned] = -np.inf
+        hi[:, :f][pinned] = np.inf
+        q_new = q.copy()
+        it = np.zeros(k, dtype=np.int64)
+        for rk in np.unique(rank):
+            sel = np.flatnonzero(rank == rk)
+            r = n - int(rk)
+            if r == 0:  # fully pinned: no freedom left, q̇ = q̇_prev
+                continue
+            N = np.ascontiguousarray(Vt[sel, n - r:, :].transpose(0, 2, 1))   # (k', n, r), orthonormal
+            qs = q[sel]
+            prob = ReducedLevel(p, elems[sel], self.damping, self.damping * np.matmul(qs[:, None, :], N)[:, 0, :],
+                                np.matmul(C[sel], N), lo[sel], hi[sel], f, eq[sel], act[sel])
+            z, its = self.solve_reduced(prob, B)
+            self._check_finite(z, prob)
+            q_new[sel] = qs + _bmv(N, z)
+            it[sel] = its
+        return q_new, it

@@ -1,0 +1,247 @@
+"""ProxSuite backend (default): dense ProxQP objects kept per level and batch element.
+
+A reduced level (see base.py) becomes, in x = (z, w_I):
+
+    min ½ xᵀ diag(damping·I + M_EᵀM_E, I) x + (c - M_Eᵀ b_E, 0)ᵀ x
+    s.t. [F_lo; M_lo_I] <= [[F, 0], [M_I, -I]] x <= [F_hi; M_hi_I]
+
+Equality rows of the level are folded into the cost (w_E = M_E z - b_E exactly),
+so only inequality rows carry a slack variable; all constraints are box rows
+l <= Cx <= u (no equality block: the frozen equalities were eliminated).
+
+Accuracy: the q̇ directions no row acts on have curvature ``damping`` only, so
+a dual residual ε moves q̇ by ε/damping. eps_abs = 1e-11 keeps that below
+1e-7 for damping 1e-4 (at 1e-9, answers drifted by up to 1e-5 on the test
+hierarchies). The duality-gap check rejects warm starts that stop at a
+stationary but non-complementary point (without it: errors of 3e-6 at 1e-11,
+and of 2e-2 at 1e-9, on slowly varying sequences).
+Any status but "solved" gets cold retries (same tolerance, then
+``fallback_eps``), then raises ``SolverError``.
+
+Batches: one ``BatchQP`` per level, one slot per element, solved with
+``solve_in_parallel``; a slot is only ever appended (never past the reserved
+capacity, so the QP references stay valid) and the level's batch is rebuilt
+when an element's problem changes shape.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import proxsuite
+
+from .base import CascadeBackend, ReducedLevel, SolverError
+
+__all__ = ["ProxsuiteBackend"]
+
+_dense = proxsuite.proxqp.dense
+_SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+_WARM = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+_COLD = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
+
+DEFAULT_SETTINGS = {
+    "eps_abs": 1e-11,
+    "eps_rel": 0.0,
+    "check_duality_gap": True,
+    "eps_duality_gap_abs": 1e-11,
+    "eps_duality_gap_rel": 0.0,
+    # z = 0 is feasible by construction: an infeasibility verdict is never right.
+    "eps_primal_inf": 1e-15,
+    "max_iter": 5000,
+}
+
+
+class _LevelBatch:
+    """The QP objects of one level: a BatchQP with a slot per batch element."""
+
+    def __init__(self, batch_size: int):
+        self.batch = _dense.BatchQP(batch_size)   # reserves capacity for batch_size QPs
+        self.slot = [None] * batch_size           # element -> QP reference
+        self.sig = [None] * batch_size            # element -> problem signature
+
+
+class ProxsuiteBackend(CascadeBackend):
+    """Eq. 5 level by level with ProxQP (dense). ``settings`` override
+    ``DEFAULT_SETTINGS`` (any ``qp.settings`` attribute, e.g. ``max_iter``);
+    ``num_threads`` is used by ``solve_in_parallel`` for levels with at least
+    ``parallel_min`` QPs to solve (smaller ones are solved one by one)."""
+
+    name = "proxsuite"
+
+    def __init__(self, damping: float = 1e-4, skip_satisfied: bool = True, rank_tol: float = 1e-10,
+                 warm_start: bool = True, num_threads: int = 2, parallel_min: int = 256,
+                 fallback_eps: float = 1e-9, **settings):
+        super().__init__(damping, skip_satisfied, rank_tol)
+        self.warm_start = bool(warm_start)
+        self.fallback_eps = float(fallback_eps)
+        self.num_threads = int(num_threads)
+        self.parallel_min = max(2, int(parallel_min))
+        bad = [k for k in settings if not hasattr(_dense.QP(1, 0, 0).settings, k)]
+        if bad:
+            raise ValueError(f"proxsuite backend: unknown settings {bad}")
+        self.settings = {**DEFAULT_SETTINGS, **settings}
+        self._levels: dict[int, _LevelBatch] = {}
+        self._buffers: dict[tuple, tuple] = {}   # packing buffers per (level, k, sizes)
+
+    def reset(self) -> None:
+        self._levels.clear()
+        self._buffers.clear()
+
+    # -- packing ---------------------------------------------------------------
+    def _pack(self, prob: ReducedLevel, sel, eq: np.ndarray, ineq: np.ndarray):
+        """Stacked (H, g, C, l, u) for the elements ``sel`` (None: all) sharing one
+        row pattern (``eq``/``ineq`` flags of this level's rows).
+
+        H is None when it does not depend on the data (no equality rows): the QP
+        keeps its own. Constant blocks live in cached buffers; without slack rows
+        C, l, u are views of the frozen rows as given."""
+        r, f = prob.r, prob.f
+        m = prob.C.shape[1] - f
+        ne, mi = int(np.count_nonzero(eq)), int(np.count_nonzero(ineq))
+        Cs = prob.C if sel is None else prob.C[sel]
+        los = prob.lo if sel is None else prob.lo[sel]
+        his = prob.hi if sel is None else prob.hi[sel]
+        c = prob.c if sel is None else prob.c[sel]
+        k = Cs.shape[0]
+        nv = r + mi
+        key = (prob.level, k, r, f, mi)
+        buf = self._buffers.get(key)
+        if buf is None:
+            d = np.concatenate([np.full(r, self.damping), np.ones(mi)])
+            H0 = np.zeros((k, nv, nv))
+            H0[:, np.arange(nv), np.arange(nv)] = d
+            C0 = np.zeros((k, f + mi, nv))
+            C0[:, np.arange(f, f + mi), np.arange(r, nv)] = -1.0
+            buf = self._buffers[key] = (H0, H0.copy(), np.zeros((k, nv)), C0)
+        H0, H, g, C = buf
+        if ne == 0:
+            H = None
+            g[:, :r] = c
+        else:
+            Me = Cs[:, f:] if ne == m else Cs[:, f:][:, eq]
+            be = los[:, f:] if ne == m else los[:, f:][:, eq]
+            MeT = Me.transpose(0, 2, 1)
+            np.matmul(MeT, Me, out=H[:, :r, :r])
+            H[:, :r, :r] += H0[:, :r, :r]
+            np.subtract(c, np.matmul(MeT, be[:, :, None])[:, :, 0], out=g[:, :r])
+        if mi == 0:
+            return H, g, Cs[:, :f], los[:, :f], his[:, :f]
+        C[:, :, :r] = Cs if mi == m else np.concatenate([Cs[:, :f], Cs[:, f:][:, ineq]], axis=1)
+        if mi == m:
+            return H, g, C, los, his
+        keep = np.concatenate([np.ones(f, bool), ineq])
+        return H, g, C, los[:, keep], his[:, keep]
+
+    def _init(self, qp, H, g, C, l, u, warm: bool, eps: float | None = None):
+        s = qp.settings
+        for key, val in self.settings.items():
+            setattr(s, key, val)
+        if eps is not None:
+            s.eps_abs = s.eps_duality_gap_abs = eps
+        s.initial_guess = _WARM if warm else _COLD
+        qp.init(H, g, None, None, C, l, u)
+
+    def _retry(self, qp):
+        """Cold re-solves after a failure: same tolerance, then ``fallback_eps``.
+
+        A stale warm start can stall ProxQP; and on a degenerate frozen vertex it
+        can stall a hair above eps_abs = 1e-11 (seen: primal residual 2.4e-11
+        after 5000 iterations), where the looser tolerance still meets the 1e-6
+        agreement the cascade promises.
+        """
+        mdl = qp.model   # the QP's own (unscaled) copy of its data
+        H, g, C, l, u = (np.array(a) for a in (mdl.H, mdl.g, mdl.C, mdl.l, mdl.u))
+        for eps in (None, self.fallback_eps):
+            self._init(qp, H, g, C, l, u, False, eps)
+            qp.solve()
+            if qp.results.info.status == _SOLVED:
+                break
+        res = qp.results
+        # Later warm starts use the normal settings again.
+        self._init_settings_only(qp)
+        return res
+
+    def _init_settings_only(self, qp):
+        s = qp.settings
+        for key, val in self.settings.items():
+            setattr(s, key, val)
+        s.initial_guess = _WARM if self.warm_start else _COLD
+
+    # -- solve -----------------------------------------------------------------
+    def solve_reduced(self, prob: ReducedLevel, batch_size: int):
+        elems = prob.elems.tolist()
+        k, r = len(elems), prob.r
+        eq_all, act_all = prob.eq, prob.active
+        # Elements with the same equality/inequality pattern are packed together.
+        if k == 1 or ((eq_all == eq_all[0]).all() and (act_all == act_all[0]).all()):
+            groups = [None]
+        else:
+            _, inv = np.unique(np.concatenate([eq_all, act_all], axis=1), axis=0, return_inverse=True)
+            groups = [np.flatnonzero(inv.ravel() == i) for i in range(inv.max() + 1)]
+
+        lb = self._levels.get(prob.level)
+        if lb is None or len(lb.slot) != batch_size:
+            lb = self._levels[prob.level] = _LevelBatch(batch_size)
+        plan = []
+        for sel in groups:
+            i0 = 0 if sel is None else int(sel[0])
+            eq = eq_all[i0]
+            ineq = act_all[i0] & ~eq
+            sig = (r, prob.f, eq.tobytes(), ineq.tobytes())
+            idx = range(k) if sel is None else sel.tolist()
+            for i in idx:
+                if lb.sig[elems[i]] not in (None, sig):
+                    # A changed shape: start this level's batch over (slots are append-only).
+                    lb = self._levels[prob.level] = _LevelBatch(batch_size)
+                    break
+            plan.append((sel, eq, ineq, sig, idx))
+        work = []   # (index in prob, element) of the elements to solve
+        for sel, eq, ineq, sig, idx in plan:
+            # Packed into shared buffers: hand each group to its QPs before the next is packed.
+            H, g, C, l, u = self._pack(prob, sel, eq, ineq)
+            for j, i in enumerate(idx):
+                b = elems[i]
+                Hj = None if H is None else H[j]
+                qp = lb.slot[b]
+                if qp is None:
+                    qp = lb.batch.init_qp_in_place(g.shape[1], 0, C.shape[1])
+                    self._init(qp, self._full_H(Hj, r, g.shape[1]), g[j], C[j], l[j], u[j], self.warm_start)
+                    lb.slot[b], lb.sig[b] = qp, sig
+                elif self.warm_start:
+                    qp.update(H=Hj, g=g[j], C=C[j], l=l[j], u=u[j])
+                else:
+                    self._init(qp, self._full_H(Hj, r, g.shape[1]), g[j], C[j], l[j], u[j], False)
+                work.append((i, b, qp))
+        # solve_in_parallel solves every QP of the batch, also those of elements that
+        # skip this level (stale, cheap to re-solve): only worth it for most of them,
+        # and only for big batches: a call can stall for a scheduler slice (~5 ms)
+        # when the other core is busy (B=64 on the shared 2-core machine: 8.0 ms
+        # with 2 threads, 3.0 ms serial).
+        if (self.num_threads > 1 and len(work) >= self.parallel_min
+                and 2 * len(work) >= lb.batch.size()):
+            _dense.solve_in_parallel(lb.batch, self.num_threads)
+        else:
+            for _, _, qp in work:
+                qp.solve()
+
+        z = np.empty((k, r))
+        iters = np.empty(k, dtype=np.int64)
+        for i, b, qp in work:
+            res = qp.results
+            info = res.info
+            if info.status != _SOLVED:
+                res = self._retry(qp)
+                info = res.info
+                if info.status != _SOLVED:
+                    lb.sig[b] = ("failed",)   # force a rebuild next time
+                    raise SolverError(prob.level, b, info.status.name, self.name,
+                                      f"{info.iter} iterations, primal residual {info.pri_res:.2e}, "
+                                      f"dual residual {info.dua_res:.2e}")
+            z[i] = res.x[:r]
+            iters[i] = info.iter
+        return z, iters
+
+    def _full_H(self, H, r, nv):
+        """H for init(): the constant diag(damping·I, I) when the pack left it out."""
+        if H is not None:
+            return H
+        return np.diag(np.concatenate([np.full(r, self.damping), np.ones(nv - r)]))

@@ -1,0 +1,109 @@
+"""TaskHierarchy: prioritized levels of tasks turned into joint velocities in one call.
+
+One control step: one FK pass, every task's rows, the cascade of QPs, q̇.
+Levels above the last one hold the safety tasks (joint limits, avoidance,
+projections); a level whose rows cannot be met shows a non-zero slack, and
+that is reported (``HierarchyStep.violations``), or raised with ``strict=True``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+
+from ..tasks import Task, TaskRows
+from .cascade import CascadeSolution, CascadeSolver
+from .level import Level
+
+
+class SafetyViolation(RuntimeError):
+    """A safety level's rows could not be met (non-zero slack) in strict mode."""
+
+
+@dataclass
+class HierarchyStep:
+    qdot: torch.Tensor                      # (B,n)
+    kinematics: object                      # the Kinematics of this step's q
+    rows: dict[str, TaskRows]               # per task name
+    solution: CascadeSolution
+    violations: dict[str, torch.Tensor] = field(default_factory=dict)  # task name -> (B,) max slack
+
+
+class TaskHierarchy:
+    """Levels of tasks, highest priority first, solved by a reusable ``CascadeSolver``.
+
+    ``levels`` is a list whose entries are a Task or a list of Tasks (stacked on
+    one level). ``safety_levels`` (default: all but the last) are the levels
+    whose slacks are checked against ``slack_tol`` every step. The tolerance is
+    not 0 because eq. 5 damps every level: a safety row that must push (a bound
+    above 0) is met only up to a slack of about damping·bound/‖a‖², ~1e-5 here. Steps run without
+    autograd unless ``differentiable``.
+    """
+
+    def __init__(self, robot, levels, solver: str | CascadeSolver = "proxsuite", damping: float = 1e-4,
+                 safety_levels=None, slack_tol: float = 1e-3, strict: bool = False, differentiable: bool = False):
+        self.robot = robot
+        self.levels: list[list[Task]] = [[lvl] if isinstance(lvl, Task) else list(lvl) for lvl in levels]
+        if not self.levels or any(not lvl for lvl in self.levels):
+            raise ValueError("TaskHierarchy needs at least one level and no empty level")
+        names = [t.name for lvl in self.levels for t in lvl]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"TaskHierarchy: task names must be unique, repeated: {sorted(dup)}")
+        self.solver = solver if isinstance(solver, CascadeSolver) else CascadeSolver(backend=solver, damping=damping)
+        n_levels = len(self.levels)
+        self.safety_levels = set(range(n_levels - 1) if safety_levels is None else safety_levels)
+        bad = [i for i in self.safety_levels if not 0 <= i < n_levels]
+        if bad:
+            raise ValueError(f"TaskHierarchy.safety_levels {bad} out of range for {n_levels} levels")
+        self.slack_tol = float(slack_tol)
+        self.strict = strict
+        self.differentiable = differentiable
+
+    def task(self, name: str) -> Task:
+        for lvl in self.levels:
+            for t in lvl:
+                if t.name == name:
+                    return t
+        raise KeyError(f"no task {name!r}; tasks: {[t.name for lvl in self.levels for t in lvl]}")
+
+    def step(self, q: torch.Tensor) -> HierarchyStep:
+        """Joint velocities for configurations q (B,n) or (n,)."""
+        if self.differentiable:
+            return self._step(q)
+        # A control step needs no autograd graph: skipping it saves a sixth of the step time.
+        with torch.inference_mode():
+            return self._step(q)
+
+    def _step(self, q: torch.Tensor) -> HierarchyStep:
+        unbatched = q.ndim == 1
+        kin = self.robot.kinematics(q.unsqueeze(0) if unbatched else q)
+        rows: dict[str, TaskRows] = {}
+        qp_levels, spans = [], []
+        for lvl in self.levels:
+            A, lo, hi, span, start = [], [], [], [], 0
+            for t in lvl:
+                r, l, u = t.compute(kin)
+                rows[t.name] = r
+                A.append(r.J), lo.append(l), hi.append(u)
+                span.append((t.name, start, start + r.m))
+                start += r.m
+            qp_levels.append(Level(torch.cat(A, 1), torch.cat(lo, 1), torch.cat(hi, 1)))
+            spans.append(span)
+        sol = self.solver.solve(qp_levels)
+        violations = {}
+        for i in self.safety_levels:
+            slack = sol.slacks[i].abs()
+            for name, a, b in spans[i]:
+                worst = slack[:, a:b].max(dim=1).values
+                if (worst > self.slack_tol).any():
+                    violations[name] = worst
+        if violations and self.strict:
+            detail = ", ".join(f"{k}: {v.max().item():.3g}" for k, v in violations.items())
+            raise SafetyViolation(f"safety tasks cannot be met (max slack) {detail}")
+        qdot = sol.qdot[0] if unbatched else sol.qdot
+        return HierarchyStep(qdot, kin, rows, sol, violations)
+
+    def __call__(self, q: torch.Tensor) -> torch.Tensor:
+        return self.step(q).qdot
