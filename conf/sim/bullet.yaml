@@ -4,3 +4,4 @@ dt: 0.01
 gui: false
 substeps: 1
 max_force: 1000
+solver_iterations: 1000   # PyBullet stops at its residual (1e-12) long before; 50 lets a changing command lag

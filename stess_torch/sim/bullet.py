@@ -64,7 +64,10 @@ class BulletSim(Simulator):
         max_force: motor force/torque cap of the velocity motors; high, so that
             the arm tracks the commanded velocities (the hierarchy bounds q̇, not torque).
         solver_residual, solver_iterations: PyBullet constraint-solver settings; the
-            tight residual is what makes velocity tracking accurate.
+            tight residual is what makes velocity tracking accurate, and the
+            iteration cap must let it get there: with 50 iterations a loaded,
+            changing command lags by ~1e-3 rad per step and the arm stalls; the
+            solver stops at the residual long before 1000 in free motion.
         query_distance: how far (m) ``getClosestPoints`` looks; clearances beyond it are +inf.
         extent: half size (m) of the finite bodies that stand in for infinite
             primitives (a Cylinder's length is 2·extent; a Plane is exact in
@@ -87,7 +90,7 @@ class BulletSim(Simulator):
 
     def __init__(self, robot, scene: Scene, dt: float = 0.01, gui: bool = False, substeps: int = 1,
                  max_force: float = 1000.0, query_distance: float = 2.0, extent: float = 2.0,
-                 solver_residual: float = 1e-12, solver_iterations: int = 50, obstacle_margin: float = 0.0,
+                 solver_residual: float = 1e-12, solver_iterations: int = 1000, obstacle_margin: float = 0.0,
                  colors: dict | None = None, passive_positions: dict | None = None,
                  on_limit: str = "record", limit_tolerance: float = 1e-6):
         super().__init__(robot, scene, dt=dt, on_limit=on_limit, limit_tolerance=limit_tolerance)
