@@ -1,0 +1,71 @@
+"""The hierarchy at work: YuMi reaches for a target behind a plate without touching it.
+
+    python scripts/demo_hierarchy.py [--gui] [--steps 400] [--out demo_hierarchy.png] [--solver proxsuite]
+
+Level 1 keeps the joints inside their limits (and under their speed limits),
+level 2 keeps every collision sphere of the arm 1 cm clear of the plate, level 3
+pulls the end-effector straight at the target (ė* = −λe). The straight line
+crosses the plate, so the reach can only be met in the null space that the
+avoidance leaves: the arm slides around the plate's edge. Prints the minimal
+clearance that PyBullet measured and saves a PNG of the final scene.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import torch
+
+from stess_torch.geometry import Box
+from stess_torch.hierarchy.task_hierarchy import TaskHierarchy
+from stess_torch.robot import Robot
+from stess_torch.sim import BulletSim, Scene
+from stess_torch.tasks import FirstOrder, JointLimitDynamics, JointPositions, PointPosition, SphereClearance, Task
+
+
+def yaw(deg: float) -> torch.Tensor:
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--gui", action="store_true", help="open PyBullet's window")
+    ap.add_argument("--steps", type=int, default=400, help="control steps of 10 ms")
+    ap.add_argument("--out", default="demo_hierarchy.png", help="PNG of the final scene")
+    ap.add_argument("--solver", default="proxsuite", choices=["proxsuite", "daqp", "naive"])
+    args = ap.parse_args()
+
+    robot = Robot.load("yumi_right")
+    target = torch.tensor([0.46, -0.20, 0.12], dtype=torch.float64)
+    # Tilted about the horizontal so the reach slides along it instead of pushing straight into it.
+    tilt = torch.tensor([[1.0, 0.0, 0.0], [0.0, math.cos(0.4), -math.sin(0.4)], [0.0, math.sin(0.4), math.cos(0.4)]],
+                        dtype=torch.float64)
+    plate = Box([0.413, -0.256, 0.231], [0.07, 0.07, 0.004], yaw(50.0) @ tilt)
+    scene = Scene(robot.name, obstacles={"plate": plate}, target=target.tolist())
+    hierarchy = TaskHierarchy(robot, [
+        Task("joint_limits", JointPositions.for_robot(robot, margin=0.05), JointLimitDynamics(5.0, robot.qd_max)),
+        Task("avoid_plate", SphereClearance.for_robot(robot, scene.obstacles, margin=0.01), FirstOrder(5.0)),
+        Task("reach", PointPosition(target), FirstOrder(2.0)),
+    ], solver=args.solver)
+
+    sim = BulletSim(robot, scene, dt=0.01, gui=args.gui, colors={"plate": (0.1, 0.1, 0.1, 1.0)})
+    q = sim.reset(robot.q_home)
+    min_clear = float(sim.min_clearance()[0])
+    for _ in range(args.steps):
+        q = sim.step(hierarchy(q))
+        min_clear = min(min_clear, float(sim.min_clearance()[0]))
+    ee = robot.kinematics(q).ee_position()[0]
+    print(f"final distance to target: {(ee - target).norm().item():.4f} m")
+    print(f"minimal clearance arm-plate (PyBullet): {min_clear:.4f} m (margin asked: 0.0100 m)")
+    image = sim.render(640, 480, camera={"target": [0.4, -0.25, 0.25], "distance": 0.9, "yaw": 120, "pitch": -20})
+    sim.close()
+    from PIL import Image
+
+    Image.fromarray(image).save(args.out)
+    print(f"saved {args.out}")
+
+
+if __name__ == "__main__":
+    main()
