@@ -12,6 +12,7 @@ defaults:
 trials: 10          # independent learning trials (the paper: 10)
 seed: 0             # trial i uses seed + i
 device: cpu
+torch_threads: 1    # a control step is many small tensor ops: extra intra-op threads only spin (24x slower under load)
 progress: true      # tqdm bar over roll-outs
 
 hydra:

@@ -1,0 +1,15 @@
+# Exp 3: Exp 2 plus a projection onto the vertical plane through start and target;
+# the movement is learned in the plane's 2-D coordinates (u: horizontal towards the
+# target, v: up), 7 x 7 = 49 kernels, 98 parameters.
+defaults:
+  - reach3d
+  - _self_
+name: reach2d_plane
+avoidance: true
+projection: true
+kernels:
+  counts: [7, 7]
+  lower: [-0.15, -0.35]     # plane coordinates (m) relative to the start
+  upper: [0.30, 0.10]
+gamma: 0.001                # paper's γ for Exp 3
+paper: {collision_trials: 0, converged_trials: 10, mean_rollouts_to_converge: 84.4}

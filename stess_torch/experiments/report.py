@@ -1,0 +1,68 @@
+"""What a run shows a person: the paper-vs-ours table and the return curves (paper's Fig. 5)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _fmt(v, digits: int = 1) -> str:
+    if v is None:
+        return "–"
+    return f"{v:.{digits}f}" if isinstance(v, float) else str(v)
+
+
+def comparison_table(summary: dict, paper: dict) -> str:
+    """Markdown table of our figures beside the paper's for one experiment."""
+    n = len(summary["trials"])
+    rows = [
+        ("collision trials", f"{paper.get('collision_trials', '–')}/10", f"{summary['collision_trials']}/{n}"),
+        ("converged trials", f"{paper.get('converged_trials', '–')}/10", f"{summary['converged_trials']}/{n}"),
+        ("mean roll-outs to converge", _fmt(paper.get("mean_rollouts_to_converge")),
+         _fmt(summary["mean_rollouts_to_converge"])),
+    ]
+    lines = [f"| {summary['exp']} | paper | ours |", "|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    return "\n".join(lines)
+
+
+def return_curve(run_dir: Path, max_rollouts: int) -> tuple[np.ndarray, np.ndarray]:
+    """Mean learning return over roll-outs across a run's trials.
+
+    A trial that converged keeps its last noise-free return for the remaining
+    roll-outs (it would keep executing that policy); a trial that ended in a
+    collision drops out of the mean from there on.
+    """
+    curves = []
+    for trial in sorted(Path(run_dir).glob("trial_*")):
+        data = np.load(trial / "rollouts.npz")
+        R = np.full(max_rollouts, np.nan)
+        R[: len(data["R"])] = data["R"][:max_rollouts]
+        if len(data["R"]) < max_rollouts and len(data["eval_R"]) and not data["collided"].any():
+            R[len(data["R"]):] = data["eval_R"][-1]
+        curves.append(R)
+    curves = np.array(curves)
+    with np.errstate(all="ignore"):
+        return np.arange(1, max_rollouts + 1), np.nanmean(curves, axis=0)
+
+
+def plot_returns(curves: dict, path: Path, title: str = "Average return over roll-outs") -> Path:
+    """One PNG with a line per experiment: ``curves`` maps a label to (x, mean return)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for label, (x, y) in curves.items():
+        ax.plot(x, y, label=label)
+    ax.set_xlabel("roll-out")
+    ax.set_ylabel("average return")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
