@@ -71,7 +71,10 @@ def matrix_to_quaternion(R: torch.Tensor) -> list[float]:
 
 
 class _Primitive:
-    """Shared helpers: moving all tensor fields to a device/dtype."""
+    """Shared helpers: moving all tensor fields to a device/dtype, distance with gradient."""
+
+    def distance_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.signed_distance(x), self.distance_gradient(x)
 
     def to(self, device=None, dtype=None):
         changes = {}
@@ -217,15 +220,20 @@ class Box(_Primitive):
         face normal of the nearest face. It is discontinuous only on the box's
         medial surfaces, where any choice is a valid subgradient.
         """
+        return self.distance_and_gradient(x)[1]
+
+    def distance_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Signed distance (...) and its unit gradient (..., 3) from one change of frame."""
         local = self._local(x)
-        h = self._like(x, self.half_extents)
-        q = local.abs() - h
+        q = local.abs() - self._like(x, self.half_extents)
         sign = torch.where(local >= 0, 1.0, -1.0).to(x.dtype)
         out = q.clamp_min(0) * sign
         out_norm = out.norm(dim=-1, keepdim=True)
-        face = torch.nn.functional.one_hot(q.argmax(dim=-1), 3).to(x.dtype) * sign
+        inside = q.max(dim=-1)
+        face = torch.nn.functional.one_hot(inside.indices, 3).to(x.dtype) * sign
         g_local = torch.where(out_norm > 1e-12, out / out_norm.clamp_min(1e-12), face)
-        return g_local @ self._like(x, self.rotation).T
+        distance = out_norm.squeeze(-1) + inside.values.clamp_max(0)
+        return distance, g_local @ self._like(x, self.rotation).T
 
 
 def primitive_to_dict(name: str, prim) -> dict:

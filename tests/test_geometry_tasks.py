@@ -132,7 +132,7 @@ def test_closest_clearance_rows_are_the_smallest(robot):
     kin = robot.kinematics(random_q(robot, 4, torch.Generator().manual_seed(3)))
     rf, rk = full.compute(kin), few.compute(kin)
     expected = rf.e.sort(dim=1).values[:, :3]
-    assert torch.allclose(rk.e, expected)
+    assert torch.allclose(rk.e.sort(dim=1).values, expected)
     # each selected row's Jacobian is the full task's row with that value
     for b in range(4):
         for i in range(3):

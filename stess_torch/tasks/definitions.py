@@ -203,16 +203,23 @@ class SphereClearance(TaskDefinition):
 
     def compute(self, kin) -> TaskRows:
         c, Jc = kin.sphere_centers(), kin.sphere_jacobians()  # (B,S,3), (B,S,3,n)
-        if c.shape[1] != self.radii.numel():
-            raise ValueError(f"SphereClearance: {self.radii.numel()} radii but the kinematics has {c.shape[1]} spheres")
-        e = self.clearances(c)
-        grads = torch.cat([o.distance_gradient(c) for o in self.obstacles], dim=1)  # (B,S·O,3)
-        Jrep = Jc.repeat(1, len(self.obstacles), 1, 1)
-        J = (grads.unsqueeze(2) @ Jrep).squeeze(2)  # (B,S·O,n)
+        S = self.radii.numel()
+        if c.shape[1] != S:
+            raise ValueError(f"SphereClearance: {S} radii but the kinematics has {c.shape[1]} spheres")
+        r = self.radii.to(c)
+        pairs = [o.distance_and_gradient(c) for o in self.obstacles]
+        e = torch.cat([d - r for d, _ in pairs], dim=1)  # (B,S·O)
+        grads = torch.cat([g for _, g in pairs], dim=1)  # (B,S·O,3)
         if self.n_closest is not None:
-            idx = e.topk(self.n_closest, dim=1, largest=False).indices
+            # Select first, so only the kept rows pay for their Jacobian.
+            idx = e.topk(self.n_closest, dim=1, largest=False, sorted=False).indices
             e = e.gather(1, idx)
-            J = J.gather(1, idx.unsqueeze(-1).expand(-1, -1, J.shape[-1]))
+            grads = grads.gather(1, idx.unsqueeze(-1).expand(-1, -1, 3))
+            sphere = idx % S
+        else:
+            sphere = torch.arange(S, device=c.device).repeat(len(self.obstacles)).expand(c.shape[0], -1)
+        Jsel = Jc.gather(1, sphere[..., None, None].expand(-1, -1, 3, Jc.shape[-1]))
+        J = (grads.unsqueeze(2) @ Jsel).squeeze(2)  # (B,rows,n)
         return TaskRows(e, J, *_interval(e, self.margin, INF, self.dim))
 
 
