@@ -1,0 +1,162 @@
+"""Benchmarks of a control step on the YuMi stack, as medians, with the machine noted.
+
+    python scripts/bench.py [--json FILE] [--steps 300] [--quick]
+
+The stack (DESIGN.md 2.3, issue "Foundation"): level 1 joint limits (+ velocity
+limits), level 2 clearance of the arm's spheres from a plate, level 3 a 3-row
+reach, recorded along a closed-loop reach past the plate so that the rows change
+smoothly from step to step as they do in control (warm starts count).
+
+Figures (µs per control step unless noted):
+  fk_jac_us             FK of every link + all sphere and end-effector Jacobians (B=1)
+  cascade_<backend>_us  the eq. 5 cascade on the recorded rows: proxsuite (reused,
+                        warm-started QPs), daqp (level by level), naive (every QP
+                        rebuilt from scratch through qpsolvers each step, as HiQP does)
+  hierarchy_daqp_us     one raw call of DAQP's own hierarchical solve on the same rows (the floor)
+  step_us_b1            a whole control step at B=1: FK, tasks, cascade, integration
+  steps_per_s           arm control steps per second, batched, {backend: {B: value}}
+Ratios against the baselines measured in the same run are reported beside them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_cascade import bench_cascade  # noqa: E402
+
+from stess_torch.geometry import Box  # noqa: E402
+from stess_torch.hierarchy import Level  # noqa: E402
+from stess_torch.hierarchy.task_hierarchy import TaskHierarchy  # noqa: E402
+from stess_torch.robot import Robot  # noqa: E402
+from stess_torch.tasks import (  # noqa: E402
+    FirstOrder, JointLimitDynamics, JointPositions, PointPosition, SphereClearance, Task,
+)
+
+TARGET = [0.46, -0.20, 0.12]
+DT = 0.01
+
+
+def yumi_stack(robot, solver: str):
+    tilt = torch.tensor([[1.0, 0.0, 0.0], [0.0, math.cos(0.4), -math.sin(0.4)], [0.0, math.sin(0.4), math.cos(0.4)]],
+                        dtype=torch.float64)
+    c, s = math.cos(math.radians(50)), math.sin(math.radians(50))
+    yaw = torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    plate = Box([0.413, -0.256, 0.231], [0.07, 0.07, 0.004], yaw @ tilt)
+    return TaskHierarchy(robot, [
+        Task("joint_limits", JointPositions.for_robot(robot, margin=0.05), JointLimitDynamics(5.0, robot.qd_max)),
+        Task("avoid_plate", SphereClearance.for_robot(robot, [plate], margin=0.01, n_closest=8), FirstOrder(5.0)),
+        Task("reach", PointPosition(TARGET), FirstOrder(2.0)),
+    ], solver=solver)
+
+
+def median_us(fn, repeats: int, warmup: int = 5) -> float:
+    for _ in range(warmup):
+        fn()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts) * 1e6)
+
+
+def record_levels(robot, steps: int, B: int = 1) -> list[list[Level]]:
+    """The stack's rows along a closed-loop reach past the plate (B copies, slightly spread)."""
+    h = yumi_stack(robot, "proxsuite")
+    gen = torch.Generator().manual_seed(0)
+    q = robot.q_home + 0.02 * torch.randn(B, robot.n_dof, generator=gen, dtype=torch.float64) * (B > 1)
+    seq = []
+    with torch.inference_mode():
+        for _ in range(steps):
+            kin = robot.kinematics(q)
+            levels = []
+            for lvl in h.levels:
+                rows, lo, hi = lvl[0].compute(kin)
+                levels.append(Level(rows.J, lo, hi))
+            seq.append(levels)
+            q = q + DT * h.solver.solve(levels).qdot
+    return seq
+
+
+def whole_step_rate(robot, solver: str, B: int, steps: int) -> float:
+    """Arm control steps per second: B arms through FK, tasks, cascade and integration."""
+    h = yumi_stack(robot, solver)
+    gen = torch.Generator().manual_seed(1)
+    q0 = robot.q_home + 0.02 * torch.randn(B, robot.n_dof, generator=gen, dtype=torch.float64)
+    state = {"q": q0.clone()}
+
+    def step():
+        state["q"] = state["q"] + DT * h(state["q"])
+
+    us = median_us(step, steps)
+    return B / us * 1e6
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--json", type=Path, help="write the figures here")
+    ap.add_argument("--steps", type=int, default=300, help="timed control steps per figure")
+    ap.add_argument("--quick", action="store_true", help="fewer steps and B up to 64 (a smoke run)")
+    args = ap.parse_args(argv)
+    steps = 40 if args.quick else args.steps
+    batches = [1, 64] if args.quick else [1, 64, 1024]
+    # Small tensors: one intra-op thread is fastest, and idle spinning threads
+    # make a shared machine 20x slower (see conf/config.yaml torch_threads).
+    torch.set_num_threads(1)
+    robot = Robot.load("yumi_right")
+
+    out: dict = {"machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
+                             "python": platform.python_version(), "torch": torch.__version__,
+                             "torch_threads": torch.get_num_threads()}}
+    q = robot.q_home.unsqueeze(0)
+
+    def fk_jac():
+        kin = robot.kinematics(q)
+        kin.sphere_jacobians(), kin.ee_jacobian()
+
+    with torch.inference_mode():
+        out["fk_jac_us"] = median_us(fk_jac, steps)
+
+    levels = record_levels(robot, steps)
+    cas = bench_cascade(lambda t: levels[t], steps, naive_steps=min(steps, 100), rounds=1 if args.quick else 3)
+    for key in ("cascade_proxsuite_us", "cascade_daqp_us", "cascade_naive_us", "hierarchy_daqp_us",
+                "agree_daqp", "agree_naive", "rows_per_level"):
+        out[key] = cas[key]
+    out["cascade_detail"] = {k: v for k, v in cas.items() if k not in out}
+
+    h = yumi_stack(robot, "proxsuite")
+    state = {"q": robot.q_home.unsqueeze(0).clone()}
+
+    def control_step():
+        state["q"] = state["q"] + DT * h(state["q"])
+
+    out["step_us_b1"] = median_us(control_step, steps)
+    out["steps_per_s"] = {name: {str(B): whole_step_rate(robot, name, B, max(10, steps // (1 + B // 64)))
+                                 for B in batches} for name in ("proxsuite", "daqp")}
+    best = max(out["steps_per_s"], key=lambda k: out["steps_per_s"][k][str(batches[-1])])
+    out["ratios"] = {
+        "naive_over_proxsuite": out["cascade_naive_us"] / out["cascade_proxsuite_us"],
+        "daqp_over_hierarchy_floor": out["cascade_daqp_us"] / out["hierarchy_daqp_us"],
+        f"steps_per_s_B{batches[-1]}_over_B1_{best}": out["steps_per_s"][best][str(batches[-1])]
+        / out["steps_per_s"][best]["1"],
+    }
+    text = json.dumps(out, indent=2)
+    print(text)
+    if args.json:
+        args.json.write_text(text)
+    return out
+
+
+if __name__ == "__main__":
+    main()
