@@ -11,5 +11,9 @@ kernels:
   counts: [7, 7]
   lower: [-0.15, -0.35]     # plane coordinates (m) relative to the start
   upper: [0.30, 0.10]
-gamma: 0.001                # paper's γ for Exp 3
+# Calibrated (paper: 0.001). In our units (ė* in m/s, episodic return in [0, 1])
+# γ = 0.001 moves the arm ~2 cm per roll-out and learns nothing in 300; over
+# 10 trials (sim=kinematic) γ = 0.15 converged 9/10 after 108 roll-outs on
+# average, γ = 0.3 9/10 after 77 (DESIGN.md 3 calibration; README).
+gamma: 0.3
 paper: {collision_trials: 0, converged_trials: 10, mean_rollouts_to_converge: 84.4}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -34,16 +36,18 @@ def return_curve(run_dir: Path, max_rollouts: int) -> tuple[np.ndarray, np.ndarr
     roll-outs (it would keep executing that policy); a trial that ended in a
     collision drops out of the mean from there on.
     """
+    trials = json.loads((Path(run_dir) / "summary.json").read_text())["trials"]
     curves = []
-    for trial in sorted(Path(run_dir).glob("trial_*")):
-        data = np.load(trial / "rollouts.npz")
+    for i, info in enumerate(trials):
+        data = np.load(Path(run_dir) / f"trial_{i:02d}" / "rollouts.npz")
         R = np.full(max_rollouts, np.nan)
         R[: len(data["R"])] = data["R"][:max_rollouts]
-        if len(data["R"]) < max_rollouts and len(data["eval_R"]) and not data["collided"].any():
+        if info["converged"] and len(data["R"]) < max_rollouts:
             R[len(data["R"]):] = data["eval_R"][-1]
         curves.append(R)
     curves = np.array(curves)
-    with np.errstate(all="ignore"):
+    with warnings.catch_warnings():  # roll-outs after every trial ended are NaN, not a warning
+        warnings.simplefilter("ignore", RuntimeWarning)
         return np.arange(1, max_rollouts + 1), np.nanmean(curves, axis=0)
 
 

@@ -211,6 +211,7 @@ class ReachRunner:
                 eval_R=np.asarray([r for _, r in t.eval_returns], dtype=np.float64),
                 eval_after=np.asarray([k for k, _ in t.eval_returns], dtype=np.int64),
                 eval_distance=np.asarray(t.eval_distance, dtype=np.float64),
+                outcome=np.asarray("collision" if t.collided else "converged" if t.converged else "limit"),
             )
             torch.save({"policy": t.policy.state_dict(), "theta": t.learner.theta,
                         "policy_cfg": dict(self.cfg.policy), "exp": self.exp.name}, d / "policy.pt")
