@@ -8,7 +8,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from stess_torch.experiments.reach import build_reach
-from stess_torch.experiments.reward import reach_rewards, returns
+from stess_torch.experiments.reward import grasp_reward, reach_rewards, returns
 from stess_torch.experiments.rollout import rollout
 from stess_torch.experiments.runner import ReachRunner, make_learner, make_policy
 from stess_torch.robot import Robot
@@ -35,6 +35,13 @@ def test_reach_reward_matches_eq8_by_hand():
     assert torch.allclose(Q, R.expand(1, 3))
     with pytest.raises(ValueError, match="returns"):
         returns(r, "bogus")
+
+
+def test_grasp_reward_matches_eq9_by_hand():
+    d = torch.tensor([0.01, 0.01, 0.2], dtype=torch.float64)
+    failed = torch.tensor([False, True, False])
+    r = grasp_reward(d, failed, eta1=700.0, eta2=1.0)  # the paper's box values
+    assert r.tolist() == pytest.approx([math.exp(-7.0), math.exp(-8.0), math.exp(-140.0)])
 
 
 def test_reach_setups_have_the_papers_structure():
