@@ -60,3 +60,15 @@ def test_bad_hierarchies_name_the_culprit(robot):
         TaskHierarchy(robot, [reach], safety_levels=[3])
     with pytest.raises(KeyError, match="nothere"):
         TaskHierarchy(robot, [reach]).task("nothere")
+
+
+def test_inconsistent_bounds_name_the_task(robot):
+    from stess_torch.tasks import TaskDynamics
+
+    class Backwards(TaskDynamics):  # a broken dynamics: lower above upper
+        def __call__(self, rows, kin):
+            return rows.e * 0 + 1.0, rows.e * 0
+
+    h = TaskHierarchy(robot, [Task("broken_reach", PointPosition([0.4, -0.2, 0.3]), Backwards())])
+    with pytest.raises(ValueError, match="broken_reach"):
+        h.step(robot.q_home)

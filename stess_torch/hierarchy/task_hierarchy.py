@@ -89,7 +89,9 @@ class TaskHierarchy:
                 A.append(r.J), lo.append(l), hi.append(u)
                 span.append((t.name, start, start + r.m))
                 start += r.m
-            qp_levels.append(Level(torch.cat(A, 1), torch.cat(lo, 1), torch.cat(hi, 1)))
+            # Named after its tasks, so a bad row's error says which task produced it.
+            qp_levels.append(Level(torch.cat(A, 1), torch.cat(lo, 1), torch.cat(hi, 1),
+                                   name="+".join(t.name for t in lvl)))
             spans.append(span)
         sol = self.solver.solve(qp_levels)
         violations = {}
