@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import sys
@@ -35,7 +34,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_cascade import bench_cascade  # noqa: E402
 
-from stess_torch.geometry import Box  # noqa: E402
+from stess_torch.geometry import Box, axis_rotation  # noqa: E402
 from stess_torch.hierarchy import Level  # noqa: E402
 from stess_torch.hierarchy.task_hierarchy import TaskHierarchy  # noqa: E402
 from stess_torch.robot import Robot  # noqa: E402
@@ -48,11 +47,8 @@ DT = 0.01
 
 
 def yumi_stack(robot, solver: str):
-    tilt = torch.tensor([[1.0, 0.0, 0.0], [0.0, math.cos(0.4), -math.sin(0.4)], [0.0, math.sin(0.4), math.cos(0.4)]],
-                        dtype=torch.float64)
-    c, s = math.cos(math.radians(50)), math.sin(math.radians(50))
-    yaw = torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
-    plate = Box([0.413, -0.256, 0.231], [0.07, 0.07, 0.004], yaw @ tilt)
+    # The demo's plate: tilted so that the reach slides along it (scripts/demo_hierarchy.py).
+    plate = Box([0.413, -0.256, 0.231], [0.07, 0.07, 0.004], axis_rotation("z", 50.0) @ axis_rotation("x", 23.0))
     return TaskHierarchy(robot, [
         Task("joint_limits", JointPositions.for_robot(robot, margin=0.05), JointLimitDynamics(5.0, robot.qd_max)),
         Task("avoid_plate", SphereClearance.for_robot(robot, [plate], margin=0.01, n_closest=8), FirstOrder(5.0)),

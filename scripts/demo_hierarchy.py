@@ -13,20 +13,14 @@ clearance that PyBullet measured and saves a PNG of the final scene.
 from __future__ import annotations
 
 import argparse
-import math
 
 import torch
 
-from stess_torch.geometry import Box
+from stess_torch.geometry import Box, axis_rotation
 from stess_torch.hierarchy.task_hierarchy import TaskHierarchy
 from stess_torch.robot import Robot
 from stess_torch.sim import BulletSim, Scene
 from stess_torch.tasks import FirstOrder, JointLimitDynamics, JointPositions, PointPosition, SphereClearance, Task
-
-
-def yaw(deg: float) -> torch.Tensor:
-    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
-    return torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
 
 
 def main() -> None:
@@ -40,9 +34,7 @@ def main() -> None:
     robot = Robot.load("yumi_right")
     target = torch.tensor([0.46, -0.20, 0.12], dtype=torch.float64)
     # Tilted about the horizontal so the reach slides along it instead of pushing straight into it.
-    tilt = torch.tensor([[1.0, 0.0, 0.0], [0.0, math.cos(0.4), -math.sin(0.4)], [0.0, math.sin(0.4), math.cos(0.4)]],
-                        dtype=torch.float64)
-    plate = Box([0.413, -0.256, 0.231], [0.07, 0.07, 0.004], yaw(50.0) @ tilt)
+    plate = Box([0.413, -0.256, 0.231], [0.07, 0.07, 0.004], axis_rotation("z", 50.0) @ axis_rotation("x", 23.0))
     scene = Scene(robot.name, obstacles={"plate": plate}, target=target.tolist())
     hierarchy = TaskHierarchy(robot, [
         Task("joint_limits", JointPositions.for_robot(robot, margin=0.05), JointLimitDynamics(5.0, robot.qd_max)),

@@ -7,6 +7,7 @@ avoidance task can ask for ``distance - radius - margin >= 0``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields, replace
 
 import torch
@@ -36,6 +37,17 @@ def _positive(value, name: str) -> float:
     if not v > 0:
         raise ValueError(f"{name} must be positive, got {v}")
     return v
+
+
+def axis_rotation(axis: str, degrees: float) -> torch.Tensor:
+    """Rotation matrix (3,3) of ``degrees`` about the world axis "x", "y" or "z"."""
+    if axis not in ("x", "y", "z"):
+        raise ValueError(f"axis must be 'x', 'y' or 'z', got {axis!r}")
+    c, s = math.cos(math.radians(degrees)), math.sin(math.radians(degrees))
+    i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
+    R = torch.eye(3, dtype=_DTYPE)
+    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
+    return R
 
 
 def quaternion_to_matrix(quat_xyzw) -> torch.Tensor:

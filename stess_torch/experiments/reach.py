@@ -12,12 +12,11 @@ coordinates, x the end-effector position (3-D) or its plane coordinates (2-D).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
 
-from ..geometry import Box, Plane
+from ..geometry import Box, Plane, axis_rotation
 from ..hierarchy.task_hierarchy import TaskHierarchy
 from ..policies.kernels import grid_centers, grid_for_count, plane_coordinates, plane_grid
 from ..sim.scene import Scene
@@ -54,11 +53,6 @@ class ReachSetup:
         return self.hierarchy.task(MOVE).dynamics
 
 
-def _yaw_rotation(deg: float) -> torch.Tensor:
-    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
-    return torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
-
-
 def _vec(cfg, key: str, size: int = 3) -> torch.Tensor:
     t = torch.as_tensor(list(cfg[key]), dtype=torch.float64)
     if t.numel() != size:
@@ -73,7 +67,7 @@ def build_reach(exp, robot, solver="proxsuite", damping: float = 1e-4) -> ReachS
     p0 = robot.kinematics(q0.unsqueeze(0)).ee_position()[0]
     plate_cfg = exp.plate
     plate = Box(_vec(plate_cfg, "center"), _vec(plate_cfg, "half_extents"),
-                _yaw_rotation(float(plate_cfg.get("yaw_deg", 0.0))))
+                axis_rotation("z", float(plate_cfg.get("yaw_deg", 0.0))))
     scene = Scene(robot.name, obstacles={"plate": plate}, target=target.tolist())
     gains = exp.gains
 
