@@ -16,11 +16,9 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
-from torch.utils.tensorboard import SummaryWriter
-from tqdm import tqdm
 
 from stess_torch.experiments.report import comparison_table, plot_returns, return_curve
-from stess_torch.experiments.runner import ReachRunner
+from stess_torch.experiments.runner import run_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = ["reach3d", "reach3d_avoid", "reach2d_plane"]
@@ -35,13 +33,7 @@ def main(overrides: list[str]) -> None:
             run_dir = out / name
             (run_dir / ".hydra").mkdir(parents=True, exist_ok=True)
             (run_dir / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml(cfg))  # replay.py reads it
-            runner = ReachRunner(cfg, run_dir, writer_factory=lambda i, d=run_dir: SummaryWriter(str(d / "tb" / f"trial_{i:02d}")))
-            try:
-                with tqdm(total=int(cfg.trials) * int(cfg.exp.rollouts), desc=name, unit="roll-out",
-                          disable=not cfg.progress) as bar:
-                    summary = runner.run(progress=bar)
-            finally:
-                runner.close()
+            summary = run_experiment(cfg, run_dir)
             table = comparison_table(summary, dict(cfg.exp.paper))
             print(table + f"\nwall time {summary['wall_time_s']:.1f} s\n")
             tables.append(table + f"\n\nwall time {summary['wall_time_s']:.0f} s, sim={cfg.sim.name}, "

@@ -11,11 +11,9 @@ from pathlib import Path
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
-from torch.utils.tensorboard import SummaryWriter
-from tqdm import tqdm
 
 from stess_torch.experiments.report import comparison_table, plot_returns, return_curve
-from stess_torch.experiments.runner import ReachRunner
+from stess_torch.experiments.runner import run_experiment
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 
@@ -23,15 +21,7 @@ CONF = str(Path(__file__).resolve().parents[1] / "conf")
 @hydra.main(config_path=CONF, config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
     out = Path(HydraConfig.get().runtime.output_dir)
-    if cfg.exp.kind != "reach":
-        raise ValueError(f"exp.kind {cfg.exp.kind!r} has no runner yet (available: 'reach')")
-    runner = ReachRunner(cfg, out, writer_factory=lambda i: SummaryWriter(str(out / "tb" / f"trial_{i:02d}")))
-    total = int(cfg.trials) * int(cfg.exp.rollouts)
-    try:
-        with tqdm(total=total, desc=cfg.exp.name, unit="roll-out", disable=not cfg.progress) as bar:
-            summary = runner.run(progress=bar)
-    finally:
-        runner.close()
+    summary = run_experiment(cfg, out)
     (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
     plot_returns({cfg.exp.name: return_curve(out, int(cfg.exp.rollouts))}, out / "returns.png",
                  title=f"{cfg.exp.name}: average return over roll-outs")

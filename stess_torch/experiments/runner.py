@@ -235,3 +235,20 @@ class ReachRunner:
 
     def close(self):
         self.sim.close()
+
+
+def run_experiment(cfg, out_dir: Path) -> dict:
+    """Run ``cfg``'s experiment into ``out_dir`` with a progress bar and TensorBoard per trial."""
+    from torch.utils.tensorboard import SummaryWriter
+    from tqdm import tqdm
+
+    if cfg.exp.kind != "reach":
+        raise ValueError(f"exp.kind {cfg.exp.kind!r} has no runner yet (available: 'reach')")
+    out_dir = Path(out_dir)
+    runner = ReachRunner(cfg, out_dir, writer_factory=lambda i: SummaryWriter(str(out_dir / "tb" / f"trial_{i:02d}")))
+    try:
+        with tqdm(total=int(cfg.trials) * int(cfg.exp.rollouts), desc=cfg.exp.name, unit="roll-out",
+                  disable=not cfg.progress) as bar:
+            return runner.run(progress=bar)
+    finally:
+        runner.close()
