@@ -45,9 +45,6 @@ class ReachSetup:
     to_state: object              # (B,3) end-effector positions -> (B,d) policy states
     plane: Plane | None = None
 
-    def state(self, kin) -> torch.Tensor:
-        return self.to_state(kin.ee_position())
-
     @property
     def policy_slot(self) -> PolicyDynamics:
         return self.hierarchy.task(MOVE).dynamics
