@@ -88,7 +88,7 @@ class ReachRunner:
         self.exp = cfg.exp
         self.out_dir = Path(out_dir)
         self.robot = Robot.load(cfg.robot.name)
-        self.setup = build_reach(self.exp, self.robot, solver=cfg.solver.backend, damping=float(cfg.solver.damping))
+        self.setup = self.build_setup()
         sim_kw = {k: v for k, v in cfg.sim.items() if k != "name"}
         self.dt = float(sim_kw.get("dt", 0.01))
         self.sim = make_sim(cfg.sim.name, self.robot, self.setup.scene, **sim_kw)
@@ -102,6 +102,23 @@ class ReachRunner:
         self.template = copy.deepcopy(self.trials[0].policy)
         self.writer_factory = writer_factory
 
+    # ------------------------------------------------- what a kind of experiment defines
+    def build_setup(self):
+        """The experiment's scene, hierarchy (with a policy slot) and kernel layout."""
+        return build_reach(self.exp, self.robot, solver=self.cfg.solver.backend, damping=float(self.cfg.solver.damping))
+
+    def score(self, batch):
+        """(d (B,), Q (B,T), R (B,), success (B,) bool) of a batch of roll-outs.
+
+        d is the distance logged as ``final_distance``; success is the
+        convergence test of a noise-free roll-out.
+        """
+        d = (batch.final_ee - self.setup.target).norm(dim=1)
+        rw = self.exp.reward
+        r = reach_rewards(batch.qdot, d, float(rw.alpha1), float(rw.alpha2))
+        Q, R = returns(r, rw.returns)
+        return d, Q, R, d < float(self.exp.converge_tol)
+
     # ------------------------------------------------------------------ roll-outs
     def _run_batch(self, bases, noises):
         """Roll out parameter rows in chunks of max_batch; returns a list of per-row results."""
@@ -113,19 +130,11 @@ class ReachRunner:
             out.append(batch)
         return out
 
-    def _score(self, batch):
-        d = (batch.final_ee - self.setup.target).norm(dim=1)
-        rw = self.exp.reward
-        r = reach_rewards(batch.qdot, d, float(rw.alpha1), float(rw.alpha2))
-        Q, R = returns(r, rw.returns)
-        return d, Q, R
-
     # ------------------------------------------------------------------ protocol
     def run(self, progress=None) -> dict:
         start = time.perf_counter()
         exp = self.exp
         max_rollouts = int(exp.rollouts)
-        tol = float(exp.converge_tol)
         writers = {t.index: self.writer_factory(t.index) for t in self.trials} if self.writer_factory else {}
         while True:
             live = [t for t in self.trials if not t.done]
@@ -142,11 +151,11 @@ class ReachRunner:
             noises = [torch.zeros_like(b) if kind == "eval" else e.noise for (t, kind, e), b in zip(rows, bases)]
             results = []
             for batch in self._run_batch(bases, noises):
-                d, Q, R = self._score(batch)
+                d, Q, R, ok = self.score(batch)
                 for b in range(batch.q.shape[0]):
-                    results.append((batch, b, d[b].item(), Q[b], R[b].item()))
+                    results.append((batch, b, d[b].item(), Q[b], R[b].item(), bool(ok[b])))
             # Evaluation first: a converged trial does not count the learning roll-out drawn beside it.
-            for (t, kind, e), (batch, b, d, Q, R) in zip(rows, results):
+            for (t, kind, e), (batch, b, d, Q, R, ok) in zip(rows, results):
                 t.min_clearance = min(t.min_clearance, batch.min_clearance[b].item())
                 t.safety_slack = max(t.safety_slack, batch.safety_slack[b].item())
                 if kind != "eval":
@@ -161,10 +170,10 @@ class ReachRunner:
                     writers[t.index].add_scalar("eval/final_distance", d, t.learner.n_rollouts)
                 if batch.collided[b]:
                     t.collided, t.done = True, True
-                elif d < tol:
+                elif ok:
                     t.converged, t.done = True, True
                     t.rollouts_to_converge = t.learner.n_rollouts
-            for (t, kind, e), (batch, b, d, Q, R) in zip(rows, results):
+            for (t, kind, e), (batch, b, d, Q, R, ok) in zip(rows, results):
                 if kind != "learn" or t.done:
                     continue
                 t.learner.tell(e, returns_to_go=Q, episode_return=R, most_active=batch.active[b])
@@ -237,15 +246,24 @@ class ReachRunner:
         self.sim.close()
 
 
+def runner_class(cfg):
+    """The runner for ``exp.kind`` (reach, grasp) and ``learner.name``."""
+    kind = cfg.exp.get("kind")
+    if kind == "reach":
+        return ReachRunner
+    if kind == "grasp":
+        from .grasp import GraspRunner
+        return GraspRunner
+    raise ValueError(f"exp.kind {kind!r} has no runner; available: 'reach', 'grasp'")
+
+
 def run_experiment(cfg, out_dir: Path) -> dict:
     """Run ``cfg``'s experiment into ``out_dir`` with a progress bar and TensorBoard per trial."""
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
-    if cfg.exp.kind != "reach":
-        raise ValueError(f"exp.kind {cfg.exp.kind!r} has no runner yet (available: 'reach')")
     out_dir = Path(out_dir)
-    runner = ReachRunner(cfg, out_dir, writer_factory=lambda i: SummaryWriter(str(out_dir / "tb" / f"trial_{i:02d}")))
+    runner = runner_class(cfg)(cfg, out_dir, writer_factory=lambda i: SummaryWriter(str(out_dir / "tb" / f"trial_{i:02d}")))
     try:
         with tqdm(total=int(cfg.trials) * int(cfg.exp.rollouts), desc=cfg.exp.name, unit="roll-out",
                   disable=not cfg.progress) as bar:
