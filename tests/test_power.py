@@ -85,6 +85,52 @@ def test_empty_update_rows_stay_and_zero_weights_do_not_divide():
     assert learner.theta.tolist() == [0.0, 0.0, 0.0]
 
 
+def test_memory_window_lets_a_stale_best_expire():
+    """K = 1, window 2: the best roll-out steers θ until two later ones push it out of the window."""
+    pol = three_kernels()
+    zero = torch.zeros(3, dtype=F64)
+    full = PoWER(pol, gamma=1.0, n_initial=1, n_best_importance=1)
+    windowed = PoWER(three_kernels(), gamma=1.0, n_initial=1, n_best_importance=1, memory=2)
+    rollouts = [(t([5.0, 0.0, 0.0]), 0.9), (t([1.0, 0.0, 0.0]), 0.3), (t([2.0, 0.0, 0.0]), 0.5)]
+    seen = []
+    for noise, r in rollouts:
+        for learner in (full, windowed):
+            learner.tell(Exploration(zero, noise), returns_to_go=t([r]), most_active=[0])
+        seen.append((full.theta[0].item(), windowed.theta[0].item()))
+    # After 1 and 2 roll-outs both hold the 0.9 one; the third pushes it out of the window of 2,
+    # where the best is then the 0.5 one.
+    assert seen == [(5.0, 5.0), (5.0, 5.0), (5.0, 2.0)]
+    assert windowed.best_rollouts == [(0, 0.5)]
+    # β looks over the same window: the 2 last returns.
+    assert windowed.beta == pytest.approx(1.0 / (0.5**2 + 0.3**2))
+    assert full.beta == pytest.approx(1.0 / (0.9**2 + 0.5**2 + 0.3**2))
+
+
+def test_memory_window_state_dict_round_trip_and_bad_values():
+    pol = three_kernels()
+    a = PoWER(pol, gamma=1.0, n_initial=2, n_best_importance=2, memory=3, seed=4)
+    for r in [0.9, 0.1, 0.4, 0.6]:
+        a.tell(a.ask(), returns_to_go=t([r]), most_active=[1])
+    b = PoWER(three_kernels(), gamma=1.0, n_initial=2, n_best_importance=2)
+    b.load_state_dict(a.state_dict())
+    assert b.memory == 3 and b.best_rollouts == a.best_rollouts
+    for learner in (a, b):
+        learner.tell(learner.ask(), returns_to_go=t([0.2]), most_active=[1])
+    assert torch.equal(a.theta, b.theta) and a.best_rollouts == b.best_rollouts
+    with pytest.raises(ValueError, match="memory"):
+        PoWER(three_kernels(), gamma=1.0, n_best_importance=5, memory=3)
+    with pytest.raises(ValueError, match="beta_max"):
+        PoWER(three_kernels(), gamma=1.0, beta_max=0.0)
+
+
+def test_beta_max_caps_beta():
+    learner = PoWER(three_kernels(), gamma=1.0, n_initial=1, n_best_beta=1, beta_max=2.0)
+    learner.tell(learner.ask(), returns_to_go=t([0.1]), most_active=[0])
+    assert learner.beta == 2.0  # 1 / 0.1² = 100, capped
+    learner.tell(learner.ask(), returns_to_go=t([0.9]), most_active=[0])
+    assert learner.beta == pytest.approx(1.0 / 0.81)  # below the cap: the paper's rule
+
+
 # ------------------------------------------------------------------ noise and β
 def test_initial_rollouts_beta_one_around_zero_then_beta_rule():
     pol = three_kernels()

@@ -16,4 +16,11 @@ kernels:
 # 10 trials (sim=kinematic) γ = 0.15 converged 9/10 after 108 roll-outs on
 # average, γ = 0.3 9/10 after 77 (DESIGN.md 3 calibration; README).
 gamma: 0.3
+# Ours (paper: no window). The K best are averaged kernel by kernel; when they went
+# different ways round the plate their mean goes neither way, no roll-out drawn around
+# it beats the 5th best, and θ froze for good in 1 of 10 trials (seed 6: 0.35 m short
+# after 300 roll-outs). Looking back over the last 50 roll-outs lets such stale
+# roll-outs expire; with sim=kinematic it converged 10/10 after 82.3 on average
+# (none: 9/10). README, "Calibration".
+memory: 50
 paper: {collision_trials: 0, converged_trials: 10, mean_rollouts_to_converge: 84.4}

@@ -22,6 +22,7 @@ rollouts: 300              # per trial, including the initial ones (paper)
 n_initial: 15              # roll-outs before the first update (paper)
 n_best_importance: 5       # importance sampler over the 5 best (paper)
 n_best_beta: 10            # β from the 10 best returns (paper)
+memory: null               # look back over all roll-outs (paper); W: only the last W (learners/power.py)
 gamma: 4.0                 # paper's γ for Exp 1/2
 horizon_s: 2.0             # roll-out length; control period is sim.dt
 converge_tol: 0.02         # converged when the noise-free final distance < 2 cm

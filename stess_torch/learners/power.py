@@ -27,6 +27,18 @@ the initial roll-outs are all drawn around the initial θ, 0 for an RBF);
 after that β = 1/Σ_{k≤K_β} r_k² over the K_β = ``n_best_beta`` best episode
 returns so far (β = 1 if that sum is 0). β is fixed at ``ask`` time.
 
+Memory. By default (the paper) the sampler looks over every roll-out so far.
+With ``memory=W`` it looks only over the last W told roll-outs, for the K best
+and for β. Why: θ is a per-kernel weighted mean of the K best, so it lies in
+their convex hull; when they took different routes (in front of an obstacle
+and over it) the mean can take neither, and if no roll-out drawn around that
+mean beats the K-th best the memory never changes again and θ is frozen for
+good. A window lets such stale roll-outs expire; while new roll-outs keep
+entering the K best it changes nothing.
+
+``beta_max`` caps β (None: no cap): with returns far below 1 (eq. 9's
+exp(−η1·d) with η1 = 700) 1/Σ r² explodes.
+
 What is ranked: the ``episode_return`` passed to ``tell`` (default: the
 reward-to-go of the first step, i.e. the total return). The same number goes
 into ``history``, β and the K-best selection.
@@ -130,6 +142,7 @@ class _Memory:
     weights: torch.Tensor  # (G,) w_jk, fixed at tell time
     ret: float
     index: int
+    told: int = 0  # its position in ``history`` (for the memory window)
 
 
 class PoWER:
@@ -145,6 +158,8 @@ class PoWER:
     n_best_importance: K, how many best roll-outs the update averages over.
     n_best_beta: K_β, how many best returns set β.
     seed: seeds the learner's own ``torch.Generator``.
+    memory: look back over the last ``memory`` roll-outs only (None: all, the paper).
+    beta_max: upper bound on β (None: none, the paper).
     weighting: "auto", "per_step" or "episodic" (auto: per_step for a local policy).
     """
 
@@ -157,6 +172,8 @@ class PoWER:
         n_best_beta: int = 10,
         seed: int = 0,
         weighting: str = "auto",
+        memory: int | None = None,
+        beta_max: float | None = None,
     ):
         if not isinstance(policy, Policy):
             raise TypeError(f"policy must be a stess_torch Policy, got {type(policy).__name__}")
@@ -166,6 +183,10 @@ class PoWER:
             raise ValueError(
                 f"n_best_importance and n_best_beta must be >= 1, got {n_best_importance}, {n_best_beta}"
             )
+        if memory is not None and int(memory) < int(n_best_importance):
+            raise ValueError(f"memory must be None or >= n_best_importance ({n_best_importance}), got {memory}")
+        if beta_max is not None and not float(beta_max) > 0:
+            raise ValueError(f"beta_max must be None or > 0, got {beta_max}")
         if weighting not in _WEIGHTINGS:
             raise ValueError(f"weighting must be one of {_WEIGHTINGS}, got {weighting!r}")
         self.policy = policy
@@ -173,6 +194,8 @@ class PoWER:
         self.n_best_importance = int(n_best_importance)
         self.n_best_beta = int(n_best_beta)
         self.seed = int(seed)
+        self.memory = None if memory is None else int(memory)
+        self.beta_max = None if beta_max is None else float(beta_max)
         if weighting == "auto":
             weighting = "per_step" if policy.local_exploration else "episodic"
         self.weighting = weighting
@@ -184,7 +207,7 @@ class PoWER:
         self._generator = torch.Generator(device="cpu")
         self._generator.manual_seed(self.seed)
         self.history: list[float] = []
-        self._best: list[_Memory] = []
+        self._best: list[_Memory] = []  # the K best (no window) or every roll-out in the window
         self.n_asked = 0
         self.n_updates = 0
 
@@ -209,14 +232,16 @@ class PoWER:
         """The β the next ``ask`` will use."""
         if self.n_rollouts < self.n_initial:
             return 1.0
-        top = sorted(self.history, reverse=True)[: self.n_best_beta]
+        recent = self.history if self.memory is None else self.history[-self.memory :]
+        top = sorted(recent, reverse=True)[: self.n_best_beta]
         s = sum(r * r for r in top)
-        return 1.0 / s if s > 0 else 1.0
+        beta = 1.0 / s if s > 0 else 1.0
+        return beta if self.beta_max is None else min(beta, self.beta_max)
 
     @property
     def best_rollouts(self) -> list[tuple[int, float]]:
         """(index, episode return) of the roll-outs the importance sampler holds, best first."""
-        return [(m.index, m.ret) for m in self._best]
+        return [(m.index, m.ret) for m in self._k_best()]
 
     # ---------------------------------------------------------------- ask / tell
     def ask(self) -> Exploration:
@@ -280,7 +305,7 @@ class PoWER:
             weights = torch.full((self._n_groups,), ret, dtype=torch.float64)
 
         self.history.append(ret)
-        self._remember(_Memory(params.detach().clone(), weights, ret, exploration.index))
+        self._remember(_Memory(params.detach().clone(), weights, ret, exploration.index, len(self.history) - 1))
         if self.n_rollouts < self.n_initial:
             return False
         self._update()
@@ -288,16 +313,24 @@ class PoWER:
 
     # ------------------------------------------------------------------ internals
     def _remember(self, mem: _Memory) -> None:
-        # Ranking by a fixed return means a roll-out that drops out never comes back,
-        # so only the K best are kept. Ties keep the earlier roll-out.
+        # Without a window a roll-out that drops out of the K best never comes back
+        # (returns are fixed), so only the K best are kept. Ties keep the earlier roll-out.
         self._best.append(mem)
         self._best.sort(key=lambda m: -m.ret)
-        del self._best[self.n_best_importance :]
+        if self.memory is None:
+            del self._best[self.n_best_importance :]
+        else:
+            oldest = len(self.history) - self.memory
+            self._best = [m for m in self._best if m.told >= oldest]
+
+    def _k_best(self) -> list[_Memory]:
+        return self._best[: self.n_best_importance]
 
     def _update(self) -> None:
         th = self._theta
-        params = torch.stack([m.params for m in self._best]).to(th)  # (J, P)
-        w = torch.stack([m.weights for m in self._best]).to(th)[:, self._groups]  # (J, P)
+        best = self._k_best()
+        params = torch.stack([m.params for m in best]).to(th)  # (J, P)
+        w = torch.stack([m.weights for m in best]).to(th)[:, self._groups]  # (J, P)
         den = w.sum(0)
         num = (w * (params - th)).sum(0)
         step = torch.where(den > 0, num / torch.where(den > 0, den, torch.ones_like(den)), torch.zeros_like(num))
@@ -333,6 +366,8 @@ class PoWER:
                 "n_best_beta": self.n_best_beta,
                 "weighting": self.weighting,
                 "seed": self.seed,
+                "memory": self.memory,
+                "beta_max": self.beta_max,
             },
             "theta": self._theta.clone(),
             "gamma": self.gamma.clone(),
@@ -341,6 +376,7 @@ class PoWER:
             "best_weights": torch.stack([m.weights for m in best]) if best else torch.zeros(0, G, dtype=torch.float64),
             "best_returns": torch.tensor([m.ret for m in best], dtype=torch.float64),
             "best_index": torch.tensor([m.index for m in best], dtype=torch.long),
+            "best_told": torch.tensor([m.told for m in best], dtype=torch.long),
             "n_asked": self.n_asked,
             "n_updates": self.n_updates,
             "rng_state": self._generator.get_state(),
@@ -360,12 +396,16 @@ class PoWER:
         self.n_best_beta = int(cfg["n_best_beta"])
         self.weighting = cfg["weighting"]
         self.seed = int(cfg["seed"])
+        self.memory = cfg.get("memory")
+        self.beta_max = cfg.get("beta_max")
         self._theta = state["theta"].clone().to(self._theta)
         self.gamma = state["gamma"].clone().to(torch.float64)
         self.history = [float(r) for r in state["history"].tolist()]
+        told = state.get("best_told", torch.zeros(len(state["best_returns"]), dtype=torch.long))
         self._best = [
-            _Memory(p.clone().to(self._theta), w.clone(), float(r), int(i))
-            for p, w, r, i in zip(state["best_params"], state["best_weights"], state["best_returns"], state["best_index"])
+            _Memory(p.clone().to(self._theta), w.clone(), float(r), int(i), int(k))
+            for p, w, r, i, k in zip(state["best_params"], state["best_weights"], state["best_returns"],
+                                     state["best_index"], told)
         ]
         self.n_asked = int(state["n_asked"])
         self.n_updates = int(state["n_updates"])
