@@ -7,19 +7,31 @@ defaults:
   - learner: power
   - sim: bullet
   - solver: proxsuite
+  - override hydra/launcher: joblib   # -m sweeps run locally in parallel processes
   - _self_
 
 trials: 10          # independent learning trials (the paper: 10)
 seed: 0             # trial i uses seed + i
-device: cpu
+device: cpu         # or cuda: kinematics, tasks and policies on the GPU, the cascade's QPs on the CPU
 torch_threads: 1    # a control step is many small tensor ops: extra intra-op threads only spin (24x slower under load)
 progress: true      # tqdm bar over roll-outs
+checkpoint: true    # checkpoint.pt after every iteration of the lockstep loop
+rollouts_per_iteration: 1  # learning roll-outs per trial and lockstep iteration (paper: 1); k > 1 gives
+                           # bigger batches: k roll-outs drawn around the same θ, then told one by one
+resume: null        # a run directory: continue that run from its checkpoint
+robot:
+  ee_link: null     # another end-effector link of the robot's URDF (null: the robot's own)
 
 hydra:
   run:
     dir: outputs/${exp.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.override_dirname}
+    subdir: ${hydra.job.override_dirname}   # one run directory per job, e.g. exp=reach3d,seed=1
   job:
     chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [progress, resume]
+  launcher:
+    n_jobs: -1     # joblib: one job per core; each job runs one torch thread

@@ -14,8 +14,14 @@ Figures (µs per control step unless noted):
                         rebuilt from scratch through qpsolvers each step, as HiQP does)
   hierarchy_daqp_us     one raw call of DAQP's own hierarchical solve on the same rows (the floor)
   step_us_b1            a whole control step at B=1: FK, tasks, cascade, integration
-  steps_per_s           arm control steps per second, batched, {backend: {B: value}}
-Ratios against the baselines measured in the same run are reported beside them.
+  steps_per_s           arm control steps per second, batched, {backend: {B: value}}; the
+                        B=max / B=1 ratios come from interleaved rounds (batching_ratio_rounds)
+  kin_policy_per_s      batched FK (+ sphere centres, end-effector Jacobian) and RBF policy
+                        evaluations per second, {device: {B: value}}: CPU at B=4096, and with a
+                        CUDA GPU, the GPU at B=4096 and 65,536 with the CPU figure of the same run
+  table1_s              with --table1 SIMS: wall seconds of scripts/reproduce_reach.py sim=SIM
+Ratios against the baselines measured in the same run are reported beside them
+(``ratios``; ``targets`` says which issue targets are met).
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ import argparse
 import json
 import os
 import platform
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -32,14 +39,21 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_cascade import bench_cascade  # noqa: E402
+from bench_cascade import bench_cascade
 
-from stess_torch.geometry import Box, axis_rotation  # noqa: E402
-from stess_torch.hierarchy import Level  # noqa: E402
-from stess_torch.hierarchy.task_hierarchy import TaskHierarchy  # noqa: E402
-from stess_torch.robot import Robot  # noqa: E402
-from stess_torch.tasks import (  # noqa: E402
-    FirstOrder, JointLimitDynamics, JointPositions, PointPosition, SphereClearance, Task,
+from stess_torch.geometry import Box, axis_rotation
+from stess_torch.hierarchy import Level
+from stess_torch.hierarchy.task_hierarchy import TaskHierarchy
+from stess_torch.policies.kernels import grid_for_count
+from stess_torch.policies.rbf import RBFPolicy
+from stess_torch.robot import Robot
+from stess_torch.tasks import (
+    FirstOrder,
+    JointLimitDynamics,
+    JointPositions,
+    PointPosition,
+    SphereClearance,
+    Task,
 )
 
 TARGET = [0.46, -0.20, 0.12]
@@ -99,11 +113,47 @@ def whole_step_rate(robot, solver: str, B: int, steps: int) -> float:
     return B / us * 1e6
 
 
+def kin_policy_rate(robot, B: int, device: str, repeats: int) -> float:
+    """Arm states per second through FK, sphere centres, the end-effector Jacobian and the Exp 1 RBF policy.
+
+    Each arm has its own parameters θ_b (B,P), as in the batched roll-outs.
+    """
+    dev = torch.device(device)
+    rob = robot.to(device=dev)
+    centers, _ = grid_for_count(torch.tensor([0.26, -0.42, 0.02], dtype=torch.float64),
+                                torch.tensor([0.56, -0.10, 0.44], dtype=torch.float64), 249)
+    policy = RBFPolicy(centers.to(torch.float64), 3).to(dev)
+    gen = torch.Generator().manual_seed(2)
+    q = (robot.q_home + 0.05 * torch.randn(B, robot.n_dof, generator=gen, dtype=torch.float64)).to(dev)
+    theta = (0.01 * torch.randn(B, policy.n_params, generator=gen, dtype=torch.float64)).to(dev)
+
+    def step():
+        kin = rob.kinematics(q)
+        kin.sphere_centers(), kin.ee_jacobian()
+        policy.forward_flat(kin.ee_position(), theta)
+        if dev.type == "cuda":
+            torch.cuda.synchronize()
+
+    with torch.inference_mode():
+        us = median_us(step, repeats, warmup=2)
+    return B / us * 1e6
+
+
+def table1_wall(sim: str) -> float:
+    """Wall seconds of the whole Table I (3 experiments x 10 trials x up to 300 roll-outs)."""
+    root = Path(__file__).resolve().parents[1]
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, str(root / "scripts" / "reproduce_reach.py"), f"sim={sim}"], cwd=root,
+                   check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", type=Path, help="write the figures here")
     ap.add_argument("--steps", type=int, default=300, help="timed control steps per figure")
     ap.add_argument("--quick", action="store_true", help="fewer steps and B up to 64 (a smoke run)")
+    ap.add_argument("--table1", default="", help="also time reproduce_reach.py for these sims, e.g. kinematic,bullet")
     args = ap.parse_args(argv)
     steps = 40 if args.quick else args.steps
     batches = [1, 64] if args.quick else [1, 64, 1024]
@@ -147,6 +197,40 @@ def main(argv=None) -> dict:
         f"steps_per_s_B{batches[-1]}_over_B1_{best}": out["steps_per_s"][best][str(batches[-1])]
         / out["steps_per_s"][best]["1"],
     }
+    # The batching ratio from interleaved rounds (B=1, then B=max, repeated), so that both sides
+    # of each ratio see the same load on a shared machine; the median over rounds.
+    big = batches[-1]
+    out["batching_ratio_rounds"] = {}
+    for name in ("proxsuite", "daqp"):
+        per_round = [whole_step_rate(robot, name, big, max(10, steps // (1 + big // 64)))
+                     / whole_step_rate(robot, name, 1, max(10, steps // 3)) for _ in range(3 if args.quick else 5)]
+        out["batching_ratio_rounds"][name] = per_round
+        out["ratios"][f"steps_per_s_B{big}_over_B1_{name}"] = float(np.median(per_round))
+
+    # Batched kinematics + policy, CPU beside the GPU when there is one.
+    cuda = torch.cuda.is_available()
+    kp_batches = [] if args.quick else ([4096, 65536] if cuda else [4096])
+    out["kin_policy_per_s"] = {"cpu": {str(B): kin_policy_rate(robot, B, "cpu", 3 if B > 4096 else 10)
+                                       for B in kp_batches}}
+    if cuda:
+        out["kin_policy_per_s"]["cuda"] = {str(B): kin_policy_rate(robot, B, "cuda", 20) for B in kp_batches}
+        out["kin_policy_per_s"]["cuda_device"] = torch.cuda.get_device_name()
+        for B in kp_batches:
+            out["ratios"][f"kin_policy_B{B}_cuda_over_cpu"] = (out["kin_policy_per_s"]["cuda"][str(B)]
+                                                               / out["kin_policy_per_s"]["cpu"][str(B)])
+    else:
+        out["kin_policy_per_s"]["cuda"] = "skipped: no CUDA device (torch.cuda.is_available() is False)"
+
+    out["table1_s"] = {sim: table1_wall(sim) for sim in args.table1.split(",") if sim}
+    targets = {}
+    if "1024" in out["steps_per_s"]["proxsuite"]:
+        targets["steps_per_s_B1024_over_B1_proxsuite >= 10"] = \
+            out["ratios"]["steps_per_s_B1024_over_B1_proxsuite"] >= 10
+    limits = {"kinematic": 180, "bullet": 600}
+    for sim, wall in out["table1_s"].items():
+        if sim in limits:
+            targets[f"table1_{sim}_s <= {limits[sim]}"] = wall <= limits[sim]
+    out["targets"] = targets
     text = json.dumps(out, indent=2)
     print(text)
     if args.json:

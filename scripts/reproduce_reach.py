@@ -1,46 +1,89 @@
 """Reproduce the paper's Table I and Fig. 5: the three reaching experiments, ours beside the paper's.
 
-    python scripts/reproduce_reach.py [OVERRIDES...]      e.g. sim=kinematic trials=5
+    python scripts/reproduce_reach.py [--jobs N] [OVERRIDES...]      e.g. sim=kinematic trials=5
 
 Runs exp=reach3d, reach3d_avoid and reach2d_plane with the same overrides, each
 into its own run directory under outputs/reproduce_reach/<date>/, then writes
 table1.md (collision trials, converged trials, mean roll-outs to converge:
 paper | ours) and returns.png (the three average-return curves) there.
+
+The experiments run in parallel worker processes (``--jobs``, default: one per
+core, at most 3), each with one torch thread; every experiment computes
+exactly what it computes alone, so the figures do not depend on ``--jobs``.
 """
 
 from __future__ import annotations
 
+import argparse
+import multiprocessing
+import os
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from stess_torch.experiments.report import comparison_table, plot_returns, return_curve
-from stess_torch.experiments.runner import run_experiment
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 EXPERIMENTS = ["reach3d", "reach3d_avoid", "reach2d_plane"]
+LONGEST_FIRST = ["reach3d_avoid", "reach2d_plane", "reach3d"]   # so that the short one fills a gap
 
 
-def main(overrides: list[str]) -> None:
-    out = ROOT / "outputs" / "reproduce_reach" / time.strftime("%Y-%m-%d_%H-%M-%S")
-    tables, curves = [], {}
+def compose_cfg(name: str, overrides: list[str]):
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose("config", overrides=[f"exp={name}", *overrides])
+
+
+def run_one(name: str, overrides: list[str], run_dir: str) -> dict:
+    """One experiment into ``run_dir`` (in a worker process); returns its summary."""
+    from stess_torch.experiments.runner import run_experiment
+
+    cfg = compose_cfg(name, overrides)
+    run_dir = Path(run_dir)
+    (run_dir / ".hydra").mkdir(parents=True, exist_ok=True)
+    (run_dir / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml(cfg))  # replay.py reads it
+    return run_experiment(cfg, run_dir)
+
+
+def main(argv: list[str]) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--jobs", type=int, default=min(len(EXPERIMENTS), os.cpu_count() or 1),
+                    help="experiments run at once (worker processes)")
+    args, overrides = ap.parse_known_args(argv)
+    from stess_torch.experiments.report import (
+        comparison_table,
+        plot_returns,
+        return_curve,
+    )
+
+    out = ROOT / "outputs" / "reproduce_reach" / time.strftime("%Y-%m-%d_%H-%M-%S")
+    if args.jobs > 1 and not any(o.startswith("progress=") for o in overrides):
+        overrides = [*overrides, "progress=false"]   # parallel bars would interleave
+    start = time.perf_counter()
+    summaries = {}
+    if args.jobs <= 1:
         for name in EXPERIMENTS:
-            cfg = compose("config", overrides=[f"exp={name}", *overrides])
-            run_dir = out / name
-            (run_dir / ".hydra").mkdir(parents=True, exist_ok=True)
-            (run_dir / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml(cfg))  # replay.py reads it
-            summary = run_experiment(cfg, run_dir)
-            table = comparison_table(summary, dict(cfg.exp.paper))
-            print(table + f"\nwall time {summary['wall_time_s']:.1f} s\n")
-            tables.append(table + f"\n\nwall time {summary['wall_time_s']:.0f} s, sim={cfg.sim.name}, "
-                                  f"policy={cfg.policy.name}, kernels {summary['kernel_counts']}\n")
-            curves[name] = return_curve(run_dir, int(cfg.exp.rollouts))
-    (out / "table1.md").write_text("# Table I: paper | ours\n\n" + "\n".join(tables))
+            summaries[name] = run_one(name, overrides, str(out / name))
+    else:
+        # spawn: a fresh interpreter per worker, no forked torch/pybullet state.
+        with ProcessPoolExecutor(max_workers=args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {name: pool.submit(run_one, name, overrides, str(out / name)) for name in LONGEST_FIRST}
+            summaries = {name: futures[name].result() for name in EXPERIMENTS}
+    total = time.perf_counter() - start
+    tables, curves = [], {}
+    for name in EXPERIMENTS:
+        cfg, summary = compose_cfg(name, overrides), summaries[name]
+        table = comparison_table(summary, dict(cfg.exp.paper))
+        print(table + f"\nwall time {summary['wall_time_s']:.1f} s\n")
+        tables.append(table + f"\n\nwall time {summary['wall_time_s']:.0f} s, sim={cfg.sim.name}, "
+                              f"policy={cfg.policy.name}, kernels {summary['kernel_counts']}\n")
+        curves[name] = return_curve(out / name, int(cfg.exp.rollouts))
+    (out / "table1.md").write_text("# Table I: paper | ours\n\n" + "\n".join(tables)
+                                   + f"\nall three: {total:.0f} s wall with --jobs {args.jobs}\n")
     plot_returns(curves, out / "returns.png", title="Average return over roll-outs (Fig. 5)")
+    print(f"all three experiments: {total:.1f} s wall (--jobs {args.jobs})")
     print(f"wrote {out / 'table1.md'} and {out / 'returns.png'}")
 
 

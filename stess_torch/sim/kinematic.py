@@ -38,7 +38,8 @@ class KinematicSim(Simulator):
         super().__init__(robot, scene, dt=dt, on_limit=on_limit, limit_tolerance=limit_tolerance)
         self.differentiable = bool(differentiable)
         ref = torch.as_tensor(robot.q_lower)
-        self._device, self._dtype = ref.device, ref.dtype
+        # The robot's FK device (its chain), which may differ from where its limit tensors live.
+        self._device, self._dtype = torch.device(getattr(robot, "device", ref.device)), ref.dtype
         spheres = list(robot.collision_spheres)
         self._radii = torch.tensor([float(s.radius) for s in spheres], dtype=self._dtype, device=self._device)
         self._base_R = quaternion_to_matrix(scene.base_orientation).to(self._device, self._dtype)
@@ -77,6 +78,24 @@ class KinematicSim(Simulator):
     def q(self) -> torch.Tensor:
         return self._q
 
+    def adopt_kinematics(self, kin) -> bool:
+        """Take the sphere centres from ``kin``, a Kinematics computed elsewhere at the current q.
+
+        A roll-out's hierarchy runs FK at every q the simulator reaches; reusing
+        it saves a second FK pass per control step. Ignored (returns False)
+        unless ``kin.q`` is exactly the current q, or when differentiable.
+        """
+        if self.differentiable or self._centers is not None:
+            return False
+        kq = kin.q
+        if kq.shape != self._q.shape or kq.device != self._q.device or not torch.equal(kq.to(self._dtype), self._q):
+            return False
+        c = kin.sphere_centers().to(self._dtype)
+        if not self._identity_base:
+            c = c @ self._base_R.T + self._base_p
+        self._centers = c
+        return True
+
     def sphere_centers(self) -> torch.Tensor:
         """(B,S,3) world positions of the robot's collision spheres at the current q."""
         if self._centers is None:
@@ -91,7 +110,17 @@ class KinematicSim(Simulator):
         if self._radii.numel() == 0:
             inf = torch.full((self.batch_size,), float("inf"), dtype=self._dtype, device=self._device)
             return {name: inf for name in self._obstacles}
-        c = self.sphere_centers()
+        return self.clearances_of(self.sphere_centers(), base_frame=False)
+
+    def clearances_of(self, centers: torch.Tensor, base_frame: bool = True) -> dict[str, torch.Tensor]:
+        """Like ``clearances`` for sphere centers (B,S,3) computed elsewhere (e.g. a hierarchy step's FK).
+
+        ``base_frame``: the centers are in the robot's base frame (as ``Kinematics.sphere_centers``
+        gives them) and are moved by the scene's base pose first.
+        """
+        c = centers
+        if base_frame and not self._identity_base:
+            c = c @ self._base_R.T + self._base_p
         return {name: (prim.signed_distance(c) - self._radii).min(dim=1).values
                 for name, prim in self._obstacles.items()}
 
