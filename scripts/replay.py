@@ -1,10 +1,17 @@
 """Replay a trial's learned policy in PyBullet and save a picture strip (and a GIF) of the motion.
 
-    python scripts/replay.py RUN_DIR/trial_XX [--frames 6] [--gif] [--gui]
+    python scripts/replay.py RUN_DIR/trial_XX [--frames 6] [--gif] [--gui] [--initial | --compare]
 
-Rebuilds the experiment from the run's own config (RUN_DIR/.hydra/config.yaml),
-loads trial_XX/policy.pt and rolls the noise-free policy out through the same
-hierarchy in BulletSim. Writes trial_XX/replay.png (and replay.gif).
+Rebuilds the experiment from the run's own config (RUN_DIR/.hydra/config.yaml,
+or RUN_DIR/config.yaml), loads trial_XX/policy.pt and rolls the noise-free
+policy out through the same hierarchy in BulletSim. Writes trial_XX/replay.png
+(and replay.gif).
+
+Grasp experiments (exp.kind=grasp) replay the roll-out and then the grasp
+(close in, close the fingers, lift) and print whether it held. ``--initial``
+replays the unlearned policy (θ = 0) instead (replay_initial.png/.gif);
+``--compare`` writes replay_compare.png, the initial grasp above the learned
+one (the paper's Fig. 9), and both GIFs.
 """
 
 from __future__ import annotations
@@ -24,36 +31,34 @@ from stess_torch.robot import Robot
 from stess_torch.sim import BulletSim
 
 CAMERA = {"target": [0.4, -0.25, 0.25], "distance": 0.9, "yaw": 120, "pitch": -20}
+GRASP_CAMERA = {"target": [0.42, -0.16, 0.08], "distance": 0.6, "yaw": 0, "pitch": -28}
+TABLE_COLOR = (0.75, 0.75, 0.72, 1.0)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("trial_dir", type=Path)
-    ap.add_argument("--frames", type=int, default=6, help="pictures in the strip")
-    ap.add_argument("--gif", action="store_true", help="also write an animated GIF")
-    ap.add_argument("--gui", action="store_true")
-    args = ap.parse_args()
-
-    trial = args.trial_dir
-    cfg_path = trial.parent / ".hydra" / "config.yaml"
-    if not (trial / "policy.pt").exists() or not cfg_path.exists():
+def load_run(trial: Path):
+    """(cfg, saved policy.pt dict) of a trial folder."""
+    cfg_path = next((p for p in (trial.parent / ".hydra" / "config.yaml", trial.parent / "config.yaml") if p.exists()),
+                    None)
+    if not (trial / "policy.pt").exists() or cfg_path is None:
         raise SystemExit(f"{trial} must be a trial folder of a train.py run (policy.pt, ../.hydra/config.yaml)")
-    cfg = OmegaConf.load(cfg_path)
+    return OmegaConf.load(cfg_path), torch.load(trial / "policy.pt", weights_only=False)
+
+
+def replay_reach(trial: Path, cfg, saved, frames_n: int, gif: bool, gui: bool) -> None:
     robot = Robot.load(cfg.robot.name)
     setup = build_reach(cfg.exp, robot, solver=cfg.solver.backend, damping=float(cfg.solver.damping))
-    saved = torch.load(trial / "policy.pt", weights_only=False)
     policy = make_policy(cfg.policy, setup)
     policy.load_state_dict(saved["policy"])
     log: list = []
     setup.policy_slot.set_policy(exploring_policy(policy, policy.get_flat().unsqueeze(0), None, log))
 
-    sim = BulletSim(robot, setup.scene, dt=float(cfg.sim.dt), gui=args.gui, colors={"plate": (0.1, 0.1, 0.1, 1)})
+    sim = BulletSim(robot, setup.scene, dt=float(cfg.sim.dt), gui=gui, colors={"plate": (0.1, 0.1, 0.1, 1)})
     steps = int(round(float(cfg.exp.horizon_s) / float(cfg.sim.dt)))
-    keep = set(np.linspace(0, steps, args.frames).round().astype(int).tolist())
+    keep = set(np.linspace(0, steps, frames_n).round().astype(int).tolist())
     frames, q = [], sim.reset(setup.q0.unsqueeze(0))
     min_clear = float(sim.min_clearance()[0])
     for t in range(steps + 1):
-        if t in keep or args.gif and t % 5 == 0:
+        if t in keep or gif and t % 5 == 0:
             frames.append((t, sim.render(320, 240, camera=CAMERA)))
         if t == steps:
             break
@@ -65,10 +70,96 @@ def main() -> None:
     Image.fromarray(strip).save(trial / "replay.png")
     print(f"final distance {(ee - setup.target).norm().item():.4f} m, min clearance {min_clear:.4f} m")
     print(f"wrote {trial / 'replay.png'}")
-    if args.gif:
+    if gif:
         imgs = [Image.fromarray(img) for _, img in frames]
         imgs[0].save(trial / "replay.gif", save_all=True, append_images=imgs[1:], duration=50, loop=0)
         print(f"wrote {trial / 'replay.gif'}")
+
+
+def replay_grasp(trial: Path, cfg, saved, frames_n: int = 6, gif: bool = False, gui: bool = False,
+                 initial: bool = False, name: str | None = None) -> tuple[np.ndarray, dict]:
+    """Roll out (learned or initial θ) and grasp; returns the picture strip and what happened.
+
+    Writes trial/<name>.png (and .gif); name defaults to replay or replay_initial.
+    """
+    from stess_torch.experiments.grasp import build_grasp
+    from stess_torch.experiments.grasping import GraspPhase
+
+    robot = Robot.load(cfg.robot.name)
+    backend = cfg.exp.get("solver_backend") or cfg.solver.backend
+    setup = build_grasp(cfg.exp, robot, solver=backend, damping=float(cfg.solver.damping))
+    policy = make_policy(cfg.policy, setup)
+    policy.load_state_dict(saved["policy"])
+    theta = torch.zeros_like(policy.get_flat()) if initial else policy.get_flat()
+    setup.policy_slot.set_policy(exploring_policy(policy, theta.unsqueeze(0), None, []))
+    dt = float(cfg.sim.dt)
+    grasp = GraspPhase(setup, cfg.exp.grasp, dt, solver=backend, damping=float(cfg.solver.damping))
+    sim = BulletSim(robot, setup.scene, dt=dt, gui=gui, colors={"table": TABLE_COLOR})
+    steps = int(round(float(cfg.exp.horizon_s) / dt))
+    total = steps + grasp.steps
+    keep = set(np.linspace(0, total, frames_n).round().astype(int).tolist())
+    frames: list = []
+    clock = [0]
+
+    def snap():
+        t = clock[0]
+        if t in keep or gif and t % 5 == 0:
+            frames.append((t, sim.render(320, 240, camera=GRASP_CAMERA)))
+        clock[0] += 1
+
+    q = sim.reset(setup.q0.unsqueeze(0))
+    snap()
+    for _ in range(steps):
+        q = sim.step(setup.hierarchy(q))
+        snap()
+    ee = robot.kinematics(q).ee_position()
+    d = float(setup.principal.distance(ee)[0])
+    out = grasp.run(sim, q, on_step=lambda phase, t, q: snap())
+    sim.close()
+    name = name or ("replay_initial" if initial else "replay")
+    strip = np.concatenate([img for t, img in frames if t in keep], axis=1)
+    Image.fromarray(strip).save(trial / f"{name}.png")
+    info = {"policy": "initial" if initial else "learned", "distance_to_v": d, "success": bool(out.success[0]),
+            "opening": float(out.opening[0]), "rise": float(out.rise[0])}
+    print(f"{info['policy']}: d = {d:.4f} m, grasp {'held' if info['success'] else 'failed'} "
+          f"(opening {info['opening'] * 1e3:.1f} mm, object rose {info['rise'] * 1e3:.1f} mm); wrote {trial / (name + '.png')}")
+    if gif:
+        imgs = [Image.fromarray(img) for _, img in frames]
+        imgs[0].save(trial / f"{name}.gif", save_all=True, append_images=imgs[1:], duration=50, loop=0)
+        print(f"wrote {trial / (name + '.gif')}")
+    return strip, info
+
+
+def compare_grasps(trial: Path, cfg, saved, frames_n: int = 6, gif: bool = True) -> Path:
+    """The initial grasp above the learned one (Fig. 9): trial/replay_compare.png."""
+    top, _ = replay_grasp(trial, cfg, saved, frames_n, gif, initial=True)
+    bottom, _ = replay_grasp(trial, cfg, saved, frames_n, gif, initial=False)
+    path = trial / "replay_compare.png"
+    Image.fromarray(np.concatenate([top, bottom], axis=0)).save(path)
+    print(f"wrote {path}")
+    return path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("trial_dir", type=Path)
+    ap.add_argument("--frames", type=int, default=6, help="pictures in the strip")
+    ap.add_argument("--gif", action="store_true", help="also write an animated GIF")
+    ap.add_argument("--gui", action="store_true")
+    ap.add_argument("--initial", action="store_true", help="grasp: replay the unlearned policy (θ = 0)")
+    ap.add_argument("--compare", action="store_true", help="grasp: initial above learned, as the paper's Fig. 9")
+    args = ap.parse_args()
+
+    cfg, saved = load_run(args.trial_dir)
+    if cfg.exp.get("kind") == "grasp":
+        if args.compare:
+            compare_grasps(args.trial_dir, cfg, saved, args.frames, args.gif)
+        else:
+            replay_grasp(args.trial_dir, cfg, saved, args.frames, args.gif, args.gui, initial=args.initial)
+    else:
+        if args.initial or args.compare:
+            raise SystemExit("--initial and --compare are for grasp experiments (exp.kind=grasp)")
+        replay_reach(args.trial_dir, cfg, saved, args.frames, args.gif, args.gui)
 
 
 if __name__ == "__main__":

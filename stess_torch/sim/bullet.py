@@ -16,7 +16,7 @@ import torch
 
 from stess_torch.geometry import Box, Cylinder, Plane, Sphere, matrix_to_quaternion
 from stess_torch.sim import Simulator
-from stess_torch.sim.scene import Scene
+from stess_torch.sim.scene import Scene, SceneObject
 
 _PALETTE = [
     (0.85, 0.33, 0.10, 1.0),
@@ -80,6 +80,13 @@ class BulletSim(Simulator):
             off-chain collision spheres at, so both simulators see the same spheres.
         on_limit, limit_tolerance: see :class:`~stess_torch.sim.Simulator`.
             PyBullet itself stops joints at their URDF limits, so the default only records.
+        finger_friction: lateral friction of the gripper finger links when the
+            scene holds dynamic objects (``scene.objects``); they are what a grasp holds by.
+
+    Dynamic objects (``scene.objects``) are free rigid bodies under gravity; every
+    :meth:`reset` puts them back at their start pose, at rest, and opens the
+    fingers again. They do not count in :meth:`clearances` (they are meant to be touched);
+    :meth:`object_positions` reports where they are.
 
     Joints of the URDF that are movable but not in ``robot.joint_names`` (the
     gripper fingers) are held by position control; :meth:`set_gripper` moves
@@ -92,7 +99,7 @@ class BulletSim(Simulator):
                  max_force: float = 1000.0, query_distance: float = 2.0, extent: float = 2.0,
                  solver_residual: float = 1e-12, solver_iterations: int = 1000, obstacle_margin: float = 0.0,
                  colors: dict | None = None, passive_positions: dict | None = None,
-                 on_limit: str = "record", limit_tolerance: float = 1e-6):
+                 on_limit: str = "record", limit_tolerance: float = 1e-6, finger_friction: float = 1.0):
         super().__init__(robot, scene, dt=dt, on_limit=on_limit, limit_tolerance=limit_tolerance)
         if int(substeps) < 1:
             raise ValueError(f"substeps must be a positive integer, got {substeps}")
@@ -104,6 +111,7 @@ class BulletSim(Simulator):
         self.obstacle_margin = float(obstacle_margin)
         self.solver_residual = float(solver_residual)
         self.solver_iterations = int(solver_iterations)
+        self.finger_friction = float(finger_friction)
         self.colors = dict(colors or {})
         unknown = sorted(set(self.colors) - set(scene.obstacles))
         if unknown:
@@ -125,10 +133,12 @@ class BulletSim(Simulator):
         unknown = sorted(set(start) - set(self.passive_joint_names))
         if unknown:
             raise ValueError(f"passive_positions names {unknown}; the passive joints are {self.passive_joint_names}")
-        self._worlds[0]["passive_target"] = [
+        self._passive_start = [
             float(start[n]) if n in start else min(max(0.0, lo), hi)
             for n, (lo, hi) in zip(self.passive_joint_names, self._passive_limits)
         ]
+        self._worlds[0]["passive_target"] = list(self._passive_start)
+        self._setup_objects(self._worlds[0])
         self.reset(torch.as_tensor(robot.q_home, dtype=torch.float64))
 
     # --- building the worlds ----------------------------------------------
@@ -152,7 +162,54 @@ class BulletSim(Simulator):
             pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=-1, baseVisualShapeIndex=vis,
                                basePosition=self.scene.target.tolist(), **kw)
         self._worlds.append({"cid": cid, "robot": rid, "obstacles": obstacles,
-                             "passive_target": list(self._worlds[0]["passive_target"]) if self._worlds else []})
+                             "passive_target": list(self._passive_start) if self._worlds else []})
+        if len(self._worlds) > 1:  # the first world's joints are mapped only after it exists
+            self._setup_objects(self._worlds[-1])
+
+    def _setup_objects(self, w: dict) -> None:
+        """Build the scene's dynamic objects in world ``w`` and roughen the fingers for them."""
+        cid = w["cid"]
+        links = {pb.getJointInfo(w["robot"], j, physicsClientId=cid)[12].decode(): j
+                 for j in range(pb.getNumJoints(w["robot"], physicsClientId=cid))}
+        w["objects"] = {}
+        for name, obj in self.scene.objects.items():
+            unknown = sorted(set(obj.no_contact_links) - set(links))
+            if unknown:
+                raise ValueError(f"object {name!r}: no_contact_links {unknown} are not links of {self.urdf_path}")
+            body = self._add_object(cid, obj)
+            for link in obj.no_contact_links:
+                pb.setCollisionFilterPair(w["robot"], body, links[link], -1, 0, physicsClientId=cid)
+            w["objects"][name] = body
+        if self.scene.objects:
+            for j in self._passive_idx:
+                pb.changeDynamics(w["robot"], j, lateralFriction=self.finger_friction, physicsClientId=cid)
+
+    @staticmethod
+    def _add_object(cid: int, obj: SceneObject) -> int:
+        """A compound rigid body of the object's parts (boxes, spheres) at its start pose."""
+        kw = {"physicsClientId": cid}
+        types, half, radii, pos, orn = [], [], [], [], []
+        for prim in obj.parts.values():
+            if isinstance(prim, Box):
+                types.append(pb.GEOM_BOX)
+                half.append(prim.half_extents.tolist())
+                radii.append(0.0)
+                pos.append(prim.center.tolist())
+                orn.append(matrix_to_quaternion(prim.rotation))
+            else:
+                types.append(pb.GEOM_SPHERE)
+                half.append([0.0, 0.0, 0.0])
+                radii.append(prim.radius)
+                pos.append(prim.center.tolist())
+                orn.append([0.0, 0.0, 0.0, 1.0])
+        col = pb.createCollisionShapeArray(types, radii=radii, halfExtents=half, collisionFramePositions=pos,
+                                           collisionFrameOrientations=orn, **kw)
+        vis = pb.createVisualShapeArray(types, radii=radii, halfExtents=half, visualFramePositions=pos,
+                                        visualFrameOrientations=orn, rgbaColors=[list(obj.rgba)] * len(types), **kw)
+        body = pb.createMultiBody(baseMass=obj.mass, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
+                                  basePosition=list(obj.position), baseOrientation=list(obj.orientation), **kw)
+        pb.changeDynamics(body, -1, lateralFriction=obj.friction, **kw)
+        return body
 
     def _add_obstacle(self, cid: int, name: str, index: int, prim) -> int:
         kw = {"physicsClientId": cid}
@@ -247,8 +304,15 @@ class BulletSim(Simulator):
         for w, row in zip(self._worlds, q.tolist()):
             for j, v in zip(self._joint_idx, row):
                 pb.resetJointState(w["robot"], j, v, targetVelocity=0.0, physicsClientId=w["cid"])
+            # A new roll-out starts with the fingers where they started (open) and the objects back in place.
+            w["passive_target"] = list(self._passive_start)
             for j, v in zip(self._passive_idx, w["passive_target"]):
                 pb.resetJointState(w["robot"], j, v, targetVelocity=0.0, physicsClientId=w["cid"])
+            for name, body in w.get("objects", {}).items():
+                obj = self.scene.objects[name]
+                pb.resetBasePositionAndOrientation(body, list(obj.position), list(obj.orientation),
+                                                   physicsClientId=w["cid"])
+                pb.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=w["cid"])
             self._command(w, [0.0] * self.n_dof)
             self._hold_passive(w)
         self._read()
@@ -302,6 +366,21 @@ class BulletSim(Simulator):
         idx = [self._passive_idx[g] for g in self._gripper]
         vals = [[s[0] for s in pb.getJointStates(w["robot"], idx, physicsClientId=w["cid"])] for w in self._worlds]
         return torch.tensor(vals, dtype=torch.float64).mean(dim=1)
+
+    def object_positions(self) -> dict[str, torch.Tensor]:
+        """Object name -> (B,3) world position of the object frame in every world."""
+        out = {}
+        for name in self.scene.objects:
+            out[name] = torch.tensor([pb.getBasePositionAndOrientation(w["objects"][name], physicsClientId=w["cid"])[0]
+                                      for w in self._worlds], dtype=torch.float64)
+        return out
+
+    def object_contacts(self, name: str) -> torch.Tensor:
+        """(B,) bool: the robot touches object ``name`` (contact points of the last step)."""
+        if name not in self.scene.objects:
+            raise ValueError(f"unknown object {name!r}; objects are {sorted(self.scene.objects)}")
+        return torch.tensor([len(pb.getContactPoints(w["robot"], w["objects"][name], physicsClientId=w["cid"])) > 0
+                             for w in self._worlds])
 
     # --- collisions ----------------------------------------------------------
     def clearances(self) -> dict[str, torch.Tensor]:

@@ -14,9 +14,18 @@ from pathlib import Path
 
 import torch
 
-from stess_torch.geometry import Box, Cylinder, Plane, Sphere, primitive_from_dict, primitive_to_dict
+from stess_torch.geometry import (
+    Box,
+    Cylinder,
+    Plane,
+    Sphere,
+    primitive_from_dict,
+    primitive_to_dict,
+    quaternion_to_matrix,
+)
 
 OBSTACLE_TYPES = (Box, Sphere, Plane, Cylinder)
+PART_TYPES = (Box, Sphere)
 
 # scene.json stores URDF paths relative to the repository root (the folder above the package).
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -40,6 +49,89 @@ def _auto_name(prim, taken: set[str]) -> str:
 
 
 @dataclass(eq=False)
+class SceneObject:
+    """A dynamic rigid body the robot may touch and pick up (not an obstacle).
+
+    Args:
+        parts: name -> ``Box`` or ``Sphere`` in the object's own frame (a compound shape).
+        position: (3,) world position of the object frame at the start of every roll-out.
+        orientation: (4,) unit quaternion (x, y, z, w) of that frame.
+        mass: kg, spread over the parts by volume; friction: Coulomb coefficient.
+        no_contact_links: robot links the object does not collide with in the
+            simulator (the YuMi palm: its collision spheres over-cover the real
+            gripper body in front of which the fingers close).
+        rgba: drawing color.
+    """
+
+    parts: dict
+    position: tuple = (0.0, 0.0, 0.0)
+    orientation: tuple = (0.0, 0.0, 0.0, 1.0)
+    mass: float = 0.1
+    friction: float = 1.0
+    no_contact_links: tuple = ()
+    rgba: tuple = (0.8, 0.55, 0.3, 1.0)
+
+    def __post_init__(self):
+        if not isinstance(self.parts, dict) or not self.parts:
+            raise ValueError("SceneObject.parts must be a non-empty dict name -> Box or Sphere")
+        for name, prim in self.parts.items():
+            if not isinstance(prim, PART_TYPES):
+                raise ValueError(f"SceneObject part {name!r} is a {type(prim).__name__}; supported: Box, Sphere")
+        self.position = _floats(self.position, "object position", 3)
+        quat = _floats(self.orientation, "object orientation", 4)
+        norm = math.sqrt(sum(c * c for c in quat))
+        if abs(norm - 1.0) > 1e-6:
+            raise ValueError(f"SceneObject.orientation must be a unit quaternion (x, y, z, w), got norm {norm:.6g}")
+        self.orientation = tuple(c / norm for c in quat)
+        if not self.mass > 0:
+            raise ValueError(f"SceneObject.mass must be positive, got {self.mass}")
+        if not self.friction >= 0:
+            raise ValueError(f"SceneObject.friction must be >= 0, got {self.friction}")
+        self.mass, self.friction = float(self.mass), float(self.friction)
+        self.no_contact_links = tuple(str(n) for n in self.no_contact_links)
+        self.rgba = _floats(self.rgba, "object rgba", 4)
+
+    @property
+    def rotation(self) -> torch.Tensor:
+        """(3,3) object frame -> world."""
+        return quaternion_to_matrix(list(self.orientation))
+
+    def to_world(self, x) -> torch.Tensor:
+        """Object-frame points x (...,3) in the world frame at the start pose."""
+        x = torch.as_tensor(x, dtype=torch.float64)
+        return x @ self.rotation.T + torch.tensor(self.position, dtype=torch.float64)
+
+    def world_parts(self) -> dict:
+        """The parts as world-frame primitives at the start pose (for geometry checks and drawing)."""
+        R, out = self.rotation, {}
+        for name, p in self.parts.items():
+            if isinstance(p, Box):
+                out[name] = Box(self.to_world(p.center), p.half_extents, R @ p.rotation)
+            else:
+                out[name] = Sphere(self.to_world(p.center), p.radius)
+        return out
+
+    def to_dict(self, name: str) -> dict:
+        return {"name": name, "position": list(self.position), "orientation": list(self.orientation),
+                "mass": self.mass, "friction": self.friction, "no_contact_links": list(self.no_contact_links),
+                "rgba": list(self.rgba), "parts": [primitive_to_dict(n, p) for n, p in self.parts.items()]}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SceneObject":
+        if "parts" not in d:
+            raise ValueError(f"scene.json object {d.get('name', '?')!r} lacks key 'parts'")
+        parts = {e["name"]: primitive_from_dict(e) for e in d["parts"]}
+        return cls(parts, d.get("position", (0, 0, 0)), d.get("orientation", (0, 0, 0, 1)), d.get("mass", 0.1),
+                   d.get("friction", 1.0), tuple(d.get("no_contact_links", ())), d.get("rgba", (0.8, 0.55, 0.3, 1)))
+
+
+def yaw_quaternion(degrees: float) -> tuple:
+    """(x, y, z, w) of a rotation by ``degrees`` about the world z axis."""
+    h = math.radians(float(degrees)) / 2
+    return (0.0, 0.0, math.sin(h), math.cos(h))
+
+
+@dataclass(eq=False)
 class Scene:
     """A robot placed in a world of static obstacles, with an optional reach target.
 
@@ -51,6 +143,8 @@ class Scene:
             ``Cylinder``); a list of primitives is accepted and named
             ``box_0``, ``sphere_0``, ... in order.
         target: (3,) world position the task reaches for, or None.
+        objects: name -> :class:`SceneObject`, dynamic bodies (not obstacles:
+            they do not count in clearances); reset to their start pose with the robot.
         extra: free-form, JSON-serialisable experiment data written to scene.json.
         urdf, joint_names: what a scene.json said about the robot; filled by
             :meth:`from_json` so that a replay can check its column order.
@@ -64,6 +158,7 @@ class Scene:
     extra: dict = field(default_factory=dict)
     urdf: str | None = None
     joint_names: list[str] | None = None
+    objects: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if not isinstance(self.robot_name, str) or not self.robot_name:
@@ -77,6 +172,13 @@ class Scene:
         self.obstacles = self._named(self.obstacles)
         if self.target is not None:
             self.target = torch.tensor(_floats(self.target, "target", 3), dtype=torch.float64)
+        if not isinstance(self.objects, dict):
+            raise ValueError(f"Scene.objects must be a dict name -> SceneObject, got {type(self.objects).__name__}")
+        for name, obj in self.objects.items():
+            if not isinstance(obj, SceneObject):
+                raise ValueError(f"scene object {name!r} is a {type(obj).__name__}, not a SceneObject")
+            if name in self.obstacles:
+                raise ValueError(f"scene object {name!r} has the name of an obstacle")
         if not isinstance(self.extra, dict):
             raise ValueError(f"Scene.extra must be a dict, got {type(self.extra).__name__}")
 
@@ -132,6 +234,8 @@ class Scene:
             "obstacles": [primitive_to_dict(name, prim) for name, prim in self.obstacles.items()],
             "target": None if self.target is None else self.target.tolist(),
         }
+        if self.objects:
+            out["objects"] = [obj.to_dict(name) for name, obj in self.objects.items()]
         if self.extra:
             out["extra"] = self.extra
         return out
@@ -167,6 +271,7 @@ class Scene:
             obstacles=dict(obstacles),
             target=data.get("target"),
             extra=data.get("extra", {}),
+            objects={e.get("name", f"object_{i}"): SceneObject.from_dict(e) for i, e in enumerate(data.get("objects", []))},
             urdf=rob.get("urdf"),
             joint_names=rob.get("joint_names"),
         )

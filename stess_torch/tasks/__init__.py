@@ -2,7 +2,10 @@
 
 from .definitions import (
     AxisAlignment,
+    AxisAlongDirection,
     AxisPointsAtLine,
+    AxisRadialToLine,
+    CylinderTangentCoordinates,
     JointPositions,
     PointBetweenPlanes,
     PointCoordinates,
@@ -18,7 +21,8 @@ from .rows import TaskRows
 from .task import Task
 
 __all__ = [
-    "AxisAlignment", "AxisPointsAtLine", "JointPositions", "PointBetweenPlanes", "PointCoordinates",
+    "AxisAlignment", "AxisAlongDirection", "AxisPointsAtLine", "AxisRadialToLine",
+    "CylinderTangentCoordinates", "JointPositions", "PointBetweenPlanes", "PointCoordinates",
     "PointOnCylinder", "PointOnPlane", "PointOutsideSphere", "PointPosition", "SphereClearance",
     "TaskDefinition", "FirstOrder", "JointLimitDynamics", "PolicyDynamics", "TaskDynamics",
     "VelocityBounds", "TaskRows", "Task",

@@ -295,3 +295,123 @@ class JointPositions(TaskDefinition):
             raise ValueError(f"JointPositions: limits for {self.dim} joints but q has {n}")
         J = torch.eye(n, dtype=q.dtype, device=q.device).expand(B, n, n)
         return TaskRows(q, J, self.q_lower.to(q), self.q_upper.to(q))
+
+
+class CylinderTangentCoordinates(_PointTask):
+    """Coordinates of a point in the tangent space of a cylinder: where a grasp-envelope policy acts.
+
+    With the point held on the cylinder (and the gripper aimed at its axis) by
+    higher levels, what is left free is the motion around the axis and along it.
+    Rows: e_0 = R·φ, the arc length at the cylinder's radius R, φ the point's
+    angle about the axis from ``ref_dir`` towards axis × ref_dir (in (−π, π]);
+    with ``axial``, e_1 = (p − c)·a, the height along the axis.
+    J_0 = (R/ρ)·t̂ᵀJ_p with t̂ = a × r̂ the azimuthal direction and ρ the point's
+    distance from the axis, J_1 = aᵀJ_p; on the cylinder (ρ = R) the rows are the
+    point's speed along the two tangent directions (m/s). No target interval.
+    """
+
+    def __init__(self, cylinder: Cylinder, ref_dir=(1.0, 0.0, 0.0), axial: bool = False,
+                 link: str | None = None, point=None):
+        super().__init__(link, point)
+        a = cylinder.axis
+        e1 = torch.as_tensor(ref_dir, dtype=torch.float64).reshape(3)
+        e1 = e1 - (e1 @ a) * a
+        if e1.norm() < 1e-9:
+            raise ValueError(f"CylinderTangentCoordinates.ref_dir {list(ref_dir)} is parallel to the cylinder axis")
+        self.cylinder = cylinder
+        self.e1 = e1 / e1.norm()
+        self.e2 = torch.linalg.cross(a, self.e1)
+        self.axial = bool(axial)
+        self.dim = 2 if axial else 1
+
+    def angle(self, p: torch.Tensor) -> torch.Tensor:
+        """(...) angle φ of points p (..., 3) about the axis."""
+        r = self.cylinder.line.offset(p)
+        return torch.atan2(r @ self.e2.to(p), r @ self.e1.to(p))
+
+    def compute(self, kin) -> TaskRows:
+        p, Jp = self._point(kin)
+        a, R = self.cylinder.axis.to(p), self.cylinder.radius
+        r = self.cylinder.line.offset(p)
+        rho = r.norm(dim=-1, keepdim=True)
+        if (rho < 1e-9).any():
+            raise ValueError("CylinderTangentCoordinates: the point lies on the cylinder axis, its angle is undefined")
+        t_hat = torch.linalg.cross(a.expand_as(r), r / rho, dim=-1)
+        # ∇φ = t̂/ρ, so d(Rφ)/dp = (R/ρ) t̂.
+        rows_e = [R * self.angle(p).unsqueeze(-1)]
+        rows_J = [((R / rho) * t_hat).unsqueeze(1) @ Jp]
+        if self.axial:
+            rows_e.append(((p - self.cylinder.point.to(p)) @ a).unsqueeze(-1))
+            rows_J.append(a.expand(p.shape[0], 1, 3) @ Jp)
+        e, J = torch.cat(rows_e, 1), torch.cat(rows_J, 1)
+        return TaskRows(e, J, *_interval(e, -INF, INF, self.dim))
+
+
+class AxisAlongDirection(TaskDefinition):
+    """A link axis along a fixed direction v: e = (a·u1, a·u2), wanted 0, with u1, u2 ⊥ v.
+
+    The same goal as ``AxisAlignment`` with max_angle 0, but its 2 rows keep full
+    rank at the goal (d(a·v) vanishes there, so a·v ≥ 1 turns into 0·q̇ ≥ ε, which a
+    cascade cannot pin). a = −v is a goal too: pair it with an ``AxisAlignment``
+    guard (a wide max_angle) to pick the hemisphere.
+    """
+
+    dim = 2
+
+    def __init__(self, link: str, axis, direction):
+        self.link = link
+        self.axis_local = torch.as_tensor(axis, dtype=torch.float64).reshape(3)
+        v = torch.as_tensor(direction, dtype=torch.float64).reshape(3)
+        if v.norm() < 1e-12:
+            raise ValueError("AxisAlongDirection.direction must be a non-zero vector")
+        v = v / v.norm()
+        helper = torch.zeros(3, dtype=torch.float64)
+        helper[int(torch.argmin(v.abs()))] = 1.0
+        u1 = torch.linalg.cross(v, helper)
+        u1 = u1 / u1.norm()
+        self.direction = v
+        self.basis = torch.stack([u1, torch.linalg.cross(v, u1)])  # (2,3), rows ⊥ v
+
+    def compute(self, kin) -> TaskRows:
+        a, Ja = kin.axis(self.link, self.axis_local), kin.axis_jacobian(self.link, self.axis_local)
+        U = self.basis.to(a)
+        e = a @ U.T
+        return TaskRows(e, U @ Ja, *_interval(e, 0.0, 0.0, 2))
+
+
+class AxisRadialToLine(_PointTask):
+    """A link axis with no component around a line: e = a·t̂ = 0, t̂ = d × r̂ the tangent at p.
+
+    t̂ is the direction around the line at the point p (r̂ the unit offset of p
+    from the line, d the line's direction). With the axis also kept ⊥ d, the axis
+    lies along ±r̂; an ``AxisPointsAtLine`` guard picks −r̂ (pointing at the line).
+    Full rank at the goal, unlike a·(−r̂) ≥ 1.
+    """
+
+    dim = 1
+
+    def __init__(self, axis_link: str, axis, line: Line, link: str | None = None, point=None):
+        super().__init__(link, point)
+        self.axis_link = axis_link
+        self.axis_local = torch.as_tensor(axis, dtype=torch.float64).reshape(3)
+        self.line = line
+
+    def compute(self, kin) -> TaskRows:
+        p, Jp = self._point(kin)
+        a, Ja = kin.axis(self.axis_link, self.axis_local), kin.axis_jacobian(self.axis_link, self.axis_local)
+        d = self.line.direction.to(p)
+        r = self.line.offset(p)
+        rho = r.norm(dim=-1, keepdim=True)
+        if (rho < 1e-9).any():
+            raise ValueError("AxisRadialToLine: the point lies on the line, the direction around it is undefined")
+        t_hat = torch.linalg.cross(d.expand_as(r), r / rho, dim=-1)
+        # t̂ = d × r/‖r‖ with r = P⊥(p − c): dt̂/dp = [d]ₓ (P⊥ − r̂ r̂ᵀ)/‖r‖ (P⊥ r = r).
+        P = torch.eye(3, dtype=p.dtype, device=p.device) - torch.outer(d, d)
+        r_hat = r / rho
+        dr_hat = (P - r_hat.unsqueeze(-1) * r_hat.unsqueeze(-2)) / rho.unsqueeze(-1)
+        dx = torch.zeros(3, 3, dtype=p.dtype, device=p.device)
+        dx[0, 1], dx[0, 2], dx[1, 0], dx[1, 2], dx[2, 0], dx[2, 1] = -d[2], d[1], d[2], -d[0], -d[1], d[0]
+        dt_dp = dx @ dr_hat
+        e = (a * t_hat).sum(-1, keepdim=True)
+        J = (t_hat.unsqueeze(1) @ Ja) + (a.unsqueeze(1) @ dt_dp @ Jp)
+        return TaskRows(e, J, *_interval(e, 0.0, 0.0, 1))

@@ -1,0 +1,277 @@
+"""The paper's grasping experiment (sec. III-B, Fig. 6) in PyBullet: grasp envelopes + a learned approach.
+
+Hierarchy, highest priority first:
+
+1. joint limits;
+2. arm–table clearance (every collision sphere a margin above the table);
+3. the grasp envelope (ė* = −λe): the gripper's vertical axis along the
+   cylinder axis z0, its approach axis pointing at z0, the end-effector point
+   on the outer cylinder, and between an upper and a lower plane (toy) or on a
+   single plane (box);
+4. the policy slot: ė* = π(x) in the tangent space those leave free, through
+   ``CylinderTangentCoordinates``: around the cylinder and along it (toy, 2-D),
+   around it only (box, 1-D). x is the end-effector position (x, y, z) for the
+   toy and (x, y) for the box, the paper's states.
+
+After every roll-out ``GraspPhase`` closes in onto the inner cylinder, closes
+the fingers and lifts; the reward is eq. 9 with d the distance from the
+roll-out's final gripper point to the object's principal axis line v.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from ..geometry import Box, Cylinder, Line, Plane, Sphere
+from ..hierarchy.task_hierarchy import TaskHierarchy
+from ..policies.kernels import cylinder_grid
+from ..sim.scene import Scene, SceneObject, yaw_quaternion
+from ..tasks import (
+    AxisAlignment,
+    AxisAlongDirection,
+    AxisPointsAtLine,
+    AxisRadialToLine,
+    CylinderTangentCoordinates,
+    FirstOrder,
+    JointLimitDynamics,
+    JointPositions,
+    PointBetweenPlanes,
+    PointOnCylinder,
+    PointOnPlane,
+    PolicyDynamics,
+    SphereClearance,
+    Task,
+)
+from .grasping import GraspPhase
+from .reward import grasp_reward
+from .runner import ReachRunner
+
+MOVE = "move"  # the policy-driven task, as in the reach hierarchies
+UP = (0.0, 0.0, 1.0)
+SAFETY_LEVELS = (0, 1)  # joint limits, arm–table clearance: the levels whose slack is checked
+
+
+def _vec(cfg, key: str, size: int = 3, where: str = "exp") -> torch.Tensor:
+    if cfg.get(key) is None:
+        raise ValueError(f"{where}.{key} is missing")
+    t = torch.as_tensor(list(cfg[key]), dtype=torch.float64)
+    if t.numel() != size:
+        raise ValueError(f"{where}.{key} must have {size} numbers, got {list(cfg[key])}")
+    return t
+
+
+def build_object(cfg) -> SceneObject:
+    """The object of ``exp.object``: parts (box/sphere in the object frame), pose, mass, friction."""
+    if not cfg.get("parts"):
+        raise ValueError("exp.object.parts is missing: name -> {type: box|sphere, center, half_extents|radius}")
+    parts = {}
+    for name, p in cfg.parts.items():
+        where = f"exp.object.parts.{name}"
+        if p.get("type") == "box":
+            parts[name] = Box(_vec(p, "center", 3, where), _vec(p, "half_extents", 3, where))
+        elif p.get("type") == "sphere":
+            parts[name] = Sphere(_vec(p, "center", 3, where), float(p.radius))
+        else:
+            raise ValueError(f"{where}.type must be 'box' or 'sphere', got {p.get('type')!r}")
+    return SceneObject(parts, tuple(_vec(cfg, "position", 3, "exp.object").tolist()),
+                       yaw_quaternion(float(cfg.get("yaw_deg", 0.0))), float(cfg.mass), float(cfg.friction),
+                       tuple(cfg.get("no_contact_links", ())), tuple(cfg.get("rgba", (0.8, 0.55, 0.3, 1.0))))
+
+
+@dataclass
+class GraspSetup:
+    """Everything a grasp roll-out needs (the fields ``rollout`` and the runner read, as ``ReachSetup``)."""
+
+    robot: object
+    scene: Scene
+    q0: torch.Tensor              # (n,)
+    target: torch.Tensor          # (3,) a point of the principal axis v (for logs)
+    hierarchy: TaskHierarchy      # the policy slot is hierarchy.task(MOVE).dynamics
+    kernel_centers: torch.Tensor  # (N, d) in policy-state coordinates
+    kernel_counts: tuple
+    state_lower: torch.Tensor
+    state_upper: torch.Tensor
+    out_dim: int
+    to_state: object
+    object_name: str
+    principal: Line               # v: the reward's d is the distance to this line
+    outer: Cylinder
+    inner: Cylinder
+    axial: bool                   # 2-D search (toy) or 1-D (box)
+    ref_dir: tuple
+    table: Box
+    envelope_cfg: object
+    gains: object
+    joint_margin: float
+    clearance_margin: float
+    clearance_rows: int | None
+
+    @property
+    def policy_slot(self) -> PolicyDynamics:
+        return self.hierarchy.task(MOVE).dynamics
+
+    def safety_tasks(self) -> list:
+        """Joint limits, then arm–table clearance: the levels above the envelope."""
+        g = self.gains
+        return [
+            Task("joint_limits", JointPositions.for_robot(self.robot, margin=self.joint_margin),
+                 JointLimitDynamics(float(g.joint_limits), self.robot.qd_max)),
+            Task("table_clearance", SphereClearance.for_robot(self.robot, {"table": self.table},
+                                                              margin=self.clearance_margin,
+                                                              n_closest=self.clearance_rows),
+                 FirstOrder(float(g.avoidance))),
+        ]
+
+    def envelope_tasks(self, cylinder: Cylinder, planes: bool = True) -> list:
+        """One level: axis alignment, approach axis at the cylinder axis, point on ``cylinder``, the plane(s)."""
+        env, g = self.envelope_cfg, float(self.gains.envelope)
+        ee = self.robot.ee_link
+        guard = math.radians(float(env.get("hemisphere_deg", 60.0)))
+        # Each axis goal twice: full-rank equalities that a cascade can pin at the goal, and wide
+        # inequality guards (inactive near it) that pick the hemisphere: z up, approach towards the axis.
+        tasks = [
+            Task("vertical_axis", AxisAlongDirection(ee, list(env.vertical_axis), UP), FirstOrder(g)),
+            Task("vertical_side", AxisAlignment(ee, list(env.vertical_axis), UP, max_angle=guard), FirstOrder(g)),
+            Task("approach_axis", AxisRadialToLine(ee, list(env.approach_axis), cylinder.line), FirstOrder(g)),
+            Task("approach_side", AxisPointsAtLine(ee, list(env.approach_axis), cylinder.line, max_angle=guard),
+                 FirstOrder(g)),
+            Task("on_cylinder", PointOnCylinder(cylinder, "on"), FirstOrder(g)),
+        ]
+        if planes:
+            if env.get("plane_height") is not None:
+                tasks.append(Task("on_plane", PointOnPlane(Plane(UP, float(env.plane_height)), "on"), FirstOrder(g)))
+            else:
+                lo, hi = float(env.planes[0]), float(env.planes[1])
+                tasks.append(Task("between_planes", PointBetweenPlanes(UP, lo, hi), FirstOrder(g)))
+        return tasks
+
+
+def build_grasp(exp, robot, solver: str = "proxsuite", damping: float = 1e-4) -> GraspSetup:
+    """Scene (table + dynamic object), envelope hierarchy with the policy slot, and kernel layout of ``exp``."""
+    q0 = robot.q_home.clone() if exp.get("start_q") is None else _vec(exp, "start_q", robot.n_dof)
+    obj = build_object(exp.object)
+    name = str(exp.object.name)
+    table = Box(_vec(exp.table, "center", 3, "exp.table"), _vec(exp.table, "half_extents", 3, "exp.table"))
+    env = exp.envelope
+    for key in ("outer_radius", "inner_radius", "vertical_axis", "approach_axis"):
+        if env.get(key) is None:
+            raise ValueError(f"exp.envelope.{key} is missing")
+    if (env.get("plane_height") is None) == (env.get("planes") is None):
+        raise ValueError("exp.envelope needs exactly one of plane_height (one plane: box) or planes [lower, upper] (toy)")
+    axial = env.get("planes") is not None
+    axis_point = obj.to_world(_vec(env, "axis_point", 3, "exp.envelope")) if env.get("axis_point") is not None \
+        else torch.tensor(obj.position, dtype=torch.float64)
+    axis_point = axis_point.clone()
+    axis_point[2] = 0.0
+    r_out, r_in = float(env.outer_radius), float(env.inner_radius)
+    if not r_out > r_in > 0:
+        raise ValueError(f"exp.envelope: need outer_radius > inner_radius > 0, got {r_out}, {r_in}")
+    outer, inner = Cylinder(axis_point, UP, r_out), Cylinder(axis_point, UP, r_in)
+    v = exp.object.principal_axis
+    principal = Line(obj.to_world(_vec(v, "point", 3, "exp.object.principal_axis")),
+                     obj.rotation @ _vec(v, "direction", 3, "exp.object.principal_axis"))
+    scene = Scene(robot.name, obstacles={"table": table}, objects={name: obj},
+                  extra={"grasp_envelope": {"axis_point": axis_point.tolist(), "outer_radius": r_out,
+                                            "inner_radius": r_in, "principal_axis": {
+                                                "point": principal.point.tolist(),
+                                                "direction": principal.direction.tolist()}}})
+
+    # Kernels on the outer cylinder over the reachable angles (and heights for the toy).
+    k = exp.kernels
+    counts = tuple(int(c) for c in k.counts)
+    angles = tuple(math.radians(float(a)) for a in k.angle_deg)
+    if axial:
+        heights = (float(env.planes[0]), float(env.planes[1]))
+        if len(counts) != 2:
+            raise ValueError(f"exp.kernels.counts must be [n_angle, n_height] for a 2-D search, got {list(counts)}")
+    else:
+        heights = (float(env.plane_height),) * 2
+        if len(counts) != 1:
+            raise ValueError(f"exp.kernels.counts must be [n_angle] for a 1-D search, got {list(counts)}")
+        counts = (counts[0], 1)
+    grid = cylinder_grid(axis_point, UP, r_out, angles, heights, counts, ref_dir=(1.0, 0.0, 0.0))
+    dims = 3 if axial else 2
+    centers = grid.points[:, :dims].clone()
+    lo, hi = centers.min(0).values, centers.max(0).values
+    pad = (hi - lo < 1e-6).to(lo.dtype) * 0.05  # a flat dimension (box height) still gets a range for an MLP
+    lo, hi = lo - pad, hi + pad
+
+    def to_state(p):
+        return p[..., :dims]
+
+    setup = GraspSetup(robot, scene, q0, principal.point.clone(), None, centers, counts if axial else counts[:1], lo, hi, 2 if axial else 1, to_state, name, principal, outer, inner, axial,
+                       (1.0, 0.0, 0.0), table, env, exp.gains, float(exp.joint_margin),
+                       float(exp.clearance_margin), exp.get("clearance_rows"))
+    out_dim = setup.out_dim
+    slot = PolicyDynamics(lambda x: torch.zeros(x.shape[0], out_dim, dtype=x.dtype),
+                          lambda kin: to_state(kin.ee_position()))
+    move = Task(MOVE, CylinderTangentCoordinates(outer, ref_dir=setup.ref_dir, axial=axial), slot)
+    # Safety = joint limits and table clearance; the envelope converges from the start pose (slack by design).
+    setup.hierarchy = TaskHierarchy(robot, [*setup.safety_tasks(), setup.envelope_tasks(outer), move],
+                                    solver=solver, damping=damping, safety_levels=SAFETY_LEVELS)
+    return setup
+
+
+class GraspRunner(ReachRunner):
+    """The reach trial protocol with grasp roll-outs: envelope hierarchy, grasp phase, eq. 9."""
+
+    def __init__(self, cfg, out_dir, writer_factory=None, **kwargs):
+        if cfg.sim.name != "bullet":
+            raise ValueError(f"exp.kind=grasp needs sim=bullet (the grasp is judged by PyBullet physics), "
+                             f"got sim={cfg.sim.name}")
+        super().__init__(cfg, out_dir, writer_factory, **kwargs)
+        self.grasp = GraspPhase(self.setup, self.exp.grasp, self.dt, solver=self.solver_backend,
+                                damping=float(cfg.solver.damping))
+
+    @property
+    def solver_backend(self) -> str:
+        """``exp.solver_backend`` when set (the grasp configs pick DAQP), else ``solver.backend``."""
+        return self.exp.get("solver_backend") or self.cfg.solver.backend
+
+    def build_setup(self):
+        return build_grasp(self.exp, self.robot, solver=self.solver_backend, damping=float(self.cfg.solver.damping))
+
+    def after_rollout(self, batch):
+        """Grasp in the worlds that still hold the roll-outs' final states; the grasp phase's table
+        clearance counts like the roll-out's."""
+        out = self.grasp.run(self.sim, batch.final_q)
+        batch.grasp = out
+        batch.min_clearance = torch.minimum(batch.min_clearance, out.min_clearance)
+        batch.collided = batch.collided | (out.min_clearance < 0)
+        return batch
+
+    def score(self, batch):
+        """Eq. 9 at the end of the roll-out; the reward-to-go of a terminal-only reward is R at every step."""
+        d = self.setup.principal.distance(batch.final_ee)
+        rw = self.exp.reward
+        R = grasp_reward(d, ~batch.grasp.success, float(rw.eta1), float(rw.eta2))
+        Q = R.unsqueeze(1).expand(-1, batch.q.shape[1]).clone()
+        return d, Q, R, batch.grasp.success.clone()
+
+
+def pose_controller(setup: GraspSetup, angle_deg, height=None, gain: float = 2.0, max_speed: float = 0.1):
+    """A scripted policy for the slot: drive the gripper to ``angle_deg`` about the cylinder axis (and to
+    ``height`` for a 2-D search), ė* = −gain·error clipped to ``max_speed``. angle_deg, height: floats or (B,).
+
+    Used to grasp at known poses (tests, demos), with the same hierarchy the learned policy drives.
+    """
+    tangent = setup.hierarchy.task(MOVE).definition
+    target = torch.deg2rad(torch.as_tensor(angle_deg, dtype=torch.float64)).reshape(-1)
+    if setup.axial and height is None:
+        raise ValueError("pose_controller: a 2-D (toy) setup needs a height")
+    z = None if height is None else torch.as_tensor(height, dtype=torch.float64).reshape(-1)
+    R = setup.outer.radius
+
+    def policy(x: torch.Tensor) -> torch.Tensor:
+        p = x if x.shape[1] == 3 else torch.cat([x, torch.zeros_like(x[:, :1])], 1)
+        err = tangent.angle(p) - target.to(x)
+        err = torch.atan2(torch.sin(err), torch.cos(err))  # shortest way round
+        out = [(-gain * R * err).clamp(-max_speed, max_speed)]
+        if setup.axial:
+            out.append((-gain * (x[:, 2] - z.to(x))).clamp(-max_speed, max_speed))
+        return torch.stack(out, 1)
+
+    return policy
