@@ -415,10 +415,11 @@ def test_torch_in_torch_out_and_unbatched_levels_broadcast():
     ref = reference([(np.eye(N), -np.ones(N), np.ones(N)),
                      (A[1].double().numpy(), np.zeros(2), np.ones(2))])
     np.testing.assert_allclose(sol.qdot[1].double().numpy(), ref[0], atol=1e-5)
-    # requires_grad inputs are accepted (the cascade is not differentiable)
+    # requires_grad inputs are accepted, and the answer carries their gradients (issue 5;
+    # checked against finite differences in test_differentiable.py)
     Ag = torch.tensor(rng.standard_normal((2, N)), requires_grad=True)
     out = solve_cascade([Level(Ag, torch.zeros(2), torch.zeros(2))], solver="proxsuite")
-    assert out.qdot.shape == (N,) and out.qdot.dtype == torch.float64 and not out.qdot.requires_grad
+    assert out.qdot.shape == (N,) and out.qdot.dtype == torch.float64 and out.qdot.requires_grad
 
 
 def test_inactive_rows_and_empty_levels_are_skipped():

@@ -2,7 +2,9 @@
 
 ``CascadeSolver`` owns a backend and its QP objects, so repeated calls (control
 steps) warm-start from the previous step; ``solve_cascade`` is the one-shot form.
-The math and its reformulations live in ``backends/base.py``.
+The math and its reformulations live in ``backends/base.py``. When a level's
+A, lower or upper requires grad, the answer carries gradients (exact at a locally
+constant active set, ``differentiable.py``); otherwise no autograd work is done.
 """
 
 from __future__ import annotations
@@ -29,6 +31,9 @@ class CascadeSolution:
     qdot: torch.Tensor
     slacks: list[torch.Tensor]
     info: list[LevelInfo] = field(default_factory=list)
+    #: With inputs that require grad: largest |q̇| difference between the torch
+    #: replay that carries the gradients and the numeric answer (None otherwise).
+    replay_error: float | None = None
 
 
 def _as_level(lvl, index: int) -> Level:
@@ -97,8 +102,20 @@ class CascadeSolver:
         if sizes != self._sizes:
             self._backend.reset()
             self._sizes = sizes
+        grad = any(lvl.torch_inputs is not None for lvl in levels)
+        self._backend.record_levels = grad
         q, slacks, info = self._backend.solve(As, los, ups)
         plain = ref.device.type == "cpu" and ref.dtype == torch.float64
+        if grad:
+            # Autograd through eq. 5: replay each level at its active set (differentiable.py).
+            from .differentiable import replay_cascade
+            qt, wt, err = replay_cascade(levels, B, q, slacks, info, self._backend.level_qdots, self.damping)
+
+            def tout(t):
+                t = t if batched else t[0]
+                return t if plain else t.to(device=ref.device, dtype=ref.dtype)
+
+            return CascadeSolution(tout(qt), [tout(w) for w in wt], info, replay_error=err)
 
         def out(a):
             t = torch.from_numpy(a if batched else a[0])

@@ -49,7 +49,7 @@ class Level:
     and actual shapes, or the (batch, row) position of a bad value.
     """
 
-    __slots__ = ("A_np", "lower_np", "upper_np", "batched", "name", "device", "dtype")
+    __slots__ = ("A_np", "lower_np", "upper_np", "batched", "name", "device", "dtype", "torch_inputs")
 
     def __init__(self, A, lower, upper, name: str | None = None):
         self.name = name
@@ -57,6 +57,11 @@ class Level:
         ref = next((x for x in (A, lower, upper) if isinstance(x, torch.Tensor)), None)
         self.device = ref.device if ref is not None else torch.device("cpu")
         self.dtype = ref.dtype if ref is not None and ref.is_floating_point() else torch.float64
+        # Inputs that carry an autograd graph are kept as given: the cascade then
+        # replays its solution in torch to differentiate it (hierarchy/differentiable.py).
+        grad = torch.is_grad_enabled() and any(isinstance(x, torch.Tensor) and x.requires_grad
+                                               for x in (A, lower, upper))
+        self.torch_inputs = (A, lower, upper) if grad else None
 
         A_np = _to_numpy(A, "A", label)
         lo = _to_numpy(lower, "lower", label)
@@ -107,6 +112,11 @@ class Level:
         b, i = _first_index((lo == np.inf) | (up == -np.inf))
         raise ValueError(f"{label}: row {i}, batch {b} has an unsatisfiable bound "
                          f"(lower={float(lo[b, i])}, upper={float(up[b, i])})")
+
+    @property
+    def requires_grad(self) -> bool:
+        """True when A, lower or upper is a tensor that requires grad (autograd flows through the cascade)."""
+        return self.torch_inputs is not None
 
     @property
     def batch_size(self) -> int:

@@ -38,7 +38,9 @@ class TaskHierarchy:
     whose slacks are checked against ``slack_tol`` every step. The tolerance is
     not 0 because eq. 5 damps every level: a safety row that must push (a bound
     above 0) is met only up to a slack of about damping·bound/‖a‖², ~1e-5 here. Steps run without
-    autograd unless ``differentiable``.
+    autograd unless ``differentiable``; with it, q̇ carries the gradient with respect
+    to q and to any tensor the tasks use (a policy's parameters), through the
+    cascade too (``differentiable.py``).
     """
 
     def __init__(self, robot, levels, solver: str | CascadeSolver = "proxsuite", damping: float = 1e-4,

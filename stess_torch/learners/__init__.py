@@ -1,5 +1,6 @@
-"""Policy-search learners working on a policy's flat parameter vector (ask/tell)."""
+"""Policy-search learners: PoWER (ask/tell over a policy's flat parameters), GradientLearner (analytic policy gradient)."""
 
+from .gradient import GradientLearner
 from .power import PoWER, Exploration
 
-__all__ = ["PoWER", "Exploration"]
+__all__ = ["PoWER", "Exploration", "GradientLearner"]

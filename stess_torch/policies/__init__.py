@@ -10,7 +10,7 @@ from .kernels import (
     plane_coordinates,
     plane_grid,
 )
-from .mlp import MLPPolicy
+from .mlp import ContextMLPPolicy, MLPPolicy
 from .rbf import RBFPolicy, default_sigma
 
 __all__ = [
@@ -18,6 +18,7 @@ __all__ = [
     "Policy",
     "RBFPolicy",
     "MLPPolicy",
+    "ContextMLPPolicy",
     "default_sigma",
     "SurfaceGrid",
     "grid_centers",

@@ -80,6 +80,7 @@ class MLPPolicy(Policy):
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.output_scale * self.net((x - self.input_shift) / self.input_scale)
 
+
     def output_index(self) -> torch.Tensor:
         # Only the last layer's rows belong to one output; hidden layers feed all of them.
         pieces = []
@@ -92,3 +93,41 @@ class MLPPolicy(Policy):
             else:
                 pieces.append(torch.full((p.numel(),), -1, dtype=torch.long, device=p.device))
         return torch.cat(pieces)
+
+
+class ContextMLPPolicy(MLPPolicy):
+    """An MLP conditioned on a task context: ė* = π([x, c]) for a state x (d) and a context c (k).
+
+    ``ContextMLPPolicy(state_dim, context_dim, out_dim, relative=True, bounded=True, ...)``; the
+    policy's input is [x, c] (in_dim = d + k). With ``relative`` (needs k == d, e.g. a target
+    in the state's coordinates) the net also sees c − x, so "move towards c" is one linear
+    map. With ``bounded`` the output is output_scale·tanh(net): commands stay within
+    ±output_scale whatever the context (still 0 at start). ``state_shift``/``state_scale``
+    normalise x and c alike (both are positions in the same coordinates).
+    """
+
+    def __init__(self, state_dim: int, context_dim: int, out_dim: int, hidden: Sequence[int] = (64, 64),
+                 activation: str = "tanh", output_scale: float = 1.0, *, relative: bool = True,
+                 bounded: bool = True, state_shift=None, state_scale=None, init_seed: int = 0,
+                 dtype: torch.dtype = DEFAULT_DTYPE):
+        d, k = int(state_dim), int(context_dim)
+        if relative and d != k:
+            raise ValueError(f"relative=True needs context_dim == state_dim, got {k} and {d}")
+        feat = d + k + (d if relative else 0)
+        shift = torch.zeros(d, dtype=dtype) if state_shift is None else torch.as_tensor(state_shift, dtype=dtype)
+        scale = torch.ones(d, dtype=dtype) if state_scale is None else torch.as_tensor(state_scale, dtype=dtype)
+        shift, scale = shift.reshape(-1).expand(d), scale.reshape(-1).expand(d)
+        shifts = [shift, shift] + ([torch.zeros(d, dtype=dtype)] if relative else [])
+        scales = [scale, scale] + ([scale] if relative else [])
+        super().__init__(feat, out_dim, hidden=hidden, activation=activation, output_scale=output_scale,
+                         input_shift=torch.cat(shifts), input_scale=torch.cat(scales), init_seed=init_seed, dtype=dtype)
+        # The Policy interface sees [x, c]; the features are built in _forward.
+        self.in_dim = d + k
+        self.state_dim, self.context_dim = d, k
+        self.relative, self.bounded = bool(relative), bool(bounded)
+
+    def _forward(self, xc: torch.Tensor) -> torch.Tensor:
+        x, c = xc[:, :self.state_dim], xc[:, self.state_dim:]
+        f = torch.cat([x, c, c - x], dim=1) if self.relative else xc
+        y = self.net((f - self.input_shift) / self.input_scale)
+        return self.output_scale * (torch.tanh(y) if self.bounded else y)

@@ -155,6 +155,27 @@ class RBFPolicy(Policy):
                 pieces.append(torch.full((p.numel(),), -1, dtype=torch.long, device=p.device))
         return torch.cat(pieces)
 
+    def exploration_rates(self, weights, centers: float = 0.0, widths: float = 0.0) -> torch.Tensor:
+        """(P,) per-parameter exploration rates for PoWER's ``gamma`` with learned kernels.
+
+        One scalar γ would perturb the centers (metres) and log-widths as much as
+        the weights (m/s). ``weights``: a float or (D,) rate per output; ``centers``:
+        the rate of each center coordinate in units of (its kernel's σ)², so
+        ``centers=0.1`` moves a center by about 0.3 σ; ``widths``: the rate of log σ.
+        """
+        w = torch.as_tensor(weights, dtype=self.dtype).reshape(-1)
+        if w.numel() not in (1, self.out_dim):
+            raise ValueError(f"weights must be a float or ({self.out_dim},) rates, got shape {tuple(w.shape)}")
+        pieces = []
+        for name, p in self.named_parameters():
+            if name == "weights":
+                pieces.append(w.expand(self.out_dim).repeat(self.n_kernels))
+            elif name == "centers":
+                pieces.append((float(centers) * self.sigma.pow(2)).repeat_interleave(self.in_dim))
+            else:
+                pieces.append(torch.full((p.numel(),), float(widths), dtype=self.dtype))
+        return torch.cat(pieces)
+
     def extra_repr(self) -> str:
         learned = [n for n, _ in self.named_parameters() if n != "weights"]
         return f"n_kernels={self.n_kernels}, in_dim={self.in_dim}, out_dim={self.out_dim}, learned={learned}"

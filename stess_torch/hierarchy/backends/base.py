@@ -142,6 +142,10 @@ class CascadeBackend:
         self.damping = damping
         self.skip_satisfied = bool(skip_satisfied)
         self.rank_tol = float(rank_tol)
+        # When True, solve() keeps every level's answer in ``level_qdots`` (the
+        # differentiable replay needs each level's active set, hierarchy/differentiable.py).
+        self.record_levels = False
+        self.level_qdots: list[np.ndarray] = []
 
     def reset(self) -> None:
         """Forget cached solver objects (the next solve starts cold)."""
@@ -175,6 +179,8 @@ class CascadeBackend:
         moved = False
         no_iters = np.zeros(B, dtype=np.int64)   # shared by the levels that need no QP
         slacks, infos = [], []
+        record = self.record_levels
+        self.level_qdots = []
         for p in range(P):
             o, o2 = offs[p], offs[p + 1]
             A, lo, up = C[:, o:o2], LO[:, o:o2], UP[:, o:o2]
@@ -189,6 +195,8 @@ class CascadeBackend:
             if k == 0:
                 slacks.append(w)
                 infos.append(LevelInfo(need, no_iters))
+                if record:
+                    self.level_qdots.append(q.copy())
                 continue
             iters = np.zeros(B, dtype=np.int64)
             if k == B:
@@ -224,6 +232,8 @@ class CascadeBackend:
             w = v - _clip(v, lo, up)
             slacks.append(w)
             infos.append(LevelInfo(need, iters))
+            if record:
+                self.level_qdots.append(q.copy())
             if p + 1 < P:
                 np.add(lo, w, out=FLO[:, o:o2])
                 np.add(up, w, out=FHI[:, o:o2])
