@@ -1,0 +1,34 @@
+"""Gymnasium environments whose step runs the cascade: RL inside the safe space.
+
+Importing this package registers (``gymnasium.make("stess_torch/ReachAvoid-v0")``):
+
+* ``stess_torch/ReachAvoid-v0``: Exp 2 (joint limits, arm–plate clearance); action: 3-D end-effector velocity.
+* ``stess_torch/ReachPlane-v0``: Exp 3 (+ projection on the plane); action: 2-D velocity in the plane.
+* ``stess_torch/Reach-v0``: Exp 1 (joint limits only: it can collide; the unsafe baseline).
+* ``stess_torch/ReachAvoidRandom-v0`` / ``ReachPlaneRandom-v0``: a new target from the
+  ``reach3d_global`` / ``reach2d_global`` region at every reset (observation holds the target).
+* ``stess_torch/GraspBox-v0``: the box grasp in PyBullet; action: velocity around the grasp
+  envelope; the grasp phase and eq. 9 end the episode (envs/grasp.py).
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from .reach import SafeReachEnv
+
+_ENVS = {
+    "stess_torch/ReachAvoid-v0": {"exp": "reach3d_avoid"},
+    "stess_torch/ReachPlane-v0": {"exp": "reach2d_plane"},
+    "stess_torch/Reach-v0": {"exp": "reach3d"},
+    "stess_torch/ReachAvoidRandom-v0": {"exp": "reach3d_global", "random_target": True},
+    "stess_torch/ReachPlaneRandom-v0": {"exp": "reach2d_global", "random_target": True},
+}
+
+for _id, _kw in _ENVS.items():
+    if _id not in registry:
+        register(id=_id, entry_point="stess_torch.envs.reach:SafeReachEnv", kwargs=_kw)
+if "stess_torch/GraspBox-v0" not in registry:   # the module (PyBullet) loads only when the env is made
+    register(id="stess_torch/GraspBox-v0", entry_point="stess_torch.envs.grasp:SafeGraspEnv",
+             kwargs={"exp": "grasp_box"})
+
+ENV_IDS = tuple(_ENVS) + ("stess_torch/GraspBox-v0",)
+__all__ = ["ENV_IDS", "SafeReachEnv"]

@@ -1,0 +1,92 @@
+"""``GraspBox-v0``: the paper's box grasp (sec. III-B) as a Gymnasium environment, in PyBullet.
+
+The action is the lowest level's command: the gripper's velocity around the
+grasp-envelope cylinder (1-D, m/s). The levels above it (joint limits,
+arm–table clearance, the envelope: vertical axis, approach axis at the
+cylinder axis, on the cylinder, on the plane) hold whatever the action is.
+After ``horizon_s`` the experiment's grasp phase (close in, close the fingers,
+lift) runs and the episode ends with eq. 9's reward exp(−η1·d − η2·I_failed);
+every earlier step gives 0. Observation: [x, t/T], x the gripper's (x, y).
+``info``: distance to the principal axis, min_clearance, is_success (at the end).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+
+from ..experiments.grasp import build_grasp
+from ..experiments.grasping import GraspPhase
+from ..experiments.reward import grasp_reward
+from ..robot import Robot
+from ..sim import make_sim
+from .config import load_exp
+
+
+class SafeGraspEnv(gym.Env):
+    """``SafeGraspEnv(exp="grasp_box", max_action=0.2, dt=0.01)``."""
+
+    metadata = {"render_modes": []}  # noqa: RUF012  (Gymnasium's convention)
+
+    def __init__(self, exp: str = "grasp_box", max_action: float = 0.2, dt: float = 0.01, robot: str = "yumi_right",
+                 exp_overrides: dict | None = None, render_mode=None):
+        super().__init__()
+        if render_mode is not None:
+            raise ValueError(f"SafeGraspEnv has no render modes, got render_mode={render_mode!r}")
+        self.exp = load_exp(exp, exp_overrides)
+        solver = self.exp.get("solver_backend") or "proxsuite"
+        self.robot = Robot.load(robot)
+        self.setup = build_grasp(self.exp, self.robot, solver=solver)
+        self.sim = make_sim("bullet", self.robot, self.setup.scene, dt=dt)
+        self.grasp = GraspPhase(self.setup, self.exp.grasp, dt, solver=solver)
+        self.horizon = round(float(self.exp.horizon_s) / float(dt))
+        d, D = self.setup.kernel_centers.shape[1], self.setup.out_dim
+        self.action_space = spaces.Box(-max_action, max_action, shape=(D,), dtype=np.float32)
+        self.observation_space = spaces.Box(-10.0, 10.0, shape=(d + 1,), dtype=np.float32)
+        self._action = torch.zeros(1, D, dtype=torch.float64)
+        self.setup.policy_slot.set_policy(lambda x: self._action.expand(x.shape[0], -1))
+        self._q = None
+
+    def _obs(self, q) -> np.ndarray:
+        with torch.inference_mode():
+            x = self.setup.to_state(self.robot.kinematics(q).ee_position())[0]
+        return np.concatenate([x.numpy(), [self._t / self.horizon]]).astype(np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self._q = self.sim.reset(self.setup.q0.unsqueeze(0).clone())
+        self.setup.hierarchy.solver.reset()
+        self._t = 0
+        self._clear = float(self.sim.min_clearance()[0])
+        return self._obs(self._q), {}
+
+    def step(self, action):
+        if self._q is None:
+            raise RuntimeError("SafeGraspEnv.step called before reset")
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != self.action_space.shape or not np.isfinite(a).all():
+            raise ValueError(f"action must be {self.action_space.shape[0]} finite numbers, got {action!r}")
+        a = np.clip(a, self.action_space.low, self.action_space.high)
+        self._action = torch.as_tensor(a, dtype=torch.float64).unsqueeze(0)
+        qdot = self.setup.hierarchy.step(self._q).qdot
+        self._q = self.sim.step(qdot)
+        self._t += 1
+        self._clear = min(self._clear, float(self.sim.min_clearance()[0]))
+        with torch.inference_mode():
+            ee = self.robot.kinematics(self._q).ee_position()
+        d = float(self.setup.principal.distance(ee)[0])
+        info = {"distance": d, "min_clearance": self._clear, "is_success": False}
+        if self._t < self.horizon:
+            return self._obs(self._q), 0.0, False, False, info
+        out = self.grasp.run(self.sim, self._q)
+        self._clear = min(self._clear, float(out.min_clearance[0]))
+        ok = bool(out.success[0])
+        rw = self.exp.reward
+        r = float(grasp_reward(torch.tensor([d]), torch.tensor([not ok]), float(rw.eta1), float(rw.eta2))[0])
+        info.update(min_clearance=self._clear, is_success=ok, rise=float(out.rise[0]))
+        return self._obs(self._q), r, True, False, info
+
+    def close(self):
+        self.sim.close()

@@ -1,0 +1,141 @@
+"""Gymnasium environments inside the safe space: the action is the lowest level's command.
+
+``SafeReachEnv`` wraps a reaching experiment (``conf/exp/*.yaml``): every
+``step(action)`` puts ``action`` (ė*, m/s, in the policy's coordinates: 3-D
+world velocity for ``ReachAvoid-v0``, 2-D plane velocity for ``ReachPlane-v0``)
+into the hierarchy's policy slot, solves the cascade and integrates the
+resulting q̇ for one control period. The safety levels above the slot (joint
+limits, arm–plate clearance, the projection) hold whatever the action is, so
+any RL library explores without collisions.
+
+Observation (float32): [x, c, c − x], x the policy state (end-effector position
+or its plane coordinates), c the target in the same coordinates. Reward per
+step: the decrease of the target distance (m, potential-based), minus
+eq. 8's α1·‖q̇‖₁·dt; +1 and termination when the distance drops below
+``converge_tol``; truncation at ``horizon_s``. ``info``: distance,
+min_clearance, collided, safety_slack.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+
+from ..experiments.reach import build_reach
+from ..robot import Robot
+from ..sim import make_sim
+from .config import load_exp
+
+
+class SafeReachEnv(gym.Env):
+    """``SafeReachEnv(exp="reach3d_avoid", random_target=False, max_action=0.5, sim="kinematic", dt=0.01)``.
+
+    random_target: draw the target at every reset uniformly from ``exp.targets``
+    (e.g. ``exp="reach3d_global"``), otherwise use ``exp.target``.
+    exp_overrides: dict merged into the exp config.
+    """
+
+    metadata = {"render_modes": []}  # noqa: RUF012  (Gymnasium's convention)
+
+    def __init__(self, exp: str = "reach3d_avoid", random_target: bool = False, max_action: float = 0.5,
+                 sim: str = "kinematic", dt: float = 0.01, robot: str = "yumi_right", solver: str = "proxsuite",
+                 exp_overrides: dict | None = None, render_mode=None):
+        super().__init__()
+        if render_mode is not None:
+            raise ValueError(f"SafeReachEnv has no render modes, got render_mode={render_mode!r}")
+        if not max_action > 0:
+            raise ValueError(f"max_action must be > 0, got {max_action}")
+        self.exp = load_exp(exp, exp_overrides)
+        self.robot = Robot.load(robot)
+        self.setup = build_reach(self.exp, self.robot, solver=solver)
+        self.sim = make_sim(sim, self.robot, self.setup.scene, dt=dt)
+        self.dt = float(dt)
+        self.horizon = round(float(self.exp.horizon_s) / self.dt)
+        self.tol = float(self.exp.converge_tol)
+        self.alpha1 = float(self.exp.reward.alpha1)
+        self.random_target = bool(random_target)
+        d = self.setup.out_dim
+        if self.random_target:
+            if self.exp.get("targets") is None:
+                raise ValueError(f"random_target=True needs exp.targets (lower/upper); exp {exp!r} has none")
+            self.t_lower = np.asarray(list(self.exp.targets.lower), dtype=np.float64)
+            self.t_upper = np.asarray(list(self.exp.targets.upper), dtype=np.float64)
+            if self.t_lower.shape != (d,):
+                raise ValueError(f"exp.targets must have {d} numbers per bound, got {self.t_lower.tolist()}")
+        self.action_space = spaces.Box(-max_action, max_action, shape=(d,), dtype=np.float32)
+        # Positions in metres relative to the robot base: ±10 m holds any reachable state.
+        self.observation_space = spaces.Box(-10.0, 10.0, shape=(3 * d,), dtype=np.float32)
+        self._action = torch.zeros(1, d, dtype=torch.float64)
+        self.setup.policy_slot.set_policy(lambda x: self._action.expand(x.shape[0], -1))
+        self._frame = None
+        if self.setup.plane is not None:
+            from ..experiments.global_reach import plane_frame
+            self._frame = plane_frame(self.setup)
+        self.target_state = self.setup.to_state(self.setup.target.unsqueeze(0))[0]
+        self.target_world = self.setup.target.clone()
+        self._q = None
+        self._t = 0
+
+    # ------------------------------------------------------------------ helpers
+    def _world(self, c: torch.Tensor) -> torch.Tensor:
+        if self._frame is None:
+            return c
+        o, u, v = self._frame
+        return o + c[0] * u + c[1] * v
+
+    def _state_and_distance(self, q):
+        ee = self.robot.kinematics(q).ee_position()
+        x = self.setup.to_state(ee)[0]
+        return x, float((ee[0] - self.target_world).norm())
+
+    def _obs(self, x) -> np.ndarray:
+        c = self.target_state
+        return torch.cat([x, c, c - x]).numpy().astype(np.float32)
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        if self.random_target:
+            c = self.np_random.uniform(self.t_lower, self.t_upper)
+            self.target_state = torch.as_tensor(c, dtype=torch.float64)
+            self.target_world = self._world(self.target_state)
+        self._q = self.sim.reset(self.setup.q0.unsqueeze(0).clone())
+        self.setup.hierarchy.solver.reset()   # no warm start from the last episode: reset(seed) repeats exactly
+        self._t = 0
+        with torch.inference_mode():
+            x, d = self._state_and_distance(self._q)
+        self._dist = d
+        return self._obs(x), {"distance": d, "target": self.target_world.numpy().copy()}
+
+    def step(self, action):
+        if self._q is None:
+            raise RuntimeError("SafeReachEnv.step called before reset")
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != self.action_space.shape or not np.isfinite(a).all():
+            raise ValueError(f"action must be {self.action_space.shape[0]} finite numbers, got {action!r}")
+        a = np.clip(a, self.action_space.low, self.action_space.high)
+        self._action = torch.as_tensor(a, dtype=torch.float64).unsqueeze(0)
+        step = self.setup.hierarchy.step(self._q)
+        qdot = step.qdot
+        self._q = self.sim.step(qdot)
+        self._t += 1
+        clear = float(self.sim.min_clearance()[0])
+        collided = clear < 0
+        with torch.inference_mode():
+            x, d = self._state_and_distance(self._q)
+        reward = (self._dist - d) - self.alpha1 * float(qdot.abs().sum()) * self.dt
+        self._dist = d
+        success = d < self.tol
+        if success:
+            reward += 1.0
+        if collided:
+            reward -= 1.0
+        slack = max((float(v.max()) for v in step.violations.values()), default=0.0)
+        info = {"distance": d, "min_clearance": clear, "collided": collided, "safety_slack": slack,
+                "is_success": success}
+        return self._obs(x), float(reward), bool(success or collided), self._t >= self.horizon, info
+
+    def close(self):
+        self.sim.close()

@@ -1,0 +1,63 @@
+"""Gymnasium environments: the checker, and safety under random (and adversarial) actions."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import stess_torch.envs  # noqa: F401  (registers the environments)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("env_id", ["stess_torch/ReachAvoid-v0", "stess_torch/ReachPlane-v0",
+                                    "stess_torch/ReachAvoidRandom-v0", "stess_torch/GraspBox-v0"])
+def test_env_passes_checker(env_id):
+    env = gym.make(env_id)
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+def test_random_actions_never_collide():
+    """Random commands, biased to drive the hand straight through the plate: the clearance holds."""
+    env = gym.make("stess_torch/ReachAvoid-v0")
+    u = env.unwrapped
+    rng = np.random.default_rng(0)
+    towards = (u.target_world - u.setup.robot.kinematics(u.setup.q0[None]).ee_position()[0]).numpy()
+    towards = towards / np.linalg.norm(towards) * float(u.action_space.high[0])
+    closest = np.inf
+    for ep in range(2):
+        env.reset(seed=ep)
+        for _ in range(200):
+            noise = rng.uniform(-1, 1, 3) * u.action_space.high
+            a = towards + 0.2 * noise if ep == 0 else noise
+            _, _, term, trunc, info = env.step(a.astype(np.float32))
+            assert not info["collided"], info
+            assert info["min_clearance"] >= 0.0
+            closest = min(closest, info["min_clearance"])
+            if term or trunc:
+                break
+    assert closest < 0.02, f"the arm never came near the plate (closest {closest:.3f} m): the test proves nothing"
+    env.close()
+
+
+def test_env_rejects_bad_action():
+    env = gym.make("stess_torch/ReachPlane-v0")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.unwrapped.step(np.array([np.nan, 0.0]))
+    env.close()
+
+
+def test_train_gym_script_runs_or_skips():
+    # Without stable-baselines3 the script says it skips and exits 0; with it, a tiny run.
+    out = subprocess.run([sys.executable, str(ROOT / "scripts" / "train_gym.py"), "--timesteps", "64"],
+                         capture_output=True, text=True, timeout=600, cwd=ROOT, check=False)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "skipped" in out.stdout or "trained" in out.stdout
