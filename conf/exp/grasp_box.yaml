@@ -50,6 +50,7 @@ rollouts: 300
 n_initial: 8                 # paper
 n_best_importance: 5         # as the reaching experiments (paper)
 n_best_beta: 7               # paper
+memory: null                 # look back over all roll-outs (paper; learners/power.py)
 # Paper's value. (A probe on an earlier version of this scene, 3 trials, suggested 0.002; over 10 trials,
 # seeds 0-9, 0.002 converged after 36.0 roll-outs on average, one trial stalling until 266, while 0.001
 # converged in 10/10 after 13.0: 16, 19, 9, 12, 13, 20, 9, 9, 14, 9.)

@@ -47,7 +47,7 @@ from ..tasks import (
 )
 from .grasping import GraspPhase
 from .reward import grasp_reward
-from .runner import ReachRunner
+from .runner import ConfigError, ReachRunner
 
 MOVE = "move"  # the policy-driven task, as in the reach hierarchies
 UP = (0.0, 0.0, 1.0)
@@ -220,7 +220,7 @@ class GraspRunner(ReachRunner):
 
     def __init__(self, cfg, out_dir, writer_factory=None, **kwargs):
         if cfg.sim.name != "bullet":
-            raise ValueError(f"exp.kind=grasp needs sim=bullet (the grasp is judged by PyBullet physics), "
+            raise ConfigError(f"exp.kind=grasp needs sim=bullet (the grasp is judged by PyBullet physics), "
                              f"got sim={cfg.sim.name}")
         super().__init__(cfg, out_dir, writer_factory, **kwargs)
         self.grasp = GraspPhase(self.setup, self.exp.grasp, self.dt, solver=self.solver_backend,
