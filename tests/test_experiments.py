@@ -115,3 +115,18 @@ def test_short_learning_run_improves_the_return(tmp_path):
     assert last_eval > first + 0.1, (first, last_eval)
     assert (tmp_path / "summary.json").exists() and (tmp_path / "trial_00" / "rollouts.npz").exists()
     assert summary["collision_trials"] == 0
+
+
+def test_power_scales_exploration_of_learned_kernels_by_sigma():
+    """With learned centers/widths, PoWER perturbs centers by explore_centers·σ², not by exp.gamma (m/s)."""
+    cfg = config("exp=reach2d_plane", "policy.learn_centers=true", "policy.learn_widths=true",
+                 "policy.explore_centers=0.04", "policy.explore_widths=0.02")
+    setup = build_reach(cfg.exp, Robot.load("yumi_right"))
+    policy = make_policy(cfg.policy, setup)
+    learner = make_learner(cfg.learner, cfg.exp, policy, seed=0, cfg_policy=cfg.policy)
+    N, D, d = policy.n_kernels, policy.out_dim, setup.kernel_centers.shape[1]
+    assert [n for n, _ in policy.named_parameters()] == ["weights", "centers", "log_sigma"]
+    weights, centers, widths = learner.gamma.split([N * D, N * d, N])
+    assert torch.allclose(weights, torch.full((N * D,), float(cfg.exp.gamma), dtype=torch.float64))
+    assert torch.allclose(centers, (0.04 * policy.sigma.pow(2)).repeat_interleave(d).to(torch.float64))
+    assert torch.allclose(widths, torch.full((N,), 0.02, dtype=torch.float64))

@@ -134,10 +134,22 @@ def make_policy(cfg_policy, setup, seed: int = 0):
     raise ValueError(f"unknown policy.name {name!r}; choose 'rbf' or 'mlp'")
 
 
-def make_learner(cfg_learner, exp, policy, seed: int):
+def make_learner(cfg_learner, exp, policy, seed: int, cfg_policy=None):
+    """PoWER over ``policy`` with the experiment's γ, K, β rule and memory.
+
+    An RBF with learned centers/widths gets a per-parameter γ: ``exp.gamma`` on
+    the weights, ``policy.explore_centers`` (units of σ²) and
+    ``policy.explore_widths`` (of log σ) on the rest, so that centers are not
+    perturbed by metres.
+    """
     if cfg_learner.name != "power":
         raise ValueError(f"unknown learner.name {cfg_learner.name!r}; available: 'power'")
-    return PoWER(policy, gamma=list(exp.gamma) if not isinstance(exp.gamma, (int, float)) else float(exp.gamma),
+    gamma = list(exp.gamma) if not isinstance(exp.gamma, (int, float)) else float(exp.gamma)
+    if isinstance(policy, RBFPolicy) and policy.n_params > policy.n_kernels * policy.out_dim:
+        cp = cfg_policy or {}
+        gamma = policy.exploration_rates(gamma, centers=float(cp.get("explore_centers", 0.0)),
+                                         widths=float(cp.get("explore_widths", 0.0)))
+    return PoWER(policy, gamma=gamma,
                  n_initial=int(exp.n_initial), n_best_importance=int(exp.n_best_importance),
                  n_best_beta=int(exp.n_best_beta), seed=seed, weighting=cfg_learner.weighting,
                  memory=exp.get("memory"), beta_max=exp.get("beta_max"))
@@ -191,7 +203,7 @@ class ReachRunner:
             with _config_context(f"policy={cfg.policy.name!r}"):
                 policy = make_policy(cfg.policy, self.setup, seed)
             with _config_context(f"learner={cfg.learner.name!r}"):
-                learner = make_learner(cfg.learner, self.exp, policy, seed)
+                learner = make_learner(cfg.learner, self.exp, policy, seed, cfg.policy)
             self.trials.append(Trial(i, seed, policy, learner))
         self.template = copy.deepcopy(self.trials[0].policy)   # evaluates every roll-out's θ
         if self.device.type != "cpu":   # built on the CPU, then carried over whole
