@@ -7,8 +7,9 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from stess_torch.experiments.devices import tensors_to
 from stess_torch.experiments.rollout import rollout
-from stess_torch.experiments.runner import ReachRunner, tensors_to
+from stess_torch.experiments.runner import ReachRunner
 from stess_torch.robot import Robot
 from stess_torch.sim import make_sim
 
