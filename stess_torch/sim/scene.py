@@ -40,6 +40,15 @@ def _floats(value, name: str, size: int) -> tuple[float, ...]:
     return tuple(t.tolist())
 
 
+def _unit_quaternion(value, name: str) -> tuple[float, ...]:
+    """(x, y, z, w) normalised; refuses one whose norm is not 1 to 1e-6 (a typo, not rounding)."""
+    quat = _floats(value, name, 4)
+    norm = math.sqrt(sum(c * c for c in quat))
+    if abs(norm - 1.0) > 1e-6:
+        raise ValueError(f"{name} must be a unit quaternion (x, y, z, w), got norm {norm:.6g}")
+    return tuple(c / norm for c in quat)
+
+
 def _auto_name(prim, taken: set[str]) -> str:
     base = type(prim).__name__.lower()
     i = 0
@@ -78,11 +87,7 @@ class SceneObject:
             if not isinstance(prim, PART_TYPES):
                 raise ValueError(f"SceneObject part {name!r} is a {type(prim).__name__}; supported: Box, Sphere")
         self.position = _floats(self.position, "object position", 3)
-        quat = _floats(self.orientation, "object orientation", 4)
-        norm = math.sqrt(sum(c * c for c in quat))
-        if abs(norm - 1.0) > 1e-6:
-            raise ValueError(f"SceneObject.orientation must be a unit quaternion (x, y, z, w), got norm {norm:.6g}")
-        self.orientation = tuple(c / norm for c in quat)
+        self.orientation = _unit_quaternion(self.orientation, "SceneObject.orientation")
         if not self.mass > 0:
             raise ValueError(f"SceneObject.mass must be positive, got {self.mass}")
         if not self.friction >= 0:
@@ -164,11 +169,7 @@ class Scene:
         if not isinstance(self.robot_name, str) or not self.robot_name:
             raise ValueError(f"Scene.robot_name must be a non-empty string, got {self.robot_name!r}")
         self.base_position = _floats(self.base_position, "base_position", 3)
-        quat = _floats(self.base_orientation, "base_orientation", 4)
-        norm = math.sqrt(sum(c * c for c in quat))
-        if abs(norm - 1.0) > 1e-6:
-            raise ValueError(f"Scene.base_orientation must be a unit quaternion (x, y, z, w), got norm {norm:.6g}")
-        self.base_orientation = tuple(c / norm for c in quat)
+        self.base_orientation = _unit_quaternion(self.base_orientation, "Scene.base_orientation")
         self.obstacles = self._named(self.obstacles)
         if self.target is not None:
             self.target = torch.tensor(_floats(self.target, "target", 3), dtype=torch.float64)
