@@ -22,6 +22,7 @@ from ..experiments.grasping import GraspPhase
 from ..experiments.reward import grasp_reward
 from ..robot import Robot
 from ..sim import make_sim
+from .actions import command_from_action
 from .config import load_exp
 
 
@@ -65,11 +66,7 @@ class SafeGraspEnv(gym.Env):
     def step(self, action):
         if self._q is None:
             raise RuntimeError("SafeGraspEnv.step called before reset")
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != self.action_space.shape or not np.isfinite(a).all():
-            raise ValueError(f"action must be {self.action_space.shape[0]} finite numbers, got {action!r}")
-        a = np.clip(a, self.action_space.low, self.action_space.high)
-        self._action = torch.as_tensor(a, dtype=torch.float64).unsqueeze(0)
+        self._action = command_from_action(action, self.action_space, "SafeGraspEnv")
         qdot = self.setup.hierarchy.step(self._q).qdot
         self._q = self.sim.step(qdot)
         self._t += 1

@@ -26,6 +26,7 @@ from gymnasium import spaces
 from ..experiments.reach import build_reach
 from ..robot import Robot
 from ..sim import make_sim
+from .actions import command_from_action
 from .config import load_exp
 
 
@@ -112,11 +113,7 @@ class SafeReachEnv(gym.Env):
     def step(self, action):
         if self._q is None:
             raise RuntimeError("SafeReachEnv.step called before reset")
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != self.action_space.shape or not np.isfinite(a).all():
-            raise ValueError(f"action must be {self.action_space.shape[0]} finite numbers, got {action!r}")
-        a = np.clip(a, self.action_space.low, self.action_space.high)
-        self._action = torch.as_tensor(a, dtype=torch.float64).unsqueeze(0)
+        self._action = command_from_action(action, self.action_space, "SafeReachEnv")
         step = self.setup.hierarchy.step(self._q)
         qdot = step.qdot
         self._q = self.sim.step(qdot)
