@@ -31,12 +31,19 @@ kernels:
   counts: [6, 4]             # paper: 24 kernels on 2-D (48 parameters): 6 around x 4 along the axis
   angle_deg: [110.0, 230.0]
 
-# Calibrated (paper: 0.00009 horizontal, 0.0006 vertical), [around the cylinder, along it]. The paper's
+# Calibrated, [around the cylinder, along it] (paper: 0.00009 horizontal, 0.0006 vertical). The paper's
 # horizontal std is 9.5 mm/s: over 3 trials x 60 roll-outs (seeds 0-2) the gripper crept from 225° to
-# ~212° of the 195° it needs and no trial converged; with [0.001, 0.002] all 3 converged (34, 19, 30).
-# 10 trials (reproduce_grasp.py, seeds 0-9): 10/10, mean 46.0 roll-outs. Probes, 10 trials x 120:
-# [0.002, 0.002] 9/10 (mean of those 41.4), [0.002, 0.001] 10/10 after 53.3.
-gamma: [0.001, 0.002]
+# ~212° of the 195° it needs and no trial converged (and with beta_max: null, 10 trials x 150: 8/10,
+# mean of those 61.0).
+# Along the axis is the bottleneck: the gripper reaches the angle early, then comes down from the upper
+# plane (0.15), and the zero weights of untried kernel rows stop it between rows (final heights pile up
+# at 13.0 cm, then near 9 cm, the top of the graspable 7.5-9 cm band) until the row below draws enough
+# downward noise. Hence the larger along-axis rate. 10 trials each, train.py, no collision:
+#   [0.001, 0.002]  seeds 0-9: 10/10 after 46.0 (34 19 30 34 33 52 62 32 81 83); seeds 10-19: 56.0
+#   [0.001, 0.004]  seeds 0-9: 10/10 after 35.0 (26 15 33 34 42 46 21 32 68 33); seeds 10-19: 37.7
+#   [0.001, 0.006]  seeds 0-9: 10/10 after 39.3 (one trial 107: more noise misses the narrow band)
+#   [0.002, 0.002] 9/10 (mean of those 41.4), [0.002, 0.001] 10/10 after 53.3 (120 roll-outs max)
+gamma: [0.001, 0.004]
 reward:
   eta1: 7.0                  # eq. 9 (paper, toy)
   eta2: 1.5
