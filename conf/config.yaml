@@ -11,6 +11,8 @@ defaults:
   - _self_
 
 trials: 10          # independent learning trials (the paper: 10)
+workers: auto       # processes the trials are split over (auto: one per core, at most one per trial);
+                    # a trial computes the same in any of them (experiments/parallel.py)
 seed: 0             # trial i uses seed + i
 device: cpu         # or cuda: kinematics, tasks and policies on the GPU, the cascade's QPs on the CPU
 torch_threads: 1    # a control step is many small tensor ops: extra intra-op threads only spin (24x slower under load)

@@ -63,7 +63,10 @@ def train(cfg: DictConfig) -> dict:
     if cfg.get("resume"):
         cfg = resumed_config(cfg, list(hc.overrides.task))
         out = Path(cfg.resume)
-    summary = run_experiment(cfg, out, resume=bool(cfg.get("resume")))
+    workers = None   # the config's
+    if hc.mode == RunMode.MULTIRUN and str(cfg.get("workers")) == "auto":
+        workers = 1      # the launcher already runs one job per core
+    summary = run_experiment(cfg, out, resume=bool(cfg.get("resume")), workers=workers)
     (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
     plot_returns({cfg.exp.name: return_curve(out, int(cfg.exp.rollouts))}, out / "returns.png",
                  title=f"{cfg.exp.name}: average return over roll-outs")

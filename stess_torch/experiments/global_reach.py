@@ -25,7 +25,6 @@ the held-out curve.
 
 from __future__ import annotations
 
-import json
 import time
 
 import numpy as np
@@ -39,6 +38,7 @@ from .gradient_runner import (
     episodic_return,
     objective,
 )
+from .runner import write_summary
 
 
 def plane_frame(setup) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -209,5 +209,5 @@ class GlobalReachRunner(GradientReachRunner):
             "training_rollouts": sum(t.learner.n_rollouts for t in self.trials),
             "episodes_per_update": int(self.exp.episodes),
         })
-        (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        write_summary(self.out_dir, summary)
         return summary

@@ -28,7 +28,7 @@ from ..learners.gradient import GradientLearner
 from ..robot import Robot
 from ..sim.kinematic import KinematicSim
 from .reach import build_reach
-from .runner import ReachRunner, Trial, make_policy
+from .runner import ReachRunner, Trial, make_policy, write_summary
 
 
 @dataclass
@@ -151,6 +151,8 @@ def batched_act(policies, rows_per_policy: int = 1, context: torch.Tensor | None
 class GradientReachRunner(ReachRunner):
     """``ReachRunner``'s trials and outputs (summary.json, rollouts.npz), learned with ``GradientLearner``."""
 
+    shardable = False   # one process: its trials share one differentiable batch and no checkpoint
+
     def __init__(self, cfg, out_dir: Path, writer_factory=None):
         torch.set_num_threads(int(cfg.get("torch_threads", 1)))
         self.cfg = cfg
@@ -248,6 +250,5 @@ class GradientReachRunner(ReachRunner):
         # The gradient learner trains in KinematicSim; say so, and how close the replay stayed.
         summary.update({"sim": "kinematic", "rollouts_counted_as": "simulated episodes",
                         "max_replay_error": self.max_replay_error})
-        import json
-        (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        write_summary(self.out_dir, summary)
         return summary

@@ -15,6 +15,9 @@ With an output directory the runner checkpoints after every iteration
 checkpoint; the finished run directory is the same as that of an uninterrupted
 run. Mistakes in the configuration found while setting up raise
 :class:`ConfigError` naming the config key, link or obstacle at fault.
+
+A runner may hold only some of the trials (``trial_indices``): ``parallel.py``
+runs the shards of a ``workers=N`` run so, one per process.
 """
 
 from __future__ import annotations
@@ -131,9 +134,16 @@ class Trial:
 
 
 class ReachRunner:
-    """Runs ``trials`` learning trials of a reaching experiment and writes the run directory."""
+    """Runs ``trials`` learning trials of a reaching experiment and writes the run directory.
 
-    def __init__(self, cfg, out_dir: Path, writer_factory=None, checkpoint: bool | None = None):
+    ``trial_indices``: run only these of the config's trials (trial i still uses
+    seed + i), as one shard of a run split over processes.
+    """
+
+    shardable = True   # its trials may run in separate processes (parallel.py)
+
+    def __init__(self, cfg, out_dir: Path, writer_factory=None, checkpoint: bool | None = None,
+                 trial_indices=None):
         torch.set_num_threads(int(cfg.get("torch_threads", 1)))
         self.cfg = cfg
         self.exp = cfg.exp
@@ -145,8 +155,11 @@ class ReachRunner:
             self.robot = self.load_robot()
         with _config_context(f"exp={self.exp.name!r}"):
             self.setup = self.build_setup()
+        indices = range(int(cfg.trials)) if trial_indices is None else [int(i) for i in trial_indices]
+        if not indices or not all(0 <= i < int(cfg.trials) for i in indices):
+            raise ConfigError(f"trial indices {list(indices)} are not among the {cfg.trials} trials of the config")
         self.trials = []   # policies and learners live on the CPU: PoWER's arithmetic is tiny
-        for i in range(int(cfg.trials)):
+        for i in indices:
             seed = int(cfg.seed) + i
             with _config_context(f"policy={cfg.policy.name!r}"):
                 policy = make_policy(cfg.policy, self.setup, seed)
@@ -407,25 +420,36 @@ class ReachRunner:
                            "min_clearance": t.min_clearance, "final_distance": t.final_distance,
                            "max_safety_slack": t.safety_slack, "nan_rollouts": t.nan_rollouts,
                            "first_nan_rollout": t.first_nan_rollout})
-        conv = [t["rollouts_to_converge"] for t in trials if t["converged"]]
-        summary = {
-            "exp": self.exp.name, "robot": self.robot.name, "sim": self.cfg.sim.name,
-            "policy": self.cfg.policy.name, "learner": self.cfg.learner.name,
-            "kernel_counts": list(self.setup.kernel_counts), "horizon_steps": self.steps,
-            "trials": trials,
-            "collision_trials": sum(t["collided"] for t in trials),
-            "converged_trials": len(conv),
-            "mean_rollouts_to_converge": float(np.mean(conv)) if conv else None,
-            "nan_trials": sum(t["nan_rollouts"] > 0 for t in trials),
-            "wall_time_s": wall,
-        }
-        tmp = self.out_dir / "summary.json.tmp"
-        tmp.write_text(json.dumps(summary, indent=2))
-        os.replace(tmp, self.out_dir / "summary.json")
+        summary = summarize({"exp": self.exp.name, "robot": self.robot.name, "sim": self.cfg.sim.name,
+                             "policy": self.cfg.policy.name, "learner": self.cfg.learner.name,
+                             "kernel_counts": list(self.setup.kernel_counts), "horizon_steps": self.steps},
+                            trials, wall)
+        write_summary(self.out_dir, summary)
         return summary
 
     def close(self):
         self.sim.close()
+
+
+AGGREGATES = ("collision_trials", "converged_trials", "mean_rollouts_to_converge", "nan_trials", "wall_time_s")
+
+
+def summarize(meta: dict, trials: list[dict], wall: float) -> dict:
+    """summary.json's content: ``meta`` (exp, robot, ...), the per-trial entries and the figures over them."""
+    conv = [t["rollouts_to_converge"] for t in trials if t["converged"]]
+    return {**meta, "trials": trials,
+            "collision_trials": sum(t["collided"] for t in trials),
+            "converged_trials": len(conv),
+            "mean_rollouts_to_converge": float(np.mean(conv)) if conv else None,
+            "nan_trials": sum(t["nan_rollouts"] > 0 for t in trials),
+            "wall_time_s": wall}
+
+
+def write_summary(out_dir: Path, summary: dict) -> None:
+    """summary.json, written whole and renamed into place."""
+    tmp = Path(out_dir) / "summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=2))
+    os.replace(tmp, Path(out_dir) / "summary.json")
 
 
 def _container(cfg) -> dict:
@@ -472,25 +496,43 @@ def runner_class(cfg):
     raise ConfigError(f"exp.kind {kind!r} has no runner; available: 'reach', 'grasp', 'reach_global'")
 
 
-def run_experiment(cfg, out_dir: Path, resume: bool = False) -> dict:
-    """Run ``cfg``'s experiment into ``out_dir`` with a progress bar and TensorBoard per trial.
-
-    ``resume``: continue the run whose checkpoint is in ``out_dir`` (``cfg`` must be its config).
-    """
+def tensorboard_writers(run_dir: Path):
+    """writer(i, purge_step) for trial i's TensorBoard directory RUN_DIR/tb/trial_XX."""
     from torch.utils.tensorboard import SummaryWriter
-    from tqdm import tqdm
-
-    out_dir = Path(out_dir)
 
     def writer(i, purge_step=None):
-        return SummaryWriter(str(out_dir / "tb" / f"trial_{i:02d}"), purge_step=purge_step)
+        return SummaryWriter(str(Path(run_dir) / "tb" / f"trial_{i:02d}"), purge_step=purge_step)
 
-    cls = runner_class(cfg)
-    with _config_context(f"setting up exp={cfg.exp.name!r}"):   # a subclass's own checks of its config
-        runner = cls(cfg, out_dir, writer_factory=writer)
-    try:
-        with tqdm(total=int(cfg.trials) * int(cfg.exp.rollouts), desc=cfg.exp.name, unit="roll-out",
-                  disable=not cfg.progress) as bar:
+    return writer
+
+
+def run_experiment(cfg, out_dir: Path, resume: bool = False, workers: int | None = None) -> dict:
+    """Run ``cfg``'s experiment into ``out_dir`` with a progress bar and TensorBoard per trial.
+
+    ``resume``: continue the run whose checkpoint is in ``out_dir`` (``cfg`` must
+    be its config), in as many processes as it started with.
+    ``workers``: processes to split the trials over (``parallel.py``); by
+    default the config's ``workers`` (auto: one per core).
+    """
+    from tqdm import tqdm
+
+    from .parallel import read_manifest, resolve_workers, run_sharded
+
+    out_dir = Path(out_dir)
+    if resume:
+        n, sharded = None, read_manifest(out_dir) is not None   # the layout it started with
+    else:
+        n = resolve_workers(cfg) if workers is None else int(workers)
+        sharded = n > 1
+    bar = tqdm(total=int(cfg.trials) * int(cfg.exp.rollouts), desc=cfg.exp.name, unit="roll-out",
+               disable=not cfg.progress)
+    with bar:
+        if sharded:
+            return run_sharded(cfg, out_dir, n, resume=resume, progress=bar)
+        cls = runner_class(cfg)
+        with _config_context(f"setting up exp={cfg.exp.name!r}"):   # a subclass's own checks of its config
+            runner = cls(cfg, out_dir, writer_factory=tensorboard_writers(out_dir))
+        try:
             return runner.run(progress=bar, resume=resume)
-    finally:
-        runner.close()
+        finally:
+            runner.close()
