@@ -7,9 +7,11 @@ into its own run directory under outputs/reproduce_reach/<date>/, then writes
 table1.md (collision trials, converged trials, mean roll-outs to converge:
 paper | ours) and returns.png (the three average-return curves) there.
 
-The experiments run in parallel worker processes (``--jobs``, default: one per
-core, at most 3), each with one torch thread; every experiment computes
-exactly what it computes alone, so the figures do not depend on ``--jobs``.
+Each experiment's trials are split into ``--jobs`` shards (default: one per
+core) and all shards run in one pool of ``--jobs`` worker processes, longest
+experiment first, so that the cores stay busy until the last shard ends. A
+trial computes the same in any shard (experiments/parallel.py), so the figures
+do not depend on ``--jobs``.
 """
 
 from __future__ import annotations
@@ -37,20 +39,55 @@ def compose_cfg(name: str, overrides: list[str]):
 
 
 def run_one(name: str, overrides: list[str], run_dir: str) -> dict:
-    """One experiment into ``run_dir`` (in a worker process); returns its summary."""
+    """One experiment into ``run_dir``, in this process; returns its summary."""
     from stess_torch.experiments.runner import run_experiment
 
     cfg = compose_cfg(name, overrides)
-    run_dir = Path(run_dir)
+    write_hydra_config(cfg, Path(run_dir))
+    return run_experiment(cfg, run_dir, workers=1)
+
+
+def write_hydra_config(cfg, run_dir: Path) -> None:
     (run_dir / ".hydra").mkdir(parents=True, exist_ok=True)
     (run_dir / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml(cfg))  # replay.py reads it
-    return run_experiment(cfg, run_dir)
+
+
+def run_shard_job(config: dict, run_dir: str, shard: int, indices: list[int]) -> dict:
+    """One shard of one experiment (in a pool worker); returns the shard's summary."""
+    from stess_torch.experiments.parallel import run_shard
+
+    return run_shard(config, run_dir, shard, indices)
+
+
+def run_pooled(names: list[str], overrides: list[str], out: Path, jobs: int) -> dict[str, dict]:
+    """Every experiment's trials in shards, all shards in one pool of ``jobs`` processes; the merged summaries."""
+    from stess_torch.experiments.parallel import merge_shards, shard_indices, write_manifest
+
+    configs, shards = {}, {}
+    for name in names:
+        cfg = compose_cfg(name, overrides)
+        configs[name] = OmegaConf.to_container(cfg, resolve=True)
+        shards[name] = shard_indices(int(cfg.trials), min(jobs, int(cfg.trials)))
+        write_hydra_config(cfg, out / name)
+        write_manifest(out / name, configs[name], shards[name])
+    # spawn: a fresh interpreter per worker, no forked torch/pybullet state.
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {(name, k): pool.submit(run_shard_job, configs[name], str(out / name), k, idx)
+                   for name in LONGEST_FIRST if name in names for k, idx in enumerate(shards[name])}
+        parts = {key: f.result() for key, f in futures.items()}
+    summaries = {}
+    for name in names:
+        done = [parts[(name, k)] for k in range(len(shards[name]))]
+        # An experiment's wall time: its longest shard (they ran side by side with other experiments' shards).
+        summaries[name] = merge_shards(out / name, configs[name], shards[name], done,
+                                       max(s["wall_time_s"] for s in done))
+    return summaries
 
 
 def main(argv: list[str]) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--jobs", type=int, default=min(len(EXPERIMENTS), os.cpu_count() or 1),
-                    help="experiments run at once (worker processes)")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                    help="worker processes (each experiment's trials are split into this many shards)")
     args, overrides = ap.parse_known_args(argv)
     from stess_torch.experiments.report import (
         comparison_table,
@@ -62,15 +99,10 @@ def main(argv: list[str]) -> None:
     if args.jobs > 1 and not any(o.startswith("progress=") for o in overrides):
         overrides = [*overrides, "progress=false"]   # parallel bars would interleave
     start = time.perf_counter()
-    summaries = {}
     if args.jobs <= 1:
-        for name in EXPERIMENTS:
-            summaries[name] = run_one(name, overrides, str(out / name))
+        summaries = {name: run_one(name, overrides, str(out / name)) for name in EXPERIMENTS}
     else:
-        # spawn: a fresh interpreter per worker, no forked torch/pybullet state.
-        with ProcessPoolExecutor(max_workers=args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {name: pool.submit(run_one, name, overrides, str(out / name)) for name in LONGEST_FIRST}
-            summaries = {name: futures[name].result() for name in EXPERIMENTS}
+        summaries = run_pooled(EXPERIMENTS, overrides, out, args.jobs)
     total = time.perf_counter() - start
     tables, curves = [], {}
     for name in EXPERIMENTS:
