@@ -133,6 +133,35 @@ def test_rbf_exploration_mask_selects_most_active_rows():
     assert pol.exploration_groups().tolist() == [0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3]
 
 
+def test_rbf_explore_puts_noise_on_the_nearest_kernel_only_and_matches_the_general_path():
+    pol = RBFPolicy(grid_centers([0], [1], [4]), out_dim=2)
+    x = t([[0.05], [0.7], [0.36]])   # nearest kernels 0, 2, 1
+    g = torch.Generator().manual_seed(0)
+    base, noise = torch.randn(3, 8, dtype=F64, generator=g), torch.randn(3, 8, dtype=F64, generator=g)
+    y, active = pol.explore(x, base, noise)
+    assert active.tolist() == [0, 2, 1]
+    # By hand: row b uses base_b with noise_b added to kernel active_b's two weights.
+    for b in range(3):
+        theta = base[b].clone()
+        k = int(active[b])
+        theta[2 * k:2 * k + 2] += noise[b, 2 * k:2 * k + 2]
+        assert torch.allclose(y[b], pol.forward_flat(x[b], theta), atol=1e-15, rtol=0)
+    assert torch.equal(y, Policy.explore(pol, x, base, noise)[0])   # the one-pass path = the general one
+    assert torch.equal(pol.explore(x, base)[0], pol.forward_flat(x, base))
+    with pytest.raises(ValueError, match=r"theta must have shape \(8,\) or \(3, 8\), got \(3, 7\)"):
+        pol.explore(x, base, noise[:, :7])
+
+
+def test_mlp_explore_perturbs_every_parameter():
+    pol = MLPPolicy(2, 1, hidden=(4,))
+    x = t([[0.1, 0.2], [0.3, -0.1]])
+    base = pol.get_flat().expand(2, -1).clone()
+    noise = 0.1 * torch.ones_like(base)
+    y, active = pol.explore(x, base, noise)
+    assert active.tolist() == [0, 0]
+    assert torch.equal(y, pol.forward_flat(x, base + noise))
+
+
 def test_policy_input_shape_errors_name_shapes():
     pol = RBFPolicy(grid_centers([0, 0], [1, 1], [2, 2]), out_dim=1)
     with pytest.raises(ValueError, match=r"\(B, 2\).*\(4, 3\)"):

@@ -38,18 +38,10 @@ def exploring_policy(policy, base: torch.Tensor, noise: torch.Tensor | None, log
     and the (B,) mask of such rows is appended to ``bad_log``: the roll-out stops
     those elements.
     """
-    groups = policy.exploration_groups()
 
     def act(x: torch.Tensor) -> torch.Tensor:
-        active = policy.active_group(x)
+        y, active = policy.explore(x, base, noise)
         log.append(active)
-        if noise is None:
-            theta = base
-        elif policy.local_exploration:
-            theta = base + (groups.unsqueeze(0) == active.unsqueeze(1)).to(noise.dtype) * noise
-        else:
-            theta = base + noise
-        y = policy.forward_flat(x, theta)
         if bad_log is not None:
             bad = ~torch.isfinite(y).all(dim=1)
             bad_log.append(bad)

@@ -70,17 +70,23 @@ class Policy(nn.Module):
         return y[0] if single else y
 
     # ----------------------------------------------------------- flat parameters
+    def _first_tensor(self) -> torch.Tensor | None:
+        # Asked at every control step: the first tensor, without listing them all.
+        for t in self.parameters():
+            return t
+        for t in self.buffers():
+            return t
+        return None
+
     @property
     def dtype(self) -> torch.dtype:
-        for t in list(self.parameters()) + list(self.buffers()):
-            return t.dtype
-        return DEFAULT_DTYPE
+        t = self._first_tensor()
+        return DEFAULT_DTYPE if t is None else t.dtype
 
     @property
     def device(self) -> torch.device:
-        for t in list(self.parameters()) + list(self.buffers()):
-            return t.device
-        return torch.device("cpu")
+        t = self._first_tensor()
+        return torch.device("cpu") if t is None else t.device
 
     @property
     def n_params(self) -> int:
@@ -120,6 +126,22 @@ class Policy(nn.Module):
         xb, single = self._check_input(x)
         g = torch.zeros(xb.shape[0], dtype=torch.long, device=self.device)
         return g[0] if single else g
+
+    def explore(self, x: torch.Tensor, base: torch.Tensor, noise: torch.Tensor | None = None):
+        """One roll-out step of PoWER's time-invariant exploration: (π(x_b; θ_b), active group (B,)).
+
+        x (B, in_dim); base (B, P); noise (B, P) or None. θ_b = base_b plus the
+        noise on the parameters of the group active at x_b (a local policy) or
+        on all of them (a global one).
+        """
+        active = self.active_group(x)
+        if noise is None:
+            theta = base
+        elif self.local_exploration:
+            theta = base + (self.exploration_groups().unsqueeze(0) == active.unsqueeze(1)).to(noise.dtype) * noise
+        else:
+            theta = base + noise
+        return self.forward_flat(x, theta), active
 
     def exploration_mask(self, x) -> torch.Tensor:
         """(B, P) bool (or (P,)): which parameters are active at each state."""

@@ -146,6 +146,22 @@ class RBFPolicy(Policy):
     def active_group(self, x) -> torch.Tensor:
         return self.most_active(x)
 
+    def explore(self, x: torch.Tensor, base: torch.Tensor, noise: torch.Tensor | None = None):
+        """``Policy.explore`` with fixed kernels in one pass: the logits give both the most active
+        kernel and the activations, and the noise goes onto that kernel's weight row only."""
+        if self.n_params != self.n_kernels * self.out_dim:   # learned centers/widths: the general path
+            return super().explore(x, base, noise)
+        xb, _ = self._check_input(x)
+        B, N, D = xb.shape[0], self.n_kernels, self.out_dim
+        w = self._check_theta(base, B).reshape(B, N, D)
+        logits = self._logits(xb, self.centers, self.log_sigma)
+        active = torch.argmax(logits, dim=-1)
+        if noise is not None:
+            on = torch.nn.functional.one_hot(active, N).to(w.dtype).unsqueeze(-1)
+            w = w + on * self._check_theta(noise, B).reshape(B, N, D)
+        y = torch.einsum("bn,bnd->bd", torch.softmax(logits, dim=-1), w)
+        return y, active
+
     def output_index(self) -> torch.Tensor:
         pieces = []
         for name, p in self.named_parameters():
