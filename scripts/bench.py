@@ -20,6 +20,8 @@ Figures (µs per control step unless noted):
                         evaluations per second, {device: {B: value}}: CPU at B=4096, and with a
                         CUDA GPU, the GPU at B=4096 and 65,536 with the CPU figure of the same run
   table1_s              with --table1 SIMS: wall seconds of scripts/reproduce_reach.py sim=SIM
+  workers_s             with --workers SIM: wall seconds of a short Exp 2 run (trials=4, 60 roll-outs)
+                        with workers=1 and with one worker per core, in interleaved rounds
 Ratios against the baselines measured in the same run are reported beside them
 (``ratios``; ``targets`` says which issue targets are met).
 """
@@ -148,12 +150,36 @@ def table1_wall(sim: str) -> float:
     return time.perf_counter() - t0
 
 
+def workers_walls(sim: str, rounds: int) -> dict:
+    """Wall seconds of one short Exp 2 run per round with workers=1 and workers=cores, interleaved."""
+    import tempfile
+
+    from hydra import compose, initialize_config_dir
+
+    from stess_torch.experiments.parallel import usable_cores
+    from stess_torch.experiments.runner import run_experiment
+
+    cores = usable_cores()
+    with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=["exp=reach3d_avoid", f"sim={sim}", "trials=4", "exp.rollouts=60",
+                                           "progress=false", "checkpoint=false"])
+    walls: dict[str, list[float]] = {"1": [], str(cores): []}
+    for _ in range(rounds):
+        for w in walls:
+            with tempfile.TemporaryDirectory() as d:
+                t0 = time.perf_counter()
+                run_experiment(cfg, Path(d), workers=int(w))
+                walls[w].append(time.perf_counter() - t0)
+    return walls
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", type=Path, help="write the figures here")
     ap.add_argument("--steps", type=int, default=300, help="timed control steps per figure")
     ap.add_argument("--quick", action="store_true", help="fewer steps and B up to 64 (a smoke run)")
     ap.add_argument("--table1", default="", help="also time reproduce_reach.py for these sims, e.g. kinematic,bullet")
+    ap.add_argument("--workers", default="", help="also time a short run with workers=1 and one per core (a sim)")
     args = ap.parse_args(argv)
     steps = 40 if args.quick else args.steps
     batches = [1, 64] if args.quick else [1, 64, 1024]
@@ -222,6 +248,10 @@ def main(argv=None) -> dict:
         out["kin_policy_per_s"]["cuda"] = "skipped: no CUDA device (torch.cuda.is_available() is False)"
 
     out["table1_s"] = {sim: table1_wall(sim) for sim in args.table1.split(",") if sim}
+    if args.workers:
+        walls = out["workers_s"] = {"sim": args.workers, **workers_walls(args.workers, 1 if args.quick else 3)}
+        many = max((k for k in walls if k != "sim"), key=int)
+        out["ratios"][f"workers_1_over_{many}"] = float(np.median(walls["1"]) / np.median(walls[many]))
     targets = {}
     if "1024" in out["steps_per_s"]["proxsuite"]:
         targets["steps_per_s_B1024_over_B1_proxsuite >= 10"] = \
