@@ -7,11 +7,13 @@ into its own run directory under outputs/reproduce_reach/<date>/, then writes
 table1.md (collision trials, converged trials, mean roll-outs to converge:
 paper | ours) and returns.png (the three average-return curves) there.
 
-Each experiment's trials are split into ``--jobs`` shards (default: one per
-core) and all shards run in one pool of ``--jobs`` worker processes, longest
-experiment first, so that the cores stay busy until the last shard ends. A
-trial computes the same in any shard (experiments/parallel.py), so the figures
-do not depend on ``--jobs``.
+Each experiment's trials are split into shards (``workers``, default auto: one
+per core, at most ``--jobs``) and all shards run in one pool of ``--jobs``
+worker processes (default: one per core), longest experiment first, so that the
+cores stay busy until the last shard ends. ``workers=1`` keeps every experiment
+whole: with ``sim=kinematic`` that is faster, since there a control step's cost
+is mostly per batch, not per arm. A trial computes the same in any shard
+(experiments/parallel.py), so the figures do not depend on either.
 """
 
 from __future__ import annotations
@@ -61,13 +63,13 @@ def run_shard_job(config: dict, run_dir: str, shard: int, indices: list[int]) ->
 
 def run_pooled(names: list[str], overrides: list[str], out: Path, jobs: int) -> dict[str, dict]:
     """Every experiment's trials in shards, all shards in one pool of ``jobs`` processes; the merged summaries."""
-    from stess_torch.experiments.parallel import merge_shards, shard_indices, write_manifest
+    from stess_torch.experiments.parallel import merge_shards, resolve_workers, shard_indices, write_manifest
 
     configs, shards = {}, {}
     for name in names:
         cfg = compose_cfg(name, overrides)
         configs[name] = OmegaConf.to_container(cfg, resolve=True)
-        shards[name] = shard_indices(int(cfg.trials), min(jobs, int(cfg.trials)))
+        shards[name] = shard_indices(int(cfg.trials), min(jobs, resolve_workers(cfg)))   # workers=1: whole
         write_hydra_config(cfg, out / name)
         write_manifest(out / name, configs[name], shards[name])
     # spawn: a fresh interpreter per worker, no forked torch/pybullet state.
