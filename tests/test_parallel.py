@@ -50,6 +50,7 @@ def test_shards_are_contiguous_cover_every_trial_and_differ_by_at_most_one():
 def test_workers_setting_is_checked_and_auto_keeps_gradient_runs_in_one_process():
     assert resolve_workers(config(*ARGS, "workers=2")) == 2
     assert resolve_workers(config(*ARGS, "workers=8")) == 3   # at most one per trial
+    assert resolve_workers(config(*ARGS, "workers=1"), 2) == 2   # a caller's value before the config's
     assert resolve_workers(config(*ARGS, "workers=auto")) == min(3, len(os.sched_getaffinity(0)))
     with pytest.raises(ConfigError, match=r"workers=0: need at least 1"):
         resolve_workers(config(*ARGS, "workers=0"))

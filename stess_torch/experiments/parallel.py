@@ -60,10 +60,10 @@ def usable_cores() -> int:
         return os.cpu_count() or 1
 
 
-def resolve_workers(cfg) -> int:
-    """The number of worker processes for ``cfg``: ``workers`` (an integer, or auto: one per usable core),
-    at most one per trial; 1 for runners that keep their trials in one process."""
-    value = cfg.get("workers", 1)
+def resolve_workers(cfg, value=None) -> int:
+    """The number of worker processes for ``cfg``: ``value`` or else ``cfg.workers`` (an integer, or
+    auto: one per usable core), at most one per trial; 1 for runners that keep their trials in one process."""
+    value = cfg.get("workers", 1) if value is None else value
     shardable = runner_class(cfg).shardable
     if value in (None, "auto"):
         return min(int(cfg.trials), usable_cores()) if shardable else 1

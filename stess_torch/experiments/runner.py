@@ -522,7 +522,7 @@ def run_experiment(cfg, out_dir: Path, resume: bool = False, workers: int | None
     if resume:
         n, sharded = None, read_manifest(out_dir) is not None   # the layout it started with
     else:
-        n = resolve_workers(cfg) if workers is None else int(workers)
+        n = resolve_workers(cfg, workers)
         sharded = n > 1
     bar = tqdm(total=int(cfg.trials) * int(cfg.exp.rollouts), desc=cfg.exp.name, unit="roll-out",
                disable=not cfg.progress)
