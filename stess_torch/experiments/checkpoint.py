@@ -67,6 +67,17 @@ def _set_rng_state(state: dict) -> None:
     random.setstate(state["python"])
 
 
+def read_checkpoint(path: Path) -> dict:
+    """A checkpoint file's dict; CheckpointError naming the file if it is missing, foreign or damaged."""
+    path = Path(path)
+    if not path.exists():
+        raise CheckpointError(f"resume: no {path.name} in {path.parent}")
+    try:
+        return torch.load(path, weights_only=False)
+    except Exception as e:  # a foreign or damaged file: say which
+        raise CheckpointError(f"resume: cannot read {path}: {e}") from e
+
+
 class Checkpointer:
     """Saves and restores a runner's trials in ``out_dir`` (see the module docstring)."""
 
@@ -99,12 +110,7 @@ class Checkpointer:
 
     def load(self, trials) -> dict:
         """Restore ``trials`` (built from the same config) in place; returns the checkpoint dict."""
-        if not self.path.exists():
-            raise CheckpointError(f"resume: no {CHECKPOINT} in {self.out_dir}")
-        try:
-            state = torch.load(self.path, weights_only=False)
-        except Exception as e:  # a foreign or damaged file: say which
-            raise CheckpointError(f"resume: cannot read {self.path}: {e}") from e
+        state = read_checkpoint(self.path)
         if state.get("version") != VERSION:
             raise CheckpointError(f"resume: {self.path} has version {state.get('version')}, expected {VERSION}")
         if state.get("finished"):

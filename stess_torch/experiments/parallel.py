@@ -33,10 +33,9 @@ import time
 import traceback
 from pathlib import Path
 
-import torch
 from omegaconf import OmegaConf
 
-from .checkpoint import CHECKPOINT, VERSION, CheckpointError, atomic_save
+from .checkpoint import CHECKPOINT, VERSION, CheckpointError, atomic_save, read_checkpoint
 from .runner import (
     AGGREGATES,
     ConfigError,
@@ -107,13 +106,7 @@ def write_manifest(run_dir: Path, cfg, shards: list[list[int]], wall_time_s: flo
 
 def read_manifest(run_dir: Path) -> dict | None:
     """The manifest in ``run_dir``, or None when its checkpoint is a one-process runner's."""
-    path = Path(run_dir) / CHECKPOINT
-    if not path.exists():
-        raise CheckpointError(f"resume: no {CHECKPOINT} in {run_dir}")
-    try:
-        state = torch.load(path, weights_only=False)
-    except Exception as e:   # a foreign or damaged file: say which
-        raise CheckpointError(f"resume: cannot read {path}: {e}") from e
+    state = read_checkpoint(Path(run_dir) / CHECKPOINT)
     return state if "shards" in state else None
 
 

@@ -149,7 +149,7 @@ class RBFPolicy(Policy):
     def explore(self, x: torch.Tensor, base: torch.Tensor, noise: torch.Tensor | None = None):
         """``Policy.explore`` with fixed kernels in one pass: the logits give both the most active
         kernel and the activations, and the noise goes onto that kernel's weight row only."""
-        if self.n_params != self.n_kernels * self.out_dim:   # learned centers/widths: the general path
+        if len(self._parameters) > 1:   # learned centers/widths besides the weights: the general path
             return super().explore(x, base, noise)
         xb, _ = self._check_input(x)
         B, N, D = xb.shape[0], self.n_kernels, self.out_dim
