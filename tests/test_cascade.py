@@ -164,6 +164,65 @@ def test_backends_agree_with_each_other():
 
 
 # ---------------------------------------------------------------- rank deficiency (the ProxSuite trap)
+@pytest.mark.parametrize("backend", ["proxsuite", "daqp"])
+def test_unconstrained_first_only_where_the_frozen_rows_do_not_bind(backend):
+    """A reach-like stack: loose or tight two-sided rows (met at q̇ = 0, so that level
+    is skipped), then three equality rows. Elements whose frozen rows do not bind get
+    the closed form (solved, 0 iterations); the others a QP. Both match the
+    reference, and the same backend with the rule off."""
+    rng = np.random.default_rng(21)
+    B = 8
+    gaps = np.where(np.arange(B) % 2 == 0, 1e3, 1e-2)   # even elements: the rows never bind
+    problems = []
+    for b in range(B):
+        A1, A2 = rng.standard_normal((6, N)), rng.standard_normal((3, N))
+        t = rng.standard_normal(3)
+        problems.append([(A1, np.full(6, -gaps[b]), np.full(6, gaps[b])), (A2, t, t)])
+    levels = to_levels(problems)
+    sol = solve_cascade(levels, solver=backend)
+    assert_matches(sol, [reference(pr) for pr in problems], batched=True)
+    off = solve_cascade(levels, solver=CascadeSolver(backend, guess_active_set=False))
+    torch.testing.assert_close(sol.qdot, off.qdot, atol=TOL, rtol=0)
+    info = sol.info[1]
+    assert info.solved.all() and not sol.info[0].solved.any()
+    closed = info.iterations == 0
+    np.testing.assert_array_equal(closed, gaps > 1)   # taken exactly where nothing binds
+    assert (off.info[1].iterations[closed] > 0).all()   # ... where the QP path does iterate
+    # The closed form is the exact optimum: on the loose elements no frozen row matters,
+    # so it equals the regularized least-squares answer to rounding.
+    for b in np.flatnonzero(closed):
+        A2, t = problems[b][1][0], problems[b][1][1]
+        q_ls = np.linalg.solve(DAMPING * np.eye(N) + A2.T @ A2, A2.T @ t)
+        np.testing.assert_allclose(sol.qdot[b].numpy(), q_ls, atol=1e-12, rtol=0)
+
+
+def test_proxsuite_answers_with_a_wrong_signed_multiplier_are_rejected():
+    """The check behind the cold retries: a real ProxQP answer passes, the same answer with
+    a multiplier moved to the other bound of its row (what a bad warm start once returned,
+    flagged "solved") fails."""
+    from types import SimpleNamespace
+
+    import proxsuite
+
+    from stess_torch.hierarchy.backends.proxsuite_backend import ProxsuiteBackend
+
+    H, g = np.eye(2), np.array([-3.0, 0.5])
+    C = np.eye(2)
+    lo, up = np.array([-1.0, -1.0]), np.array([1.0, 1.0])
+    qp = proxsuite.proxqp.dense.QP(2, 0, 2)
+    qp.settings.eps_abs = 1e-11
+    qp.init(H, g, None, None, C, lo, up)
+    qp.solve()
+    res = qp.results
+    np.testing.assert_allclose(res.x, [1.0, -0.5], atol=1e-9)   # row 0 at its upper bound
+    backend = ProxsuiteBackend()
+    assert backend._complementary(res, C, lo, up)
+    flipped = SimpleNamespace(x=np.array(res.x), z=np.array(res.z) * np.array([-1.0, 1.0]))
+    assert not backend._complementary(flipped, C, lo, up)
+    tiny = SimpleNamespace(x=np.array(res.x), z=np.array([2.0, 1e-90]))   # row 1 inside: 1e-90 is no violation
+    assert backend._complementary(tiny, C, lo, np.array([1.0, np.inf]))
+
+
 def _rank_deficient_stacks():
     rng = np.random.default_rng(7)
     J = rng.standard_normal((3, N))

@@ -20,6 +20,11 @@ backend sees a level (q̇_prev is the previous level's answer):
   A q̇_prev (consistent by construction) and move in their null space,
   q̇ = q̇_prev + N z, N orthonormal from an SVD that decides the rank: dependent
   rows cost nothing, the QP shrinks, a fully pinned level needs no QP.
+* Guessed active sets: a level whose own rows are all equalities is solved
+  without a QP when a guessed set of binding frozen rows passes the KKT checks:
+  none binding (one r×r solve), or those that bound in the element's previous
+  answer at this level (active_set.py). Exact (the optimum is unique); only the
+  elements whose guesses fail go to the QP solver.
 * Widening: the other frozen intervals [lower_i + w_i*, upper_i + w_i*] are
   stretched to contain A_i q̇_prev, which meets them only to the previous
   solve's tolerance. Then z = 0 is feasible in floating point: a level can never
@@ -36,6 +41,13 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+
+from .active_set import (
+    active_set_optimum,
+    equality_cost,
+    rows_at_bounds,
+    unconstrained_optimum,
+)
 
 __all__ = ["SolverError", "LevelInfo", "ReducedLevel", "CascadeBackend"]
 
@@ -129,18 +141,26 @@ def _clip(v, lo, up):
 class CascadeBackend:
     """Runs eq. 5 level by level; subclasses solve one ``ReducedLevel``.
 
-    ``skip_satisfied`` turns the exact skip rule on (default); ``rank_tol`` is the
-    relative singular-value threshold of the pinned-row null space.
+    ``skip_satisfied`` turns the exact skip rule on (default);
+    ``guess_active_set`` the checked active-set guesses for equality levels
+    (default); ``rank_tol`` is the relative singular-value threshold of the
+    pinned-row null space.
     """
 
     name = "base"
+    kkt_tol = 1e-11     # KKT residual a guessed active set must meet: ProxQP's eps_abs here
+    active_tol = 1e-9   # |F z - bound| of a row taken as binding for the next guess
 
-    def __init__(self, damping: float = 1e-4, skip_satisfied: bool = True, rank_tol: float = 1e-10):
+    def __init__(self, damping: float = 1e-4, skip_satisfied: bool = True, rank_tol: float = 1e-10,
+                 guess_active_set: bool = True):
         damping = float(damping)
         if not np.isfinite(damping) or damping <= 0:
             raise ValueError(f"damping must be a finite number > 0 (strictly convex levels), got {damping}")
         self.damping = damping
         self.skip_satisfied = bool(skip_satisfied)
+        self.guess_active_set = bool(guess_active_set)
+        self._active: dict[int, tuple[np.ndarray, np.ndarray]] = {}   # level -> (B,f) rows at lo, at hi
+        self.solves = 0   # calls of solve(): tells a backend whether its cached answer is from the last one
         self.rank_tol = float(rank_tol)
         # When True, solve() keeps every level's answer in ``level_qdots`` (the
         # differentiable replay needs each level's active set, hierarchy/differentiable.py).
@@ -148,7 +168,9 @@ class CascadeBackend:
         self.level_qdots: list[np.ndarray] = []
 
     def reset(self) -> None:
-        """Forget cached solver objects (the next solve starts cold)."""
+        """Forget cached solver objects and active-set guesses (the next solve starts cold).
+        Subclasses that keep more extend this."""
+        self._active.clear()
 
     # -- subclass hook -------------------------------------------------------
     def solve_reduced(self, prob: ReducedLevel, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
@@ -158,6 +180,7 @@ class CascadeBackend:
     # -- the cascade ---------------------------------------------------------
     def solve(self, As, los, ups):
         """As[p] (B,m_p,n), los[p]/ups[p] (B,m_p) float64 -> (q̇ (B,n), slacks, infos)."""
+        self.solves += 1
         P = len(As)
         B, _, n = As[0].shape
         offs = [0]
@@ -221,8 +244,7 @@ class CascadeBackend:
             eq, act = EQ[sel, o:o2], ACT[sel, o:o2]
             if not o or not np.count_nonzero(pinned):
                 prob = ReducedLevel(p, elems, self.damping, self.damping * qk, Ck, Lk, Hk, o, eq, act)
-                z, it = self.solve_reduced(prob, B)
-                self._check_finite(z, prob)
+                z, it = self._solve_level(prob, B)
                 q[sel] = qk + z
             else:
                 q[sel], it = self._solve_pinned(p, elems, B, qk, Ck, Lk, Hk, o, pinned, eq, act)
@@ -238,6 +260,51 @@ class CascadeBackend:
                 np.add(lo, w, out=FLO[:, o:o2])
                 np.add(up, w, out=FHI[:, o:o2])
         return q, slacks, infos
+
+    def _solve_level(self, prob: ReducedLevel, B: int):
+        """z (k,r) and iterations (k,) for ``prob``: a checked guess where one holds, else the backend's QP."""
+        if self.guess_active_set:
+            z, iters = self._solve_guessed(prob, B)
+        else:
+            z, iters = self.solve_reduced(prob, B)
+        self._check_finite(z, prob)
+        return z, iters
+
+    def _solve_guessed(self, prob: ReducedLevel, B: int):
+        """The active-set guesses of active_set.py for the elements of an equality level; the rest by QP."""
+        f, k, elems = prob.f, len(prob.elems), prob.elems
+        # Only elements without one- or two-sided rows of their own at this level.
+        cand = np.flatnonzero(~_any_rows(prob.active & ~prob.eq, 1))
+        if not len(cand):
+            return self.solve_reduced(prob, B)
+        z = np.empty((k, prob.r))
+        iters = np.zeros(k, dtype=np.int64)
+        done = np.zeros(k, dtype=bool)
+        C, lo, hi = prob.C[cand], prob.lo[cand], prob.hi[cand]
+        F, Flo, Fhi = C[:, :f], lo[:, :f], hi[:, :f]
+        H, g = equality_cost(prob.damping, prob.c[cand], C[:, f:], lo[:, f:], prob.eq[cand])
+        zc, ok = unconstrained_optimum(H, g, F, Flo, Fhi)
+        z[cand[ok]] = zc[ok]
+        done[cand[ok]] = True
+        memo = self._active.get(prob.level)
+        if memo is None or memo[0].shape != (B, f):
+            memo = self._active[prob.level] = (np.zeros((B, f), bool), np.zeros((B, f), bool))
+        # Second guess, for the others: the rows that bound in the element's previous answer.
+        at_lo, at_hi = memo[0][elems[cand]], memo[1][elems[cand]]
+        j = np.flatnonzero(~ok & _any_rows(at_lo | at_hi, 1))
+        if len(j):
+            zj, okj = active_set_optimum(H[j], g[j], F[j], Flo[j], Fhi[j], at_lo[j], at_hi[j], self.kkt_tol)
+            z[cand[j[okj]]] = zj[okj]
+            done[cand[j[okj]]] = True
+        if not done.all():
+            rest = ~done
+            sub = ReducedLevel(prob.level, elems[rest], prob.damping, prob.c[rest], prob.C[rest],
+                               prob.lo[rest], prob.hi[rest], f, prob.eq[rest], prob.active[rest])
+            z[rest], iters[rest] = self.solve_reduced(sub, B)
+        # The next call's guess: the frozen rows at a bound in this answer.
+        memo[0][elems], memo[1][elems] = rows_at_bounds(prob.C[:, :f], z, prob.lo[:, :f], prob.hi[:, :f],
+                                                        self.active_tol)
+        return z, iters
 
     def _check_finite(self, z, prob):
         # A status of "solved" with NaN/inf in the answer must not pass either
@@ -268,8 +335,7 @@ class CascadeBackend:
             qs = q[sel]
             prob = ReducedLevel(p, elems[sel], self.damping, self.damping * np.matmul(qs[:, None, :], N)[:, 0, :],
                                 np.matmul(C[sel], N), lo[sel], hi[sel], f, eq[sel], act[sel])
-            z, its = self.solve_reduced(prob, B)
-            self._check_finite(z, prob)
+            z, its = self._solve_level(prob, B)
             q_new[sel] = qs + _bmv(N, z)
             it[sel] = its
         return q_new, it

@@ -49,13 +49,17 @@ class DaqpBackend(CascadeBackend):
     name = "daqp"
 
     def __init__(self, damping: float = 1e-4, skip_satisfied: bool = True, rank_tol: float = 1e-10,
+                 guess_active_set: bool = True,
                  warm_start: bool = True, formulation: str = "soft", fallback_primal_tol: float = 1e-6,
                  **settings):
-        super().__init__(damping, skip_satisfied, rank_tol)
+        super().__init__(damping, skip_satisfied, rank_tol, guess_active_set)
         if formulation not in ("soft", "slack"):
             raise ValueError(f"daqp backend: formulation must be 'soft' or 'slack', got {formulation!r}")
         self.warm_start = bool(warm_start)
         self.formulation = formulation
+        bad = sorted(set(settings) - set(daqp.Model().settings))
+        if bad:
+            raise ValueError(f"daqp backend: unknown settings {bad}")
         # primal_tol bounds how far an inactive row may be violated; 1e-9 keeps the
         # answer within ~1e-8 of eq. 5 on the test hierarchies.
         self.settings = {"primal_tol": 1e-9, **settings}
@@ -65,6 +69,7 @@ class DaqpBackend(CascadeBackend):
         self._const: dict[tuple, tuple] = {}  # constant soft-form arrays per shape
 
     def reset(self) -> None:
+        super().reset()
         self._models.clear()
 
     # -- problem data per formulation (cost scaled by 1/damping: H = I on z) ------------

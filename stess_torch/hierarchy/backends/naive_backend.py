@@ -40,8 +40,9 @@ class NaiveBackend(CascadeBackend):
     name = "naive"
 
     def __init__(self, damping: float = 1e-4, skip_satisfied: bool = False, rank_tol: float = 1e-10,
+                 guess_active_set: bool = False,
                  solver: str = "proxqp", fallback: str | None = "daqp", **settings):
-        super().__init__(damping, skip_satisfied, rank_tol)
+        super().__init__(damping, skip_satisfied, rank_tol, guess_active_set)
         self.solver = solver
         self.fallback = fallback
         self.settings = {**DEFAULT_SETTINGS, **settings} if solver == "proxqp" else dict(settings)

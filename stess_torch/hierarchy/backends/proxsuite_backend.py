@@ -57,6 +57,7 @@ class _LevelBatch:
         self.batch = _dense.BatchQP(batch_size)   # reserves capacity for batch_size QPs
         self.slot = [None] * batch_size           # element -> QP reference
         self.sig = [None] * batch_size            # element -> problem signature
+        self.solved_at = [-1] * batch_size        # element -> backend.solves when its QP last ran
 
 
 class ProxsuiteBackend(CascadeBackend):
@@ -68,11 +69,14 @@ class ProxsuiteBackend(CascadeBackend):
     name = "proxsuite"
 
     def __init__(self, damping: float = 1e-4, skip_satisfied: bool = True, rank_tol: float = 1e-10,
+                 guess_active_set: bool = True,
                  warm_start: bool = True, num_threads: int = 2, parallel_min: int = 256,
                  fallback_eps: float = 1e-9, **settings):
-        super().__init__(damping, skip_satisfied, rank_tol)
+        super().__init__(damping, skip_satisfied, rank_tol, guess_active_set)
         self.warm_start = bool(warm_start)
         self.fallback_eps = float(fallback_eps)
+        self.complementarity_tol = 1e-9   # |z|·distance to its bound, checked on every answer
+        self.retries = 0                  # answers that needed the cold retries (failed or not complementary)
         self.num_threads = int(num_threads)
         self.parallel_min = max(2, int(parallel_min))
         bad = [k for k in settings if not hasattr(_dense.QP(1, 0, 0).settings, k)]
@@ -83,6 +87,7 @@ class ProxsuiteBackend(CascadeBackend):
         self._buffers: dict[tuple, tuple] = {}   # packing buffers per (level, k, sizes)
 
     def reset(self) -> None:
+        super().reset()
         self._levels.clear()
         self._buffers.clear()
 
@@ -195,6 +200,7 @@ class ProxsuiteBackend(CascadeBackend):
                     break
             plan.append((sel, eq, ineq, sig, idx))
         work = []   # (index in prob, element) of the elements to solve
+        cold = []   # QPs re-initialised without a warm start this call
         for sel, eq, ineq, sig, idx in plan:
             # Packed into shared buffers: hand each group to its QPs before the next is packed.
             H, g, C, l, u = self._pack(prob, sel, eq, ineq)
@@ -204,13 +210,20 @@ class ProxsuiteBackend(CascadeBackend):
                 qp = lb.slot[b]
                 if qp is None:
                     qp = lb.batch.init_qp_in_place(g.shape[1], 0, C.shape[1])
-                    self._init(qp, self._full_H(Hj, r, g.shape[1]), g[j], C[j], l[j], u[j], self.warm_start)
+                    # A new QP has no previous result to start from: cold (warm from the next call).
+                    self._init(qp, self._full_H(Hj, r, g.shape[1]), g[j], C[j], l[j], u[j], False)
+                    cold.append(qp)
                     lb.slot[b], lb.sig[b] = qp, sig
-                elif self.warm_start:
+                elif self.warm_start and lb.solved_at[b] == self.solves - 1:
                     qp.update(H=Hj, g=g[j], C=C[j], l=l[j], u=u[j])
                 else:
+                    # Only the previous control step's answer is a safe warm start: from an older one
+                    # (the element's level was skipped or guessed since), ProxQP has been seen to stop
+                    # at a point with a wrong-signed multiplier, 1e-2 off, and call it solved.
                     self._init(qp, self._full_H(Hj, r, g.shape[1]), g[j], C[j], l[j], u[j], False)
-                work.append((i, b, qp))
+                    cold.append(qp)
+                lb.solved_at[b] = self.solves
+                work.append((i, b, qp, C[j].copy(), l[j].copy(), u[j].copy()))
         # solve_in_parallel solves every QP of the batch, also those of elements that
         # skip this level (stale, cheap to re-solve): only worth it for most of them,
         # and only for big batches: a call can stall for a scheduler slice (~5 ms)
@@ -220,25 +233,48 @@ class ProxsuiteBackend(CascadeBackend):
                 and 2 * len(work) >= lb.batch.size()):
             _dense.solve_in_parallel(lb.batch, self.num_threads)
         else:
-            for _, _, qp in work:
+            for _, _, qp, *_ in work:
                 qp.solve()
+        for qp in cold:   # warm starts again from the next call on
+            self._init_settings_only(qp)
 
         z = np.empty((k, r))
         iters = np.empty(k, dtype=np.int64)
-        for i, b, qp in work:
+        for i, b, qp, Cj, lj, uj in work:
             res = qp.results
             info = res.info
-            if info.status != _SOLVED:
+            if info.status != _SOLVED or not self._complementary(res, Cj, lj, uj):
+                self.retries += 1
                 res = self._retry(qp)
                 info = res.info
-                if info.status != _SOLVED:
+                status = info.status.name
+                if info.status == _SOLVED and not self._complementary(res, Cj, lj, uj):
+                    status = "solved, but not complementary"
+                if status != _SOLVED.name:
                     lb.sig[b] = ("failed",)   # force a rebuild next time
-                    raise SolverError(prob.level, b, info.status.name, self.name,
+                    raise SolverError(prob.level, b, status, self.name,
                                       f"{info.iter} iterations, primal residual {info.pri_res:.2e}, "
                                       f"dual residual {info.dua_res:.2e}")
             z[i] = res.x[:r]
             iters[i] = info.iter
         return z, iters
+
+    def _complementary(self, res, C, l, u) -> bool:
+        """Whether every multiplier of ``res`` belongs to a bound its row is at (capped distance × |z|).
+
+        ProxQP has been seen to return, with status "solved" and a duality gap of
+        1e-11, a warm-started point whose multiplier on a row at its upper bound
+        had the lower bound's sign (|z| 5e-6, the row 14 away from that bound):
+        1e-2 from the optimum. Such an answer gets the cold retries.
+        """
+        x, z = res.x, res.z
+        if not len(z):
+            return True
+        v = C @ x
+        # Distances capped at 1 (an infinite one times a 1e-90 multiplier is no violation).
+        up = np.where(z > 0, z * np.minimum(u - v, 1.0), 0.0)
+        down = np.where(z < 0, -z * np.minimum(v - l, 1.0), 0.0)
+        return max(up.max(), down.max()) <= self.complementarity_tol
 
     def _full_H(self, H, r, nv):
         """H for init(): the constant diag(damping·I, I) when the pack left it out."""

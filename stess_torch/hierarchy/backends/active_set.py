@@ -1,0 +1,110 @@
+"""Exact answers to an equality level without a QP, when a guessed active set checks out.
+
+A level whose own rows are all equalities (the movement level of every reach
+and grasp hierarchy) is, in the reduced variables z,
+
+    min ½ zᵀH z + gᵀz    s.t.  lo <= F z <= hi     (H = damping·I + M_EᵀM_E, F the frozen rows)
+
+a strictly convex QP. If a set S of frozen rows is held at one bound each and
+the point of the equality-constrained problem meets the KKT conditions of the
+whole one (the other rows hold, every multiplier has the sign of its bound),
+that point *is* the unique optimum. The cascade tries two guesses per element
+before it calls the QP solver (base.py):
+
+* S = ∅: one (r×r) linear solve; exact when no frozen row binds.
+* S = the rows at a bound in the element's answer at this level on the previous
+  call: consecutive control steps are close, so the set that bound then mostly
+  binds now.
+
+A guess that fails costs one small linear solve and the element goes to the QP
+solver. (Repairing a failed guess, dropping wrong-signed rows and adding the
+most violated one, did not pay: on a recorded Exp 2 sequence a solve took
+0.65 ms with this one guess and 0.67-0.72 ms with one to seven repairs.)
+The checks use the QP backends' own accuracy (``tol``, absolute, like ProxQP's
+eps_abs) on the residuals of the rows in S and on stationarity; the rows outside
+S must hold exactly and the multipliers' signs are checked without tolerance.
+So an accepted point is the optimum to the accuracy the QP would give, whatever
+the guess was; the guesses only decide how often the QP is needed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["equality_cost", "unconstrained_optimum", "active_set_optimum", "rows_at_bounds"]
+
+
+def _bmv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    return np.matmul(A, x[:, :, None])[:, :, 0]
+
+
+def _within(v, lo, hi) -> np.ndarray:
+    # NaN fails both tests.
+    return np.logical_and.reduce((v >= lo) & (v <= hi), axis=1)
+
+
+def equality_cost(damping: float, c, M, lo, eq):
+    """H (k,r,r), g (k,r) of ½·damping·‖z‖² + cᵀz + ½‖M_E z - b_E‖² (b_E = lo on the rows ``eq``)."""
+    Me = np.where(eq[:, :, None], M, 0.0)
+    be = np.where(eq, lo, 0.0)
+    MeT = Me.transpose(0, 2, 1)
+    H = np.matmul(MeT, Me)
+    r = H.shape[1]
+    H[:, np.arange(r), np.arange(r)] += damping
+    return H, c - _bmv(MeT, be)
+
+
+def unconstrained_optimum(H, g, F, lo, hi):
+    """z = -H⁻¹g and (k,) whether it meets every frozen row lo <= F z <= hi."""
+    z = -np.linalg.solve(H, g[:, :, None])[:, :, 0]
+    return z, _within(_bmv(F, z), lo, hi)
+
+
+def _solve_each(K, rhs):
+    """Batched solve; elements with a singular K (dependent rows in S) give NaN."""
+    try:
+        return np.linalg.solve(K, rhs[:, :, None])[:, :, 0]
+    except np.linalg.LinAlgError:
+        out = np.full(rhs.shape, np.nan)
+        for i in range(len(K)):
+            try:
+                out[i] = np.linalg.solve(K[i], rhs[i])
+            except np.linalg.LinAlgError:
+                pass
+        return out
+
+
+def active_set_optimum(H, g, F, lo, hi, at_lo, at_hi, tol: float):
+    """The KKT point with the rows ``at_lo`` held at lo and ``at_hi`` at hi, and (k,) whether it is optimal.
+
+    One fixed-size KKT system per element, [[H, Dᵀ], [D, -(I - diag s)]] [z; λ] =
+    [-g; s·b] with D = diag(s) F: a row outside S (s = 0) only gets λ = 0.
+    """
+    k, f, r = F.shape
+    s = at_lo | at_hi
+    sf = s.astype(float)
+    D = F * sf[:, :, None]
+    K = np.zeros((k, r + f, r + f))
+    K[:, :r, :r] = H
+    K[:, :r, r:] = D.transpose(0, 2, 1)
+    K[:, r:, :r] = D
+    K[:, np.arange(r, r + f), np.arange(r, r + f)] = sf - 1.0
+    b = np.where(at_lo, lo, np.where(at_hi, hi, 0.0))
+    x = _solve_each(K, np.concatenate([-g, b], axis=1))
+    z, lam = x[:, :r], x[:, r:]
+    v = _bmv(F, z)
+    stationarity = _bmv(H, z) + g + _bmv(D.transpose(0, 2, 1), lam)
+    ok = np.abs(stationarity).max(axis=1) <= tol
+    ok &= np.where(s, np.abs(v - b), 0.0).max(axis=1) <= tol
+    # The rows outside S hold exactly (NaN, from a singular K, fails).
+    ok &= _within(np.where(s, 0.0, v), np.where(s, 0.0, lo), np.where(s, 0.0, hi))
+    # λ enters as +λ·F_i: a row held at its lower bound pushes up (λ <= 0), at its upper one down.
+    ok &= ~np.logical_or.reduce((at_lo & (lam > 0)) | (at_hi & (lam < 0)) | (at_lo & at_hi), axis=1)
+    return z, ok
+
+
+def rows_at_bounds(F, z, lo, hi, tol: float):
+    """(k,f) masks of the frozen rows at their lower / upper bound at z (within ``tol``, relative above 1)."""
+    v = _bmv(F, z)
+    return (np.isfinite(lo) & (np.abs(v - lo) <= tol * np.maximum(1.0, np.abs(lo))),
+            np.isfinite(hi) & (np.abs(v - hi) <= tol * np.maximum(1.0, np.abs(hi))))
