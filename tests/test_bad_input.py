@@ -53,6 +53,20 @@ def test_train_cli_prints_one_line_and_no_traceback():
     assert "Traceback" not in res.stderr + res.stdout
 
 
+def test_solver_options_reach_the_backend_and_unknown_ones_are_named(tmp_path):
+    runner = ReachRunner(config(*SHORT, "+solver.guess_active_set=false", "+solver.max_iter=77"), tmp_path)
+    try:
+        backend = runner.setup.hierarchy.solver.backend
+        assert backend.name == "proxsuite" and backend.guess_active_set is False
+        assert backend.settings["max_iter"] == 77
+    finally:
+        runner.close()
+    with pytest.raises(ConfigError, match=r"solver='proxsuite' with options \['eps_abz'\]: .*unknown settings \['eps_abz'\]"):
+        ReachRunner(config(*SHORT, "+solver.eps_abz=1e-9"), tmp_path)
+    with pytest.raises(ConfigError, match=r"solver='daqp' with options \['warm'\]: .*unknown settings \['warm'\]"):
+        ReachRunner(config(*SHORT, "solver=daqp", "+solver.warm=false"), tmp_path)
+
+
 def test_bad_robot_link_lists_the_valid_links(tmp_path):
     with pytest.raises(ConfigError, match=r"valid links: .*'gripper_r_tcp'"):
         ReachRunner(config(*SHORT, "robot.ee_link=gripper"), tmp_path)

@@ -189,7 +189,7 @@ class GradientReachRunner(ReachRunner):
         return policy
 
     def build_setup(self):
-        return build_reach(self.exp, self.robot, solver=self.cfg.solver.backend, damping=float(self.cfg.solver.damping))
+        return build_reach(self.exp, self.robot, solver=self.solver_spec, damping=float(self.cfg.solver.damping))
 
     def run(self, progress=None, resume: bool = False) -> dict:
         if resume:

@@ -223,16 +223,17 @@ class GraspRunner(ReachRunner):
             raise ConfigError(f"exp.kind=grasp needs sim=bullet (the grasp is judged by PyBullet physics), "
                              f"got sim={cfg.sim.name}")
         super().__init__(cfg, out_dir, writer_factory, **kwargs)
-        self.grasp = GraspPhase(self.setup, self.exp.grasp, self.dt, solver=self.solver_backend,
+        self.grasp = GraspPhase(self.setup, self.exp.grasp, self.dt, solver=self.solver_spec,
                                 damping=float(cfg.solver.damping))
 
     @property
-    def solver_backend(self) -> str:
-        """``exp.solver_backend`` when set (the grasp configs pick DAQP), else ``solver.backend``."""
-        return self.exp.get("solver_backend") or self.cfg.solver.backend
+    def solver_spec(self) -> dict:
+        """As the runner's, with ``exp.solver_backend`` as the backend when set (the grasp configs pick DAQP)."""
+        spec = super().solver_spec
+        return {**spec, "backend": self.exp.get("solver_backend") or spec["backend"]}
 
     def build_setup(self):
-        return build_grasp(self.exp, self.robot, solver=self.solver_backend, damping=float(self.cfg.solver.damping))
+        return build_grasp(self.exp, self.robot, solver=self.solver_spec, damping=float(self.cfg.solver.damping))
 
     def after_rollout(self, batch):
         """Grasp in the worlds that still hold the roll-outs' final states; the grasp phase's table

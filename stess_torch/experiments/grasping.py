@@ -51,10 +51,10 @@ class GraspPhase:
         cfg: ``exp.grasp``: approach_s, close_s, lift_s, lift_speed (m/s),
             open/closed finger targets (m), success_opening (m), success_rise (m).
         dt: control period (s).
-        solver, damping: the cascade's backend and λ.
+        solver, damping: the cascade's backend (a name or ``{"backend": name, **options}``) and λ.
     """
 
-    def __init__(self, setup, cfg, dt: float, solver: str = "proxsuite", damping: float = 1e-4):
+    def __init__(self, setup, cfg, dt: float, solver="proxsuite", damping: float = 1e-4):
         self.setup = setup
         self.dt = float(dt)
         for key in ("approach_s", "close_s", "lift_s", "lift_speed", "finger_speed", "success_opening", "success_rise"):

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..hierarchy.task_hierarchy import make_solver
 from ..learners import PoWER
 from ..policies import MLPPolicy, RBFPolicy
 from ..robot import Robot
@@ -153,6 +154,7 @@ class ReachRunner:
             raise ConfigError(f"trials={cfg.trials}: need at least 1")
         with _config_context(f"robot.name={cfg.robot.name!r}"):
             self.robot = self.load_robot()
+        self.check_solver()
         with _config_context(f"exp={self.exp.name!r}"):
             self.setup = self.build_setup()
         indices = range(int(cfg.trials)) if trial_indices is None else [int(i) for i in trial_indices]
@@ -235,6 +237,23 @@ class ReachRunner:
                           f"{-bad[name] * 1000:.1f} mm inside it; move the obstacle (exp.{name}) or the start "
                           f"(exp.start_q)")
 
+    @property
+    def solver_spec(self) -> dict:
+        """The ``solver`` config minus ``damping``: the backend and its options (conf/solver/)."""
+        spec = {str(k): v for k, v in self.cfg.solver.items() if k != "damping"}
+        if not spec.get("backend"):
+            raise ConfigError("solver.backend is missing (proxsuite, daqp or naive)")
+        return spec
+
+    def check_solver(self) -> None:
+        """Build the configured cascade solver once, so that a bad option is named before any roll-out."""
+        spec = self.solver_spec
+        try:
+            make_solver(spec, float(self.cfg.solver.damping))
+        except (TypeError, ValueError) as e:
+            opts = sorted(k for k in spec if k != "backend")
+            raise ConfigError(f"solver={spec['backend']!r} with options {opts}: {e}") from e
+
     def extra_state(self) -> dict:
         """A subclass's own state to checkpoint beside the trials (see ``load_extra_state``)."""
         return {}
@@ -244,7 +263,7 @@ class ReachRunner:
 
     def build_setup(self):
         """The experiment's scene, hierarchy (with a policy slot) and kernel layout."""
-        return build_reach(self.exp, self.robot, solver=self.cfg.solver.backend, damping=float(self.cfg.solver.damping))
+        return build_reach(self.exp, self.robot, solver=self.solver_spec, damping=float(self.cfg.solver.damping))
 
     def score(self, batch):
         """(d (B,), Q (B,T), R (B,), success (B,) bool) of a batch of roll-outs.

@@ -30,8 +30,20 @@ class HierarchyStep:
     violations: dict[str, torch.Tensor] = field(default_factory=dict)  # task name -> (B,) max slack
 
 
+def make_solver(solver, damping: float = 1e-4) -> CascadeSolver:
+    """A CascadeSolver from a backend name, a mapping ``{"backend": name, **options}``
+    (the ``solver`` config group minus ``damping``), or a CascadeSolver (used as is)."""
+    if isinstance(solver, CascadeSolver):
+        return solver
+    if isinstance(solver, str):
+        return CascadeSolver(backend=solver, damping=damping)
+    spec = dict(solver)
+    return CascadeSolver(backend=spec.pop("backend", "proxsuite"), damping=damping, **spec)
+
+
 class TaskHierarchy:
-    """Levels of tasks, highest priority first, solved by a reusable ``CascadeSolver``.
+    """Levels of tasks, highest priority first, solved by a reusable ``CascadeSolver``
+    (``solver``: anything ``make_solver`` takes).
 
     ``levels`` is a list whose entries are a Task or a list of Tasks (stacked on
     one level). ``safety_levels`` (default: all but the last) are the levels
@@ -43,7 +55,7 @@ class TaskHierarchy:
     cascade too (``differentiable.py``).
     """
 
-    def __init__(self, robot, levels, solver: str | CascadeSolver = "proxsuite", damping: float = 1e-4,
+    def __init__(self, robot, levels, solver="proxsuite", damping: float = 1e-4,
                  safety_levels=None, slack_tol: float = 1e-3, strict: bool = False, differentiable: bool = False):
         self.robot = robot
         self.levels: list[list[Task]] = [[lvl] if isinstance(lvl, Task) else list(lvl) for lvl in levels]
@@ -53,7 +65,7 @@ class TaskHierarchy:
         dup = {n for n in names if names.count(n) > 1}
         if dup:
             raise ValueError(f"TaskHierarchy: task names must be unique, repeated: {sorted(dup)}")
-        self.solver = solver if isinstance(solver, CascadeSolver) else CascadeSolver(backend=solver, damping=damping)
+        self.solver = make_solver(solver, damping)
         n_levels = len(self.levels)
         self.safety_levels = set(range(n_levels - 1) if safety_levels is None else safety_levels)
         bad = [i for i in self.safety_levels if not 0 <= i < n_levels]
