@@ -266,9 +266,35 @@ def test_state_dict_round_trip_continues_identically():
     _loop(a, pol_a, 6)
     _loop(b, pol_b, 6)
     assert torch.equal(a.theta, b.theta) and a.history == b.history and a.best_rollouts == b.best_rollouts
-    assert a.n_updates == b.n_updates == 10
+    # the resumed learner also knows which roll-outs the last update used (else it would update once more)
+    assert a.n_updates == b.n_updates and 0 < a.n_updates <= 10
     with pytest.raises(ValueError, match="parameters"):
         PoWER(RBFPolicy(t([[0.0], [1.0]]), 1), gamma=1.0).load_state_dict(a.state_dict())
+
+
+
+def test_update_is_skipped_while_the_k_best_stay_the_same():
+    """θ is the weighted mean of the K best, a fixed point: a roll-out that does not enter
+    them leaves θ bit for bit (no update, tell returns False); one that does moves it."""
+    pol = three_kernels()
+    learner = PoWER(pol, gamma=1.0, n_initial=3, n_best_importance=2, n_best_beta=2, seed=0)
+    zero = torch.zeros(3, dtype=F64)
+    for noise, ret in (([0.2, -0.4, 7.0], 3.0), ([-0.1, 0.6, -5.0], 1.5), ([1.0, 1.0, 1.0], 1.0)):
+        learner.tell(Exploration(base=zero, noise=t(noise)), returns_to_go=t([ret, ret / 2, ret / 4]),
+                     most_active=[0, 0, 1])
+    assert learner.n_updates == 1
+    theta = learner.theta
+    worse = Exploration(base=theta, noise=t([5.0, 5.0, 5.0]), index=3)
+    assert learner.tell(worse, returns_to_go=t([0.5, 0.2, 0.1]), most_active=[0, 1, 1]) is False
+    assert torch.equal(learner.theta, theta) and learner.n_updates == 1
+    # Recomputing it would have moved θ by rounding only: the skip changes nothing else.
+    best = learner._k_best()
+    w = torch.stack([m.weights for m in best])[:, learner._groups]
+    mean = (w * torch.stack([m.params for m in best])).sum(0) / w.sum(0)
+    torch.testing.assert_close(theta[:2], mean[:2], atol=1e-15, rtol=0)
+    better = Exploration(base=theta, noise=t([0.1, 0.1, 0.1]), index=4)
+    assert learner.tell(better, returns_to_go=t([4.0, 3.0, 2.0]), most_active=[1, 1, 1]) is True
+    assert learner.n_updates == 2 and not torch.equal(learner.theta, theta)
 
 
 # --------------------------------------------------------------------- learning
@@ -311,4 +337,5 @@ def test_learning_improves_return(make_policy, gamma, seed):
     # Zero policy: the point stays 0.7 from the target, return exp(-10 * 0.49) ~ 0.007.
     assert initial == pytest.approx(math.exp(-10 * 0.49), rel=1e-9)
     assert final > 0.5, (initial, final, learner.best_return)
-    assert learner.n_rollouts == 100 and learner.n_updates == 86
+    # 86 roll-outs after the initial ones; only those that changed the K best move θ
+    assert learner.n_rollouts == 100 and 0 < learner.n_updates <= 86

@@ -22,6 +22,11 @@ stored ε is always taken relative to the *current* θ. Weights:
 * ``weighting="episodic"`` (default for global policies): w_jk = R_j, the episode
   return, for every group: θ ← θ + Σ_j ε_j R_j / Σ_j R_j.
 
+An update whose K best are the very roll-outs of the previous update is
+skipped: θ is then already their weighted mean (the update's fixed point), and
+recomputing it would only add rounding. ``n_updates`` counts the updates that
+ran, and the runner evaluates θ only after one (experiments/runner.py).
+
 Noise level. β = 1 while fewer than ``n_initial`` roll-outs have been told (so
 the initial roll-outs are all drawn around the initial θ, 0 for an RBF);
 after that β = 1/Σ_{k≤K_β} r_k² over the K_β = ``n_best_beta`` best episode
@@ -210,6 +215,7 @@ class PoWER:
         self._best: list[_Memory] = []  # the K best (no window) or every roll-out in the window
         self.n_asked = 0
         self.n_updates = 0
+        self._updated_from: tuple | None = None   # told indices of the roll-outs the last update used
 
     # ------------------------------------------------------------------ queries
     @property
@@ -308,8 +314,7 @@ class PoWER:
         self._remember(_Memory(params.detach().clone(), weights, ret, exploration.index, len(self.history) - 1))
         if self.n_rollouts < self.n_initial:
             return False
-        self._update()
-        return True
+        return self._update()
 
     # ------------------------------------------------------------------ internals
     def _remember(self, mem: _Memory) -> None:
@@ -326,9 +331,13 @@ class PoWER:
     def _k_best(self) -> list[_Memory]:
         return self._best[: self.n_best_importance]
 
-    def _update(self) -> None:
-        th = self._theta
+    def _update(self) -> bool:
         best = self._k_best()
+        used = tuple(m.told for m in best)
+        if used == self._updated_from:   # the fixed point already: θ = their weighted mean
+            return False
+        self._updated_from = used
+        th = self._theta
         params = torch.stack([m.params for m in best]).to(th)  # (J, P)
         w = torch.stack([m.weights for m in best]).to(th)[:, self._groups]  # (J, P)
         den = w.sum(0)
@@ -337,6 +346,7 @@ class PoWER:
         self._theta = th + step
         self.policy.set_flat(self._theta)
         self.n_updates += 1
+        return True
 
     def _gamma_vector(self, gamma) -> torch.Tensor:
         g = torch.as_tensor(gamma, dtype=torch.float64).reshape(-1).cpu()
@@ -379,6 +389,7 @@ class PoWER:
             "best_told": torch.tensor([m.told for m in best], dtype=torch.long),
             "n_asked": self.n_asked,
             "n_updates": self.n_updates,
+            "updated_from": torch.tensor(self._updated_from or (), dtype=torch.long),
             "rng_state": self._generator.get_state(),
         }
 
@@ -409,5 +420,7 @@ class PoWER:
         ]
         self.n_asked = int(state["n_asked"])
         self.n_updates = int(state["n_updates"])
+        used = state.get("updated_from")   # absent in older checkpoints: the next update runs
+        self._updated_from = tuple(int(i) for i in used.tolist()) if used is not None and len(used) else None
         self._generator.set_state(state["rng_state"].clone())
         self.policy.set_flat(self._theta)
