@@ -11,9 +11,10 @@ Each experiment's trials are split into shards (``workers``, default auto: one
 per core, at most ``--jobs``) and all shards run in one pool of ``--jobs``
 worker processes (default: one per core), longest experiment first, so that the
 cores stay busy until the last shard ends. ``workers=1`` keeps every experiment
-whole: with ``sim=kinematic`` that is faster, since there a control step's cost
-is mostly per batch, not per arm. A trial computes the same in any shard
-(experiments/parallel.py), so the figures do not depend on either.
+whole, and so does ``auto`` with ``sim=kinematic``: there a control step's cost
+is mostly per batch, not per arm (``pooled_workers``). A trial computes the
+same in any shard (experiments/parallel.py), so the figures do not depend on
+either.
 """
 
 from __future__ import annotations
@@ -61,15 +62,31 @@ def run_shard_job(config: dict, run_dir: str, shard: int, indices: list[int]) ->
     return run_shard(config, run_dir, shard, indices)
 
 
+def pooled_workers(cfg, jobs: int) -> int:
+    """Shards of one experiment in the pool: ``workers`` when set, else one per job, except with
+    sim=kinematic, whose experiments stay whole.
+
+    A KinematicSim step costs mostly per batch, not per arm, so a shard pays the whole step cost
+    again; with three experiments to share the cores that is lost time (Table I, 2 cores:
+    166 s whole, 248 s split in two), while a lone experiment still gains (Exp 2: 134 s on two
+    workers, 160 s on one).
+    """
+    from stess_torch.experiments.parallel import resolve_workers
+
+    if str(cfg.get("workers", "auto")) == "auto" and cfg.sim.name == "kinematic":
+        return 1
+    return min(jobs, resolve_workers(cfg))
+
+
 def run_pooled(names: list[str], overrides: list[str], out: Path, jobs: int) -> dict[str, dict]:
     """Every experiment's trials in shards, all shards in one pool of ``jobs`` processes; the merged summaries."""
-    from stess_torch.experiments.parallel import merge_shards, resolve_workers, shard_indices, write_manifest
+    from stess_torch.experiments.parallel import merge_shards, shard_indices, write_manifest
 
     configs, shards = {}, {}
     for name in names:
         cfg = compose_cfg(name, overrides)
         configs[name] = OmegaConf.to_container(cfg, resolve=True)
-        shards[name] = shard_indices(int(cfg.trials), min(jobs, resolve_workers(cfg)))   # workers=1: whole
+        shards[name] = shard_indices(int(cfg.trials), pooled_workers(cfg, jobs))
         write_hydra_config(cfg, out / name)
         write_manifest(out / name, configs[name], shards[name])
     # spawn: a fresh interpreter per worker, no forked torch/pybullet state.

@@ -14,7 +14,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from stess_torch.experiments.checkpoint import CHECKPOINT
-from stess_torch.experiments.parallel import SHARDS, resolve_workers, shard_dir, shard_indices
+from stess_torch.experiments.parallel import SHARDS, resolve_workers, shard_dir, shard_indices, usable_cores
 from stess_torch.experiments.runner import ConfigError, run_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -60,6 +60,19 @@ def test_workers_setting_is_checked_and_auto_keeps_gradient_runs_in_one_process(
     assert resolve_workers(config(*gradient, "workers=auto")) == 1
     with pytest.raises(ConfigError, match=r"workers=2: .*learner='gradient' runs its trials in one process"):
         resolve_workers(config(*gradient, "workers=2"))
+
+
+def test_reproduce_reach_keeps_kinematic_experiments_whole_unless_told():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("reproduce_reach", ROOT / "scripts" / "reproduce_reach.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    if usable_cores() >= 2:   # auto is one worker per usable core
+        assert script.pooled_workers(config("sim=bullet"), jobs=2) == 2
+    assert script.pooled_workers(config("sim=bullet"), jobs=1) == 1
+    assert script.pooled_workers(config("sim=kinematic"), jobs=2) == 1
+    assert script.pooled_workers(config("sim=kinematic", "workers=2"), jobs=2) == 2
 
 
 def test_two_workers_write_the_run_directory_of_one_process(tmp_path):
