@@ -127,7 +127,7 @@ class RBFPolicy(Policy):
         c = parts.get("centers", self.centers)
         ls = parts.get("log_sigma", self.log_sigma)
         phi = torch.softmax(self._logits(xb, c, ls), dim=-1)
-        y = phi @ w if w.dim() == 2 else torch.einsum("bn,bnd->bd", phi, w)
+        y = phi @ w if w.dim() == 2 else torch.bmm(phi.unsqueeze(1), w).squeeze(1)
         return y[0] if single else y
 
     # ---------------------------------------------------- exploration structure
@@ -151,16 +151,31 @@ class RBFPolicy(Policy):
         kernel and the activations, and the noise goes onto that kernel's weight row only."""
         if len(self._parameters) > 1:   # learned centers/widths besides the weights: the general path
             return super().explore(x, base, noise)
-        xb, _ = self._check_input(x)
-        B, N, D = xb.shape[0], self.n_kernels, self.out_dim
-        w = self._check_theta(base, B).reshape(B, N, D)
+        W = self.weights
+        N, D = W.shape
+        # Called at every control step with tensors that already fit: check shapes only, and
+        # fall back to the general checks (conversion, error messages) for anything else.
+        fits = isinstance(x, torch.Tensor) and x.dim() == 2 and x.shape[1] == self.in_dim \
+            and x.dtype == W.dtype and x.device == W.device
+        xb = x if fits else self._check_input(x)[0]
+        B = xb.shape[0]
+        w = self._weight_rows(base, B, W)
         logits = self._logits(xb, self.centers, self.log_sigma)
         active = torch.argmax(logits, dim=-1)
         if noise is not None:
             on = torch.nn.functional.one_hot(active, N).to(w.dtype).unsqueeze(-1)
-            w = w + on * self._check_theta(noise, B).reshape(B, N, D)
-        y = torch.einsum("bn,bnd->bd", torch.softmax(logits, dim=-1), w)
+            w = w + on * self._weight_rows(noise, B, W)
+        y = torch.bmm(torch.softmax(logits, dim=-1).unsqueeze(1), w).squeeze(1)
         return y, active
+
+    def _weight_rows(self, theta, B: int, W: torch.Tensor) -> torch.Tensor:
+        """theta (B, P) or (P,) as (B, N, D) weight rows (P = N·D: only the weights are parameters)."""
+        if isinstance(theta, torch.Tensor) and theta.dtype == W.dtype and theta.device == W.device \
+                and theta.shape in ((B, W.numel()), (W.numel(),)):
+            th = theta
+        else:
+            th = self._check_theta(theta, B)
+        return th.reshape(-1, *W.shape).expand(B, -1, -1)
 
     def output_index(self) -> torch.Tensor:
         pieces = []
