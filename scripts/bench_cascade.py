@@ -215,10 +215,12 @@ def variants(seq, rounds: int = 3) -> dict:
     (rounds interleaved as in bench_cascade)."""
     cases = [("proxsuite", "proxsuite", {}),
              ("proxsuite_no_skip", "proxsuite", {"skip_satisfied": False}),
+             ("proxsuite_no_guess", "proxsuite", {"guess_active_set": False}),
              ("proxsuite_no_warm_start", "proxsuite", {"warm_start": False}),
              ("proxsuite_1_thread", "proxsuite", {"num_threads": 1}),
              ("daqp", "daqp", {}),
              ("daqp_no_skip", "daqp", {"skip_satisfied": False}),
+             ("daqp_no_guess", "daqp", {"guess_active_set": False}),
              ("daqp_no_warm_start", "daqp", {"warm_start": False}),
              ("daqp_slack_form", "daqp", {"formulation": "slack"})]
     times = {label: [] for label, _, _ in cases}

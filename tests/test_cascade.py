@@ -163,13 +163,14 @@ def test_backends_agree_with_each_other():
                 torch.testing.assert_close(w, w0, atol=TOL, rtol=0)
 
 
-# ---------------------------------------------------------------- rank deficiency (the ProxSuite trap)
+# ---------------------------------------------------------------- active-set guesses (active_set.py)
 @pytest.mark.parametrize("backend", ["proxsuite", "daqp"])
-def test_unconstrained_first_only_where_the_frozen_rows_do_not_bind(backend):
+def test_active_set_guesses_answer_only_where_they_hold(backend):
     """A reach-like stack: loose or tight two-sided rows (met at q̇ = 0, so that level
     is skipped), then three equality rows. Elements whose frozen rows do not bind get
-    the closed form (solved, 0 iterations); the others a QP. Both match the
-    reference, and the same backend with the rule off."""
+    the closed form (solved, 0 iterations), the others a QP; at the next, slightly moved
+    step the rows that bound then answer those too. All match the reference, and the
+    same backend without guesses."""
     rng = np.random.default_rng(21)
     B = 8
     gaps = np.where(np.arange(B) % 2 == 0, 1e3, 1e-2)   # even elements: the rows never bind
@@ -179,7 +180,8 @@ def test_unconstrained_first_only_where_the_frozen_rows_do_not_bind(backend):
         t = rng.standard_normal(3)
         problems.append([(A1, np.full(6, -gaps[b]), np.full(6, gaps[b])), (A2, t, t)])
     levels = to_levels(problems)
-    sol = solve_cascade(levels, solver=backend)
+    solver = CascadeSolver(backend, guess_active_set=True)
+    sol = solver.solve(levels)
     assert_matches(sol, [reference(pr) for pr in problems], batched=True)
     off = solve_cascade(levels, solver=CascadeSolver(backend, guess_active_set=False))
     torch.testing.assert_close(sol.qdot, off.qdot, atol=TOL, rtol=0)
@@ -194,8 +196,15 @@ def test_unconstrained_first_only_where_the_frozen_rows_do_not_bind(backend):
         A2, t = problems[b][1][0], problems[b][1][1]
         q_ls = np.linalg.solve(DAMPING * np.eye(N) + A2.T @ A2, A2.T @ t)
         np.testing.assert_allclose(sol.qdot[b].numpy(), q_ls, atol=1e-12, rtol=0)
+    # Next step, every row moved by 1e-6: the same rows bind, and the guess from the last answer holds.
+    moved = [[(A + 1e-6 * rng.standard_normal(A.shape), lo, up) if p == 0 else (A, lo + 1e-6, up + 1e-6)
+              for p, (A, lo, up) in enumerate(pr)] for pr in problems]
+    sol2 = solver.solve(to_levels(moved))
+    assert_matches(sol2, [reference(pr) for pr in moved], batched=True)
+    assert (sol2.info[1].iterations == 0).all()
 
 
+# ---------------------------------------------------------------- rank deficiency (the ProxSuite trap)
 def test_proxsuite_answers_with_a_wrong_signed_multiplier_are_rejected():
     """The check behind the cold retries: a real ProxQP answer passes, the same answer with
     a multiplier moved to the other bound of its row (what a bad warm start once returned,

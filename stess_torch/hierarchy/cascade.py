@@ -24,9 +24,9 @@ __all__ = ["CascadeSolution", "CascadeSolver", "SolverError", "LevelInfo", "solv
 @dataclass
 class CascadeSolution:
     """``qdot`` (B,n) and one slack tensor (B,m_p) per level; unbatched input gives
-    (n,) and (m_p,). ``info[p]`` says, per batch element, whether level p ran a
-    QP (``solved``; False means the previous answer already met the level) and
-    how many iterations it took."""
+    (n,) and (m_p,). ``info[p]`` says, per batch element, whether level p was
+    solved (``solved``; False means the previous answer already met the level) and
+    how many QP iterations it took (0 where a checked active-set guess answered it)."""
 
     qdot: torch.Tensor
     slacks: list[torch.Tensor]

@@ -71,8 +71,8 @@ class SolverError(RuntimeError):
 class LevelInfo(NamedTuple):
     """What happened at one level, per batch element."""
 
-    solved: np.ndarray       # (B,) bool: a QP was run (False: skipped, q̇_prev was optimal)
-    iterations: np.ndarray   # (B,) int: solver iterations (0 when skipped)
+    solved: np.ndarray       # (B,) bool: the level was solved (False: skipped, q̇_prev was optimal)
+    iterations: np.ndarray   # (B,) int: QP solver iterations (0 when skipped or answered by a checked guess)
 
 
 class ReducedLevel:
@@ -143,13 +143,16 @@ class CascadeBackend:
 
     ``skip_satisfied`` turns the exact skip rule on (default);
     ``guess_active_set`` the checked active-set guesses for equality levels
-    (default); ``rank_tol`` is the relative singular-value threshold of the
-    pinned-row null space.
+    (for levels of at least ``guess_min_batch`` elements); ``rank_tol`` is the
+    relative singular-value threshold of the pinned-row null space.
     """
 
     name = "base"
     kkt_tol = 1e-11     # KKT residual a guessed active set must meet: ProxQP's eps_abs here
     active_tol = 1e-9   # |F z - bound| of a row taken as binding for the next guess
+    # The guesses cost ~70 µs of numpy per level call and save a QP per element: below this
+    # many elements they do not pay (bench.py, B=1: ProxSuite 90 µs a step without, 159 µs with).
+    guess_min_batch = 4
 
     def __init__(self, damping: float = 1e-4, skip_satisfied: bool = True, rank_tol: float = 1e-10,
                  guess_active_set: bool = True):
@@ -159,7 +162,8 @@ class CascadeBackend:
         self.damping = damping
         self.skip_satisfied = bool(skip_satisfied)
         self.guess_active_set = bool(guess_active_set)
-        self._active: dict[int, tuple[np.ndarray, np.ndarray]] = {}   # level -> (B,f) rows at lo, at hi
+        # level -> (B,f) masks of the frozen rows at lo / at hi in the last answer (the next guess)
+        self._binding: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.solves = 0   # calls of solve(): tells a backend whether its cached answer is from the last one
         self.rank_tol = float(rank_tol)
         # When True, solve() keeps every level's answer in ``level_qdots`` (the
@@ -170,7 +174,7 @@ class CascadeBackend:
     def reset(self) -> None:
         """Forget cached solver objects and active-set guesses (the next solve starts cold).
         Subclasses that keep more extend this."""
-        self._active.clear()
+        self._binding.clear()
 
     # -- subclass hook -------------------------------------------------------
     def solve_reduced(self, prob: ReducedLevel, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
@@ -263,7 +267,7 @@ class CascadeBackend:
 
     def _solve_level(self, prob: ReducedLevel, B: int):
         """z (k,r) and iterations (k,) for ``prob``: a checked guess where one holds, else the backend's QP."""
-        if self.guess_active_set:
+        if self.guess_active_set and len(prob.elems) >= self.guess_min_batch:
             z, iters = self._solve_guessed(prob, B)
         else:
             z, iters = self.solve_reduced(prob, B)
@@ -286,9 +290,9 @@ class CascadeBackend:
         zc, ok = unconstrained_optimum(H, g, F, Flo, Fhi)
         z[cand[ok]] = zc[ok]
         done[cand[ok]] = True
-        memo = self._active.get(prob.level)
+        memo = self._binding.get(prob.level)
         if memo is None or memo[0].shape != (B, f):
-            memo = self._active[prob.level] = (np.zeros((B, f), bool), np.zeros((B, f), bool))
+            memo = self._binding[prob.level] = (np.zeros((B, f), bool), np.zeros((B, f), bool))
         # Second guess, for the others: the rows that bound in the element's previous answer.
         at_lo, at_hi = memo[0][elems[cand]], memo[1][elems[cand]]
         j = np.flatnonzero(~ok & _any_rows(at_lo | at_hi, 1))

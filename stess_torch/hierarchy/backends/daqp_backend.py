@@ -44,12 +44,16 @@ class DaqpBackend(CascadeBackend):
     hierarchies; and a vertex that is the whole frozen set (seen once in 1200)
     defeats the soft formulation at any tolerance but not the slack one.
     ``retries`` counts the element-solves that needed the ladder.
+
+    ``guess_active_set`` is off by default: DAQP warm-starts its own active set
+    and solves these small QPs faster than the guesses' numpy (a recorded Exp 2
+    sequence at B=20: 0.19 ms a step without, 0.45 ms with).
     """
 
     name = "daqp"
 
     def __init__(self, damping: float = 1e-4, skip_satisfied: bool = True, rank_tol: float = 1e-10,
-                 guess_active_set: bool = True,
+                 guess_active_set: bool = False,
                  warm_start: bool = True, formulation: str = "soft", fallback_primal_tol: float = 1e-6,
                  **settings):
         super().__init__(damping, skip_satisfied, rank_tol, guess_active_set)

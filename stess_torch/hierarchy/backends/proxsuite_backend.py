@@ -15,8 +15,11 @@ a dual residual ε moves q̇ by ε/damping. eps_abs = 1e-11 keeps that below
 hierarchies). The duality-gap check rejects warm starts that stop at a
 stationary but non-complementary point (without it: errors of 3e-6 at 1e-11,
 and of 2e-2 at 1e-9, on slowly varying sequences).
-Any status but "solved" gets cold retries (same tolerance, then
-``fallback_eps``), then raises ``SolverError``.
+Any status but "solved", and any answer whose multipliers do not belong to the
+bounds their rows are at (``_complementary``: ProxQP once returned such a point,
+1e-2 from the optimum, as "solved"), gets cold retries (same tolerance, then
+``fallback_eps``), then raises ``SolverError``. A new QP, and one whose last
+answer is older than the previous control step, starts cold.
 
 Batches: one ``BatchQP`` per level, one slot per element, solved with
 ``solve_in_parallel``; a slot is only ever appended (never past the reserved
@@ -199,7 +202,7 @@ class ProxsuiteBackend(CascadeBackend):
                     lb = self._levels[prob.level] = _LevelBatch(batch_size)
                     break
             plan.append((sel, eq, ineq, sig, idx))
-        work = []   # (index in prob, element) of the elements to solve
+        work = []   # (index in prob, element, QP, its C, l, u) of the elements to solve
         cold = []   # QPs re-initialised without a warm start this call
         for sel, eq, ineq, sig, idx in plan:
             # Packed into shared buffers: hand each group to its QPs before the next is packed.
@@ -217,9 +220,9 @@ class ProxsuiteBackend(CascadeBackend):
                 elif self.warm_start and lb.solved_at[b] == self.solves - 1:
                     qp.update(H=Hj, g=g[j], C=C[j], l=l[j], u=u[j])
                 else:
-                    # Only the previous control step's answer is a safe warm start: from an older one
-                    # (the element's level was skipped or guessed since), ProxQP has been seen to stop
-                    # at a point with a wrong-signed multiplier, 1e-2 off, and call it solved.
+                    # Warm starts only from the previous control step's answer: an older one (the
+                    # level was skipped or guessed since) is a poor guess. On a recorded Exp 2 sequence
+                    # cold starts were faster (0.58 against 0.63 ms a step) and needed fewer retries.
                     self._init(qp, self._full_H(Hj, r, g.shape[1]), g[j], C[j], l[j], u[j], False)
                     cold.append(qp)
                 lb.solved_at[b] = self.solves
@@ -271,10 +274,9 @@ class ProxsuiteBackend(CascadeBackend):
         if not len(z):
             return True
         v = C @ x
-        # Distances capped at 1 (an infinite one times a 1e-90 multiplier is no violation).
-        up = np.where(z > 0, z * np.minimum(u - v, 1.0), 0.0)
-        down = np.where(z < 0, -z * np.minimum(v - l, 1.0), 0.0)
-        return max(up.max(), down.max()) <= self.complementarity_tol
+        gap = np.where(z > 0, u - v, v - l)   # how far each row is from the bound its multiplier belongs to
+        # Capped at 1: an infinite distance times a 1e-90 multiplier is no violation. NaN fails.
+        return float(np.max(np.abs(z) * np.minimum(gap, 1.0))) <= self.complementarity_tol
 
     def _full_H(self, H, r, nv):
         """H for init(): the constant diag(damping·I, I) when the pack left it out."""
