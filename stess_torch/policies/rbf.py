@@ -152,7 +152,7 @@ class RBFPolicy(Policy):
         if len(self._parameters) > 1:   # learned centers/widths besides the weights: the general path
             return super().explore(x, base, noise)
         W = self.weights
-        N, D = W.shape
+        N = W.shape[0]
         # Called at every control step with tensors that already fit: check shapes only, and
         # fall back to the general checks (conversion, error messages) for anything else.
         fits = isinstance(x, torch.Tensor) and x.dim() == 2 and x.shape[1] == self.in_dim \
