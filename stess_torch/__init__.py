@@ -3,6 +3,81 @@
 A skill is split into prioritized tasks; a cascade of QPs turns them into joint
 velocities so that lower levels (the learned movement policies) act only in the
 null space of higher ones (joint limits, obstacle avoidance, projections).
+
+Everything a user needs is here at top level::
+
+    import stess_torch as st
+
+    robot = st.Robot.load("yumi_right")
+    scene = st.Scene(robot.name, obstacles={"plate": st.Box([0.4, -0.25, 0.23], [0.07, 0.07, 0.004])})
+    h = st.TaskHierarchy(robot, [*st.safety_tasks(robot, scene.obstacles),
+                                 st.Task("reach", st.PointPosition([0.46, -0.2, 0.12]), st.FirstOrder(2.0))])
+    qdot = h(robot.q_home)
 """
 
+from .errors import (
+    CheckpointError,
+    ConfigError,
+    InputError,
+    JointLimitError,
+    SafetyViolation,
+    SolverError,
+    StessError,
+    UnknownLinkError,
+)
+from .geometry import Box, Cylinder, Line, Plane, Point, Sphere, axis_rotation
+from .hierarchy import CascadeSolution, CascadeSolver, HierarchyStep, Level, TaskHierarchy, solve_cascade
+from .learners import Exploration, GradientLearner, PoWER
+from .policies import ContextMLPPolicy, MLPPolicy, Policy, RBFPolicy, grid_centers, plane_grid
+from .robot import CollisionSphere, Kinematics, Robot
+from .sim import BulletSim, KinematicSim, Scene, Simulator, make_sim
+from .sim.scene import SceneObject
+from .tasks import (
+    AxisAlignment,
+    AxisAlongDirection,
+    AxisPointsAtLine,
+    AxisRadialToLine,
+    CylinderTangentCoordinates,
+    FirstOrder,
+    JointLimitDynamics,
+    JointPositions,
+    PointBetweenPlanes,
+    PointCoordinates,
+    PointOnCylinder,
+    PointOnPlane,
+    PointOutsideSphere,
+    PointPosition,
+    PolicyDynamics,
+    SphereClearance,
+    Task,
+    TaskDefinition,
+    TaskDynamics,
+    TaskRows,
+    VelocityBounds,
+    clearance_task,
+    joint_limit_task,
+    safety_tasks,
+)
+
 __version__ = "0.1.0"
+
+__all__ = [
+    # errors
+    "StessError", "InputError", "ConfigError", "CheckpointError", "SolverError", "SafetyViolation",
+    "UnknownLinkError", "JointLimitError",
+    # robot and geometry
+    "Robot", "Kinematics", "CollisionSphere", "Point", "Line", "Plane", "Sphere", "Cylinder", "Box", "axis_rotation",
+    # tasks
+    "Task", "TaskDefinition", "TaskDynamics", "TaskRows", "AxisAlignment", "AxisAlongDirection", "AxisPointsAtLine",
+    "AxisRadialToLine", "CylinderTangentCoordinates", "JointPositions", "PointBetweenPlanes", "PointCoordinates",
+    "PointOnCylinder", "PointOnPlane", "PointOutsideSphere", "PointPosition", "SphereClearance", "FirstOrder",
+    "JointLimitDynamics", "PolicyDynamics", "VelocityBounds", "joint_limit_task", "clearance_task", "safety_tasks",
+    # hierarchy
+    "Level", "solve_cascade", "CascadeSolver", "CascadeSolution", "TaskHierarchy", "HierarchyStep",
+    # policies and learners
+    "Policy", "RBFPolicy", "MLPPolicy", "ContextMLPPolicy", "grid_centers", "plane_grid",
+    "PoWER", "Exploration", "GradientLearner",
+    # simulation
+    "Scene", "SceneObject", "Simulator", "BulletSim", "KinematicSim", "make_sim",
+    "__version__",
+]

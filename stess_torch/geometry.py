@@ -12,15 +12,17 @@ from dataclasses import dataclass, fields, replace
 
 import torch
 
+from .errors import InputError
+
 _DTYPE = torch.float64
 
 
 def _vec(value, name: str, size: int = 3) -> torch.Tensor:
     t = torch.as_tensor(value, dtype=_DTYPE).reshape(-1)
     if t.numel() != size:
-        raise ValueError(f"{name} must have {size} elements, got shape {tuple(torch.as_tensor(value).shape)}")
+        raise InputError(f"{name} must have {size} elements, got shape {tuple(torch.as_tensor(value).shape)}")
     if not torch.isfinite(t).all():
-        raise ValueError(f"{name} must be finite, got {t.tolist()}")
+        raise InputError(f"{name} must be finite, got {t.tolist()}")
     return t
 
 
@@ -28,21 +30,21 @@ def _unit(value, name: str) -> torch.Tensor:
     t = _vec(value, name)
     norm = t.norm()
     if norm < 1e-12:
-        raise ValueError(f"{name} must be a non-zero vector, got {t.tolist()}")
+        raise InputError(f"{name} must be a non-zero vector, got {t.tolist()}")
     return t / norm
 
 
 def _positive(value, name: str) -> float:
     v = float(value)
     if not v > 0:
-        raise ValueError(f"{name} must be positive, got {v}")
+        raise InputError(f"{name} must be positive, got {v}")
     return v
 
 
 def axis_rotation(axis: str, degrees: float) -> torch.Tensor:
     """Rotation matrix (3,3) of ``degrees`` about the world axis "x", "y" or "z"."""
     if axis not in ("x", "y", "z"):
-        raise ValueError(f"axis must be 'x', 'y' or 'z', got {axis!r}")
+        raise InputError(f"axis must be 'x', 'y' or 'z', got {axis!r}")
     c, s = math.cos(math.radians(degrees)), math.sin(math.radians(degrees))
     i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
     R = torch.eye(3, dtype=_DTYPE)
@@ -206,13 +208,13 @@ class Box(_Primitive):
         object.__setattr__(self, "center", _vec(self.center, "Box.center"))
         h = _vec(self.half_extents, "Box.half_extents")
         if not (h > 0).all():
-            raise ValueError(f"Box.half_extents must be positive, got {h.tolist()}")
+            raise InputError(f"Box.half_extents must be positive, got {h.tolist()}")
         object.__setattr__(self, "half_extents", h)
         R = torch.eye(3, dtype=_DTYPE) if self.rotation is None else torch.as_tensor(self.rotation, dtype=_DTYPE)
         if R.shape != (3, 3):
-            raise ValueError(f"Box.rotation must be (3,3), got {tuple(R.shape)}")
+            raise InputError(f"Box.rotation must be (3,3), got {tuple(R.shape)}")
         if (R.T @ R - torch.eye(3, dtype=_DTYPE)).abs().max() > 1e-6:
-            raise ValueError("Box.rotation must be a rotation matrix (orthonormal)")
+            raise InputError("Box.rotation must be a rotation matrix (orthonormal)")
         object.__setattr__(self, "rotation", R)
 
     def _local(self, x: torch.Tensor) -> torch.Tensor:
@@ -277,5 +279,5 @@ def primitive_from_dict(d: dict):
         if kind == "cylinder":
             return Cylinder(d["position"], d["axis"], d["radius"])
     except KeyError as err:
-        raise ValueError(f"obstacle {name!r} of type {kind!r} lacks key {err}") from None
-    raise ValueError(f"obstacle {name!r}: unknown type {kind!r} (box, sphere, plane, cylinder)")
+        raise InputError(f"obstacle {name!r} of type {kind!r} lacks key {err}") from None
+    raise InputError(f"obstacle {name!r}: unknown type {kind!r} (box, sphere, plane, cylinder)")

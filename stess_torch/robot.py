@@ -25,16 +25,13 @@ from typing import Mapping, Sequence
 import pytorch_kinematics as pk
 import torch
 
+from .errors import InputError, UnknownLinkError
+
 __all__ = ["CollisionSphere", "Kinematics", "Robot", "UnknownLinkError", "KNOWN_ROBOTS"]
 
 _ASSETS = Path(__file__).resolve().parent / "assets"
 
 
-class UnknownLinkError(KeyError, ValueError):
-    """A link name that is not in the robot's chain (both a KeyError and a ValueError)."""
-
-    def __str__(self) -> str:  # KeyError would print the message in quotes
-        return str(self.args[0]) if self.args else ""
 
 
 @dataclass(frozen=True)
@@ -223,12 +220,12 @@ class Kinematics:
         if value is None:
             if w == 1.0:
                 return r._origin_h
-            raise ValueError(f"{name} is required")
+            raise InputError(f"{name} is required")
         v = torch.as_tensor(value, dtype=r.dtype, device=r.device)
         B = self._frames.shape[1]
         if not (v.shape == (3,) or (v.ndim == 2 and v.shape[-1] == 3 and v.shape[0] in (1, B))):
             expected = f"(3,) or ({B}, 3)" if self._batched else "(3,)"
-            raise ValueError(f"{name}: expected shape {expected}, got shape {tuple(v.shape)}")
+            raise InputError(f"{name}: expected shape {expected}, got shape {tuple(v.shape)}")
         return torch.cat([v, v.new_full(v.shape[:-1] + (1,), w)], dim=-1)
 
     def _apply(self, f: int, v_h: torch.Tensor) -> torch.Tensor:
@@ -434,7 +431,7 @@ class Robot:
         try:
             chain = pk.SerialChain(full, end_link, base_link or "")
         except (KeyError, ValueError) as e:
-            raise ValueError(f"no serial chain from {base_link!r} to {end_link!r} in {path.name}: {e}") from e
+            raise InputError(f"no serial chain from {base_link!r} to {end_link!r} in {path.name}: {e}") from e
         chain = chain.to(dtype=dtype, device=device if device is not None else "cpu")
         chain_links = set(chain.frame_to_idx)
 
@@ -450,14 +447,14 @@ class Robot:
             q_home = torch.where(torch.isfinite(lower) & torch.isfinite(upper), (lower + upper) / 2, torch.zeros_like(lower))
         q_home = torch.as_tensor(q_home, dtype=torch.float64).reshape(-1)
         if q_home.shape != (len(names),):
-            raise ValueError(f"q_home: expected shape ({len(names)},), got shape {tuple(q_home.shape)}")
+            raise InputError(f"q_home: expected shape ({len(names)},), got shape {tuple(q_home.shape)}")
         if ((q_home < lower) | (q_home > upper)).any():
             bad = [n for n, v, lo, hi in zip(names, q_home, lower, upper) if not lo <= v <= hi]
-            raise ValueError(f"q_home is outside the joint limits at {bad}")
+            raise InputError(f"q_home is outside the joint limits at {bad}")
 
         tcp = torch.as_tensor(tcp_offset, dtype=torch.float64)
         if tcp.shape != (3,):
-            raise ValueError(f"tcp_offset: expected shape (3,), got shape {tuple(tcp.shape)}")
+            raise InputError(f"tcp_offset: expected shape (3,), got shape {tuple(tcp.shape)}")
 
         if collision_spheres is None:
             collision_spheres = urdf_spheres
@@ -471,7 +468,7 @@ class Robot:
     def load(cls, name: str, dtype: torch.dtype = torch.float64, device=None) -> "Robot":
         """One of the known robots (``KNOWN_ROBOTS``): "yumi_right", "panda", "iiwa"."""
         if name not in KNOWN_ROBOTS:
-            raise ValueError(f"unknown robot {name!r}; known robots: {sorted(KNOWN_ROBOTS)}")
+            raise InputError(f"unknown robot {name!r}; known robots: {sorted(KNOWN_ROBOTS)}")
         spec = KNOWN_ROBOTS[name]
         return cls.from_urdf(spec["urdf"](), spec["end_link"], spec.get("base_link"), spec.get("tcp_offset", (0, 0, 0)),
                              name=name, q_home=spec["q_home"], collision_spheres=spec.get("collision_spheres"),
@@ -492,7 +489,7 @@ class Robot:
         """One batched FK pass at q (B,n) or (n,); returns the frames and their Jacobians."""
         q = torch.as_tensor(q)
         if q.ndim not in (1, 2) or q.shape[-1] != self.n_dof:
-            raise ValueError(f"q: expected shape ({self.n_dof},) or (B, {self.n_dof}) for the joints "
+            raise InputError(f"q: expected shape ({self.n_dof},) or (B, {self.n_dof}) for the joints "
                              f"{self.joint_names}, got shape {tuple(q.shape)}")
         batched = q.ndim == 2
         q = q.to(dtype=self.dtype, device=self.device)
@@ -513,7 +510,7 @@ class Robot:
 
     def _require_spheres(self) -> None:
         if not self.collision_spheres:
-            raise ValueError(f"robot {self.name!r} has no collision spheres: its URDF has no <sphere> "
+            raise InputError(f"robot {self.name!r} has no collision spheres: its URDF has no <sphere> "
                              "collisions on chain links; pass collision_spheres= to Robot.from_urdf")
 
     def __repr__(self) -> str:
@@ -531,12 +528,12 @@ def _chain_spheres(spec, chain_links: set[str], joints: Mapping[str, _UrdfJoint]
     known_joints = {j.name for j in joints.values()}
     unknown = sorted(set(off_chain_q) - known_joints)
     if unknown:
-        raise ValueError(f"off_chain_joint_positions: unknown joints {unknown} in {urdf_name}")
+        raise InputError(f"off_chain_joint_positions: unknown joints {unknown} in {urdf_name}")
     out = []
     for link, center, radius in items:
         c = torch.as_tensor(center, dtype=torch.float64).reshape(-1)
         if c.shape != (3,) or not float(radius) > 0:
-            raise ValueError(f"collision sphere on {link!r}: need a (3,) center and a positive radius, "
+            raise InputError(f"collision sphere on {link!r}: need a (3,) center and a positive radius, "
                              f"got center shape {tuple(c.shape)}, radius {radius}")
         T = torch.eye(4, dtype=torch.float64)
         host = link

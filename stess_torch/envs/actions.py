@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from ..errors import InputError
+
 
 def command_from_action(action, space, env: str) -> torch.Tensor:
     """(1, D) float64 command from a Gymnasium action.
@@ -16,5 +18,5 @@ def command_from_action(action, space, env: str) -> torch.Tensor:
     """
     a = np.asarray(action, dtype=np.float64).reshape(-1)
     if a.shape != space.shape or not np.isfinite(a).all():
-        raise ValueError(f"{env}: action must be {space.shape[0]} finite numbers, got {action!r}")
+        raise InputError(f"{env}: action must be {space.shape[0]} finite numbers, got {action!r}")
     return torch.as_tensor(np.clip(a, space.low, space.high), dtype=torch.float64).unsqueeze(0)

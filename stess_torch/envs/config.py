@@ -11,6 +11,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from ..errors import InputError
+
 CONF_EXP = Path(__file__).resolve().parents[2] / "conf" / "exp"
 
 
@@ -19,7 +21,7 @@ def load_exp(name: str, overrides: dict | None = None) -> DictConfig:
     path = CONF_EXP / f"{name}.yaml"
     if not path.is_file():
         known = sorted(p.stem for p in CONF_EXP.glob("*.yaml"))
-        raise ValueError(f"unknown exp {name!r}; available: {known}")
+        raise InputError(f"unknown exp {name!r}; available: {known}")
     raw = OmegaConf.load(path)
     defaults = list(raw.pop("defaults", []) or [])
     cfg = OmegaConf.create({})
@@ -29,7 +31,7 @@ def load_exp(name: str, overrides: dict | None = None) -> DictConfig:
         elif isinstance(entry, str):
             cfg = OmegaConf.merge(cfg, load_exp(entry))
         else:
-            raise ValueError(f"{path}: unsupported defaults entry {entry!r}")
+            raise InputError(f"{path}: unsupported defaults entry {entry!r}")
     if "_self_" not in defaults:
         cfg = OmegaConf.merge(cfg, raw)
     if overrides:

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
+from ..errors import InputError
 from ..experiments.grasp import build_grasp
 from ..experiments.grasping import GraspPhase
 from ..experiments.reward import grasp_reward
@@ -35,7 +36,7 @@ class SafeGraspEnv(gym.Env):
                  exp_overrides: dict | None = None, render_mode=None):
         super().__init__()
         if render_mode is not None:
-            raise ValueError(f"SafeGraspEnv has no render modes, got render_mode={render_mode!r}")
+            raise InputError(f"SafeGraspEnv has no render modes, got render_mode={render_mode!r}")
         self.exp = load_exp(exp, exp_overrides)
         solver = self.exp.get("solver_backend") or "proxsuite"
         self.robot = Robot.load(robot)

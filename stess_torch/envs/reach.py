@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
+from ..errors import InputError
 from ..experiments.reach import build_reach
 from ..robot import Robot
 from ..sim import make_sim
@@ -45,9 +46,9 @@ class SafeReachEnv(gym.Env):
                  exp_overrides: dict | None = None, render_mode=None):
         super().__init__()
         if render_mode is not None:
-            raise ValueError(f"SafeReachEnv has no render modes, got render_mode={render_mode!r}")
+            raise InputError(f"SafeReachEnv has no render modes, got render_mode={render_mode!r}")
         if not max_action > 0:
-            raise ValueError(f"max_action must be > 0, got {max_action}")
+            raise InputError(f"max_action must be > 0, got {max_action}")
         self.exp = load_exp(exp, exp_overrides)
         self.robot = Robot.load(robot)
         self.setup = build_reach(self.exp, self.robot, solver=solver)
@@ -60,11 +61,11 @@ class SafeReachEnv(gym.Env):
         d = self.setup.out_dim
         if self.random_target:
             if self.exp.get("targets") is None:
-                raise ValueError(f"random_target=True needs exp.targets (lower/upper); exp {exp!r} has none")
+                raise InputError(f"random_target=True needs exp.targets (lower/upper); exp {exp!r} has none")
             self.t_lower = np.asarray(list(self.exp.targets.lower), dtype=np.float64)
             self.t_upper = np.asarray(list(self.exp.targets.upper), dtype=np.float64)
             if self.t_lower.shape != (d,):
-                raise ValueError(f"exp.targets must have {d} numbers per bound, got {self.t_lower.tolist()}")
+                raise InputError(f"exp.targets must have {d} numbers per bound, got {self.t_lower.tolist()}")
         self.action_space = spaces.Box(-max_action, max_action, shape=(d,), dtype=np.float32)
         # Positions in metres relative to the robot base: ±10 m holds any reachable state.
         self.observation_space = spaces.Box(-10.0, 10.0, shape=(3 * d,), dtype=np.float32)

@@ -28,14 +28,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..errors import CheckpointError
+
 CHECKPOINT = "checkpoint.pt"
 LOGS = "checkpoint_logs"
 VERSION = 1
 _OBJECTS = ("policy", "learner")  # saved through their own state_dict
 
 
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be resumed (missing, from another config, damaged)."""
 
 
 def atomic_save(obj, path: Path) -> None:

@@ -30,6 +30,7 @@ import time
 import numpy as np
 import torch
 
+from ..errors import InputError
 from ..policies import ContextMLPPolicy
 from .gradient_runner import (
     GradientReachRunner,
@@ -56,16 +57,16 @@ class GlobalReachRunner(GradientReachRunner):
 
     def __init__(self, cfg, out_dir, writer_factory=None):
         if cfg.learner.name != "gradient":
-            raise ValueError(f"exp.kind 'reach_global' is learned with learner=gradient, got learner={cfg.learner.name!r}")
+            raise InputError(f"exp.kind 'reach_global' is learned with learner=gradient, got learner={cfg.learner.name!r}")
         if cfg.policy.name != "mlp":
-            raise ValueError(f"exp.kind 'reach_global' needs a context-conditioned policy: policy=mlp, got {cfg.policy.name!r}")
+            raise InputError(f"exp.kind 'reach_global' needs a context-conditioned policy: policy=mlp, got {cfg.policy.name!r}")
         super().__init__(cfg, out_dir, writer_factory)
         exp = self.exp
         d = self.setup.out_dim
         self.t_lower = torch.as_tensor(list(exp.targets.lower), dtype=torch.float64)
         self.t_upper = torch.as_tensor(list(exp.targets.upper), dtype=torch.float64)
         if self.t_lower.numel() != d or self.t_upper.numel() != d:
-            raise ValueError(f"exp.targets.lower/upper must have {d} numbers (the policy state), "
+            raise InputError(f"exp.targets.lower/upper must have {d} numbers (the policy state), "
                              f"got {list(exp.targets.lower)}, {list(exp.targets.upper)}")
         if self.setup.plane is not None:
             o, u, v = plane_frame(self.setup)
@@ -118,7 +119,7 @@ class GlobalReachRunner(GradientReachRunner):
     # ------------------------------------------------------------------ protocol
     def run(self, progress=None, resume: bool = False) -> dict:
         if resume:
-            raise ValueError("resume is not supported with learner=gradient (no checkpoints yet): start a new run")
+            raise InputError("resume is not supported with learner=gradient (no checkpoints yet): start a new run")
         start = time.perf_counter()
         exp, rw = self.exp, self.exp.reward
         M, updates, every = int(exp.episodes), int(exp.updates), int(exp.get("eval_every", 25))

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import torch
 
+from ..errors import InputError
 from ..learners.gradient import GradientLearner
 from ..robot import Robot
 from ..sim.kinematic import KinematicSim
@@ -54,12 +55,12 @@ def differentiable_rollout(setup, sim: KinematicSim, act, steps: int, q0: torch.
     stops there (q̇ = 0 from the next step on), as in ``rollout``.
     """
     if not sim.differentiable:
-        raise ValueError("differentiable_rollout needs KinematicSim(..., differentiable=True)")
+        raise InputError("differentiable_rollout needs KinematicSim(..., differentiable=True)")
     robot, h = setup.robot, setup.hierarchy
     n = robot.n_dof
     if q0 is None:
         if B is None:
-            raise ValueError("differentiable_rollout: give q0 (B,n) or B")
+            raise InputError("differentiable_rollout: give q0 (B,n) or B")
         q0 = setup.q0.expand(B, n).clone()
     B = q0.shape[0]
     was = h.differentiable
@@ -123,7 +124,7 @@ def objective(R: torch.Tensor, kind: str) -> torch.Tensor:
         return -R
     if kind == "log_return":
         return -torch.log(R.clamp_min(1e-300))
-    raise ValueError(f"learner.objective must be 'return' or 'log_return', got {kind!r}")
+    raise InputError(f"learner.objective must be 'return' or 'log_return', got {kind!r}")
 
 
 def make_gradient_learner(cfg_learner, policy, seed: int) -> GradientLearner:
@@ -193,7 +194,7 @@ class GradientReachRunner(ReachRunner):
 
     def run(self, progress=None, resume: bool = False) -> dict:
         if resume:
-            raise ValueError("resume is not supported with learner=gradient (no checkpoints yet): start a new run")
+            raise InputError("resume is not supported with learner=gradient (no checkpoints yet): start a new run")
         start = time.perf_counter()
         exp, rw = self.exp, self.exp.reward
         max_rollouts = int(exp.rollouts)

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import torch
 
+from ..errors import InputError
 from ..geometry import Box, Cylinder, Line, Plane, Sphere
 from ..hierarchy.task_hierarchy import TaskHierarchy
 from ..policies.kernels import cylinder_grid
@@ -56,17 +57,17 @@ SAFETY_LEVELS = (0, 1)  # joint limits, arm–table clearance: the levels whose 
 
 def _vec(cfg, key: str, size: int = 3, where: str = "exp") -> torch.Tensor:
     if cfg.get(key) is None:
-        raise ValueError(f"{where}.{key} is missing")
+        raise InputError(f"{where}.{key} is missing")
     t = torch.as_tensor(list(cfg[key]), dtype=torch.float64)
     if t.numel() != size:
-        raise ValueError(f"{where}.{key} must have {size} numbers, got {list(cfg[key])}")
+        raise InputError(f"{where}.{key} must have {size} numbers, got {list(cfg[key])}")
     return t
 
 
 def build_object(cfg) -> SceneObject:
     """The object of ``exp.object``: parts (box/sphere in the object frame), pose, mass, friction."""
     if not cfg.get("parts"):
-        raise ValueError("exp.object.parts is missing: name -> {type: box|sphere, center, half_extents|radius}")
+        raise InputError("exp.object.parts is missing: name -> {type: box|sphere, center, half_extents|radius}")
     parts = {}
     for name, p in cfg.parts.items():
         where = f"exp.object.parts.{name}"
@@ -75,7 +76,7 @@ def build_object(cfg) -> SceneObject:
         elif p.get("type") == "sphere":
             parts[name] = Sphere(_vec(p, "center", 3, where), float(p.radius))
         else:
-            raise ValueError(f"{where}.type must be 'box' or 'sphere', got {p.get('type')!r}")
+            raise InputError(f"{where}.type must be 'box' or 'sphere', got {p.get('type')!r}")
     return SceneObject(parts, tuple(_vec(cfg, "position", 3, "exp.object").tolist()),
                        yaw_quaternion(float(cfg.get("yaw_deg", 0.0))), float(cfg.mass), float(cfg.friction),
                        tuple(cfg.get("no_contact_links", ())), tuple(cfg.get("rgba", (0.8, 0.55, 0.3, 1.0))))
@@ -158,9 +159,9 @@ def build_grasp(exp, robot, solver: str = "proxsuite", damping: float = 1e-4) ->
     env = exp.envelope
     for key in ("outer_radius", "inner_radius", "vertical_axis", "approach_axis"):
         if env.get(key) is None:
-            raise ValueError(f"exp.envelope.{key} is missing")
+            raise InputError(f"exp.envelope.{key} is missing")
     if (env.get("plane_height") is None) == (env.get("planes") is None):
-        raise ValueError("exp.envelope needs exactly one of plane_height (one plane: box) or planes [lower, upper] (toy)")
+        raise InputError("exp.envelope needs exactly one of plane_height (one plane: box) or planes [lower, upper] (toy)")
     axial = env.get("planes") is not None
     axis_point = obj.to_world(_vec(env, "axis_point", 3, "exp.envelope")) if env.get("axis_point") is not None \
         else torch.tensor(obj.position, dtype=torch.float64)
@@ -168,7 +169,7 @@ def build_grasp(exp, robot, solver: str = "proxsuite", damping: float = 1e-4) ->
     axis_point[2] = 0.0
     r_out, r_in = float(env.outer_radius), float(env.inner_radius)
     if not r_out > r_in > 0:
-        raise ValueError(f"exp.envelope: need outer_radius > inner_radius > 0, got {r_out}, {r_in}")
+        raise InputError(f"exp.envelope: need outer_radius > inner_radius > 0, got {r_out}, {r_in}")
     outer, inner = Cylinder(axis_point, UP, r_out), Cylinder(axis_point, UP, r_in)
     v = exp.object.principal_axis
     principal = Line(obj.to_world(_vec(v, "point", 3, "exp.object.principal_axis")),
@@ -186,11 +187,11 @@ def build_grasp(exp, robot, solver: str = "proxsuite", damping: float = 1e-4) ->
     if axial:
         heights = (float(env.planes[0]), float(env.planes[1]))
         if len(counts) != 2:
-            raise ValueError(f"exp.kernels.counts must be [n_angle, n_height] for a 2-D search, got {list(counts)}")
+            raise InputError(f"exp.kernels.counts must be [n_angle, n_height] for a 2-D search, got {list(counts)}")
     else:
         heights = (float(env.plane_height),) * 2
         if len(counts) != 1:
-            raise ValueError(f"exp.kernels.counts must be [n_angle] for a 1-D search, got {list(counts)}")
+            raise InputError(f"exp.kernels.counts must be [n_angle] for a 1-D search, got {list(counts)}")
         counts = (counts[0], 1)
     grid = cylinder_grid(axis_point, UP, r_out, angles, heights, counts, ref_dir=(1.0, 0.0, 0.0))
     dims = 3 if axial else 2
@@ -262,7 +263,7 @@ def pose_controller(setup: GraspSetup, angle_deg, height=None, gain: float = 2.0
     tangent = setup.hierarchy.task(MOVE).definition
     target = torch.deg2rad(torch.as_tensor(angle_deg, dtype=torch.float64)).reshape(-1)
     if setup.axial and height is None:
-        raise ValueError("pose_controller: a 2-D (toy) setup needs a height")
+        raise InputError("pose_controller: a 2-D (toy) setup needs a height")
     z = None if height is None else torch.as_tensor(height, dtype=torch.float64).reshape(-1)
     R = setup.outer.radius
 

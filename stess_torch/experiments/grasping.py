@@ -21,6 +21,7 @@ from typing import Callable
 
 import torch
 
+from ..errors import InputError
 from ..hierarchy.task_hierarchy import TaskHierarchy
 from ..tasks import CylinderTangentCoordinates, PointCoordinates, PolicyDynamics, Task
 
@@ -59,7 +60,7 @@ class GraspPhase:
         self.dt = float(dt)
         for key in ("approach_s", "close_s", "lift_s", "lift_speed", "finger_speed", "success_opening", "success_rise"):
             if cfg.get(key) is None:
-                raise ValueError(f"exp.grasp.{key} is missing")
+                raise InputError(f"exp.grasp.{key} is missing")
         self.n_approach = int(round(float(cfg.approach_s) / self.dt))
         self.n_close = int(round(float(cfg.close_s) / self.dt))
         self.n_lift = int(round(float(cfg.lift_s) / self.dt))

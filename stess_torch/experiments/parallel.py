@@ -35,6 +35,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from ..errors import InputError
 from .checkpoint import CHECKPOINT, VERSION, CheckpointError, atomic_save, read_checkpoint
 from .runner import (
     AGGREGATES,
@@ -81,7 +82,7 @@ def resolve_workers(cfg, value=None) -> int:
 def shard_indices(n_trials: int, n_shards: int) -> list[list[int]]:
     """Trial indices 0..n_trials-1 in n_shards contiguous shards whose sizes differ by at most one."""
     if not 1 <= n_shards <= n_trials:
-        raise ValueError(f"cannot split {n_trials} trials into {n_shards} shards")
+        raise InputError(f"cannot split {n_trials} trials into {n_shards} shards")
     size, extra = divmod(n_trials, n_shards)
     shards, start = [], 0
     for k in range(n_shards):

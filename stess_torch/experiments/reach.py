@@ -16,13 +16,20 @@ from dataclasses import dataclass
 
 import torch
 
+from ..errors import InputError
 from ..geometry import Box, Plane, axis_rotation
 from ..hierarchy.task_hierarchy import TaskHierarchy
 from ..policies.kernels import grid_centers, grid_for_count, plane_coordinates, plane_grid
 from ..sim.scene import Scene
 from ..tasks import (
-    FirstOrder, JointLimitDynamics, JointPositions, PointCoordinates, PointOnPlane, PolicyDynamics,
-    SphereClearance, Task,
+    FirstOrder,
+    JointLimitDynamics,
+    JointPositions,
+    PointCoordinates,
+    PointOnPlane,
+    PolicyDynamics,
+    SphereClearance,
+    Task,
 )
 
 MOVE = "move"  # name of the policy-driven task in every reach hierarchy
@@ -53,7 +60,7 @@ class ReachSetup:
 def _vec(cfg, key: str, size: int = 3) -> torch.Tensor:
     t = torch.as_tensor(list(cfg[key]), dtype=torch.float64)
     if t.numel() != size:
-        raise ValueError(f"exp.{key} must have {size} numbers, got {list(cfg[key])}")
+        raise InputError(f"exp.{key} must have {size} numbers, got {list(cfg[key])}")
     return t
 
 
@@ -82,7 +89,7 @@ def build_reach(exp, robot, solver="proxsuite", damping: float = 1e-4) -> ReachS
         along = target - p0
         normal = torch.linalg.cross(along, torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64))
         if normal.norm() < 1e-6:
-            raise ValueError("exp.target lies straight above/below the start: no vertical plane through both")
+            raise InputError("exp.target lies straight above/below the start: no vertical plane through both")
         normal = normal / normal.norm()
         plane = Plane.through(p0, normal)
         u = along.clone()

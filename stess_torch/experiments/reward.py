@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import torch
 
+from ..errors import InputError
+
 
 def reach_rewards(qdot: torch.Tensor, final_distance: torch.Tensor, alpha1: float, alpha2: float) -> torch.Tensor:
     """Eq. 8 per step: exp(−α1‖q̇_t‖₁), and at t = T also × exp(−α2 d²).
@@ -38,4 +40,4 @@ def returns(rewards: torch.Tensor, mode: str) -> tuple[torch.Tensor, torch.Tenso
     if mode == "episodic":
         R = rewards[:, -1] * rewards.mean(1)
         return R.unsqueeze(1).expand(-1, T).clone(), R
-    raise ValueError(f"exp.reward.returns must be 'reward_to_go' or 'episodic', got {mode!r}")
+    raise InputError(f"exp.reward.returns must be 'reward_to_go' or 'episodic', got {mode!r}")

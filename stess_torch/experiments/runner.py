@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..errors import ConfigError, InputError
 from ..hierarchy.task_hierarchy import make_solver
 from ..learners import PoWER
 from ..policies import MLPPolicy, RBFPolicy
@@ -43,10 +44,6 @@ from .devices import tensors_to
 from .reach import build_reach
 from .reward import reach_rewards, returns
 from .rollout import rollout
-
-
-class ConfigError(ValueError):
-    """A configuration that cannot be run; the message names the culprit (config key, link, obstacle)."""
 
 
 @contextlib.contextmanager
@@ -83,7 +80,7 @@ def make_policy(cfg_policy, setup, seed: int = 0):
         return MLPPolicy(setup.kernel_centers.shape[1], setup.out_dim, hidden=tuple(cfg_policy.hidden),
                          activation=cfg_policy.activation, output_scale=float(cfg_policy.output_scale),
                          input_shift=(lo + hi) / 2, input_scale=(hi - lo) / 2, init_seed=seed)
-    raise ValueError(f"unknown policy.name {name!r}; choose 'rbf' or 'mlp'")
+    raise InputError(f"unknown policy.name {name!r}; choose 'rbf' or 'mlp'")
 
 
 def make_learner(cfg_learner, exp, policy, seed: int, cfg_policy=None):
@@ -95,7 +92,7 @@ def make_learner(cfg_learner, exp, policy, seed: int, cfg_policy=None):
     perturbed by metres.
     """
     if cfg_learner.name != "power":
-        raise ValueError(f"unknown learner.name {cfg_learner.name!r}; available: 'power'")
+        raise InputError(f"unknown learner.name {cfg_learner.name!r}; available: 'power'")
     gamma = list(exp.gamma) if not isinstance(exp.gamma, (int, float)) else float(exp.gamma)
     if isinstance(policy, RBFPolicy) and policy.n_params > policy.n_kernels * policy.out_dim:
         cp = cfg_policy or {}

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from ..errors import InputError
 from .backends import make_backend
 from .backends.base import CascadeBackend, LevelInfo, SolverError
 from .level import Level
@@ -41,7 +42,7 @@ def _as_level(lvl, index: int) -> Level:
         return lvl
     if isinstance(lvl, (tuple, list)) and len(lvl) == 3:
         return Level(*lvl, name=str(index))
-    raise ValueError(f"level {index}: expected a Level or an (A, lower, upper) tuple, got {type(lvl).__name__}")
+    raise InputError(f"level {index}: expected a Level or an (A, lower, upper) tuple, got {type(lvl).__name__}")
 
 
 class CascadeSolver:
@@ -78,18 +79,18 @@ class CascadeSolver:
         """Solve the cascade for ``levels`` (highest priority first)."""
         levels = [lvl if isinstance(lvl, Level) else _as_level(lvl, i) for i, lvl in enumerate(levels)]
         if not levels:
-            raise ValueError("solve: need at least one level")
+            raise InputError("solve: need at least one level")
         ref = levels[0]
         n = ref.n
         B, batched = 1, False
         for i, lvl in enumerate(levels):
             if lvl.n != n:
-                raise ValueError(f"level {i}: argument 'A' has n={lvl.n} columns, expected n={n} like level 0")
+                raise InputError(f"level {i}: argument 'A' has n={lvl.n} columns, expected n={n} like level 0")
             if lvl.batched:
                 if not batched:
                     B, batched, first = lvl.batch_size, True, i
                 elif lvl.batch_size != B:
-                    raise ValueError(f"level {i}: batch size {lvl.batch_size}, expected B={B} like level {first}")
+                    raise InputError(f"level {i}: batch size {lvl.batch_size}, expected B={B} like level {first}")
         As, los, ups = [], [], []
         for lvl in levels:
             if lvl.A_np.shape[0] == B:
@@ -136,9 +137,9 @@ def solve_cascade(levels, damping: float | None = None, solver: str | CascadeSol
     """
     if isinstance(solver, CascadeSolver):
         if damping is not None and float(damping) != solver.damping:
-            raise ValueError(f"solve_cascade: damping={damping} differs from the given "
+            raise InputError(f"solve_cascade: damping={damping} differs from the given "
                              f"CascadeSolver's damping={solver.damping}")
         if options:
-            raise ValueError(f"solve_cascade: options {sorted(options)} cannot be applied to an existing CascadeSolver")
+            raise InputError(f"solve_cascade: options {sorted(options)} cannot be applied to an existing CascadeSolver")
         return solver.solve(levels)
     return CascadeSolver(solver, damping=1e-4 if damping is None else damping, **options).solve(levels)

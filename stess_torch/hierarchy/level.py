@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from ..errors import InputError
+
 __all__ = ["Level"]
 
 
@@ -24,7 +26,7 @@ def _to_numpy(x, what: str, name: str) -> np.ndarray:
     try:
         arr = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: argument '{what}' is not numeric ({type(x).__name__})") from exc
+        raise InputError(f"{name}: argument '{what}' is not numeric ({type(x).__name__})") from exc
     # Solvers read the buffers directly: contiguous float64 avoids a copy per call.
     return np.ascontiguousarray(arr)
 
@@ -67,18 +69,18 @@ class Level:
         lo = _to_numpy(lower, "lower", label)
         up = _to_numpy(upper, "upper", label)
         if A_np.ndim not in (2, 3):
-            raise ValueError(f"{label}: argument 'A' must be (B,m,n) or (m,n), got shape {tuple(A_np.shape)}")
+            raise InputError(f"{label}: argument 'A' must be (B,m,n) or (m,n), got shape {tuple(A_np.shape)}")
         self.batched = A_np.ndim == 3
         if not self.batched:
             A_np = A_np[None]
         B, m, n = A_np.shape
         if n == 0:
-            raise ValueError(f"{label}: argument 'A' has no columns (n=0), shape {tuple(A_np.shape)}")
+            raise InputError(f"{label}: argument 'A' has no columns (n=0), shape {tuple(A_np.shape)}")
         for what, arr in (("lower", lo), ("upper", up)):
             if arr.shape == (m,) or (self.batched and arr.shape == (B, m)):
                 continue
             expected = f"({B}, {m}) or ({m},)" if self.batched else f"({m},)"
-            raise ValueError(
+            raise InputError(
                 f"{label}: argument '{what}' has shape {tuple(arr.shape)}, expected {expected} "
                 f"to match A of shape {tuple(A_np.shape if self.batched else A_np.shape[1:])}")
         if lo.ndim == 1:   # shared by every batch element
@@ -98,19 +100,19 @@ class Level:
     def _diagnose(label, A_np, lo, up):
         if not np.isfinite(A_np).all():
             b, i, j = _first_index(~np.isfinite(A_np))
-            raise ValueError(f"{label}: argument 'A' has a non-finite entry {A_np[b, i, j]} at "
+            raise InputError(f"{label}: argument 'A' has a non-finite entry {A_np[b, i, j]} at "
                              f"batch {b}, row {i}, column {j}")
         for what, arr in (("lower", lo), ("upper", up)):
             if np.isnan(arr).any():
                 b, i = _first_index(np.isnan(arr))
-                raise ValueError(f"{label}: argument '{what}' is NaN at batch {b}, row {i}")
+                raise InputError(f"{label}: argument '{what}' is NaN at batch {b}, row {i}")
         if (lo > up).any():
             b, i = _first_index(lo > up)
-            raise ValueError(f"{label}: lower > upper at row {i}, batch {b}: "
+            raise InputError(f"{label}: lower > upper at row {i}, batch {b}: "
                              f"lower={float(lo[b, i])}, upper={float(up[b, i])}")
         # lower=+inf or upper=-inf can only be met with an infinite slack.
         b, i = _first_index((lo == np.inf) | (up == -np.inf))
-        raise ValueError(f"{label}: row {i}, batch {b} has an unsatisfiable bound "
+        raise InputError(f"{label}: row {i}, batch {b} has an unsatisfiable bound "
                          f"(lower={float(lo[b, i])}, upper={float(up[b, i])})")
 
     @property

@@ -12,13 +12,10 @@ from dataclasses import dataclass, field
 
 import torch
 
+from ..errors import InputError, SafetyViolation
 from ..tasks import Task, TaskRows
 from .cascade import CascadeSolution, CascadeSolver
 from .level import Level
-
-
-class SafetyViolation(RuntimeError):
-    """A safety level's rows could not be met (non-zero slack) in strict mode."""
 
 
 @dataclass
@@ -60,17 +57,17 @@ class TaskHierarchy:
         self.robot = robot
         self.levels: list[list[Task]] = [[lvl] if isinstance(lvl, Task) else list(lvl) for lvl in levels]
         if not self.levels or any(not lvl for lvl in self.levels):
-            raise ValueError("TaskHierarchy needs at least one level and no empty level")
+            raise InputError("TaskHierarchy needs at least one level and no empty level")
         names = [t.name for lvl in self.levels for t in lvl]
         dup = {n for n in names if names.count(n) > 1}
         if dup:
-            raise ValueError(f"TaskHierarchy: task names must be unique, repeated: {sorted(dup)}")
+            raise InputError(f"TaskHierarchy: task names must be unique, repeated: {sorted(dup)}")
         self.solver = make_solver(solver, damping)
         n_levels = len(self.levels)
         self.safety_levels = set(range(n_levels - 1) if safety_levels is None else safety_levels)
         bad = [i for i in self.safety_levels if not 0 <= i < n_levels]
         if bad:
-            raise ValueError(f"TaskHierarchy.safety_levels {bad} out of range for {n_levels} levels")
+            raise InputError(f"TaskHierarchy.safety_levels {bad} out of range for {n_levels} levels")
         self.slack_tol = float(slack_tol)
         self.strict = strict
         self.differentiable = differentiable

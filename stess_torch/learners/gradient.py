@@ -23,6 +23,8 @@ import math
 
 import torch
 
+from ..errors import InputError
+
 __all__ = ["OPTIMIZERS", "GradientLearner"]
 
 OPTIMIZERS = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD, "adamw": torch.optim.AdamW, "rmsprop": torch.optim.RMSprop}
@@ -43,18 +45,18 @@ class GradientLearner:
     def __init__(self, policy, lr: float = 1e-2, optimizer: str = "adam", grad_clip: float | None = 1.0,
                  weight_decay: float = 0.0, seed: int = 0, lr_decay: float = 1.0):
         if optimizer not in OPTIMIZERS:
-            raise ValueError(f"learner.optimizer must be one of {sorted(OPTIMIZERS)}, got {optimizer!r}")
+            raise InputError(f"learner.optimizer must be one of {sorted(OPTIMIZERS)}, got {optimizer!r}")
         if not (math.isfinite(lr) and lr > 0):
-            raise ValueError(f"learner.lr must be a finite number > 0, got {lr}")
+            raise InputError(f"learner.lr must be a finite number > 0, got {lr}")
         if grad_clip is not None and not grad_clip > 0:
-            raise ValueError(f"learner.grad_clip must be > 0 or None, got {grad_clip}")
+            raise InputError(f"learner.grad_clip must be > 0 or None, got {grad_clip}")
         self.policy = policy
         self.params = [p for p in policy.parameters() if p.requires_grad]
         if not self.params:
-            raise ValueError(f"{type(policy).__name__} has no trainable parameters")
+            raise InputError(f"{type(policy).__name__} has no trainable parameters")
         self.optimizer = OPTIMIZERS[optimizer](self.params, lr=float(lr), weight_decay=float(weight_decay))
         if not 0 < lr_decay <= 1:
-            raise ValueError(f"learner.lr_decay must be in (0, 1], got {lr_decay}")
+            raise InputError(f"learner.lr_decay must be in (0, 1], got {lr_decay}")
         # lr ← lr·lr_decay after every update (1: constant), so a policy can settle in its basin.
         self.scheduler = torch.optim.lr_scheduler.ExponentialLR(self.optimizer, gamma=float(lr_decay))
         self.grad_clip = grad_clip
@@ -86,7 +88,7 @@ class GradientLearner:
         """
         if loss is not None:
             if not loss.requires_grad:
-                raise ValueError("GradientLearner.step: loss has no gradient (was the roll-out differentiable?)")
+                raise InputError("GradientLearner.step: loss has no gradient (was the roll-out differentiable?)")
             loss.backward()
             self.history.append(float(loss.detach()))
         self.count(episodes)

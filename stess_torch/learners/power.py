@@ -71,6 +71,7 @@ from dataclasses import dataclass, field
 
 import torch
 
+from ..errors import InputError
 from ..policies.base import Policy
 
 _WEIGHTINGS = ("auto", "per_step", "episodic")
@@ -117,10 +118,10 @@ class Exploration:
         """
         P = self.base.numel()
         if policy.n_params != P:
-            raise ValueError(f"policy has {policy.n_params} parameters, this exploration has {P}")
+            raise InputError(f"policy has {policy.n_params} parameters, this exploration has {P}")
         xb, single = policy._check_input(x)
         if record and xb.shape[0] != 1:
-            raise ValueError(
+            raise InputError(
                 f"act(record=True) takes one state per step, shape ({policy.in_dim},) or (1, {policy.in_dim}); "
                 f"got {tuple(xb.shape)}; pass record=False to evaluate a batch"
             )
@@ -183,17 +184,17 @@ class PoWER:
         if not isinstance(policy, Policy):
             raise TypeError(f"policy must be a stess_torch Policy, got {type(policy).__name__}")
         if int(n_initial) < 0:
-            raise ValueError(f"n_initial must be >= 0, got {n_initial}")
+            raise InputError(f"n_initial must be >= 0, got {n_initial}")
         if int(n_best_importance) < 1 or int(n_best_beta) < 1:
-            raise ValueError(
+            raise InputError(
                 f"n_best_importance and n_best_beta must be >= 1, got {n_best_importance}, {n_best_beta}"
             )
         if memory is not None and int(memory) < int(n_best_importance):
-            raise ValueError(f"memory must be None or >= n_best_importance ({n_best_importance}), got {memory}")
+            raise InputError(f"memory must be None or >= n_best_importance ({n_best_importance}), got {memory}")
         if beta_max is not None and not float(beta_max) > 0:
-            raise ValueError(f"beta_max must be None or > 0, got {beta_max}")
+            raise InputError(f"beta_max must be None or > 0, got {beta_max}")
         if weighting not in _WEIGHTINGS:
-            raise ValueError(f"weighting must be one of {_WEIGHTINGS}, got {weighting!r}")
+            raise InputError(f"weighting must be one of {_WEIGHTINGS}, got {weighting!r}")
         self.policy = policy
         self.n_initial = int(n_initial)
         self.n_best_importance = int(n_best_importance)
@@ -275,39 +276,39 @@ class PoWER:
         P = self._theta.numel()
         params = exploration.params.reshape(-1)
         if params.numel() != P:
-            raise ValueError(f"exploration has {params.numel()} parameters, the learner {P}")
+            raise InputError(f"exploration has {params.numel()} parameters, the learner {P}")
 
         q = None
         if returns_to_go is not None:
             q = torch.as_tensor(returns_to_go, dtype=torch.float64).reshape(-1).cpu()
             if q.numel() == 0 or not torch.isfinite(q).all():
-                raise ValueError(f"returns_to_go must be a non-empty finite (T,) tensor, got {q.tolist()}")
+                raise InputError(f"returns_to_go must be a non-empty finite (T,) tensor, got {q.tolist()}")
         if episode_return is None:
             if q is None:
-                raise ValueError("tell needs episode_return or returns_to_go")
+                raise InputError("tell needs episode_return or returns_to_go")
             episode_return = float(q[0])
         ret = float(episode_return)
         if not math.isfinite(ret):
-            raise ValueError(f"episode_return must be finite, got {episode_return}")
+            raise InputError(f"episode_return must be finite, got {episode_return}")
 
         if self.weighting == "per_step":
             if q is None:
-                raise ValueError("per-step weighting needs returns_to_go (T,)")
+                raise InputError("per-step weighting needs returns_to_go (T,)")
             if (q < 0).any():
-                raise ValueError(f"returns_to_go must be >= 0 (they weight the update), got min {float(q.min())}")
+                raise InputError(f"returns_to_go must be >= 0 (they weight the update), got min {float(q.min())}")
             k = exploration.most_active if most_active is None else torch.as_tensor(most_active)
             k = k.reshape(-1).to(torch.long).cpu()
             if k.numel() != q.numel():
-                raise ValueError(
+                raise InputError(
                     f"most_active has {k.numel()} steps but returns_to_go has {q.numel()}"
                     + (" (did the roll-out call exploration.act every step?)" if most_active is None else "")
                 )
             if k.numel() and (k.min() < 0 or k.max() >= self._n_groups):
-                raise ValueError(f"most_active must lie in [0, {self._n_groups}), got {k.min()}..{k.max()}")
+                raise InputError(f"most_active must lie in [0, {self._n_groups}), got {k.min()}..{k.max()}")
             weights = torch.zeros(self._n_groups, dtype=torch.float64).index_add_(0, k, q)
         else:
             if ret < 0:
-                raise ValueError(f"episodic weighting needs episode_return >= 0, got {ret}")
+                raise InputError(f"episodic weighting needs episode_return >= 0, got {ret}")
             weights = torch.full((self._n_groups,), ret, dtype=torch.float64)
 
         self.history.append(ret)
@@ -352,7 +353,7 @@ class PoWER:
         g = torch.as_tensor(gamma, dtype=torch.float64).reshape(-1).cpu()
         P, D = self._theta.numel(), self.policy.out_dim
         if not (torch.isfinite(g).all() and (g >= 0).all()):
-            raise ValueError(f"gamma must be finite and >= 0, got {g.tolist()}")
+            raise InputError(f"gamma must be finite and >= 0, got {g.tolist()}")
         if g.numel() == 1:
             return g.expand(P).clone()
         if g.numel() == D:
@@ -360,7 +361,7 @@ class PoWER:
             return torch.where(idx >= 0, g[idx.clamp(min=0)], g.mean())
         if g.numel() == P:
             return g.clone()
-        raise ValueError(f"gamma must be a float, ({D},) per output or ({P},) per parameter; got {tuple(g.shape)}")
+        raise InputError(f"gamma must be a float, ({D},) per output or ({P},) per parameter; got {tuple(g.shape)}")
 
     # -------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict:
@@ -398,7 +399,7 @@ class PoWER:
         cfg = state["config"]
         P, G = self._theta.numel(), self._n_groups
         if cfg["n_params"] != P or cfg["n_groups"] != G:
-            raise ValueError(
+            raise InputError(
                 f"checkpoint is for {cfg['n_params']} parameters / {cfg['n_groups']} groups, "
                 f"this learner has {P} / {G}"
             )

@@ -18,6 +18,8 @@ import torch
 from torch import nn
 from torch.func import functional_call
 
+from ..errors import InputError
+
 DEFAULT_DTYPE = torch.float64
 
 
@@ -37,7 +39,7 @@ class Policy(nn.Module):
     def __init__(self, in_dim: int, out_dim: int):
         super().__init__()
         if int(in_dim) < 1 or int(out_dim) < 1:
-            raise ValueError(f"in_dim and out_dim must be >= 1, got in_dim={in_dim}, out_dim={out_dim}")
+            raise InputError(f"in_dim and out_dim must be >= 1, got in_dim={in_dim}, out_dim={out_dim}")
         self.in_dim = int(in_dim)
         self.out_dim = int(out_dim)
 
@@ -104,7 +106,7 @@ class Policy(nn.Module):
         """Overwrite all trainable parameters from a (P,) vector (inverse of ``get_flat``)."""
         th = self._check_theta(theta)
         if th.dim() != 1:
-            raise ValueError(f"set_flat expects theta of shape ({self.n_params},), got {tuple(th.shape)}")
+            raise InputError(f"set_flat expects theta of shape ({self.n_params},), got {tuple(th.shape)}")
         with torch.no_grad():
             start = 0
             for p in self.parameters():
@@ -163,7 +165,7 @@ class Policy(nn.Module):
             return t.unsqueeze(0), True
         if t.dim() == 2 and t.shape[1] == self.in_dim:
             return t, False
-        raise ValueError(
+        raise InputError(
             f"{type(self).__name__} input x must have shape (B, {self.in_dim}) or ({self.in_dim},), "
             f"got {tuple(t.shape)}"
         )
@@ -176,7 +178,7 @@ class Policy(nn.Module):
         )
         if not ok:
             want = f"({P},)" if batch is None else f"({P},) or ({batch}, {P})"
-            raise ValueError(f"{type(self).__name__} theta must have shape {want}, got {tuple(th.shape)}")
+            raise InputError(f"{type(self).__name__} theta must have shape {want}, got {tuple(th.shape)}")
         return th
 
     def _unflatten(self, theta: torch.Tensor) -> dict[str, torch.Tensor]:

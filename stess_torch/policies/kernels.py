@@ -16,6 +16,8 @@ from typing import NamedTuple
 
 import torch
 
+from ..errors import InputError
+
 _DTYPE = torch.float64
 
 
@@ -36,16 +38,16 @@ class SurfaceGrid(NamedTuple):
 def _vector(value, name: str, size: int | None = None) -> torch.Tensor:
     t = torch.as_tensor(value, dtype=_DTYPE).reshape(-1)
     if size is not None and t.numel() != size:
-        raise ValueError(f"{name} must have {size} elements, got shape {tuple(torch.as_tensor(value).shape)}")
+        raise InputError(f"{name} must have {size} elements, got shape {tuple(torch.as_tensor(value).shape)}")
     if not torch.isfinite(t).all():
-        raise ValueError(f"{name} must be finite, got {t.tolist()}")
+        raise InputError(f"{name} must be finite, got {t.tolist()}")
     return t
 
 
 def _counts(counts, name: str, size: int) -> list[int]:
     c = [int(n) for n in torch.as_tensor(counts).reshape(-1).tolist()]
     if len(c) != size or any(n < 1 for n in c):
-        raise ValueError(f"{name} must be {size} integers >= 1, got {list(c)}")
+        raise InputError(f"{name} must be {size} integers >= 1, got {list(c)}")
     return c
 
 
@@ -56,7 +58,7 @@ def _range(value, name: str) -> tuple[float, float]:
         return 0.0, float(t[0])
     if t.numel() == 2:
         return float(t[0]), float(t[1])
-    raise ValueError(f"{name} must be a float or a (lo, hi) pair, got shape {tuple(t.shape)}")
+    raise InputError(f"{name} must be a float or a (lo, hi) pair, got shape {tuple(t.shape)}")
 
 
 def _linspace(lo: float, hi: float, n: int) -> torch.Tensor:
@@ -83,7 +85,7 @@ def grid_centers(lower, upper, counts) -> torch.Tensor:
     hi = _vector(upper, "upper", lo.numel())
     n = _counts(counts, "counts", lo.numel())
     if (hi < lo).any():
-        raise ValueError(f"upper must be >= lower elementwise, got lower={lo.tolist()}, upper={hi.tolist()}")
+        raise InputError(f"upper must be >= lower elementwise, got lower={lo.tolist()}, upper={hi.tolist()}")
     return _mesh([_linspace(float(a), float(b), k) for a, b, k in zip(lo, hi, n)])
 
 
@@ -101,9 +103,9 @@ def grid_for_count(lower, upper, n_kernels: int) -> tuple[torch.Tensor, tuple[in
     lo = _vector(lower, "lower")
     hi = _vector(upper, "upper", lo.numel())
     if (hi < lo).any():
-        raise ValueError(f"upper must be >= lower elementwise, got lower={lo.tolist()}, upper={hi.tolist()}")
+        raise InputError(f"upper must be >= lower elementwise, got lower={lo.tolist()}, upper={hi.tolist()}")
     if int(n_kernels) < 1:
-        raise ValueError(f"n_kernels must be >= 1, got {n_kernels}")
+        raise InputError(f"n_kernels must be >= 1, got {n_kernels}")
     target = int(n_kernels)
     sides = (hi - lo).tolist()
     longest = max(sides)
@@ -129,7 +131,7 @@ def plane_basis(normal) -> tuple[torch.Tensor, torch.Tensor]:
     """Two orthonormal in-plane directions (u, v) for a plane normal, with u × v = n̂."""
     n = _vector(normal, "normal", 3)
     if n.norm() < 1e-12:
-        raise ValueError("normal must be a non-zero vector")
+        raise InputError("normal must be a non-zero vector")
     n = n / n.norm()
     # Start from the world axis least aligned with n so the cross product is well conditioned.
     helper = torch.zeros(3, dtype=_DTYPE)
@@ -145,11 +147,11 @@ def _orthonormal_pair(u, v) -> tuple[torch.Tensor, torch.Tensor]:
     u = _vector(u, "u", 3)
     v = _vector(v, "v", 3)
     if u.norm() < 1e-12:
-        raise ValueError("u must be a non-zero vector")
+        raise InputError("u must be a non-zero vector")
     u = u / u.norm()
     v = v - (v @ u) * u
     if v.norm() < 1e-9:
-        raise ValueError("v must not be parallel to u")
+        raise InputError("v must not be parallel to u")
     return u, v / v.norm()
 
 
@@ -163,7 +165,7 @@ def plane_coordinates(points, origin, u, v) -> torch.Tensor:
     u, v = _orthonormal_pair(u, v)
     p = torch.as_tensor(points, dtype=_DTYPE)
     if p.shape[-1:] != (3,):
-        raise ValueError(f"points must have shape (..., 3), got {tuple(p.shape)}")
+        raise InputError(f"points must have shape (..., 3), got {tuple(p.shape)}")
     d = p - o
     return torch.stack([d @ u, d @ v], dim=-1)
 
@@ -201,18 +203,18 @@ def cylinder_grid(axis_point, axis_dir, radius, angle_range, height_range, count
     c = _vector(axis_point, "axis_point", 3)
     a = _vector(axis_dir, "axis_dir", 3)
     if a.norm() < 1e-12:
-        raise ValueError("axis_dir must be a non-zero vector")
+        raise InputError("axis_dir must be a non-zero vector")
     a = a / a.norm()
     r = float(radius)
     if not r > 0:
-        raise ValueError(f"radius must be positive, got {radius}")
+        raise InputError(f"radius must be positive, got {radius}")
     if ref_dir is None:
         e1, _ = plane_basis(a)
     else:
         e1 = _vector(ref_dir, "ref_dir", 3)
         e1 = e1 - (e1 @ a) * a
         if e1.norm() < 1e-9:
-            raise ValueError("ref_dir must not be parallel to axis_dir")
+            raise InputError("ref_dir must not be parallel to axis_dir")
         e1 = e1 / e1.norm()
     e2 = torch.linalg.cross(a, e1)
     n = _counts(counts, "counts", 2)

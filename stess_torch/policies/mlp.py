@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from ..errors import InputError
 from .base import DEFAULT_DTYPE, Policy
 
 _ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "softplus": nn.Softplus, "sigmoid": nn.Sigmoid}
@@ -44,10 +45,10 @@ class MLPPolicy(Policy):
     ):
         super().__init__(in_dim, out_dim)
         if activation not in _ACTIVATIONS:
-            raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}")
+            raise InputError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}")
         widths = [int(h) for h in hidden]
         if any(h < 1 for h in widths):
-            raise ValueError(f"hidden widths must be >= 1, got {list(hidden)}")
+            raise InputError(f"hidden widths must be >= 1, got {list(hidden)}")
         self.output_scale = float(output_scale)
 
         # Seed only this construction, leaving the global RNG stream as it was.
@@ -66,7 +67,7 @@ class MLPPolicy(Policy):
         self.register_buffer("input_shift", self._per_input(input_shift, 0.0, "input_shift", dtype))
         scale = self._per_input(input_scale, 1.0, "input_scale", dtype)
         if not (scale > 0).all():
-            raise ValueError(f"input_scale must be positive, got {scale.tolist()}")
+            raise InputError(f"input_scale must be positive, got {scale.tolist()}")
         self.register_buffer("input_scale", scale)
 
     def _per_input(self, value, default: float, name: str, dtype) -> torch.Tensor:
@@ -74,7 +75,7 @@ class MLPPolicy(Policy):
         if t.numel() == 1:
             t = t.expand(self.in_dim).clone()
         if t.numel() != self.in_dim:
-            raise ValueError(f"{name} must be a float or have shape ({self.in_dim},), got {tuple(t.shape)}")
+            raise InputError(f"{name} must be a float or have shape ({self.in_dim},), got {tuple(t.shape)}")
         return t
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -112,7 +113,7 @@ class ContextMLPPolicy(MLPPolicy):
                  dtype: torch.dtype = DEFAULT_DTYPE):
         d, k = int(state_dim), int(context_dim)
         if relative and d != k:
-            raise ValueError(f"relative=True needs context_dim == state_dim, got {k} and {d}")
+            raise InputError(f"relative=True needs context_dim == state_dim, got {k} and {d}")
         feat = d + k + (d if relative else 0)
         shift = torch.zeros(d, dtype=dtype) if state_shift is None else torch.as_tensor(state_shift, dtype=dtype)
         scale = torch.ones(d, dtype=dtype) if state_scale is None else torch.as_tensor(state_scale, dtype=dtype)

@@ -21,6 +21,7 @@ import math
 import torch
 from torch import nn
 
+from ..errors import InputError
 from .base import DEFAULT_DTYPE, Policy
 
 
@@ -30,7 +31,7 @@ def default_sigma(centers: torch.Tensor) -> float:
     n = c.shape[0]
     d_max = float(torch.cdist(c, c).max()) if n > 1 else 0.0
     if d_max <= 0.0:
-        raise ValueError(
+        raise InputError(
             f"default sigma needs at least two distinct kernel centers (got {n} center(s) with d_max={d_max}); "
             "pass sigma explicitly"
         )
@@ -58,9 +59,9 @@ class RBFPolicy(Policy):
     ):
         c = torch.as_tensor(centers, dtype=dtype)
         if c.dim() != 2 or c.shape[0] < 1 or c.shape[1] < 1:
-            raise ValueError(f"centers must have shape (N, d_in) with N, d_in >= 1, got {tuple(c.shape)}")
+            raise InputError(f"centers must have shape (N, d_in) with N, d_in >= 1, got {tuple(c.shape)}")
         if not torch.isfinite(c).all():
-            raise ValueError("centers must be finite")
+            raise InputError("centers must be finite")
         n, d_in = c.shape
         super().__init__(d_in, out_dim)
         self.n_kernels = int(n)
@@ -69,9 +70,9 @@ class RBFPolicy(Policy):
         if s.numel() == 1:
             s = s.expand(n).clone()
         if s.numel() != n:
-            raise ValueError(f"sigma must be a float or have shape ({n},), got {tuple(s.shape)}")
+            raise InputError(f"sigma must be a float or have shape ({n},), got {tuple(s.shape)}")
         if not (torch.isfinite(s).all() and (s > 0).all()):
-            raise ValueError(f"sigma must be finite and positive, got {s.tolist()}")
+            raise InputError(f"sigma must be finite and positive, got {s.tolist()}")
 
         # Registration order fixes the flat layout: weights, centers, log_sigma.
         self.weights = nn.Parameter(torch.zeros(n, self.out_dim, dtype=dtype))
@@ -196,7 +197,7 @@ class RBFPolicy(Policy):
         """
         w = torch.as_tensor(weights, dtype=self.dtype).reshape(-1)
         if w.numel() not in (1, self.out_dim):
-            raise ValueError(f"weights must be a float or ({self.out_dim},) rates, got shape {tuple(w.shape)}")
+            raise InputError(f"weights must be a float or ({self.out_dim},) rates, got shape {tuple(w.shape)}")
         pieces = []
         for name, p in self.named_parameters():
             if name == "weights":

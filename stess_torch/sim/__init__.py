@@ -21,11 +21,8 @@ from abc import ABC, abstractmethod
 
 import torch
 
+from stess_torch.errors import InputError, JointLimitError
 from stess_torch.sim.scene import Scene
-
-
-class JointLimitError(ValueError):
-    """q left the URDF joint limits by more than the simulator's tolerance."""
 
 
 class Simulator(ABC):
@@ -44,12 +41,12 @@ class Simulator(ABC):
 
     def __init__(self, robot, scene: Scene, dt: float = 0.01, on_limit: str = "raise", limit_tolerance: float = 1e-6):
         if not isinstance(scene, Scene):
-            raise ValueError(f"scene must be a stess_torch.sim.Scene, got {type(scene).__name__}")
+            raise InputError(f"scene must be a stess_torch.sim.Scene, got {type(scene).__name__}")
         scene.check_robot(robot)
         if not dt > 0:
-            raise ValueError(f"dt must be positive, got {dt}")
+            raise InputError(f"dt must be positive, got {dt}")
         if on_limit not in ("raise", "record"):
-            raise ValueError(f"on_limit must be 'raise' or 'record', got {on_limit!r}")
+            raise InputError(f"on_limit must be 'raise' or 'record', got {on_limit!r}")
         self.robot = robot
         self.scene = scene
         self.dt = float(dt)
@@ -114,11 +111,11 @@ class Simulator(ABC):
         if unbatched and (batch is None or batch == 1):
             t = t.unsqueeze(0)
         if t.dim() != 2 or t.shape[1] != n or (batch is not None and t.shape[0] != batch) or t.shape[0] == 0:
-            raise ValueError(f"{name} must have shape {want} (n = {n} joints), got {shape}")
+            raise InputError(f"{name} must have shape {want} (n = {n} joints), got {shape}")
         bad = ~torch.isfinite(t).all(dim=1)
         if bad.any():
             b = int(bad.nonzero()[0])
-            raise ValueError(f"{name} must be finite; batch element {b} is {t[b].tolist()}")
+            raise InputError(f"{name} must be finite; batch element {b} is {t[b].tolist()}")
         return t, unbatched
 
     def _check_limits(self, q: torch.Tensor, what: str) -> torch.Tensor:
@@ -141,12 +138,13 @@ def make_sim(name: str, robot, scene: Scene, **kwargs) -> Simulator:
     """Build a simulator by name: "bullet" (:class:`BulletSim`) or "kinematic" (:class:`KinematicSim`)."""
     sims = {"bullet": BulletSim, "kinematic": KinematicSim}
     if name not in sims:
-        raise ValueError(f"unknown simulator {name!r}; choose one of {sorted(sims)}")
+        raise InputError(f"unknown simulator {name!r}; choose one of {sorted(sims)}")
     return sims[name](robot, scene, **kwargs)
 
 
 # Imported last: both modules subclass Simulator defined above.
 from stess_torch.sim.bullet import BulletSim  # noqa: E402
 from stess_torch.sim.kinematic import KinematicSim  # noqa: E402
+
 
 __all__ = ["Scene", "Simulator", "JointLimitError", "BulletSim", "KinematicSim", "make_sim"]

@@ -18,6 +18,8 @@ from stess_torch.geometry import Box, Cylinder, Plane, Sphere, matrix_to_quatern
 from stess_torch.sim import Simulator
 from stess_torch.sim.scene import Scene, SceneObject
 
+from ..errors import InputError
+
 _PALETTE = [
     (0.85, 0.33, 0.10, 1.0),
     (0.00, 0.45, 0.74, 1.0),
@@ -102,7 +104,7 @@ class BulletSim(Simulator):
                  on_limit: str = "record", limit_tolerance: float = 1e-6, finger_friction: float = 1.0):
         super().__init__(robot, scene, dt=dt, on_limit=on_limit, limit_tolerance=limit_tolerance)
         if int(substeps) < 1:
-            raise ValueError(f"substeps must be a positive integer, got {substeps}")
+            raise InputError(f"substeps must be a positive integer, got {substeps}")
         self.gui = bool(gui)
         self.substeps = int(substeps)
         self.max_force = float(max_force)
@@ -115,7 +117,7 @@ class BulletSim(Simulator):
         self.colors = dict(colors or {})
         unknown = sorted(set(self.colors) - set(scene.obstacles))
         if unknown:
-            raise ValueError(f"colors names unknown obstacles {unknown}; obstacles are {sorted(scene.obstacles)}")
+            raise InputError(f"colors names unknown obstacles {unknown}; obstacles are {sorted(scene.obstacles)}")
         self.urdf_path = str(robot.urdf_path)
         self._worlds: list[dict] = []  # per batch element: client id, robot body id, obstacle body ids
         try:
@@ -132,7 +134,7 @@ class BulletSim(Simulator):
         start = _off_chain_positions(robot) if passive_positions is None else dict(passive_positions)
         unknown = sorted(set(start) - set(self.passive_joint_names))
         if unknown:
-            raise ValueError(f"passive_positions names {unknown}; the passive joints are {self.passive_joint_names}")
+            raise InputError(f"passive_positions names {unknown}; the passive joints are {self.passive_joint_names}")
         self._passive_start = [
             float(start[n]) if n in start else min(max(0.0, lo), hi)
             for n, (lo, hi) in zip(self.passive_joint_names, self._passive_limits)
@@ -175,7 +177,7 @@ class BulletSim(Simulator):
         for name, obj in self.scene.objects.items():
             unknown = sorted(set(obj.no_contact_links) - set(links))
             if unknown:
-                raise ValueError(f"object {name!r}: no_contact_links {unknown} are not links of {self.urdf_path}")
+                raise InputError(f"object {name!r}: no_contact_links {unknown} are not links of {self.urdf_path}")
             body = self._add_object(cid, obj)
             for link in obj.no_contact_links:
                 pb.setCollisionFilterPair(w["robot"], body, links[link], -1, 0, physicsClientId=cid)
@@ -238,7 +240,7 @@ class BulletSim(Simulator):
                                        visualFramePosition=[0, 0, -thick], rgbaColor=rgba, **kw)
             pos, orn = (prim.offset * prim.normal).tolist(), _z_to(n)
         else:  # Scene validates types; this guards against a new primitive without a body
-            raise ValueError(f"obstacle {name!r}: BulletSim cannot build a {type(prim).__name__}")
+            raise InputError(f"obstacle {name!r}: BulletSim cannot build a {type(prim).__name__}")
         body = pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
                                   basePosition=pos, baseOrientation=orn, **kw)
         # Bullet rounds convex shapes by a collision margin (boxes: edges off by up to ~0.7 mm);
@@ -257,7 +259,7 @@ class BulletSim(Simulator):
                 movable.append((name, j, jtype, float(info[8]), float(info[9]), float(info[10])))
         missing = [n for n in self.joint_names if n not in by_name]
         if missing:
-            raise ValueError(f"joints {missing} of robot.joint_names are not in {self.urdf_path}; "
+            raise InputError(f"joints {missing} of robot.joint_names are not in {self.urdf_path}; "
                              f"its movable joints are {[m[0] for m in movable]}")
         self._joint_idx = [by_name[n] for n in self.joint_names]
         passive = [m for m in movable if m[0] not in self.joint_names]
@@ -345,14 +347,14 @@ class BulletSim(Simulator):
         URDF limits. The fingers move under position control from the next step on.
         """
         if not self._gripper:
-            raise ValueError(f"robot {self.robot.name!r} has no gripper joints (prismatic joints outside joint_names)")
+            raise InputError(f"robot {self.robot.name!r} has no gripper joints (prismatic joints outside joint_names)")
         o = torch.as_tensor(opening, dtype=torch.float64).reshape(-1)
         if o.numel() not in (1, self.batch_size):
-            raise ValueError(f"opening must be a float or have shape ({self.batch_size},), got {tuple(o.shape)}")
+            raise InputError(f"opening must be a float or have shape ({self.batch_size},), got {tuple(o.shape)}")
         for g in self._gripper:
             lo, hi = self._passive_limits[g]
             if (o < lo - 1e-12).any() or (o > hi + 1e-12).any():
-                raise ValueError(f"opening {o.tolist()} outside the limits [{lo}, {hi}] "
+                raise InputError(f"opening {o.tolist()} outside the limits [{lo}, {hi}] "
                                  f"of {self.passive_joint_names[g]!r}")
         for w, val in zip(self._worlds, o.expand(self.batch_size).tolist()):
             for g in self._gripper:
@@ -362,7 +364,7 @@ class BulletSim(Simulator):
     def gripper_opening(self) -> torch.Tensor:
         """(B,) measured finger joint value (m), the mean over the gripper's fingers."""
         if not self._gripper:
-            raise ValueError(f"robot {self.robot.name!r} has no gripper joints")
+            raise InputError(f"robot {self.robot.name!r} has no gripper joints")
         idx = [self._passive_idx[g] for g in self._gripper]
         vals = [[s[0] for s in pb.getJointStates(w["robot"], idx, physicsClientId=w["cid"])] for w in self._worlds]
         return torch.tensor(vals, dtype=torch.float64).mean(dim=1)
@@ -378,7 +380,7 @@ class BulletSim(Simulator):
     def object_contacts(self, name: str) -> torch.Tensor:
         """(B,) bool: the robot touches object ``name`` (contact points of the last step)."""
         if name not in self.scene.objects:
-            raise ValueError(f"unknown object {name!r}; objects are {sorted(self.scene.objects)}")
+            raise InputError(f"unknown object {name!r}; objects are {sorted(self.scene.objects)}")
         return torch.tensor([len(pb.getContactPoints(w["robot"], w["objects"][name], physicsClientId=w["cid"])) > 0
                              for w in self._worlds])
 
@@ -415,11 +417,11 @@ class BulletSim(Simulator):
         fov in degrees) to override, or ``{"view": 16 floats, "projection": 16 floats}``.
         """
         if not 0 <= index < self.batch_size:
-            raise ValueError(f"index must be in [0, {self.batch_size}), got {index}")
+            raise InputError(f"index must be in [0, {self.batch_size}), got {index}")
         cam = dict(DEFAULT_CAMERA, **(camera or {}))
         unknown = sorted(set(cam) - set(DEFAULT_CAMERA) - {"view", "projection"})
         if unknown:
-            raise ValueError(f"unknown camera keys {unknown}; use {sorted(DEFAULT_CAMERA)} or view/projection")
+            raise InputError(f"unknown camera keys {unknown}; use {sorted(DEFAULT_CAMERA)} or view/projection")
         cid = self._worlds[index]["cid"]
         view = cam.get("view") or pb.computeViewMatrixFromYawPitchRoll(
             cameraTargetPosition=cam["target"], distance=cam["distance"], yaw=cam["yaw"], pitch=cam["pitch"],

@@ -24,6 +24,8 @@ from stess_torch.geometry import (
     quaternion_to_matrix,
 )
 
+from ..errors import InputError
+
 OBSTACLE_TYPES = (Box, Sphere, Plane, Cylinder)
 PART_TYPES = (Box, Sphere)
 
@@ -34,9 +36,9 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 def _floats(value, name: str, size: int) -> tuple[float, ...]:
     t = torch.as_tensor(value, dtype=torch.float64).reshape(-1)
     if t.numel() != size:
-        raise ValueError(f"Scene.{name} must have {size} elements, got shape {tuple(torch.as_tensor(value).shape)}")
+        raise InputError(f"Scene.{name} must have {size} elements, got shape {tuple(torch.as_tensor(value).shape)}")
     if not torch.isfinite(t).all():
-        raise ValueError(f"Scene.{name} must be finite, got {t.tolist()}")
+        raise InputError(f"Scene.{name} must be finite, got {t.tolist()}")
     return tuple(t.tolist())
 
 
@@ -45,7 +47,7 @@ def _unit_quaternion(value, name: str) -> tuple[float, ...]:
     quat = _floats(value, name, 4)
     norm = math.sqrt(sum(c * c for c in quat))
     if abs(norm - 1.0) > 1e-6:
-        raise ValueError(f"{name} must be a unit quaternion (x, y, z, w), got norm {norm:.6g}")
+        raise InputError(f"{name} must be a unit quaternion (x, y, z, w), got norm {norm:.6g}")
     return tuple(c / norm for c in quat)
 
 
@@ -82,16 +84,16 @@ class SceneObject:
 
     def __post_init__(self):
         if not isinstance(self.parts, dict) or not self.parts:
-            raise ValueError("SceneObject.parts must be a non-empty dict name -> Box or Sphere")
+            raise InputError("SceneObject.parts must be a non-empty dict name -> Box or Sphere")
         for name, prim in self.parts.items():
             if not isinstance(prim, PART_TYPES):
-                raise ValueError(f"SceneObject part {name!r} is a {type(prim).__name__}; supported: Box, Sphere")
+                raise InputError(f"SceneObject part {name!r} is a {type(prim).__name__}; supported: Box, Sphere")
         self.position = _floats(self.position, "object position", 3)
         self.orientation = _unit_quaternion(self.orientation, "SceneObject.orientation")
         if not self.mass > 0:
-            raise ValueError(f"SceneObject.mass must be positive, got {self.mass}")
+            raise InputError(f"SceneObject.mass must be positive, got {self.mass}")
         if not self.friction >= 0:
-            raise ValueError(f"SceneObject.friction must be >= 0, got {self.friction}")
+            raise InputError(f"SceneObject.friction must be >= 0, got {self.friction}")
         self.mass, self.friction = float(self.mass), float(self.friction)
         self.no_contact_links = tuple(str(n) for n in self.no_contact_links)
         self.rgba = _floats(self.rgba, "object rgba", 4)
@@ -124,7 +126,7 @@ class SceneObject:
     @classmethod
     def from_dict(cls, d: dict) -> "SceneObject":
         if "parts" not in d:
-            raise ValueError(f"scene.json object {d.get('name', '?')!r} lacks key 'parts'")
+            raise InputError(f"scene.json object {d.get('name', '?')!r} lacks key 'parts'")
         parts = {e["name"]: primitive_from_dict(e) for e in d["parts"]}
         return cls(parts, d.get("position", (0, 0, 0)), d.get("orientation", (0, 0, 0, 1)), d.get("mass", 0.1),
                    d.get("friction", 1.0), tuple(d.get("no_contact_links", ())), d.get("rgba", (0.8, 0.55, 0.3, 1)))
@@ -167,21 +169,21 @@ class Scene:
 
     def __post_init__(self):
         if not isinstance(self.robot_name, str) or not self.robot_name:
-            raise ValueError(f"Scene.robot_name must be a non-empty string, got {self.robot_name!r}")
+            raise InputError(f"Scene.robot_name must be a non-empty string, got {self.robot_name!r}")
         self.base_position = _floats(self.base_position, "base_position", 3)
         self.base_orientation = _unit_quaternion(self.base_orientation, "Scene.base_orientation")
         self.obstacles = self._named(self.obstacles)
         if self.target is not None:
             self.target = torch.tensor(_floats(self.target, "target", 3), dtype=torch.float64)
         if not isinstance(self.objects, dict):
-            raise ValueError(f"Scene.objects must be a dict name -> SceneObject, got {type(self.objects).__name__}")
+            raise InputError(f"Scene.objects must be a dict name -> SceneObject, got {type(self.objects).__name__}")
         for name, obj in self.objects.items():
             if not isinstance(obj, SceneObject):
-                raise ValueError(f"scene object {name!r} is a {type(obj).__name__}, not a SceneObject")
+                raise InputError(f"scene object {name!r} is a {type(obj).__name__}, not a SceneObject")
             if name in self.obstacles:
-                raise ValueError(f"scene object {name!r} has the name of an obstacle")
+                raise InputError(f"scene object {name!r} has the name of an obstacle")
         if not isinstance(self.extra, dict):
-            raise ValueError(f"Scene.extra must be a dict, got {type(self.extra).__name__}")
+            raise InputError(f"Scene.extra must be a dict, got {type(self.extra).__name__}")
 
     @staticmethod
     def _named(obstacles) -> dict:
@@ -196,11 +198,11 @@ class Scene:
         out = {}
         for name, prim in items:
             if not isinstance(name, str) or not name:
-                raise ValueError(f"obstacle names must be non-empty strings, got {name!r}")
+                raise InputError(f"obstacle names must be non-empty strings, got {name!r}")
             if name in out:
-                raise ValueError(f"obstacle name {name!r} is used twice")
+                raise InputError(f"obstacle name {name!r} is used twice")
             if not isinstance(prim, OBSTACLE_TYPES):
-                raise ValueError(
+                raise InputError(
                     f"obstacle {name!r} is a {type(prim).__name__}; supported: "
                     + ", ".join(t.__name__ for t in OBSTACLE_TYPES)
                 )
@@ -220,7 +222,7 @@ class Scene:
         target; plus ``extra`` when it is not empty.
         """
         if robot.name != self.robot_name:
-            raise ValueError(f"scene is for robot {self.robot_name!r}, got robot {robot.name!r}")
+            raise InputError(f"scene is for robot {self.robot_name!r}, got robot {robot.name!r}")
         urdf = Path(robot.urdf_path).resolve()
         # Relative inside the repository so that a run directory can move between machines.
         urdf_str = str(urdf.relative_to(REPO_ROOT)) if urdf.is_relative_to(REPO_ROOT) else str(urdf)
@@ -252,19 +254,19 @@ class Scene:
         """Inverse of :meth:`to_dict`."""
         for key in ("robot", "obstacles"):
             if key not in data:
-                raise ValueError(f"scene.json lacks key {key!r}")
+                raise InputError(f"scene.json lacks key {key!r}")
         rob = data["robot"]
         if "name" not in rob:
-            raise ValueError("scene.json robot entry lacks key 'name'")
+            raise InputError("scene.json robot entry lacks key 'name'")
         obstacles = []
         for entry in data["obstacles"]:
             if "name" not in entry:
-                raise ValueError(f"scene.json obstacle entry lacks key 'name': {entry}")
+                raise InputError(f"scene.json obstacle entry lacks key 'name': {entry}")
             obstacles.append((entry["name"], primitive_from_dict(entry)))
         names = [n for n, _ in obstacles]
         dupes = sorted({n for n in names if names.count(n) > 1})
         if dupes:
-            raise ValueError(f"scene.json obstacle names are not unique: {dupes}")
+            raise InputError(f"scene.json obstacle names are not unique: {dupes}")
         return cls(
             robot_name=rob["name"],
             base_position=rob.get("base_position", (0.0, 0.0, 0.0)),
@@ -285,8 +287,8 @@ class Scene:
     def check_robot(self, robot) -> None:
         """Raise if ``robot`` is not the robot this scene was made (or recorded) for."""
         if robot.name != self.robot_name:
-            raise ValueError(f"scene is for robot {self.robot_name!r}, got robot {robot.name!r}")
+            raise InputError(f"scene is for robot {self.robot_name!r}, got robot {robot.name!r}")
         if self.joint_names is not None and list(self.joint_names) != list(robot.joint_names):
-            raise ValueError(
+            raise InputError(
                 f"scene.json joint_names {list(self.joint_names)} differ from robot.joint_names {list(robot.joint_names)}"
             )

@@ -18,6 +18,7 @@ from .definitions import (
 )
 from .dynamics import FirstOrder, JointLimitDynamics, PolicyDynamics, TaskDynamics, VelocityBounds
 from .rows import TaskRows
+from .safety import clearance_task, joint_limit_task, safety_tasks
 from .task import Task
 
 __all__ = [
@@ -25,5 +26,5 @@ __all__ = [
     "CylinderTangentCoordinates", "JointPositions", "PointBetweenPlanes", "PointCoordinates",
     "PointOnCylinder", "PointOnPlane", "PointOutsideSphere", "PointPosition", "SphereClearance",
     "TaskDefinition", "FirstOrder", "JointLimitDynamics", "PolicyDynamics", "TaskDynamics",
-    "VelocityBounds", "TaskRows", "Task",
+    "VelocityBounds", "TaskRows", "Task", "joint_limit_task", "clearance_task", "safety_tasks",
 ]

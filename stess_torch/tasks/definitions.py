@@ -15,6 +15,7 @@ import math
 
 import torch
 
+from ..errors import InputError
 from ..geometry import Box, Cylinder, Line, Plane, Sphere
 from .rows import TaskRows
 
@@ -75,7 +76,7 @@ class PointCoordinates(_PointTask):
         super().__init__(link, point)
         D = torch.eye(3, dtype=torch.float64) if directions is None else torch.as_tensor(directions, dtype=torch.float64)
         if D.ndim != 2 or D.shape[1] != 3:
-            raise ValueError(f"PointCoordinates.directions must be (k,3), got {tuple(D.shape)}")
+            raise InputError(f"PointCoordinates.directions must be (k,3), got {tuple(D.shape)}")
         self.directions = D
         self.dim = D.shape[0]
 
@@ -95,7 +96,7 @@ class PointOnPlane(_PointTask):
     def __init__(self, plane: Plane, side: str = "on", link: str | None = None, point=None, margin: float = 0.0):
         super().__init__(link, point)
         if side not in self._SIDES:
-            raise ValueError(f"PointOnPlane.side must be one of {sorted(self._SIDES)}, got {side!r}")
+            raise InputError(f"PointOnPlane.side must be one of {sorted(self._SIDES)}, got {side!r}")
         self.plane, self.side, self.margin = plane, side, float(margin)
 
     def compute(self, kin) -> TaskRows:
@@ -117,7 +118,7 @@ class PointBetweenPlanes(_PointTask):
     def __init__(self, normal, lower_offset: float, upper_offset: float, link: str | None = None, point=None):
         super().__init__(link, point)
         if not upper_offset >= lower_offset:
-            raise ValueError(f"PointBetweenPlanes: upper_offset {upper_offset} < lower_offset {lower_offset}")
+            raise InputError(f"PointBetweenPlanes: upper_offset {upper_offset} < lower_offset {lower_offset}")
         self.plane = Plane(normal, lower_offset)
         self.width = float(upper_offset - lower_offset)
 
@@ -136,7 +137,7 @@ class PointOnCylinder(_PointTask):
     def __init__(self, cylinder: Cylinder, mode: str = "on", link: str | None = None, point=None):
         super().__init__(link, point)
         if mode not in self._MODES:
-            raise ValueError(f"PointOnCylinder.mode must be one of {sorted(self._MODES)}, got {mode!r}")
+            raise InputError(f"PointOnCylinder.mode must be one of {sorted(self._MODES)}, got {mode!r}")
         self.cylinder, self.mode = cylinder, mode
 
     def compute(self, kin) -> TaskRows:
@@ -144,7 +145,7 @@ class PointOnCylinder(_PointTask):
         r = self.cylinder.line.offset(p)
         rho = r.norm(dim=-1, keepdim=True)
         if (rho < 1e-9).any():
-            raise ValueError("PointOnCylinder: the point lies on the cylinder axis, the radial direction is undefined")
+            raise InputError("PointOnCylinder: the point lies on the cylinder axis, the radial direction is undefined")
         e = rho - self.cylinder.radius
         # r is orthogonal to the axis, so d‖r‖/dp = (r/‖r‖)ᵀ.
         J = ((r / rho).unsqueeze(1) @ Jp)
@@ -178,17 +179,17 @@ class SphereClearance(TaskDefinition):
     def __init__(self, obstacles, radii, margin: float = 0.0, n_closest: int | None = None):
         self.obstacles = list(obstacles.values()) if isinstance(obstacles, dict) else list(obstacles)
         if not self.obstacles:
-            raise ValueError("SphereClearance needs at least one obstacle")
+            raise InputError("SphereClearance needs at least one obstacle")
         for o in self.obstacles:
             if not isinstance(o, (Box, Sphere, Plane, Cylinder)):
-                raise ValueError(f"SphereClearance: unsupported obstacle type {type(o).__name__}")
+                raise InputError(f"SphereClearance: unsupported obstacle type {type(o).__name__}")
         self.radii = torch.as_tensor(radii, dtype=torch.float64).reshape(-1)
         if self.radii.numel() == 0:
-            raise ValueError("SphereClearance: the robot has no collision spheres (robot.collision_spheres is empty)")
+            raise InputError("SphereClearance: the robot has no collision spheres (robot.collision_spheres is empty)")
         self.margin = float(margin)
         total = self.radii.numel() * len(self.obstacles)
         if n_closest is not None and not 1 <= n_closest <= total:
-            raise ValueError(f"SphereClearance.n_closest must be in [1, {total}], got {n_closest}")
+            raise InputError(f"SphereClearance.n_closest must be in [1, {total}], got {n_closest}")
         self.n_closest = n_closest
         self.dim = n_closest or total
 
@@ -205,7 +206,7 @@ class SphereClearance(TaskDefinition):
         c, Jc = kin.sphere_centers(), kin.sphere_jacobians()  # (B,S,3), (B,S,3,n)
         S = self.radii.numel()
         if c.shape[1] != S:
-            raise ValueError(f"SphereClearance: {S} radii but the kinematics has {c.shape[1]} spheres")
+            raise InputError(f"SphereClearance: {S} radii but the kinematics has {c.shape[1]} spheres")
         r = self.radii.to(c)
         pairs = [o.distance_and_gradient(c) for o in self.obstacles]
         e = torch.cat([d - r for d, _ in pairs], dim=1)  # (B,S·O)
@@ -262,7 +263,7 @@ class AxisPointsAtLine(_PointTask):
         r = self.line.offset(p)
         rho = r.norm(dim=-1, keepdim=True)
         if (rho < 1e-9).any():
-            raise ValueError("AxisPointsAtLine: the point lies on the line, the direction to it is undefined")
+            raise InputError("AxisPointsAtLine: the point lies on the line, the direction to it is undefined")
         r_hat = r / rho
         u = -r_hat
         # du/dp = −(P⊥ − r̂ r̂ᵀ)/‖r‖ with P⊥ the projector orthogonal to the line.
@@ -281,7 +282,7 @@ class JointPositions(TaskDefinition):
         self.q_lower = torch.as_tensor(q_lower, dtype=torch.float64).reshape(1, -1) + margin
         self.q_upper = torch.as_tensor(q_upper, dtype=torch.float64).reshape(1, -1) - margin
         if (self.q_lower > self.q_upper).any():
-            raise ValueError(f"JointPositions: margin {margin} leaves an empty joint range")
+            raise InputError(f"JointPositions: margin {margin} leaves an empty joint range")
         self.dim = self.q_lower.shape[1]
 
     @classmethod
@@ -292,7 +293,7 @@ class JointPositions(TaskDefinition):
         q = kin.q
         B, n = q.shape
         if n != self.dim:
-            raise ValueError(f"JointPositions: limits for {self.dim} joints but q has {n}")
+            raise InputError(f"JointPositions: limits for {self.dim} joints but q has {n}")
         J = torch.eye(n, dtype=q.dtype, device=q.device).expand(B, n, n)
         return TaskRows(q, J, self.q_lower.to(q), self.q_upper.to(q))
 
@@ -317,7 +318,7 @@ class CylinderTangentCoordinates(_PointTask):
         e1 = torch.as_tensor(ref_dir, dtype=torch.float64).reshape(3)
         e1 = e1 - (e1 @ a) * a
         if e1.norm() < 1e-9:
-            raise ValueError(f"CylinderTangentCoordinates.ref_dir {list(ref_dir)} is parallel to the cylinder axis")
+            raise InputError(f"CylinderTangentCoordinates.ref_dir {list(ref_dir)} is parallel to the cylinder axis")
         self.cylinder = cylinder
         self.e1 = e1 / e1.norm()
         self.e2 = torch.linalg.cross(a, self.e1)
@@ -335,7 +336,7 @@ class CylinderTangentCoordinates(_PointTask):
         r = self.cylinder.line.offset(p)
         rho = r.norm(dim=-1, keepdim=True)
         if (rho < 1e-9).any():
-            raise ValueError("CylinderTangentCoordinates: the point lies on the cylinder axis, its angle is undefined")
+            raise InputError("CylinderTangentCoordinates: the point lies on the cylinder axis, its angle is undefined")
         t_hat = torch.linalg.cross(a.expand_as(r), r / rho, dim=-1)
         # ∇φ = t̂/ρ, so d(Rφ)/dp = (R/ρ) t̂.
         rows_e = [R * self.angle(p).unsqueeze(-1)]
@@ -363,7 +364,7 @@ class AxisAlongDirection(TaskDefinition):
         self.axis_local = torch.as_tensor(axis, dtype=torch.float64).reshape(3)
         v = torch.as_tensor(direction, dtype=torch.float64).reshape(3)
         if v.norm() < 1e-12:
-            raise ValueError("AxisAlongDirection.direction must be a non-zero vector")
+            raise InputError("AxisAlongDirection.direction must be a non-zero vector")
         v = v / v.norm()
         helper = torch.zeros(3, dtype=torch.float64)
         helper[int(torch.argmin(v.abs()))] = 1.0
@@ -403,7 +404,7 @@ class AxisRadialToLine(_PointTask):
         r = self.line.offset(p)
         rho = r.norm(dim=-1, keepdim=True)
         if (rho < 1e-9).any():
-            raise ValueError("AxisRadialToLine: the point lies on the line, the direction around it is undefined")
+            raise InputError("AxisRadialToLine: the point lies on the line, the direction around it is undefined")
         t_hat = torch.linalg.cross(d.expand_as(r), r / rho, dim=-1)
         # t̂ = d × r/‖r‖ with r = P⊥(p − c): dt̂/dp = [d]ₓ (P⊥ − r̂ r̂ᵀ)/‖r‖ (P⊥ r = r).
         P = torch.eye(3, dtype=p.dtype, device=p.device) - torch.outer(d, d)

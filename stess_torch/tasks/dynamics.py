@@ -11,6 +11,7 @@ from typing import Callable
 
 import torch
 
+from ..errors import InputError
 from .rows import TaskRows
 
 
@@ -30,7 +31,7 @@ class FirstOrder(TaskDynamics):
 
     def __init__(self, gain: float):
         if not gain > 0:
-            raise ValueError(f"FirstOrder.gain must be positive, got {gain}")
+            raise InputError(f"FirstOrder.gain must be positive, got {gain}")
         self.gain = float(gain)
 
     def __call__(self, rows, kin):
@@ -43,7 +44,7 @@ class VelocityBounds(TaskDynamics):
     def __init__(self, limit):
         self.limit = torch.as_tensor(limit, dtype=torch.float64).reshape(1, -1)
         if not (self.limit > 0).all():
-            raise ValueError(f"VelocityBounds.limit must be positive, got {self.limit.tolist()}")
+            raise InputError(f"VelocityBounds.limit must be positive, got {self.limit.tolist()}")
 
     def __call__(self, rows, kin):
         lim = self.limit.to(rows.e).expand_as(rows.e)
@@ -86,9 +87,9 @@ class PolicyDynamics(TaskDynamics):
     def __call__(self, rows, kin):
         out = self.policy(self.state_fn(kin))
         if out.shape != rows.e.shape:
-            raise ValueError(f"PolicyDynamics: policy output has shape {tuple(out.shape)}, "
+            raise InputError(f"PolicyDynamics: policy output has shape {tuple(out.shape)}, "
                              f"the task expects {tuple(rows.e.shape)}")
         if not torch.isfinite(out).all():
-            raise ValueError("PolicyDynamics: the policy returned NaN/inf; refusing to command the arm with it")
+            raise InputError("PolicyDynamics: the policy returned NaN/inf; refusing to command the arm with it")
         out = out.to(rows.e)
         return out, out

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import torch
 
+from ..errors import InputError
+
 
 @dataclass
 class TaskRows:
@@ -23,7 +25,7 @@ class TaskRows:
     def __post_init__(self):
         B, m = self.e.shape
         if self.J.shape[:2] != (B, m):
-            raise ValueError(f"TaskRows: J has shape {tuple(self.J.shape)}, expected ({B}, {m}, n)")
+            raise InputError(f"TaskRows: J has shape {tuple(self.J.shape)}, expected ({B}, {m}, n)")
         self.e_lower = self.e_lower.expand(B, m)
         self.e_upper = self.e_upper.expand(B, m)
 

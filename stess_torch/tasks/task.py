@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import torch
 
+from ..errors import InputError
 from .definitions import TaskDefinition
 from .dynamics import TaskDynamics
 from .rows import TaskRows
@@ -22,6 +23,6 @@ class Task:
         rows = self.definition.compute(kin)
         lower, upper = self.dynamics(rows, kin)
         if lower.shape != rows.e.shape or upper.shape != rows.e.shape:
-            raise ValueError(f"task {self.name!r}: dynamics bounds {tuple(lower.shape)}/{tuple(upper.shape)} "
+            raise InputError(f"task {self.name!r}: dynamics bounds {tuple(lower.shape)}/{tuple(upper.shape)} "
                              f"do not match e {tuple(rows.e.shape)}")
         return rows, lower, upper

@@ -5,6 +5,7 @@ Imported lazily so that a missing optional solver only fails when it is asked fo
 
 from __future__ import annotations
 
+from ...errors import InputError
 from .base import CascadeBackend, LevelInfo, ReducedLevel, SolverError
 
 __all__ = ["BACKENDS", "make_backend", "CascadeBackend", "LevelInfo", "ReducedLevel", "SolverError"]
@@ -21,5 +22,5 @@ def make_backend(name: str, **options) -> CascadeBackend:
     elif name == "naive":
         from .naive_backend import NaiveBackend as cls
     else:
-        raise ValueError(f"unknown cascade backend {name!r}; choose one of {BACKENDS}")
+        raise InputError(f"unknown cascade backend {name!r}; choose one of {BACKENDS}")
     return cls(**options)

@@ -42,6 +42,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ...errors import InputError, SolverError
 from .active_set import (
     active_set_optimum,
     equality_cost,
@@ -52,20 +53,6 @@ from .active_set import (
 __all__ = ["SolverError", "LevelInfo", "ReducedLevel", "CascadeBackend"]
 
 
-class SolverError(RuntimeError):
-    """A level's QP did not reach an optimal solution.
-
-    ``level`` is the 0-based level index (highest priority first),
-    ``batch_index`` the batch element, ``status`` the solver's own status.
-    """
-
-    def __init__(self, level: int, batch_index: int, status, backend: str = "", detail: str = ""):
-        self.level = level
-        self.batch_index = batch_index
-        self.status = status
-        self.backend = backend
-        msg = f"{backend or 'cascade'}: level {level} (0-based), batch element {batch_index}: solver status {status}"
-        super().__init__(msg + (f" ({detail})" if detail else ""))
 
 
 class LevelInfo(NamedTuple):
@@ -158,7 +145,7 @@ class CascadeBackend:
                  guess_active_set: bool = True):
         damping = float(damping)
         if not np.isfinite(damping) or damping <= 0:
-            raise ValueError(f"damping must be a finite number > 0 (strictly convex levels), got {damping}")
+            raise InputError(f"damping must be a finite number > 0 (strictly convex levels), got {damping}")
         self.damping = damping
         self.skip_satisfied = bool(skip_satisfied)
         self.guess_active_set = bool(guess_active_set)

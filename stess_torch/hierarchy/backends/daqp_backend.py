@@ -21,6 +21,7 @@ from __future__ import annotations
 import daqp
 import numpy as np
 
+from ...errors import InputError
 from .base import CascadeBackend, ReducedLevel, SolverError
 
 __all__ = ["DaqpBackend"]
@@ -58,12 +59,12 @@ class DaqpBackend(CascadeBackend):
                  **settings):
         super().__init__(damping, skip_satisfied, rank_tol, guess_active_set)
         if formulation not in ("soft", "slack"):
-            raise ValueError(f"daqp backend: formulation must be 'soft' or 'slack', got {formulation!r}")
+            raise InputError(f"daqp backend: formulation must be 'soft' or 'slack', got {formulation!r}")
         self.warm_start = bool(warm_start)
         self.formulation = formulation
         bad = sorted(set(settings) - set(daqp.Model().settings))
         if bad:
-            raise ValueError(f"daqp backend: unknown settings {bad}")
+            raise InputError(f"daqp backend: unknown settings {bad}")
         # primal_tol bounds how far an inactive row may be violated; 1e-9 keeps the
         # answer within ~1e-8 of eq. 5 on the test hierarchies.
         self.settings = {"primal_tol": 1e-9, **settings}

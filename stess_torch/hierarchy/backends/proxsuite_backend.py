@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 import proxsuite
 
+from ...errors import InputError
 from .base import CascadeBackend, ReducedLevel, SolverError
 
 __all__ = ["ProxsuiteBackend"]
@@ -84,7 +85,7 @@ class ProxsuiteBackend(CascadeBackend):
         self.parallel_min = max(2, int(parallel_min))
         bad = [k for k in settings if not hasattr(_dense.QP(1, 0, 0).settings, k)]
         if bad:
-            raise ValueError(f"proxsuite backend: unknown settings {bad}")
+            raise InputError(f"proxsuite backend: unknown settings {bad}")
         self.settings = {**DEFAULT_SETTINGS, **settings}
         self._levels: dict[int, _LevelBatch] = {}
         self._buffers: dict[tuple, tuple] = {}   # packing buffers per (level, k, sizes)

@@ -1,0 +1,58 @@
+"""The project's exceptions: one root, :class:`StessError`, so ``except st.StessError`` catches them all.
+
+Each also derives from the built-in exception a caller would expect
+(``ValueError`` for bad input, ``RuntimeError`` for a failed solve), so code
+written against those keeps working.
+"""
+
+from __future__ import annotations
+
+__all__ = ["StessError", "InputError", "ConfigError", "CheckpointError", "SolverError", "SafetyViolation",
+           "UnknownLinkError", "JointLimitError"]
+
+
+class StessError(Exception):
+    """Root of every error stess_torch raises on purpose."""
+
+
+class InputError(StessError, ValueError):
+    """An argument the function cannot take (shape, range, name); the message names it and what was expected."""
+
+
+class ConfigError(InputError):
+    """A configuration that cannot be run; the message names the culprit (config key, link, obstacle)."""
+
+
+class CheckpointError(InputError):
+    """A run directory's file that cannot be read back (missing, from another config, damaged, unsafe)."""
+
+
+class SafetyViolation(StessError, RuntimeError):
+    """A safety level's rows could not be met (non-zero slack) in strict mode."""
+
+
+class UnknownLinkError(StessError, KeyError, ValueError):
+    """A link name that is not in the robot's chain (both a KeyError and a ValueError)."""
+
+    def __str__(self) -> str:  # KeyError would print the message in quotes
+        return str(self.args[0]) if self.args else ""
+
+
+class JointLimitError(InputError):
+    """q left the URDF joint limits by more than the simulator's tolerance."""
+
+
+class SolverError(StessError, RuntimeError):
+    """A level's QP did not reach an optimal solution.
+
+    ``level`` is the 0-based level index (highest priority first),
+    ``batch_index`` the batch element, ``status`` the solver's own status.
+    """
+
+    def __init__(self, level: int, batch_index: int, status, backend: str = "", detail: str = ""):
+        self.level = level
+        self.batch_index = batch_index
+        self.status = status
+        self.backend = backend
+        msg = f"{backend or 'cascade'}: level {level} (0-based), batch element {batch_index}: solver status {status}"
+        super().__init__(msg + (f" ({detail})" if detail else ""))
