@@ -157,7 +157,7 @@ def workers_walls(sim: str, rounds: int) -> dict:
     from hydra import compose, initialize_config_dir
 
     from stess_torch.experiments.parallel import usable_cores
-    from stess_torch.experiments.runner import run_experiment
+    from stess_torch.experiments.run import run_experiment
 
     cores = usable_cores()
     with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):

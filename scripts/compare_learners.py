@@ -40,7 +40,7 @@ def run_pairing(exp: str, overrides: list[str], trials: int, seed: int, out: Pat
     import torch
     from hydra import compose, initialize_config_dir
 
-    from stess_torch.experiments.runner import runner_class
+    from stess_torch.experiments.kinds import runner_class
 
     torch.set_num_threads(1)
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):

@@ -26,7 +26,7 @@ from PIL import Image
 
 from stess_torch.experiments.reach import build_reach
 from stess_torch.experiments.rollout import exploring_policy
-from stess_torch.experiments.runner import make_policy
+from stess_torch.experiments.factories import make_policy
 from stess_torch.robot import Robot
 from stess_torch.sim import BulletSim
 

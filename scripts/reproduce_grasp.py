@@ -24,7 +24,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from stess_torch.experiments.report import plot_returns, return_curve
-from stess_torch.experiments.runner import run_experiment
+from stess_torch.experiments.run import run_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))

@@ -43,7 +43,7 @@ def compose_cfg(name: str, overrides: list[str]):
 
 def run_one(name: str, overrides: list[str], run_dir: str) -> dict:
     """One experiment into ``run_dir``, in this process; returns its summary."""
-    from stess_torch.experiments.runner import run_experiment
+    from stess_torch.experiments.run import run_experiment
 
     cfg = compose_cfg(name, overrides)
     write_hydra_config(cfg, Path(run_dir))

@@ -23,7 +23,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from stess_torch.experiments.checkpoint import CHECKPOINT, CheckpointError
 from stess_torch.experiments.report import comparison_table, plot_returns, return_curve
-from stess_torch.experiments.runner import ConfigError, run_experiment
+from stess_torch.errors import ConfigError
+from stess_torch.experiments.run import run_experiment
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 SESSION_KEYS = ("resume", "progress", "torch_threads")   # may change between the sessions of one run

@@ -7,7 +7,10 @@ written against those keeps working.
 
 from __future__ import annotations
 
-__all__ = ["StessError", "InputError", "ConfigError", "CheckpointError", "SolverError", "SafetyViolation",
+import contextlib
+from collections.abc import Iterator
+
+__all__ = ["config_context", "StessError", "InputError", "ConfigError", "CheckpointError", "SolverError", "SafetyViolation",
            "UnknownLinkError", "JointLimitError"]
 
 
@@ -56,3 +59,14 @@ class SolverError(StessError, RuntimeError):
         self.backend = backend
         msg = f"{backend or 'cascade'}: level {level} (0-based), batch element {batch_index}: solver status {status}"
         super().__init__(msg + (f" ({detail})" if detail else ""))
+
+
+@contextlib.contextmanager
+def config_context(what: str) -> Iterator[None]:
+    """Turn a ValueError/KeyError raised while building ``what`` into a ConfigError that says so."""
+    try:
+        yield
+    except ConfigError:
+        raise
+    except (ValueError, KeyError) as e:
+        raise ConfigError(f"{what}: {e}") from e

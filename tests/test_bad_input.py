@@ -11,8 +11,9 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException, MissingConfigException
 
-from stess_torch.experiments.rollout import rollout
-from stess_torch.experiments.runner import ConfigError, ReachRunner
+from stess_torch.experiments.rollout import ExploringCommand, rollout
+from stess_torch.errors import ConfigError
+from stess_torch.experiments.runner import ReachRunner
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ["sim=kinematic", "trials=1", "exp.rollouts=17", "exp.horizon_s=0.1", "progress=false"]
@@ -90,8 +91,8 @@ def test_nan_from_the_policy_stops_that_arm_only(tmp_path):
         base = torch.stack([e.base for e in ex])
         noise = torch.stack([e.noise for e in ex])
         noise[1, :] = float("nan")
-        batch = rollout(setup, runner.sim, runner.template, base, noise, 30)
-        clean = rollout(setup, runner.sim, runner.template, base[[0, 2]], noise[[0, 2]], 30)
+        batch = rollout(setup, runner.sim, ExploringCommand(runner.template, base, noise), 30)
+        clean = rollout(setup, runner.sim, ExploringCommand(runner.template, base[[0, 2]], noise[[0, 2]]), 30)
     finally:
         runner.close()
     assert batch.nan_step.tolist() == [-1, 0, -1]

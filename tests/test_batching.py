@@ -8,7 +8,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from stess_torch.experiments.devices import tensors_to
-from stess_torch.experiments.rollout import rollout
+from stess_torch.experiments.rollout import ExploringCommand, rollout
 from stess_torch.experiments.runner import ReachRunner
 from stess_torch.robot import Robot
 from stess_torch.sim import make_sim
@@ -62,8 +62,8 @@ def test_bullet_batch_runs_separate_robots_like_single_ones(tmp_path):
         learner.gamma = learner.gamma * 100   # move the arms visibly in 25 steps
         ex = [learner.ask() for _ in range(3)]
         base, noise = torch.stack([e.base for e in ex]), torch.stack([e.noise for e in ex])
-        together = rollout(runner.setup, sim, runner.template, base, noise, 25)
-        alone = [rollout(runner.setup, sim, runner.template, base[[b]], noise[[b]], 25) for b in range(3)]
+        together = rollout(runner.setup, sim, ExploringCommand(runner.template, base, noise), 25)
+        alone = [rollout(runner.setup, sim, ExploringCommand(runner.template, base[[b]], noise[[b]]), 25) for b in range(3)]
     finally:
         sim.close()
         runner.close()

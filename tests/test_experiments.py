@@ -9,8 +9,9 @@ from hydra import compose, initialize_config_dir
 
 from stess_torch.experiments.reach import build_reach
 from stess_torch.experiments.reward import grasp_reward, reach_rewards, returns
-from stess_torch.experiments.rollout import rollout
-from stess_torch.experiments.runner import ReachRunner, make_learner, make_policy
+from stess_torch.experiments.rollout import ExploringCommand, rollout
+from stess_torch.experiments.factories import make_learner, make_policy
+from stess_torch.experiments.runner import ReachRunner
 from stess_torch.robot import Robot
 from stess_torch.sim import make_sim
 
@@ -80,8 +81,8 @@ def wild_rollouts(exp: str, n: int, steps: int, gamma_scale: float = 1000.0):
     try:
         for s in range(0, n, 50):
             chunk = explorations[s:s + 50]
-            batch = rollout(setup, sim, policy, torch.stack([e.base for e in chunk]),
-                            torch.stack([e.noise for e in chunk]), steps)
+            batch = rollout(setup, sim, ExploringCommand(policy, torch.stack([e.base for e in chunk]),
+                                                     torch.stack([e.noise for e in chunk])), steps)
             collided.append(batch.collided)
             min_clear.append(batch.min_clearance)
             travelled = (batch.ee[:, -1] - batch.ee[:, 0]).norm(dim=1)

@@ -11,7 +11,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from stess_torch.experiments.global_reach import GlobalReachRunner, plane_frame
-from stess_torch.experiments.runner import runner_class
+from stess_torch.experiments.kinds import runner_class
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 

@@ -9,11 +9,9 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from stess_torch.envs.config import load_exp
-from stess_torch.experiments.gradient_runner import (
-    GradientReachRunner,
-    differentiable_rollout,
-    episodic_return,
-)
+from stess_torch.experiments.reward import reach_rewards, returns
+from stess_torch.experiments.rollout import ModuleCommand, rollout
+from stess_torch.experiments.runner import TrialRunner
 from stess_torch.experiments.reach import build_reach
 from stess_torch.learners import GradientLearner
 from stess_torch.policies import RBFPolicy
@@ -36,9 +34,9 @@ def exp3():
 
 
 def _return(setup, sim, policy, steps):
-    b = differentiable_rollout(setup, sim, policy, steps, B=1)
+    b = rollout(setup, sim, ModuleCommand([policy]), steps, batch=1, differentiable=True)
     d = (b.final_ee - setup.target).norm(dim=1)
-    return episodic_return(b.qdot, d, 0.001, 10.0)[0], b
+    return returns(reach_rewards(b.qdot, d, 0.001, 10.0), "episodic")[1][0], b
 
 
 def test_rollout_gradient_matches_finite_differences(exp3):
@@ -112,7 +110,7 @@ def test_learned_kernels_move_with_both_learners(exp3):
 def test_gradient_runner_writes_summary(tmp_path):
     cfg = compose_cfg("exp=reach2d_plane", "learner=gradient", "trials=2", "exp.rollouts=2", "exp.horizon_s=0.3",
                       "progress=false")
-    runner = GradientReachRunner(cfg, tmp_path)
+    runner = TrialRunner(cfg, tmp_path)
     s = runner.run()
     assert s["learner"] == "gradient" and s["sim"] == "kinematic" and len(s["trials"]) == 2
     assert all(t["rollouts"] == 2 and not t["collided"] for t in s["trials"])

@@ -10,7 +10,7 @@ from hydra import compose, initialize_config_dir
 
 from stess_torch.experiments.grasp import GraspRunner, build_grasp, pose_controller
 from stess_torch.experiments.grasping import GraspPhase
-from stess_torch.experiments.rollout import rollout
+from stess_torch.experiments.rollout import ExploringCommand, rollout
 from stess_torch.geometry import Box, Cylinder
 from stess_torch.policies import RBFPolicy
 from stess_torch.robot import Robot
@@ -80,7 +80,7 @@ def test_envelope_holds_along_roll_outs_with_large_exploration_noise(yumi, name)
     # 0.1 m/s per kernel: ~4x the paper's largest exploration std (sqrt 0.001), both signs.
     noise = 0.1 * torch.randn(B, policy.n_params, generator=g, dtype=torch.float64)
     sim = KinematicSim(yumi, setup.scene, dt=DT, on_limit="record")
-    batch = rollout(setup, sim, policy, torch.zeros_like(noise), noise, 300)
+    batch = rollout(setup, sim, ExploringCommand(policy, torch.zeros_like(noise), noise), 300)
     settled = batch.q[:, 200:].reshape(-1, 7)  # after 2 s the gripper has converged onto the envelope
     kin = yumi.kinematics(settled)
     env = setup.envelope_cfg

@@ -15,7 +15,8 @@ from hydra import compose, initialize_config_dir
 
 from stess_torch.experiments.checkpoint import CHECKPOINT
 from stess_torch.experiments.parallel import SHARDS, resolve_workers, shard_dir, shard_indices, usable_cores
-from stess_torch.experiments.runner import ConfigError, run_experiment
+from stess_torch.errors import ConfigError
+from stess_torch.experiments.run import run_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 # DAQP: deterministic, so the only differences left are those of batch composition (test_batching.py).
@@ -47,7 +48,7 @@ def test_shards_are_contiguous_cover_every_trial_and_differ_by_at_most_one():
         shard_indices(3, 4)
 
 
-def test_workers_setting_is_checked_and_auto_keeps_gradient_runs_in_one_process():
+def test_workers_setting_is_checked_and_auto_keeps_global_runs_in_one_process():
     assert resolve_workers(config(*ARGS, "workers=2")) == 2
     assert resolve_workers(config(*ARGS, "workers=8")) == 3   # at most one per trial
     assert resolve_workers(config(*ARGS, "workers=1"), 2) == 2   # a caller's value before the config's
@@ -56,10 +57,15 @@ def test_workers_setting_is_checked_and_auto_keeps_gradient_runs_in_one_process(
         resolve_workers(config(*ARGS, "workers=0"))
     with pytest.raises(ConfigError, match=r"workers='two'"):
         resolve_workers(config(*ARGS, "workers=two"))
+    # learner=gradient goes through the same trial runner: its trials split like PoWER's.
     gradient = [*ARGS, "learner=gradient"]
-    assert resolve_workers(config(*gradient, "workers=auto")) == 1
-    with pytest.raises(ConfigError, match=r"workers=2: .*learner='gradient' runs its trials in one process"):
-        resolve_workers(config(*gradient, "workers=2"))
+    assert resolve_workers(config(*gradient, "workers=auto")) == min(3, len(os.sched_getaffinity(0)))
+    assert resolve_workers(config(*gradient, "workers=2")) == 2
+    # The global-policy protocol keeps its trials in one process (one batch of random targets).
+    glob = ["exp=reach2d_global", "learner=gradient", "policy=mlp", "trials=3"]
+    assert resolve_workers(config(*glob, "workers=auto")) == 1
+    with pytest.raises(ConfigError, match=r"workers=2: .*runs its trials in one process"):
+        resolve_workers(config(*glob, "workers=2"))
 
 
 def test_reproduce_reach_keeps_kinematic_experiments_whole_unless_told():

@@ -14,7 +14,9 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from stess_torch.experiments.checkpoint import CHECKPOINT, LOGS, Checkpointer
-from stess_torch.experiments.runner import ConfigError, ReachRunner, run_experiment
+from stess_torch.errors import ConfigError
+from stess_torch.experiments.run import run_experiment
+from stess_torch.experiments.runner import ReachRunner
 
 ROOT = Path(__file__).resolve().parents[1]
 # DAQP: bit-for-bit repeatable. ProxSuite is not (two identical cold solves can differ by ~1e-9,

@@ -1,10 +1,23 @@
-"""Carry a built experiment setup (robot, tasks, scene, closures) to another device or dtype."""
+"""Devices: the configured one, and a built experiment setup (robot, tasks, scene, closures) carried to it."""
 
 from __future__ import annotations
 
 import torch
 
+from ..errors import ConfigError
 from ..robot import Robot
+
+
+def resolve_device(name) -> torch.device:
+    """``device=`` as a torch.device; a ConfigError for a bad name or a CUDA device torch cannot see."""
+    try:
+        device = torch.device(str(name))
+    except RuntimeError as e:
+        raise ConfigError(f"device={name!r} is not a torch device ({e}); use cpu or cuda") from e
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"device={name!r} but torch finds no CUDA GPU (torch.cuda.is_available() is False); "
+                          "use device=cpu")
+    return device
 
 
 def tensors_to(obj, device=None, dtype=None, _memo=None):

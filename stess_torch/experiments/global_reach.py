@@ -30,37 +30,37 @@ import time
 import numpy as np
 import torch
 
-from ..errors import InputError
+from ..errors import ConfigError, InputError
 from ..policies import ContextMLPPolicy
-from .gradient_runner import (
-    GradientReachRunner,
-    batched_act,
-    differentiable_rollout,
-    episodic_return,
-    objective,
-)
-from .runner import write_summary
+from .outputs import write_summary
+from .reward import reach_rewards, returns
+from .rollout import ModuleCommand, rollout
+from .runner import TrialRunner
 
 
 def plane_frame(setup) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(origin, u, v) of a 2-D reach setup's plane coordinates, as ``build_reach`` defines them."""
-    p0 = setup.robot.kinematics(setup.q0.unsqueeze(0)).ee_position()[0]
-    u = setup.target - p0
-    u[2] = 0.0
-    u = u / u.norm()
-    v = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)
-    return p0, u, v
+    """(origin, u, v) of a 2-D reach setup's plane coordinates (``build_reach`` keeps them)."""
+    if setup.plane_frame is None:
+        raise InputError("plane_frame: the setup has no plane (exp.projection is false)")
+    return setup.plane_frame
 
 
-class GlobalReachRunner(GradientReachRunner):
-    """Trains context-conditioned policies over random targets; evaluates on held-out targets."""
+class GlobalReachRunner(TrialRunner):
+    """Trains context-conditioned policies over random targets; evaluates on held-out targets.
 
-    def __init__(self, cfg, out_dir, writer_factory=None):
+    Its own protocol (``run``) replaces the runner's: M random targets per step,
+    evaluations on held-out ones. It keeps its trials in one process and has no
+    checkpoints yet.
+    """
+
+    shardable = False
+
+    def __init__(self, cfg, out_dir, writer_factory=None, **kwargs):
         if cfg.learner.name != "gradient":
-            raise InputError(f"exp.kind 'reach_global' is learned with learner=gradient, got learner={cfg.learner.name!r}")
+            raise ConfigError(f"exp.kind 'reach_global' is learned with learner=gradient, got learner={cfg.learner.name!r}")
         if cfg.policy.name != "mlp":
-            raise InputError(f"exp.kind 'reach_global' needs a context-conditioned policy: policy=mlp, got {cfg.policy.name!r}")
-        super().__init__(cfg, out_dir, writer_factory)
+            raise ConfigError(f"exp.kind 'reach_global' needs a context-conditioned policy: policy=mlp, got {cfg.policy.name!r}")
+        super().__init__(cfg, out_dir, writer_factory, checkpoint=False, **kwargs)
         exp = self.exp
         d = self.setup.out_dim
         self.t_lower = torch.as_tensor(list(exp.targets.lower), dtype=torch.float64)
@@ -104,8 +104,8 @@ class GlobalReachRunner(GradientReachRunner):
         H = self.heldout.shape[0]
         ctx = self.heldout.repeat(len(trials), 1)
         with torch.no_grad():
-            batch = differentiable_rollout(self.setup, self.sim, batched_act([t.policy for t in trials], H, ctx),
-                                           self.steps, B=len(trials) * H)
+            batch = rollout(self.setup, self.sim, ModuleCommand([t.policy for t in trials], H, ctx), self.steps,
+                            batch=len(trials) * H, differentiable=True)
         targets = self._to_world(ctx)
         d = (batch.final_ee - targets).norm(dim=1)
         out = {}
@@ -119,7 +119,7 @@ class GlobalReachRunner(GradientReachRunner):
     # ------------------------------------------------------------------ protocol
     def run(self, progress=None, resume: bool = False) -> dict:
         if resume:
-            raise InputError("resume is not supported with learner=gradient (no checkpoints yet): start a new run")
+            raise ConfigError("resume is not supported for exp.kind=reach_global (no checkpoints yet): start a new run")
         start = time.perf_counter()
         exp, rw = self.exp, self.exp.reward
         M, updates, every = int(exp.episodes), int(exp.updates), int(exp.get("eval_every", 25))
@@ -143,13 +143,13 @@ class GlobalReachRunner(GradientReachRunner):
             if not live:
                 break
             ctx = torch.cat([self._draw(M, self.generators[t.index]) for t in live])
-            batch = differentiable_rollout(self.setup, self.sim, batched_act([t.policy for t in live], M, ctx),
-                                           self.steps, B=len(live) * M)
+            batch = rollout(self.setup, self.sim, ModuleCommand([t.policy for t in live], M, ctx), self.steps,
+                            batch=len(live) * M, differentiable=True)
             self.max_replay_error = max(self.max_replay_error, batch.replay_error)
             d = (batch.final_ee - self._to_world(ctx)).norm(dim=1)
-            R = episodic_return(batch.qdot, d, float(rw.alpha1), float(rw.alpha2))
+            R = returns(reach_rewards(batch.qdot, d, float(rw.alpha1), float(rw.alpha2)), rw.returns)[1]
             # Each trial's loss is the mean over its own M episodes; the parameters are disjoint.
-            objective(R, self.objective).view(len(live), M).mean(1).sum().backward()
+            torch.stack([t.learner.loss(R[i * M:(i + 1) * M]).mean() for i, t in enumerate(live)]).sum().backward()
             d, R = d.detach(), R.detach()
             for i, t in enumerate(live):
                 sl = slice(i * M, (i + 1) * M)

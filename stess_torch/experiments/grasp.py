@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ..errors import InputError
+from ..errors import ConfigError, InputError
 from ..geometry import Box, Cylinder, Line, Plane, Sphere
 from ..hierarchy.task_hierarchy import TaskHierarchy
 from ..policies.kernels import cylinder_grid
@@ -37,18 +37,16 @@ from ..tasks import (
     AxisRadialToLine,
     CylinderTangentCoordinates,
     FirstOrder,
-    JointLimitDynamics,
-    JointPositions,
     PointBetweenPlanes,
     PointOnCylinder,
     PointOnPlane,
     PolicyDynamics,
-    SphereClearance,
     Task,
+    safety_tasks,
 )
 from .grasping import GraspPhase
 from .reward import grasp_reward
-from .runner import ConfigError, ReachRunner
+from .runner import TrialRunner
 
 MOVE = "move"  # the policy-driven task, as in the reach hierarchies
 UP = (0.0, 0.0, 1.0)
@@ -117,14 +115,10 @@ class GraspSetup:
     def safety_tasks(self) -> list:
         """Joint limits, then arm–table clearance: the levels above the envelope."""
         g = self.gains
-        return [
-            Task("joint_limits", JointPositions.for_robot(self.robot, margin=self.joint_margin),
-                 JointLimitDynamics(float(g.joint_limits), self.robot.qd_max)),
-            Task("table_clearance", SphereClearance.for_robot(self.robot, {"table": self.table},
-                                                              margin=self.clearance_margin,
-                                                              n_closest=self.clearance_rows),
-                 FirstOrder(float(g.avoidance))),
-        ]
+        return safety_tasks(self.robot, {"table": self.table}, joint_margin=self.joint_margin,
+                            joint_gain=float(g.joint_limits), clearance_margin=self.clearance_margin,
+                            clearance_gain=float(g.avoidance), clearance_rows=self.clearance_rows,
+                            clearance_name="table_clearance")
 
     def envelope_tasks(self, cylinder: Cylinder, planes: bool = True) -> list:
         """One level: axis alignment, approach axis at the cylinder axis, point on ``cylinder``, the plane(s)."""
@@ -216,7 +210,7 @@ def build_grasp(exp, robot, solver: str = "proxsuite", damping: float = 1e-4) ->
     return setup
 
 
-class GraspRunner(ReachRunner):
+class GraspRunner(TrialRunner):
     """The reach trial protocol with grasp roll-outs: envelope hierarchy, grasp phase, eq. 9."""
 
     def __init__(self, cfg, out_dir, writer_factory=None, **kwargs):
@@ -224,6 +218,10 @@ class GraspRunner(ReachRunner):
             raise ConfigError(f"exp.kind=grasp needs sim=bullet (the grasp is judged by PyBullet physics), "
                              f"got sim={cfg.sim.name}")
         super().__init__(cfg, out_dir, writer_factory, **kwargs)
+        if self.differentiable:
+            self.close()
+            raise ConfigError(f"learner={cfg.learner.name!r} needs gradients through the simulator; exp.kind=grasp "
+                              "is judged by PyBullet physics, which has none")
         self.grasp = GraspPhase(self.setup, self.exp.grasp, self.dt, solver=self.solver_spec,
                                 damping=float(cfg.solver.damping))
 

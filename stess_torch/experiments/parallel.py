@@ -35,18 +35,10 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from ..errors import InputError
+from ..errors import ConfigError, InputError, config_context
 from .checkpoint import CHECKPOINT, VERSION, CheckpointError, atomic_save, read_checkpoint
-from .runner import (
-    AGGREGATES,
-    ConfigError,
-    _config_context,
-    _container,
-    runner_class,
-    summarize,
-    tensorboard_writers,
-    write_summary,
-)
+from .kinds import runner_class
+from .outputs import AGGREGATES, container, summarize, tensorboard_writers, write_summary
 
 SHARDS = "shards"
 MANIFEST_EVERY_S = 10.0   # how often a running sharded run updates its manifest's wall time
@@ -101,7 +93,7 @@ def write_manifest(run_dir: Path, cfg, shards: list[list[int]], wall_time_s: flo
                    finished: bool = False) -> None:
     """RUN_DIR/checkpoint.pt of a sharded run: what ``resume`` needs to find the shards."""
     Path(run_dir).mkdir(parents=True, exist_ok=True)
-    atomic_save({"version": VERSION, "config": cfg if isinstance(cfg, dict) else _container(cfg),
+    atomic_save({"version": VERSION, "config": cfg if isinstance(cfg, dict) else container(cfg),
                  "shards": shards, "wall_time_s": wall_time_s, "finished": finished}, Path(run_dir) / CHECKPOINT)
 
 
@@ -131,7 +123,7 @@ def run_shard(cfg, run_dir, shard: int, indices: list[int], resume: bool = False
     """
     cfg = OmegaConf.create(cfg) if isinstance(cfg, dict) else cfg
     out = shard_dir(run_dir, shard)
-    with _config_context(f"setting up exp={cfg.exp.name!r}"):   # a subclass's own checks of its config
+    with config_context(f"setting up exp={cfg.exp.name!r}"):   # a subclass's own checks of its config
         runner = runner_class(cfg)(cfg, out, writer_factory=tensorboard_writers(run_dir), trial_indices=indices)
     try:
         return runner.run(progress=progress, resume=resume and (out / CHECKPOINT).exists())
@@ -192,7 +184,7 @@ def run_sharded(cfg, run_dir, workers: int | None, resume: bool = False, progres
     ``progress``: a tqdm bar, advanced by the roll-outs all shards finish.
     """
     run_dir = Path(run_dir)
-    config = _container(cfg)
+    config = container(cfg)
     if resume:
         manifest = read_manifest(run_dir)
         if manifest is None:

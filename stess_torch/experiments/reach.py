@@ -21,16 +21,8 @@ from ..geometry import Box, Plane, axis_rotation
 from ..hierarchy.task_hierarchy import TaskHierarchy
 from ..policies.kernels import grid_centers, grid_for_count, plane_coordinates, plane_grid
 from ..sim.scene import Scene
-from ..tasks import (
-    FirstOrder,
-    JointLimitDynamics,
-    JointPositions,
-    PointCoordinates,
-    PointOnPlane,
-    PolicyDynamics,
-    SphereClearance,
-    Task,
-)
+from ..tasks import PointCoordinates, PointOnPlane, PolicyDynamics, Task, safety_tasks
+from ..tasks.dynamics import FirstOrder
 
 MOVE = "move"  # name of the policy-driven task in every reach hierarchy
 
@@ -51,6 +43,7 @@ class ReachSetup:
     out_dim: int
     to_state: object              # (B,3) end-effector positions -> (B,d) policy states
     plane: Plane | None = None
+    plane_frame: tuple | None = None  # (origin, u, v) of the plane coordinates: x = origin + c_u·u + c_v·v
 
     @property
     def policy_slot(self) -> PolicyDynamics:
@@ -75,15 +68,13 @@ def build_reach(exp, robot, solver="proxsuite", damping: float = 1e-4) -> ReachS
     scene = Scene(robot.name, obstacles={"plate": plate}, target=target.tolist())
     gains = exp.gains
 
-    levels = [Task("joint_limits", JointPositions.for_robot(robot, margin=float(exp.joint_margin)),
-                   JointLimitDynamics(float(gains.joint_limits), robot.qd_max))]
-    if exp.avoidance:
-        clearance = SphereClearance.for_robot(robot, scene.obstacles, margin=float(exp.clearance_margin),
-                                              n_closest=exp.get("clearance_rows"))
-        levels.append(Task("avoid_plate", clearance, FirstOrder(float(gains.avoidance))))
+    levels = safety_tasks(robot, scene.obstacles if exp.avoidance else None,
+                          joint_margin=float(exp.joint_margin), joint_gain=float(gains.joint_limits),
+                          clearance_margin=float(exp.clearance_margin), clearance_gain=float(gains.get("avoidance", 0.0)),
+                          clearance_rows=exp.get("clearance_rows"), clearance_name="avoid_plate")
 
     kernels = exp.kernels
-    plane = None
+    plane = frame = None
     if exp.projection:
         # A vertical plane through start and target: the learned motion stays in it.
         along = target - p0
@@ -103,6 +94,7 @@ def build_reach(exp, robot, solver="proxsuite", damping: float = 1e-4) -> ReachS
         centers, counts = grid.coords, grid.counts
         directions = torch.stack([u, v])
         origin = p0.clone()
+        frame = (origin, u, v)
 
         def to_state(p):
             return plane_coordinates(p, origin, u, v)
@@ -123,4 +115,5 @@ def build_reach(exp, robot, solver="proxsuite", damping: float = 1e-4) -> ReachS
     slot = PolicyDynamics(lambda x: torch.zeros(x.shape[0], out_dim, dtype=x.dtype), lambda kin: to_state(kin.ee_position()))
     levels.append(Task(MOVE, PointCoordinates(directions), slot))
     hierarchy = TaskHierarchy(robot, levels, solver=solver, damping=damping)
-    return ReachSetup(robot, scene, q0, target, hierarchy, centers, tuple(counts), lo, hi, out_dim, to_state, plane)
+    return ReachSetup(robot, scene, q0, target, hierarchy, centers, tuple(counts), lo, hi, out_dim, to_state, plane,
+                      frame)

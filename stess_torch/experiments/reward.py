@@ -10,11 +10,12 @@ from ..errors import InputError
 def reach_rewards(qdot: torch.Tensor, final_distance: torch.Tensor, alpha1: float, alpha2: float) -> torch.Tensor:
     """Eq. 8 per step: exp(−α1‖q̇_t‖₁), and at t = T also × exp(−α2 d²).
 
-    qdot (B,T,n), final_distance (B,) -> rewards (B,T).
+    qdot (B,T,n), final_distance (B,) -> rewards (B,T); differentiable in both.
     """
     r = torch.exp(-alpha1 * qdot.abs().sum(-1))
-    r[:, -1] = r[:, -1] * torch.exp(-alpha2 * final_distance**2)
-    return r
+    # Out of place, so that autograd goes through it (the gradient learner's loss is built on it).
+    r_T = r[:, -1] * torch.exp(-alpha2 * final_distance**2)
+    return torch.cat([r[:, :-1], r_T.unsqueeze(1)], dim=1)
 
 
 def grasp_reward(distance: torch.Tensor, failed: torch.Tensor, eta1: float, eta2: float) -> torch.Tensor:

@@ -1,114 +1,193 @@
 """Batched roll-outs: policy → task dynamics → cascade → q̇ → simulator → next state.
 
-Each batch element has its own parameters (B,P) and exploration noise (B,P), so
-the roll-outs of several trials, and a trial's learning and evaluation
-roll-outs, advance together through one FK pass, one cascade and one
-simulator step per control period.
+One function, :func:`rollout`, serves every learner. The policy slot is driven
+by a *command*, a callable x (B,d) -> ė* (B,D):
+
+- :class:`ExploringCommand`: one policy evaluated at per-row parameters
+  θ_b (+ PoWER's time-invariant noise), so the roll-outs of several trials and
+  a trial's learning and evaluation roll-outs advance together;
+- :class:`ModuleCommand`: each trial's own policy module on its rows, so that
+  gradients reach its parameters (``differentiable=True``).
+
+Both log the active parameter group of every step and replace a non-finite
+output row by 0; the roll-out then stops that row (``nan_step``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
+
+from ..errors import InputError
+
+__all__ = ["RolloutBatch", "ExploringCommand", "ModuleCommand", "exploring_policy", "rollout"]
 
 
 @dataclass
 class RolloutBatch:
     q: torch.Tensor               # (B,T,n) configuration at the start of each control step
     ee: torch.Tensor              # (B,T,3) end-effector position at the start of each step
-    qdot: torch.Tensor            # (B,T,n) commanded joint velocities
+    qdot: torch.Tensor            # (B,T,n) commanded joint velocities (with graph when differentiable)
     active: torch.Tensor          # (B,T) most active parameter group (RBF kernel) per step
     final_q: torch.Tensor         # (B,n) after the last step
-    final_ee: torch.Tensor        # (B,3)
+    final_ee: torch.Tensor        # (B,3) (with graph when differentiable)
     collided: torch.Tensor        # (B,) bool: the simulator saw contact
     collision_step: torch.Tensor  # (B,) long, -1 without collision
     min_clearance: torch.Tensor   # (B,) smallest robot–obstacle signed distance (m)
     safety_slack: torch.Tensor    # (B,) largest slack of a safety level (0: every safety task met)
     nan_step: torch.Tensor | None = None  # (B,) long: first step with a non-finite policy output, -1 without
+    replay_error: float = 0.0     # differentiable: largest |q̇ replay − numeric| (hierarchy/differentiable.py)
 
 
-def exploring_policy(policy, base: torch.Tensor, noise: torch.Tensor | None, log: list, bad_log: list | None = None):
-    """A callable x (B,d) -> ė* (B,D) for the policy slot: π(x; θ_b + ε_b,t) per element b.
+class _Command:
+    """A policy-slot callable that logs each step's active groups and non-finite rows."""
 
-    For a local policy only the most active kernel's parameters carry the noise at
-    each step (PoWER's time-invariant exploration); for a global one all do. The
-    active group of every step is appended to ``log``. With ``bad_log``, a row
-    with a non-finite output is replaced by 0 (so that the cascade still solves)
-    and the (B,) mask of such rows is appended to ``bad_log``: the roll-out stops
-    those elements.
-    """
+    def __init__(self, guard: bool = True):
+        self.active: list[torch.Tensor] = []
+        self.bad: list[torch.Tensor] | None = [] if guard else None
 
-    def act(x: torch.Tensor) -> torch.Tensor:
-        y, active = policy.explore(x, base, noise)
-        log.append(active)
-        if bad_log is not None:
+    def _output(self, y: torch.Tensor, active: torch.Tensor) -> torch.Tensor:
+        self.active.append(active)
+        if self.bad is not None:
             bad = ~torch.isfinite(y).all(dim=1)
-            bad_log.append(bad)
-            if bad.any():
+            self.bad.append(bad)
+            if bad.any():   # 0 keeps the cascade solvable; the roll-out stops the row
                 y = y.masked_fill(bad.unsqueeze(1), 0.0)
         return y
 
-    return act
+
+class ExploringCommand(_Command):
+    """π(x; θ_b + ε_b,t) per row b: ``policy.explore`` with base (B,P) and noise (B,P) or None."""
+
+    def __init__(self, policy, base: torch.Tensor, noise: torch.Tensor | None, guard: bool = True):
+        super().__init__(guard)
+        self.policy, self.base, self.noise = policy, base, noise
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        y, active = self.policy.explore(x, self.base, self.noise)
+        return self._output(y, active)
 
 
-def rollout(setup, sim, policy, base: torch.Tensor, noise: torch.Tensor | None, steps: int) -> RolloutBatch:
-    """Run ``steps`` control steps of B roll-outs from ``setup.q0``.
+class ModuleCommand(_Command):
+    """Rows [i·k, (i+1)·k) go to ``policies[i]`` itself (gradients reach its parameters).
 
-    base (B,P): parameters per roll-out; noise (B,P) or None. An element whose
-    arm touches an obstacle stops there (q̇ = 0 from the next step on); one whose
-    policy output is not finite stops at once (q̇ = 0 from that step on,
-    ``nan_step`` records when).
+    With ``context`` (B,c) the policy input is [x, context] (a context-conditioned policy).
+    """
+
+    def __init__(self, policies: Sequence, rows_per_policy: int = 1, context: torch.Tensor | None = None,
+                 guard: bool = True):
+        super().__init__(guard)
+        self.policies, self.k, self.context = list(policies), int(rows_per_policy), context
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        inp = x if self.context is None else torch.cat([x, self.context.to(x)], dim=1)
+        k = self.k
+        y = torch.cat([p(inp[i * k:(i + 1) * k]) for i, p in enumerate(self.policies)], dim=0)
+        active = torch.cat([p.active_group(inp[i * k:(i + 1) * k].detach()) for i, p in enumerate(self.policies)])
+        return self._output(y, active)
+
+
+def exploring_policy(policy, base: torch.Tensor, noise: torch.Tensor | None, log: list,
+                     bad_log: list | None = None) -> ExploringCommand:
+    """An :class:`ExploringCommand` that appends its active groups to ``log`` (and bad rows to ``bad_log``)."""
+    cmd = ExploringCommand(policy, base, noise, guard=bad_log is not None)
+    cmd.active = log
+    if bad_log is not None:
+        cmd.bad = bad_log
+    return cmd
+
+
+def _clearance(sim, kin, differentiable: bool) -> torch.Tensor:
+    """(B,) smallest clearance at the simulator's current q, whose FK ``kin`` the hierarchy computed."""
+    if differentiable:   # from the step's own FK, outside the graph (KinematicSim does no FK of its own then)
+        with torch.no_grad():
+            per = list(sim.clearances_of(kin.sphere_centers().detach()).values())
+        return torch.stack(per).min(0).values if per else torch.full((kin.q.shape[0],), float("inf"),
+                                                                      dtype=torch.float64)
+    adopt = getattr(sim, "adopt_kinematics", None)   # KinematicSim: reuse the hierarchy's FK
+    if adopt is not None and kin is not None:
+        adopt(kin)
+    return sim.min_clearance()
+
+
+def rollout(setup, sim, command, steps: int, q0: torch.Tensor | None = None, batch: int | None = None,
+            differentiable: bool = False) -> RolloutBatch:
+    """Run ``steps`` control steps of B roll-outs of ``command`` in the policy slot of ``setup``.
+
+    command: an :class:`ExploringCommand`, a :class:`ModuleCommand` or any callable
+    x (B,d) -> (B,D). q0 (B,n) defaults to ``setup.q0`` repeated ``batch`` times
+    (``batch`` defaults to the rows of ``command.base``). An element whose arm
+    touches an obstacle stops there (q̇ = 0 from the next step on); one whose
+    policy output is not finite stops at once (``nan_step`` records when).
+
+    ``differentiable``: the hierarchy runs with gradients and the result's
+    ``qdot`` and ``final_ee`` carry the graph (``sim`` must be a
+    ``KinematicSim(differentiable=True)``).
 
     The cascade's warm starts are dropped first, so that a roll-out's result
-    depends only on its own inputs, not on what the solver saw before: a resumed
-    run then repeats an uninterrupted one exactly.
+    depends only on its own inputs: a resumed run repeats an uninterrupted one exactly.
     """
-    B = base.shape[0]
-    robot, hierarchy = setup.robot, setup.hierarchy
+    robot, h = setup.robot, setup.hierarchy
     n = robot.n_dof
-    log: list[torch.Tensor] = []
-    bad_log: list[torch.Tensor] = []
-    setup.policy_slot.set_policy(exploring_policy(policy, base, noise, log, bad_log))
-    hierarchy.solver.reset()
-    q = sim.reset(setup.q0.expand(B, n).clone())
-    dev = q.device
-    qs = torch.empty(B, steps, n, dtype=torch.float64, device=dev)
-    ees = torch.empty(B, steps, 3, dtype=torch.float64, device=dev)
-    qdots = torch.empty(B, steps, n, dtype=torch.float64, device=dev)
-    collided = torch.zeros(B, dtype=torch.bool, device=dev)
-    stopped = torch.zeros(B, dtype=torch.bool, device=dev)   # collided or NaN: q̇ = 0
-    collision_step = torch.full((B,), -1, dtype=torch.long, device=dev)
-    nan_step = torch.full((B,), -1, dtype=torch.long, device=dev)
-    adopt = getattr(sim, "adopt_kinematics", None)   # KinematicSim: reuse the hierarchy's FK for clearances
-    slack = torch.zeros(B, dtype=torch.float64, device=dev)
-    # The hierarchy's step at q_t is computed before q_t's collision check, so that
-    # the simulator can take its sphere centres from that step's FK.
-    step = hierarchy.step(q)
-    if adopt is not None:
-        adopt(step.kinematics)
-    min_clear = sim.min_clearance().clone()
-    for t in range(steps):
-        if bad_log and bool(bad_log[-1].any()):   # the policy's output in ``step``
-            new = bad_log[-1].to(dev) & (nan_step < 0)
-            nan_step[new] = t
-            stopped |= new
-        # Book-keeping on the simulator's device (PyBullet: CPU; KinematicSim: the robot's).
-        qdot = step.qdot.to(dev).masked_fill(stopped.unsqueeze(1), 0.0)
-        qs[:, t], ees[:, t], qdots[:, t] = q, step.kinematics.ee_position().to(dev), qdot
-        for worst in step.violations.values():
-            slack = torch.maximum(slack, worst.to(dev))
-        q = sim.step(qdot)
-        if t + 1 < steps:
-            step = hierarchy.step(q)
-            if adopt is not None:
-                adopt(step.kinematics)
-        clear = sim.min_clearance()
-        min_clear = torch.minimum(min_clear, clear)
-        hit = (clear < 0) & ~collided
-        collision_step[hit] = t
-        collided |= hit
-        stopped |= hit
-    final_ee = robot.kinematics(q).ee_position().to(dev)
-    return RolloutBatch(qs, ees, qdots, torch.stack(log, 1), q.clone(), final_ee, collided, collision_step,
-                        min_clear, slack, nan_step)
+    if differentiable and not getattr(sim, "differentiable", False):
+        raise InputError("rollout(differentiable=True) needs KinematicSim(..., differentiable=True)")
+    if q0 is None:
+        B = batch if batch is not None else getattr(command, "base", None).shape[0]
+        q0 = setup.q0.expand(B, n).clone()
+    B = q0.shape[0]
+    was = h.differentiable
+    h.differentiable = differentiable
+    setup.policy_slot.set_policy(command)
+    try:
+        h.solver.reset()
+        q = sim.reset(q0)
+        dev = q.device
+        bad = getattr(command, "bad", None)
+        qs, ees, qdots = [], [], []
+        collided = torch.zeros(B, dtype=torch.bool, device=dev)
+        stopped = torch.zeros(B, dtype=torch.bool, device=dev)   # collided or NaN: q̇ = 0
+        collision_step = torch.full((B,), -1, dtype=torch.long, device=dev)
+        nan_step = torch.full((B,), -1, dtype=torch.long, device=dev)
+        slack = torch.zeros(B, dtype=torch.float64, device=dev)
+        replay_error = 0.0
+        # The hierarchy's step at q_t comes before q_t's collision check, so that the
+        # clearance can reuse that step's FK.
+        step = h.step(q)
+        min_clear = _clearance(sim, step.kinematics, differentiable).clone()
+        for t in range(steps):
+            if bad and bool(bad[-1].any()):   # the policy's output in ``step``
+                new = bad[-1].to(dev) & (nan_step < 0)
+                nan_step[new] = t
+                stopped = stopped | new   # out of place: masked_fill keeps the mask for backward
+            # Book-keeping on the simulator's device (PyBullet: CPU; KinematicSim: the robot's).
+            qdot = step.qdot.to(dev).masked_fill(stopped.unsqueeze(1), 0.0)
+            qs.append(q.detach())
+            ees.append(step.kinematics.ee_position().detach().to(dev))
+            qdots.append(qdot)
+            for worst in step.violations.values():
+                slack = torch.maximum(slack, worst.detach().to(dev))
+            if differentiable:
+                replay_error = max(replay_error, step.solution.replay_error or 0.0)
+            q = sim.step(qdot)
+            kin = None
+            if t + 1 < steps:
+                step = h.step(q)
+                kin = step.kinematics
+            elif differentiable:
+                kin = robot.kinematics(q)
+            clear = _clearance(sim, kin, differentiable)
+            min_clear = torch.minimum(min_clear, clear)
+            hit = (clear < 0) & ~collided
+            collision_step[hit] = t
+            collided |= hit
+            stopped = stopped | hit
+        final_ee = (kin if differentiable else robot.kinematics(q)).ee_position().to(dev)
+    finally:
+        h.differentiable = was
+    log = getattr(command, "active", None)
+    active = torch.stack(log, 1) if log else torch.zeros(B, steps, dtype=torch.long)
+    return RolloutBatch(torch.stack(qs, 1), torch.stack(ees, 1), torch.stack(qdots, 1), active,
+                        q.detach().clone(), final_ee, collided, collision_step, min_clear, slack, nan_step,
+                        replay_error)

@@ -24,28 +24,35 @@ import math
 import torch
 
 from ..errors import InputError
+from .base import Learner, Outcome, Proposal
 
-__all__ = ["OPTIMIZERS", "GradientLearner"]
+__all__ = ["OPTIMIZERS", "OBJECTIVES", "GradientLearner"]
 
+OBJECTIVES = ("return", "log_return")   # loss −R, or −log R
 OPTIMIZERS = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD, "adamw": torch.optim.AdamW, "rmsprop": torch.optim.RMSprop}
 
 
-class GradientLearner:
+class GradientLearner(Learner):
     """Trains any ``Policy`` (an ``nn.Module``) with a PyTorch optimizer on a differentiable loss.
 
     lr: learning rate, multiplied by ``lr_decay`` after every update; optimizer: a
     name in ``OPTIMIZERS``; grad_clip: largest global gradient norm (None: no
-    clipping); weight_decay: passed to the optimizer.
+    clipping); weight_decay: passed to the optimizer; objective: the loss of a
+    return R, "return" (−R) or "log_return" (−log R).
     Every trainable parameter of the policy is trained, so an ``RBFPolicy`` with
     ``learn_centers``/``learn_widths`` moves its kernels too.
     """
 
     name = "gradient"
+    differentiable = True
 
     def __init__(self, policy, lr: float = 1e-2, optimizer: str = "adam", grad_clip: float | None = 1.0,
-                 weight_decay: float = 0.0, seed: int = 0, lr_decay: float = 1.0):
+                 weight_decay: float = 0.0, seed: int = 0, lr_decay: float = 1.0, objective: str = "return"):
         if optimizer not in OPTIMIZERS:
             raise InputError(f"learner.optimizer must be one of {sorted(OPTIMIZERS)}, got {optimizer!r}")
+        if objective not in OBJECTIVES:
+            raise InputError(f"learner.objective must be one of {OBJECTIVES}, got {objective!r}")
+        self.objective = objective
         if not (math.isfinite(lr) and lr > 0):
             raise InputError(f"learner.lr must be a finite number > 0, got {lr}")
         if grad_clip is not None and not grad_clip > 0:
@@ -74,6 +81,25 @@ class GradientLearner:
     @property
     def beta(self) -> float:       # no exploration noise: kept for logging parity with PoWER
         return 0.0
+
+    # ------------------------------------------------------- the runner's protocol
+    def propose(self, n: int) -> list[Proposal]:
+        """One noise-free roll-out of the current θ: the gradient comes from it, and it is the evaluation too."""
+        return [Proposal(self.theta, None, evaluates=True)]
+
+    def loss(self, R: torch.Tensor) -> torch.Tensor:
+        if self.objective == "return":
+            return -R
+        return -torch.log(R.clamp_min(1e-300))
+
+    def update(self, proposal: Proposal, outcome: Outcome) -> bool:
+        """The optimizer step on the gradients the runner's backward pass left (none after the last roll-out)."""
+        before = self.n_updates
+        self.step(None, episodes=1, update=not outcome.last)
+        return self.n_updates > before
+
+    def scalars(self) -> dict[str, float]:
+        return {"grad_norm": self.last_grad_norm}
 
     def count(self, episodes: int) -> None:
         """Count roll-outs that were simulated but not (yet) used for a step."""

@@ -73,6 +73,7 @@ import torch
 
 from ..errors import InputError
 from ..policies.base import Policy
+from .base import Learner, Outcome, Proposal
 
 _WEIGHTINGS = ("auto", "per_step", "episodic")
 
@@ -151,7 +152,7 @@ class _Memory:
     told: int = 0  # its position in ``history`` (for the memory window)
 
 
-class PoWER:
+class PoWER(Learner):
     """Time-invariant PoWER with β-scaled exploration (see the module docstring).
 
     policy: any ``Policy``; the learner starts from its current parameters and
@@ -217,6 +218,8 @@ class PoWER:
         self.n_asked = 0
         self.n_updates = 0
         self._updated_from: tuple | None = None   # told indices of the roll-outs the last update used
+
+    name = "power"
 
     # ------------------------------------------------------------------ queries
     @property
@@ -316,6 +319,21 @@ class PoWER:
         if self.n_rollouts < self.n_initial:
             return False
         return self._update()
+
+    # ------------------------------------------------------- the runner's protocol
+    def n_proposals(self, per_iteration: int) -> int:
+        """The ``n_initial`` roll-outs around θ₀ together, then ``per_iteration`` at a time."""
+        return max(self.n_initial, 1) if self.n_rollouts == 0 else per_iteration
+
+    def propose(self, n: int) -> list[Proposal]:
+        return [Proposal(e.base, e.noise, token=e) for e in (self.ask() for _ in range(n))]
+
+    def update(self, proposal: Proposal, outcome: Outcome) -> bool:
+        return self.tell(proposal.token, returns_to_go=outcome.returns_to_go, episode_return=outcome.episode_return,
+                         most_active=outcome.most_active)
+
+    def scalars(self) -> dict[str, float]:
+        return {"beta": self.beta}
 
     # ------------------------------------------------------------------ internals
     def _remember(self, mem: _Memory) -> None:

@@ -146,5 +146,4 @@ def make_sim(name: str, robot, scene: Scene, **kwargs) -> Simulator:
 from stess_torch.sim.bullet import BulletSim  # noqa: E402
 from stess_torch.sim.kinematic import KinematicSim  # noqa: E402
 
-
 __all__ = ["Scene", "Simulator", "JointLimitError", "BulletSim", "KinematicSim", "make_sim"]

@@ -1,0 +1,106 @@
+"""Policies and learners by name, from their config groups (``policy``, ``learner``).
+
+A learner is a plug-in: write a :class:`~stess_torch.learners.Learner`, a builder
+``(cfg_learner, exp, policy, seed, cfg_policy) -> Learner`` and register it::
+
+    from stess_torch.experiments.factories import register_learner
+    register_learner("mine", lambda cl, exp, policy, seed, cp: MyLearner(policy, seed=seed))
+
+Then ``learner.name: mine`` (a ``conf/learner/mine.yaml``) runs through the same
+trial runner as PoWER: workers, checkpoints, TensorBoard, summary.json.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+
+from ..errors import InputError
+from ..learners import CEM, GradientLearner, Learner, PoWER
+from ..policies import MLPPolicy, RBFPolicy
+
+__all__ = ["make_policy", "make_learner", "register_learner", "LEARNERS"]
+
+
+def make_policy(cfg_policy, setup, seed: int = 0):
+    """The policy named by ``policy.name`` for a setup's state and output dimensions."""
+    name = cfg_policy.name
+    if name == "rbf":
+        return RBFPolicy(setup.kernel_centers, setup.out_dim, sigma=cfg_policy.get("sigma"),
+                         learn_centers=bool(cfg_policy.get("learn_centers", False)),
+                         learn_widths=bool(cfg_policy.get("learn_widths", False)))
+    if name == "mlp":
+        lo, hi = setup.state_lower, setup.state_upper
+        return MLPPolicy(setup.kernel_centers.shape[1], setup.out_dim, hidden=tuple(cfg_policy.hidden),
+                         activation=cfg_policy.activation, output_scale=float(cfg_policy.output_scale),
+                         input_shift=(lo + hi) / 2, input_scale=(hi - lo) / 2, init_seed=seed)
+    raise InputError(f"unknown policy.name {name!r}; choose 'rbf' or 'mlp'")
+
+
+def _gamma(exp, policy, cfg_policy) -> float | list:
+    """exp.gamma, per parameter for an RBF with learned centers/widths: ``policy.explore_centers``
+    (units of σ²) and ``policy.explore_widths`` (of log σ) on those, so centers are not perturbed by metres."""
+    gamma = list(exp.gamma) if not isinstance(exp.gamma, (int, float)) else float(exp.gamma)
+    if isinstance(policy, RBFPolicy) and policy.n_params > policy.n_kernels * policy.out_dim:
+        cp = cfg_policy or {}
+        gamma = policy.exploration_rates(gamma, centers=float(cp.get("explore_centers", 0.0)),
+                                         widths=float(cp.get("explore_widths", 0.0)))
+    return gamma
+
+
+def _power(cl, exp, policy, seed: int, cp) -> PoWER:
+    """PoWER over ``policy`` with the experiment's γ, K, β rule and memory."""
+    return PoWER(policy, gamma=_gamma(exp, policy, cp),
+                 n_initial=int(exp.n_initial), n_best_importance=int(exp.n_best_importance),
+                 n_best_beta=int(exp.n_best_beta), seed=seed, weighting=cl.weighting,
+                 memory=exp.get("memory"), beta_max=exp.get("beta_max"))
+
+
+def _gradient(cl, exp, policy, seed: int, cp) -> GradientLearner:
+    std = float(cl.get("init_std", 0.0))
+    if std > 0:
+        # Trials that differ from their first roll-out on: the output parameters (θ of an RBF,
+        # an MLP's last layer; Policy.output_index() >= 0) start at N(0, init_std²), seeded per trial.
+        g = torch.Generator().manual_seed(20_000 + seed)
+        theta = policy.get_flat()
+        out = policy.output_index() >= 0
+        theta[out] += std * torch.randn(int(out.sum()), dtype=theta.dtype, generator=g)
+        policy.set_flat(theta)
+    clip = cl.get("grad_clip", 1.0)
+    return GradientLearner(policy, lr=float(cl.lr), optimizer=str(cl.get("optimizer", "adam")),
+                           grad_clip=None if clip is None else float(clip),
+                           weight_decay=float(cl.get("weight_decay", 0.0)), seed=seed,
+                           lr_decay=float(cl.get("lr_decay", 1.0)), objective=str(cl.get("objective", "return")))
+
+
+def _cem(cl, exp, policy, seed: int, cp) -> CEM:
+    # σ₀ from the experiment's exploration rate (a variance, as PoWER reads γ) unless given.
+    std = cl.get("init_std")
+    if std is None:
+        std = torch.as_tensor(_gamma(exp, policy, cp), dtype=torch.float64).sqrt()
+        if std.numel() not in (1, policy.n_params):   # per output: map onto the parameters
+            idx = policy.output_index()
+            std = torch.where(idx >= 0, std[idx.clamp(min=0)], std.mean())
+    return CEM(policy, init_std=std, population=int(cl.population), n_elite=int(cl.n_elite),
+               std_floor=float(cl.get("std_floor", 0.01)), seed=seed)
+
+
+LearnerBuilder = Callable[..., Learner]
+LEARNERS: dict[str, LearnerBuilder] = {"power": _power, "gradient": _gradient, "cem": _cem}
+
+
+def register_learner(name: str, builder: LearnerBuilder) -> None:
+    """Make ``learner.name: NAME`` build a learner with ``builder(cfg_learner, exp, policy, seed, cfg_policy)``."""
+    LEARNERS[str(name)] = builder
+
+
+def make_learner(cfg_learner, exp, policy, seed: int, cfg_policy=None) -> Learner:
+    """The learner named by ``learner.name`` over ``policy``."""
+    name = cfg_learner.name
+    if name not in LEARNERS:
+        raise InputError(f"unknown learner.name {name!r}; available: {sorted(LEARNERS)}")
+    learner = LEARNERS[name](cfg_learner, exp, policy, seed, cfg_policy)
+    if not isinstance(learner, Learner):
+        raise InputError(f"learner {name!r}: its builder returned a {type(learner).__name__}, not a Learner")
+    return learner

@@ -1,0 +1,42 @@
+"""Run a configured experiment: a progress bar, TensorBoard per trial, trials in one process or split."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import config_context
+from .kinds import runner_class
+from .outputs import tensorboard_writers
+from .parallel import read_manifest, resolve_workers, run_sharded
+
+__all__ = ["run_experiment", "tensorboard_writers"]
+
+
+def run_experiment(cfg, out_dir: Path, resume: bool = False, workers: int | None = None) -> dict:
+    """Run ``cfg``'s experiment into ``out_dir`` with a progress bar and TensorBoard per trial.
+
+    ``resume``: continue the run whose checkpoint is in ``out_dir`` (``cfg`` must
+    be its config), in as many processes as it started with.
+    ``workers``: processes to split the trials over (``parallel.py``); by
+    default the config's ``workers`` (auto: one per core).
+    """
+    from tqdm import tqdm
+
+    out_dir = Path(out_dir)
+    if resume:
+        n, sharded = None, read_manifest(out_dir) is not None   # the layout it started with
+    else:
+        n = resolve_workers(cfg, workers)
+        sharded = n > 1
+    bar = tqdm(total=int(cfg.trials) * int(cfg.exp.rollouts), desc=cfg.exp.name, unit="roll-out",
+               disable=not cfg.progress)
+    with bar:
+        if sharded:
+            return run_sharded(cfg, out_dir, n, resume=resume, progress=bar)
+        cls = runner_class(cfg)
+        with config_context(f"setting up exp={cfg.exp.name!r}"):   # a subclass's own checks of its config
+            runner = cls(cfg, out_dir, writer_factory=tensorboard_writers(out_dir))
+        try:
+            return runner.run(progress=bar, resume=resume)
+        finally:
+            runner.close()
