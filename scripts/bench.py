@@ -2,7 +2,7 @@
 
     python scripts/bench.py [--json FILE] [--steps 300] [--quick]
 
-The stack (DESIGN.md 2.3, issue "Foundation"): level 1 joint limits (+ velocity
+The stack (docs/scale.md, "Performance"): level 1 joint limits (+ velocity
 limits), level 2 clearance of the arm's spheres from a plate, level 3 a 3-row
 reach, recorded along a closed-loop reach past the plate so that the rows change
 smoothly from step to step as they do in control (warm starts count).

@@ -7,7 +7,7 @@ run directories under ``outputs/compare_learners/<exp>/``). A pairing whose
 ``summary.json`` is already there is read, not rerun (``--rerun`` to force).
 
 Roll-outs count simulated episodes for every learner: PoWER's learning
-roll-outs (its noise-free evaluations are not counted, DESIGN.md 3), the
+roll-outs (its noise-free evaluations are not counted, docs/protocol.md#trials-convergence-and-horizon), the
 gradient learner's one roll-out per step (it is noise free, so it is its own
 evaluation).
 """

@@ -1,4 +1,4 @@
-"""PoWER (time-invariant, DESIGN.md sec. 3): hand-worked updates, β rule, determinism, learning."""
+"""PoWER (time-invariant, docs/protocol.md#power-time-invariant): hand-worked updates, β rule, determinism, learning."""
 
 import io
 import math
@@ -301,7 +301,7 @@ def test_update_is_skipped_while_the_k_best_stay_the_same():
 def _point_return(act, x0=0.1, target=0.8, T=40, dt=0.05, alpha1=0.001, alpha2=10.0):
     """A 1-D point with xdot = y(x); reward as in eq. 8: step exp(-a1|xdot|), terminal also exp(-a2 d^2).
 
-    Episode return: terminal factor x mean step reward (DESIGN.md calibration);
+    Episode return: terminal factor x mean step reward (docs/protocol.md#calibration);
     reward-to-go Q_t: terminal factor x mean of the step rewards from t on.
     """
     x, steps = t([x0]), []

@@ -3,7 +3,7 @@
 Each batch element is its own PyBullet world (a separate physics client, so
 several simulators coexist in one process); B worlds are stepped in turn.
 Clearances come from PyBullet's collision geometry (``getClosestPoints``), the
-simulator's own view of contact, as DESIGN.md 2.2 asks for ``min_clearance``.
+simulator's own view of contact, as docs/protocol.md#the-run-directory asks for ``min_clearance``.
 """
 
 from __future__ import annotations
