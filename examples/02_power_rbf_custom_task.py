@@ -54,12 +54,14 @@ def train(policy: st.Policy, gamma: float, rollouts: int, steps: int, seed: int)
     hierarchy, slot, sim = build(robot)
     learner = st.PoWER(policy, gamma=gamma, n_initial=8, n_best_importance=5, n_best_beta=10, seed=seed,
                      beta_max=1.0)  # our returns are far below 1: uncapped, β = 1/Σr² would blow the noise up
-    noise_free = lambda x: policy(x).detach()           # noqa: E731
+    def noise_free(x: torch.Tensor) -> torch.Tensor:
+        return policy(x).detach()
+
     before = float(rollout(robot, hierarchy, slot, sim, noise_free, steps)[0][0])
     smallest = float("inf")
     for _ in range(rollouts):
         exp = learner.ask()
-        Q, clearance = rollout(robot, hierarchy, slot, sim, lambda x: exp.act(policy, x).detach(), steps)
+        Q, clearance = rollout(robot, hierarchy, slot, sim, lambda x, exp=exp: exp.act(policy, x).detach(), steps)
         learner.tell(exp, returns_to_go=Q)
         smallest = min(smallest, clearance)
     after = float(rollout(robot, hierarchy, slot, sim, noise_free, steps)[0][0])

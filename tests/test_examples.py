@@ -17,7 +17,7 @@ EXAMPLES = ROOT / "examples"
 def run_example(name: str, *args: str) -> dict[str, str]:
     """Runs examples/<name> in a subprocess (cwd: a fresh place, not the repo); returns 'label: value' lines."""
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run([sys.executable, str(EXAMPLES / name), *args], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, str(EXAMPLES / name), *args], capture_output=True, text=True, check=False,
                           env=env, cwd=ROOT / "tests", timeout=300)
     assert proc.returncode == 0, f"{name} failed:\n{proc.stdout}\n{proc.stderr}"
     lines = dict(line.split(": ", 1) for line in proc.stdout.splitlines() if ": " in line)

@@ -1,0 +1,111 @@
+"""The Python code blocks of README.md and docs/*.md run, and their links lead somewhere.
+
+Every fenced block opened with ```python is executed in a fresh namespace, with
+the repository root as working directory (the blocks use repo-relative paths
+the way a reader at the root would). A block that is a sketch, not a program
+(contract signatures with `...`), opens with ```python no-run instead and is
+only compiled-skipped; ```text, ```bash, ```json etc. are not Python. Every
+```json block must parse. Relative links must name an existing file and, with
+#anchor, a heading of that page.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+FENCE = re.compile(r"^```(\S*)(.*)$")
+
+
+def blocks(page: Path) -> list[tuple[int, str, str, str]]:
+    """(first line number, language, fence options, source) of every fenced block."""
+    out, current = [], None
+    for i, line in enumerate(page.read_text().splitlines(), start=1):
+        if current is None:
+            m = FENCE.match(line)
+            if m:
+                current = (i, m.group(1), m.group(2).strip(), [])
+        elif line.startswith("```"):
+            out.append((current[0], current[1], current[2], "\n".join(current[3]) + "\n"))
+            current = None
+        else:
+            current[3].append(line)
+    assert current is None, f"{page.name}:{current[0]}: unclosed code block"
+    return out
+
+
+PYTHON_BLOCKS = [pytest.param(page, line, src, id=f"{page.name}:{line}")
+                 for page in PAGES for line, lang, opts, src in blocks(page) if lang == "python" and opts != "no-run"]
+
+
+def test_the_readme_example_is_among_the_blocks() -> None:
+    assert any(p.name == "README.md" and "st.TaskHierarchy" in s for p, _, s in (b.values for b in PYTHON_BLOCKS))
+
+
+def test_fence_options_are_known() -> None:
+    for page in PAGES:
+        for line, lang, opts, _ in blocks(page):
+            assert opts in ("", "no-run") and (opts == "" or lang == "python"), \
+                f"{page.relative_to(ROOT)}:{line}: unknown fence ```{lang} {opts}"
+
+
+@pytest.mark.parametrize(("page", "line", "src"), PYTHON_BLOCKS)
+def test_python_block_runs(page: Path, line: int, src: str) -> None:
+    # A subprocess per block: a fresh namespace and interpreter, so no block leans on another's imports.
+    # The block is padded with blank lines so a traceback's line numbers are those of the page.
+    code = "\n" * line + src
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False,
+                          cwd=ROOT, env=env, timeout=300)
+    assert proc.returncode == 0, f"{page.relative_to(ROOT)}:{line}: the block failed\n{proc.stderr[-3000:]}"
+
+
+def test_json_blocks_parse() -> None:
+    for page in PAGES:
+        for line, lang, _, src in blocks(page):
+            if lang == "json":
+                try:
+                    json.loads(src)
+                except json.JSONDecodeError as err:
+                    pytest.fail(f"{page.relative_to(ROOT)}:{line}: {err}")
+
+
+def slug(heading: str) -> str:
+    """GitHub's anchor for a heading: lower case, punctuation dropped, spaces to hyphens."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def anchors(page: Path) -> set[str]:
+    text = re.sub(r"^```.*?^```", "", page.read_text(), flags=re.S | re.M)   # '#' in code is no heading
+    return {slug(m.group(1)) for m in re.finditer(r"^#+ (.+)$", text, flags=re.M)}
+
+
+def test_relative_links_resolve() -> None:
+    bad = []
+    for page in PAGES:
+        text = re.sub(r"^```.*?^```", "", page.read_text(), flags=re.S | re.M)
+        for target in re.findall(r"\]\(([^)\s]+)\)", text):
+            if re.match(r"[a-z]+://", target):
+                continue
+            path, _, anchor = target.partition("#")
+            dest = (page.parent / path).resolve() if path else page
+            if not dest.exists() or ROOT not in dest.parents:
+                bad.append(f"{page.relative_to(ROOT)}: {target} (no such file in the repository)")
+            elif anchor and dest.suffix == ".md" and anchor not in anchors(dest):
+                bad.append(f"{page.relative_to(ROOT)}: {target} (no heading #{anchor})")
+    assert not bad, "\n".join(bad)
+
+
+def test_nothing_points_outside_the_repository() -> None:
+    for page in PAGES:
+        text = page.read_text()
+        for word in ("DESIGN.md", "YUMI.md", "../shared", "shared/"):
+            assert word not in text, f"{page.relative_to(ROOT)} points outside the repository: {word}"
