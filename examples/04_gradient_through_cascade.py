@@ -9,7 +9,8 @@ margin; there q̇(q) is shaped by an active inequality row of level 2. With
 the cascade replayed in torch at its active set. We differentiate the hand's
 speed towards the target, L(q) = (J_ee(q) q̇(q))·u, along a random direction v
 of q, and compare dL/dq·v with the central difference (L(q+hv) − L(q−hv))/2h of
-the numeric solves. Prints both and their relative difference.
+the numeric solves. Prints how many clearance rows are active, both numbers
+and their relative difference.
 """
 
 from __future__ import annotations
@@ -47,8 +48,13 @@ def main() -> None:
         u = target - kin.ee_position()[0]
         return (kin.ee_jacobian()[0] @ step.qdot[0]) @ (u / u.norm())
 
-    clearance = st.SphereClearance.for_robot(robot, obstacles).clearances(robot.kinematics(q).sphere_centers())
-    print(f"smallest sphere-plate clearance at q: {float(clearance.min()):.4f} m (margin 0.0100 m)")
+    # Rows of the clearance level held at their bound (A q̇ = lower): what makes this check non-trivial.
+    step = numeric.step(q)
+    rows = step.rows["clearance"]
+    lower, _ = numeric.task("clearance").dynamics(rows, step.kinematics)
+    held = ((rows.J @ step.qdot.unsqueeze(-1)).squeeze(-1) - lower).abs() < 1e-9
+    print(f"smallest sphere-plate clearance at q: {float(rows.e.min()):.4f} m (margin 0.0100 m)")
+    print(f"active clearance rows: {int(held.sum())}")
 
     v = torch.randn(q.shape, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
     v = v / v.norm()

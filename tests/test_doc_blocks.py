@@ -4,7 +4,7 @@ Every fenced block opened with ```python is executed in a fresh namespace, with
 the repository root as working directory (the blocks use repo-relative paths
 the way a reader at the root would). A block that is a sketch, not a program
 (contract signatures with `...`), opens with ```python no-run instead and is
-only compiled-skipped; ```text, ```bash, ```json etc. are not Python. Every
+skipped; ```text, ```bash, ```json etc. are not Python. Every
 ```json block must parse. Relative links must name an existing file and, with
 #anchor, a heading of that page.
 """
@@ -83,16 +83,19 @@ def slug(heading: str) -> str:
     return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
 
 
+def prose(page: Path) -> str:
+    """The page without its code blocks: a '#' or '](' in code is no heading and no link."""
+    return re.sub(r"^```.*?^```", "", page.read_text(), flags=re.DOTALL | re.MULTILINE)
+
+
 def anchors(page: Path) -> set[str]:
-    text = re.sub(r"^```.*?^```", "", page.read_text(), flags=re.S | re.M)   # '#' in code is no heading
-    return {slug(m.group(1)) for m in re.finditer(r"^#+ (.+)$", text, flags=re.M)}
+    return {slug(m.group(1)) for m in re.finditer(r"^#+ (.+)$", prose(page), flags=re.MULTILINE)}
 
 
 def test_relative_links_resolve() -> None:
     bad = []
     for page in PAGES:
-        text = re.sub(r"^```.*?^```", "", page.read_text(), flags=re.S | re.M)
-        for target in re.findall(r"\]\(([^)\s]+)\)", text):
+        for target in re.findall(r"\]\(([^)\s]+)\)", prose(page)):
             if re.match(r"[a-z]+://", target):
                 continue
             path, _, anchor = target.partition("#")

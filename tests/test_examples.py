@@ -64,6 +64,7 @@ def test_04_gradient_matches_finite_difference() -> None:
     out = run_example("04_gradient_through_cascade.py")
     # The arm must be on the clearance margin, or the check would not cross an active inequality row.
     assert number(out["smallest sphere-plate clearance at q"]) < 0.012
+    assert number(out["active clearance rows"]) >= 1
     analytic, finite = number(out["autograd dL/dq.v"]), number(out["central difference"])
     assert abs(finite) > 1e-3   # a real slope, not 0 against 0
     # DAQP solves to rounding (~1e-15), so the central difference's error is its truncation O(h²) plus
