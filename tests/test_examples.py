@@ -11,6 +11,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+# The clearance levels ask 10 mm, but their first-order dynamics (ė* = −λe) let a fast arm dip a little
+# under it (Exp 2's smallest clearance over 10 trials was 7.2 mm, docs/reproduction.md); contact is 0.
+# 5 mm says "kept the margin, up to that dip" and fails on any collision or a level that stopped acting.
+CLEAR = 0.005
 EXAMPLES = ROOT / "examples"
 
 
@@ -44,8 +48,7 @@ def test_every_example_is_tested_and_documented() -> None:
 
 def test_01_safe_hierarchy() -> None:
     out = run_example("01_safe_hierarchy.py", "--steps", "150")
-    # The 1 cm margin is held to the FirstOrder dynamics' small overshoot: well clear of contact.
-    assert number(out["smallest clearance arm-plate"]) > 0.009
+    assert number(out["smallest clearance arm-plate"]) > CLEAR
     assert number(out["largest slack of level joint_limits"]) < 1e-3
     assert number(out["largest slack of level clearance"]) < 1e-3
     assert number(out["largest slack of level reach"]) > 0.0   # the plate blocks the straight reach
@@ -56,7 +59,7 @@ def test_power_examples_learn_without_collision(name: str) -> None:
     out = run_example(name, "--rollouts", "20")
     # Deterministic (DAQP, seeded PoWER); 20 roll-outs raised the return 5-12x when written (0.039 -> 0.195 / 0.48).
     assert number(out["noise-free return after"]) > 1.5 * number(out["noise-free return before"])
-    assert number(out["smallest clearance over all roll-outs"]) > 0.009
+    assert number(out["smallest clearance over all roll-outs"]) > CLEAR
     assert out["collided"].strip() == "False"
 
 
@@ -75,6 +78,6 @@ def test_04_gradient_matches_finite_difference() -> None:
 
 def test_05_gym_env_random_actions_stay_safe() -> None:
     out = run_example("05_gym_env.py", "--episodes", "2", "--steps", "60")
-    assert number(out["smallest clearance over all episodes"]) > 0.009
+    assert number(out["smallest clearance over all episodes"]) > CLEAR
     assert number(out["largest safety slack"]) < 1e-3
     assert "collided True" not in " ".join(out.values())
