@@ -154,13 +154,13 @@ def workers_walls(sim: str, rounds: int) -> dict:
     """Wall seconds of one short Exp 2 run per round with workers=1 and workers=cores, interleaved."""
     import tempfile
 
-    from hydra import compose, initialize_config_dir
+    from hydra import compose, initialize_config_module
 
     from stess_torch.experiments.parallel import usable_cores
     from stess_torch.experiments.runner import run_experiment
 
     cores = usable_cores()
-    with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):
+    with initialize_config_module("stess_torch.conf", version_base="1.3"):
         cfg = compose("config", overrides=["exp=reach3d_avoid", f"sim={sim}", "trials=4", "exp.rollouts=60",
                                            "progress=false", "checkpoint=false"])
     walls: dict[str, list[float]] = {"1": [], str(cores): []}

@@ -38,12 +38,12 @@ def run_pairing(exp: str, overrides: list[str], trials: int, seed: int, out: Pat
     if summary.is_file() and not rerun:
         return json.loads(summary.read_text())
     import torch
-    from hydra import compose, initialize_config_dir
+    from hydra import compose, initialize_config_module
 
     from stess_torch.experiments.runner import runner_class
 
     torch.set_num_threads(1)
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_module("stess_torch.conf", version_base="1.3"):
         cfg = compose("config", overrides=[f"exp={exp}", "sim=kinematic", f"trials={trials}", f"seed={seed}",
                                            "progress=false", *overrides])
     runner = runner_class(cfg)(cfg, out)

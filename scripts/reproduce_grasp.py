@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
 
 from stess_torch.experiments.report import plot_returns, return_curve
@@ -65,7 +65,7 @@ def grasp_table(rows: list[tuple[dict, dict]]) -> str:
 def main(overrides: list[str]) -> None:
     out = ROOT / "outputs" / "reproduce_grasp" / time.strftime("%Y-%m-%d_%H-%M-%S")
     rows, curves = [], {}
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_module("stess_torch.conf", version_base="1.3"):
         for name in EXPERIMENTS:
             cfg = compose("config", overrides=[f"exp={name}", *overrides])
             run_dir = out / name

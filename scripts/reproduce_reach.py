@@ -27,7 +27,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,7 +37,7 @@ LONGEST_FIRST = ["reach3d_avoid", "reach2d_plane", "reach3d"]   # so that the sh
 
 
 def compose_cfg(name: str, overrides: list[str]):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_module("stess_torch.conf", version_base="1.3"):
         return compose("config", overrides=[f"exp={name}", *overrides])
 
 

@@ -25,7 +25,7 @@ from stess_torch.experiments.checkpoint import CHECKPOINT, CheckpointError
 from stess_torch.experiments.report import comparison_table, plot_returns, return_curve
 from stess_torch.experiments.runner import ConfigError, run_experiment
 
-CONF = str(Path(__file__).resolve().parents[1] / "conf")
+CONF = "pkg://stess_torch.conf"   # the configs ship inside the package
 SESSION_KEYS = ("resume", "progress", "torch_threads")   # may change between the sessions of one run
 
 

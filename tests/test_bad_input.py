@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 from hydra.errors import ConfigCompositionException, MissingConfigException
 
 from stess_torch.experiments.rollout import rollout
@@ -19,7 +19,7 @@ SHORT = ["sim=kinematic", "trials=1", "exp.rollouts=17", "exp.horizon_s=0.1", "p
 
 
 def config(*overrides):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_module("stess_torch.conf", version_base="1.3"):
         return compose("config", overrides=list(overrides))
 
 

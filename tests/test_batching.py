@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 
 from stess_torch.experiments.devices import tensors_to
 from stess_torch.experiments.rollout import rollout
@@ -25,7 +25,7 @@ TOL = 1e-9
 
 
 def run(tmp_path, seed: int, trials: int):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_module("stess_torch.conf", version_base="1.3"):
         cfg = compose("config", overrides=[*ARGS, f"seed={seed}", f"trials={trials}"])
     runner = ReachRunner(cfg, tmp_path / f"s{seed}_t{trials}")
     try:
@@ -52,7 +52,7 @@ def test_batched_trials_equal_trials_run_one_by_one(tmp_path):
 
 
 def test_bullet_batch_runs_separate_robots_like_single_ones(tmp_path):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_module("stess_torch.conf", version_base="1.3"):
         cfg = compose("config", overrides=["exp=reach3d_avoid", "sim=kinematic", "solver=daqp", "trials=1",
                                            "progress=false"])
     runner = ReachRunner(cfg, tmp_path)
@@ -78,7 +78,7 @@ def test_tensors_to_carries_the_whole_setup(tmp_path):
     # walk); every floating tensor the setup's hierarchy, tasks, scene and closures hold must
     # be found. Geometry primitives are exempt: they keep float64 (their __post_init__ casts)
     # and move their tensors to the query's device and dtype when used (geometry._like).
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_module("stess_torch.conf", version_base="1.3"):
         cfg = compose("config", overrides=["exp=reach2d_plane", "sim=kinematic", "trials=1"])
     runner = ReachRunner(cfg, tmp_path)
     runner.close()
@@ -116,7 +116,7 @@ def test_tensors_to_carries_the_whole_setup(tmp_path):
 
 
 def test_several_rollouts_per_iteration_share_an_iteration(tmp_path):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_module("stess_torch.conf", version_base="1.3"):
         cfg = compose("config", overrides=[*ARGS, "exp.rollouts=21", "exp.horizon_s=0.1", "trials=2",
                                            "rollouts_per_iteration=3"])
     runner = ReachRunner(cfg, tmp_path)

@@ -1,11 +1,10 @@
 """Reaching experiments: rewards by hand, safety under wild exploration, a short learning run."""
 
 import math
-from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 
 from stess_torch.experiments.reach import build_reach
 from stess_torch.experiments.reward import grasp_reward, reach_rewards, returns
@@ -14,11 +13,11 @@ from stess_torch.experiments.runner import ReachRunner, make_learner, make_polic
 from stess_torch.robot import Robot
 from stess_torch.sim import make_sim
 
-CONF = str(Path(__file__).resolve().parents[1] / "conf")
+CONF = "stess_torch.conf"   # the configs ship inside the package
 
 
 def config(*overrides):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+    with initialize_config_module(CONF, version_base="1.3"):
         return compose("config", overrides=list(overrides))
 
 

@@ -3,21 +3,20 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 
 from stess_torch.experiments.global_reach import GlobalReachRunner, plane_frame
 from stess_torch.experiments.runner import runner_class
 
-CONF = str(Path(__file__).resolve().parents[1] / "conf")
+CONF = "stess_torch.conf"   # the configs ship inside the package
 
 
 def compose_cfg(*overrides):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+    with initialize_config_module(CONF, version_base="1.3"):
         return compose("config", overrides=list(overrides))
 
 

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 
 from stess_torch.envs.config import load_exp
 from stess_torch.experiments.gradient_runner import (
@@ -20,11 +19,11 @@ from stess_torch.policies import RBFPolicy
 from stess_torch.robot import Robot
 from stess_torch.sim.kinematic import KinematicSim
 
-CONF = str(Path(__file__).resolve().parents[1] / "conf")
+CONF = "stess_torch.conf"   # the configs ship inside the package
 
 
 def compose_cfg(*overrides):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+    with initialize_config_module(CONF, version_base="1.3"):
         return compose("config", overrides=list(overrides))
 
 

@@ -1,12 +1,11 @@
 """Grasp envelopes and the grasp experiment (paper sec. III-B): tasks, objects, scripted grasps, eq. 9."""
 
 import math
-from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 
 from stess_torch.experiments.grasp import GraspRunner, build_grasp, pose_controller
 from stess_torch.experiments.grasping import GraspPhase
@@ -18,12 +17,12 @@ from stess_torch.sim import BulletSim, KinematicSim, Scene
 from stess_torch.sim.scene import SceneObject, yaw_quaternion
 from stess_torch.tasks import CylinderTangentCoordinates
 
-CONF = str(Path(__file__).resolve().parents[1] / "conf")
+CONF = "stess_torch.conf"   # the configs ship inside the package
 DT = 0.01
 
 
 def exp_cfg(name, *overrides):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+    with initialize_config_module(CONF, version_base="1.3"):
         return compose("config", overrides=[f"exp={name}", *overrides])
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 
 from stess_torch.experiments.checkpoint import CHECKPOINT
 from stess_torch.experiments.parallel import SHARDS, resolve_workers, shard_dir, shard_indices, usable_cores
@@ -25,7 +25,7 @@ TOL = 1e-9   # a trial in a batch of 2 against the same trial in a batch of 3: t
 
 
 def config(*overrides):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_module("stess_torch.conf", version_base="1.3"):
         return compose("config", overrides=list(overrides))
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 
 from stess_torch.experiments.checkpoint import CHECKPOINT, LOGS, Checkpointer
 from stess_torch.experiments.runner import ConfigError, ReachRunner, run_experiment
@@ -25,7 +25,7 @@ ARGS = ["exp=reach2d_plane", "sim=kinematic", "solver=daqp", "trials=2", "worker
 
 
 def config(*overrides):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_module("stess_torch.conf", version_base="1.3"):
         return compose("config", overrides=list(overrides))
 
 
