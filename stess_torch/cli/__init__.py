@@ -1,0 +1,1 @@
+"""Command-line entry points (stess-train) installed with the package."""
