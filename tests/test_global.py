@@ -25,11 +25,12 @@ SHORT = ("learner=gradient", "policy=mlp", "trials=1", "exp.episodes=3", "exp.he
 
 
 def test_routing_and_validation():
-    assert runner_class(compose_cfg("exp=reach2d_global", "learner=gradient", "policy=mlp")) is GlobalReachRunner
+    # The exp file selects the gradient learner and the MLP itself; the command line can still swap them.
+    assert runner_class(compose_cfg("exp=reach2d_global")) is GlobalReachRunner
     with pytest.raises(ValueError, match="learner=gradient"):
-        GlobalReachRunner(compose_cfg("exp=reach2d_global", "policy=mlp"), "/nonexistent")
+        GlobalReachRunner(compose_cfg("exp=reach2d_global", "learner=power"), "/nonexistent")
     with pytest.raises(ValueError, match="policy=mlp"):
-        GlobalReachRunner(compose_cfg("exp=reach2d_global", "learner=gradient"), "/nonexistent")
+        GlobalReachRunner(compose_cfg("exp=reach2d_global", "policy=rbf"), "/nonexistent")
 
 
 def test_brief_training_beats_zero_policy_on_heldout(tmp_path):

@@ -1,14 +1,15 @@
 # stess_torch: compose an experiment from the groups below, e.g.
 #   python scripts/train.py exp=reach2d_plane sim=kinematic policy=mlp trials=3
+# exp comes last: an exp file may set keys of the others (reach2d_global: learner.lr, trials).
 defaults:
-  - exp: reach3d_avoid
   - robot: yumi_right
   - policy: rbf
   - learner: power
   - sim: bullet
   - solver: proxsuite
-  - override hydra/launcher: joblib   # -m sweeps run locally in parallel processes
   - _self_
+  - exp: reach3d_avoid
+  - override hydra/launcher: joblib   # -m sweeps run locally in parallel processes
 
 trials: 10          # independent learning trials (the paper: 10)
 workers: auto       # processes the trials are split over (auto: one per core, at most one per trial);
