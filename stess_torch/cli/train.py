@@ -10,12 +10,16 @@ returns.png into the Hydra run directory, and prints our figures beside the pape
 
 A run checkpoints after every iteration; resuming repeats no roll-out and loses
 none. A configuration mistake (an unknown key, link or obstacle overlapping the
-arm) ends with one line naming it, exit status 2.
+arm) ends with one line naming it, exit status 2. ``+KEY=VALUE`` may only add
+backend options under ``solver.`` (the backend names a bad one); any other key
+that the composed config lacks is refused before anything runs.
 """
 
 from __future__ import annotations
 
+import itertools
 import sys
+from importlib.resources import files
 from pathlib import Path
 
 import hydra
@@ -77,6 +81,63 @@ def train(cfg: DictConfig) -> dict:
     return summary
 
 
+def _groups() -> set[str]:
+    return {p.name for p in files("stess_torch.conf").iterdir() if p.is_dir() and p.name != "__pycache__"}
+
+
+def unknown_key(argv: list[str]) -> str | None:
+    """One line naming the first key override that the composed config lacks, or None.
+
+    Hydra itself only refuses ``KEY=VALUE`` (in several lines, exit 1) and lets
+    ``+KEY=VALUE`` add anything, so a typo would run silently. Composes the config
+    from the group choices (each value of a swept group) and looks every key up.
+    Whatever it cannot judge (a syntax error, an unknown group option, other
+    config dirs) is left to Hydra's own message.
+    """
+    from hydra import compose, initialize_config_module
+    from hydra._internal.utils import get_args_parser
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    try:
+        args = get_args_parser().parse_args(argv)
+        overrides = OverridesParser.create().parse_overrides(args.overrides)
+    except BaseException:   # argparse exits on a bad flag: Hydra says it again
+        return None
+    if args.help or args.hydra_help or args.config_dir or args.config_name or args.config_path:
+        return None
+    groups = _groups()
+    choices, keys = [], []
+    for o in overrides:
+        name = o.key_or_group
+        if name.startswith("hydra") or o.package is not None:
+            continue
+        if name in groups:
+            values = list(o.sweep_string_iterator()) if o.is_sweep_override() else [o.value()]
+            choices.append([f"{name}={v}" for v in values])
+        elif not ((o.is_add() or o.is_force_add()) and name.startswith("solver.")):   # backend options
+            keys.append(o)
+    if not keys:
+        return None
+    missing = object()
+    combos = list(itertools.product(*choices))
+    try:
+        with initialize_config_module("stess_torch.conf", version_base="1.3"):
+            for combo in combos:
+                cfg = compose("config", overrides=list(combo))
+                where = f" with {' '.join(combo)}" if len(combos) > 1 else ""   # which job of a sweep
+                for o in keys:
+                    present = OmegaConf.select(cfg, o.key_or_group, default=missing,
+                                               throw_on_missing=False) is not missing
+                    if o.is_add() and present:
+                        return f"{o.input_line}: {o.key_or_group!r} is already in the config{where}; drop the +"
+                    if not present:
+                        return (f"{o.input_line}: unknown key {o.key_or_group!r}{where} (not in the composed "
+                                f"config; + adds only solver backend options, +solver.KEY=VALUE)")
+    except Exception:
+        return None
+    return None
+
+
 @hydra.main(config_path=CONF, config_name="config", version_base="1.3")
 def app(cfg: DictConfig) -> dict:
     try:
@@ -90,6 +151,10 @@ def app(cfg: DictConfig) -> dict:
 
 def main() -> None:
     """The ``stess-train`` console script: Hydra's command line (sys.argv)."""
+    problem = unknown_key(sys.argv[1:])
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        raise SystemExit(2)
     app()
 
 
