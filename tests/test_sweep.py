@@ -1,10 +1,13 @@
-"""A Hydra multirun through the joblib launcher writes one run directory per job; gather.py tables them."""
+"""A Hydra multirun through the joblib (or submitit) launcher writes one run directory per job; gather.py tables them."""
 
 import csv
+import json
 import os
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -37,3 +40,24 @@ def test_multirun_sweep_and_gather(tmp_path):
     assert sorted((p["runs"], p["trials"], "exp=reach3d " in p["group"] + " ") for p in pooled) == [
         (2, 2, False), (2, 2, True)]
     assert all("seed=" not in p["group"] for p in pooled)
+
+
+def test_submitit_sweep_runs_every_job(tmp_path):
+    # submitit_local drives the same submitit machinery (pickled job, its own process, results read back)
+    # as submitit_slurm on a cluster; a key that only the joblib launcher knows would break it here.
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher",
+                        reason="the cluster extra is not installed: pip install -e '.[cluster]'")
+    sweep = tmp_path / "sweep"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "train.py"), "-m", "hydra/launcher=submitit_local",
+         "exp=reach2d_plane", "sim=kinematic", "trials=1", "exp.rollouts=16", "seed=0,1", "progress=false",
+         f"hydra.sweep.dir={sweep}"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300, check=False)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "Submitit 'local' sweep output dir" in res.stdout + res.stderr
+    runs = sorted(p for p in sweep.iterdir() if p.is_dir() and not p.name.startswith("."))
+    assert [r.name.split("seed=")[1].split(",")[0] for r in runs] == ["0", "1"]
+    for r in runs:
+        summary = json.loads((r / "summary.json").read_text())
+        assert summary["trials"][0]["rollouts"] == 16

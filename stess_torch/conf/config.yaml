@@ -36,5 +36,5 @@ hydra:
     config:
       override_dirname:
         exclude_keys: [progress, resume]
-  launcher:
-    n_jobs: -1     # joblib: one job per core; each job runs one torch thread
+  # joblib's own default n_jobs=-1 is one job per core (each runs one torch thread); it is not
+  # set here, since hydra.launcher.n_jobs would break any other launcher (submitit has no such key).
