@@ -3,21 +3,20 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from hydra import compose, initialize_config_module
 
 from stess_torch.experiments.global_reach import GlobalReachRunner, plane_frame
 from stess_torch.experiments.kinds import runner_class
 
-CONF = str(Path(__file__).resolve().parents[1] / "conf")
+CONF = "stess_torch.conf"   # the configs ship inside the package
 
 
 def compose_cfg(*overrides):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+    with initialize_config_module(CONF, version_base="1.3"):
         return compose("config", overrides=list(overrides))
 
 
@@ -26,11 +25,12 @@ SHORT = ("learner=gradient", "policy=mlp", "trials=1", "exp.episodes=3", "exp.he
 
 
 def test_routing_and_validation():
-    assert runner_class(compose_cfg("exp=reach2d_global", "learner=gradient", "policy=mlp")) is GlobalReachRunner
+    # The exp file selects the gradient learner and the MLP itself; the command line can still swap them.
+    assert runner_class(compose_cfg("exp=reach2d_global")) is GlobalReachRunner
     with pytest.raises(ValueError, match="learner=gradient"):
-        GlobalReachRunner(compose_cfg("exp=reach2d_global", "policy=mlp"), "/nonexistent")
+        GlobalReachRunner(compose_cfg("exp=reach2d_global", "learner=power"), "/nonexistent")
     with pytest.raises(ValueError, match="policy=mlp"):
-        GlobalReachRunner(compose_cfg("exp=reach2d_global", "learner=gradient"), "/nonexistent")
+        GlobalReachRunner(compose_cfg("exp=reach2d_global", "policy=rbf"), "/nonexistent")
 
 
 def test_brief_training_beats_zero_policy_on_heldout(tmp_path):
