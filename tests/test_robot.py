@@ -1,4 +1,4 @@
-"""Robot and Kinematics against PyBullet, finite differences, YUMI.md and the collision meshes."""
+"""Robot and Kinematics against PyBullet, finite differences, the YuMi fact sheet (docs/protocol.md) and the collision meshes."""
 
 import math
 import struct
@@ -81,7 +81,7 @@ class BulletArm:
         return np.array(p.getMatrixFromQuaternion(s[3])).reshape(3, 3), np.array(s[2])
 
 
-# --- YUMI.md ----------------------------------------------------------------------------------
+# --- YuMi facts (docs/protocol.md, "The YuMi arm") ----------------------------------------------------------------------------------
 
 def test_yumi_check_value_gripper_base_at_zero(robots):
     kin = robots["yumi_right"].kinematics(torch.zeros(7, dtype=torch.float64))

@@ -32,7 +32,7 @@ def returns(rewards: torch.Tensor, mode: str) -> tuple[torch.Tensor, torch.Tenso
     ``episodic``: R = r_T · mean_t r_t, the terminal reward scaled by the mean
     step reward, and Q_t = R at every step. The terminal term of eq. 8 is what
     measures success; in the reward-to-go it is diluted by the T−1 step terms
-    (DESIGN.md 3, calibration).
+    (docs/protocol.md, "Calibration").
     """
     T = rewards.shape[1]
     if mode == "reward_to_go":

@@ -1,4 +1,4 @@
-"""PoWER, time-invariant variant (paper sec. II-B; DESIGN.md sec. 3), behind ask/tell.
+"""PoWER, time-invariant variant (paper sec. II-B; docs/protocol.md, "PoWER, time-invariant"), behind ask/tell.
 
 Exploration. One noise draw per roll-out, E_j ~ N(0, γ·β) over the whole flat
 parameter vector (P,). For a local policy (RBF) only the parameters of the

@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
 <!-- ABB YuMi (IRB 14000), right arm with servo gripper, written for stess_torch from
-     the project's YUMI.md fact sheet (joint origins, limits, speeds). Geometry is primitive:
+     the YuMi fact sheet in docs/protocol.md (joint origins, limits, speeds). Geometry is primitive:
      collision = spheres only (the same spheres feed the avoidance tasks and PyBullet),
      visual = cylinders/boxes/spheres. Inertials are plausible placeholders.
      Frames: world = yumi_base_link; yumi_body sits 0.1 m above it.

@@ -42,7 +42,7 @@ grasp:
   close_s: 1.0
   lift_s: 1.0
   lift_speed: 0.06           # m/s: lifts 6 cm
-  finger_speed: 0.025        # m/s, the YuMi gripper's top speed (YUMI.md)
+  finger_speed: 0.025        # m/s, the YuMi gripper's top speed (docs/protocol.md, "The YuMi arm")
   success_opening: 0.005     # m finger joint value: below it the grasp is empty (pads touch at 0.005)
   success_rise: 0.03         # m the object must rise (half the lift)
 

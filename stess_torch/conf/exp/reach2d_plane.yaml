@@ -14,7 +14,7 @@ kernels:
 # Calibrated (paper: 0.001). In our units (ė* in m/s, episodic return in [0, 1])
 # γ = 0.001 moves the arm ~2 cm per roll-out and learns nothing in 300; over
 # 10 trials (sim=kinematic) γ = 0.15 converged 9/10 after 108 roll-outs on
-# average, γ = 0.3 9/10 after 77 (DESIGN.md 3 calibration; README).
+# average, γ = 0.3 9/10 after 77 (docs/protocol.md "Calibration"; docs/reproduction.md).
 gamma: 0.3
 # Ours (paper: no window). The K best are averaged kernel by kernel; when they went
 # different ways round the plate their mean goes neither way, no roll-out drawn around

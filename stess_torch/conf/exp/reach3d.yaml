@@ -1,6 +1,6 @@
 # Exp 1 of the paper (sec. III-A): only joint limits above the learned 3-D reach.
 # The paper's values are kept where they reproduce its behaviour; calibrated
-# values say so next to them (DESIGN.md 3).
+# values say so next to them (docs/protocol.md, "Decisions where the paper is silent").
 name: reach3d
 kind: reach
 avoidance: false     # Exp 2 adds arm–plate clearance above the movement
@@ -29,7 +29,7 @@ converge_tol: 0.02         # converged when the noise-free final distance < 2 cm
 reward:
   alpha1: 0.001            # eq. 8 (paper)
   alpha2: 10.0             # eq. 8 (paper)
-  returns: episodic        # terminal reward × mean step reward (DESIGN.md 3); or reward_to_go
+  returns: episodic        # terminal reward × mean step reward (docs/protocol.md, "Calibration"); or reward_to_go
 joint_margin: 0.05         # rad kept from every joint limit
 clearance_margin: 0.01     # m kept between every arm sphere and the plate
 clearance_rows: 8          # the 8 closest sphere–plate pairs: a fixed-size level
