@@ -30,6 +30,7 @@ PAIRINGS = [
     ("PoWER + MLP", ["learner=power", "policy=mlp"]),
     ("gradient + MLP", ["learner=gradient", "policy=mlp", "learner.lr=0.003"]),
     ("gradient + RBF", ["learner=gradient", "policy=rbf", "learner.lr=0.02", "learner.init_std=0.05"]),
+    ("CEM + RBF (population 10, 3 elites)", ["learner=cem", "policy=rbf"]),
 ]
 
 
