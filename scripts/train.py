@@ -21,7 +21,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from stess_torch.experiments.checkpoint import CHECKPOINT, CheckpointError
+from stess_torch.experiments.checkpoint import CHECKPOINT, CheckpointError, load_run_file
 from stess_torch.experiments.report import comparison_table, plot_returns, return_curve
 from stess_torch.experiments.runner import ConfigError, run_experiment
 
@@ -31,17 +31,18 @@ SESSION_KEYS = ("resume", "progress", "torch_threads")   # may change between th
 
 def resumed_config(cfg: DictConfig, overrides: list[str]) -> DictConfig:
     """The config saved in ``cfg.resume``'s checkpoint; command-line keys must agree with it."""
-    import torch
-
     run_dir = Path(cfg.resume)
     path = run_dir / CHECKPOINT
     if not path.exists():
         raise ConfigError(f"resume={cfg.resume}: no {CHECKPOINT} there (not a run directory, or a run "
                           f"started before checkpoints)")
-    try:
-        saved = OmegaConf.create(torch.load(path, weights_only=False)["config"])
-    except Exception as e:
-        raise ConfigError(f"resume={cfg.resume}: cannot read {path}: {e}") from e
+    try:   # weights_only: a run directory from someone else must not run their code
+        state = load_run_file(path)
+    except CheckpointError as e:
+        raise CheckpointError(f"resume={cfg.resume}: {e}") from None
+    if not isinstance(state.get("config"), dict):
+        raise CheckpointError(f"resume={cfg.resume}: {path} holds no 'config' dict")
+    saved = OmegaConf.create(state["config"])
     for item in overrides:
         key = item.split("=", 1)[0].lstrip("+~")
         if key.split(".")[0] in SESSION_KEYS or key.startswith("hydra"):

@@ -13,7 +13,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from stess_torch.experiments.checkpoint import CHECKPOINT
+from stess_torch.experiments.checkpoint import CHECKPOINT, load_run_file
 from stess_torch.experiments.parallel import SHARDS, resolve_workers, shard_dir, shard_indices, usable_cores
 from stess_torch.experiments.runner import ConfigError, run_experiment
 
@@ -92,8 +92,8 @@ def test_two_workers_write_the_run_directory_of_one_process(tmp_path):
         b = np.load(tmp_path / "two" / f"trial_{i:02d}" / "rollouts.npz")
         assert np.allclose(a["R"], b["R"], atol=TOL, rtol=0) and a["R"].size == int(one["trials"][i]["rollouts"])
         assert np.allclose(a["q"], b["q"], atol=1e-6, rtol=0)   # stored as float32
-        p1 = torch.load(tmp_path / "one" / f"trial_{i:02d}" / "policy.pt", weights_only=False)
-        p2 = torch.load(tmp_path / "two" / f"trial_{i:02d}" / "policy.pt", weights_only=False)
+        p1 = load_run_file(tmp_path / "one" / f"trial_{i:02d}" / "policy.pt")
+        p2 = load_run_file(tmp_path / "two" / f"trial_{i:02d}" / "policy.pt")
         assert torch.allclose(p1["theta"], p2["theta"], atol=TOL, rtol=0)
 
 
@@ -110,7 +110,7 @@ def shard_iterations(run_dir: Path) -> int:
     done = []
     for k in range(2):
         try:
-            state = torch.load(shard_dir(run_dir, k) / CHECKPOINT, weights_only=False)
+            state = load_run_file(shard_dir(run_dir, k) / CHECKPOINT)
         except Exception:  # noqa: BLE001 - not written yet, or being renamed into place
             return 0
         done.append(state["iteration"])

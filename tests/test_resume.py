@@ -13,7 +13,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from stess_torch.experiments.checkpoint import CHECKPOINT, LOGS, Checkpointer
+from stess_torch.experiments.checkpoint import CHECKPOINT, LOGS, Checkpointer, load_run_file
 from stess_torch.experiments.runner import ConfigError, ReachRunner, run_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,7 +37,7 @@ def train(*args, **kw):
 
 def iterations_done(run_dir: Path) -> int:
     try:
-        state = torch.load(run_dir / CHECKPOINT, weights_only=False)
+        state = load_run_file(run_dir / CHECKPOINT)
     except Exception:  # noqa: BLE001 - not written yet, or being renamed into place
         return 0
     return -1 if state["finished"] else state["iteration"]

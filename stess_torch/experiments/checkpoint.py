@@ -16,14 +16,24 @@ complete checkpoint, and logs of iterations after it are ignored on resume.
 
 It is generic over the trial records: every dataclass field of a trial but
 ``policy`` and ``learner`` is saved, lists as logs, everything else as scalars.
+
+Every file of a run directory is read back with :func:`load_run_file`, i.e.
+``torch.load(weights_only=True)``: opening someone else's run never unpickles
+arbitrary Python objects (that would run their code). So what is written holds
+only tensors and plain containers: :func:`atomic_save` stores numpy arrays and
+scalars as tagged tensors (:func:`load_run_file` turns them back) and OmegaConf
+containers as plain dicts and lists.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
+import pickle
 import random
+import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -32,18 +42,82 @@ from ..errors import CheckpointError
 
 CHECKPOINT = "checkpoint.pt"
 LOGS = "checkpoint_logs"
-VERSION = 1
+VERSION = 2   # 2: only weights_only-loadable content (numpy as tagged tensors); 1 pickled numpy objects
 _OBJECTS = ("policy", "learner")  # saved through their own state_dict
+_NDARRAY = "__ndarray__"          # key of a numpy array or scalar stored as a tensor
 
 
+def to_safe(obj: Any) -> Any:
+    """``obj`` with numpy arrays/scalars as tagged tensors and OmegaConf containers as plain ones.
+
+    Recurses through dicts, lists and tuples; what comes out loads with
+    ``torch.load(weights_only=True)`` as long as the rest is tensors and
+    Python scalars, strings and None. :func:`from_safe` is the inverse.
+    """
+    if isinstance(obj, (np.ndarray, np.generic)):
+        a = np.asarray(obj)
+        if a.dtype.kind not in "biuf":   # strings, objects, ...: no tensor holds them
+            raise CheckpointError(f"cannot store a numpy array of dtype {a.dtype} in a run file; "
+                                  f"convert it to a list or a numeric array")
+        return {_NDARRAY: torch.from_numpy(a.copy()), "scalar": isinstance(obj, np.generic)}
+    if isinstance(obj, dict):
+        return {k: to_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        out = [to_safe(v) for v in obj]
+        return out if isinstance(obj, list) else tuple(out)
+    if type(obj).__module__.startswith("omegaconf"):   # DictConfig / ListConfig: pickled as classes
+        from omegaconf import OmegaConf
+
+        return to_safe(OmegaConf.to_container(obj, resolve=True))
+    return obj
+
+
+def from_safe(obj: Any) -> Any:
+    """Inverse of :func:`to_safe`: tagged tensors back to numpy arrays (or numpy scalars)."""
+    if isinstance(obj, dict):
+        if set(obj) == {_NDARRAY, "scalar"} and isinstance(obj[_NDARRAY], torch.Tensor):
+            a = obj[_NDARRAY].numpy()
+            return a[()] if obj["scalar"] else a
+        return {k: from_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [from_safe(v) for v in obj]
+    if isinstance(obj, tuple):
+        return tuple(from_safe(v) for v in obj)
+    return obj
 
 
 def atomic_save(obj, path: Path) -> None:
-    """torch.save to ``path`` via a temporary file and a rename: never a half-written file."""
+    """torch.save ``to_safe(obj)`` to ``path`` via a temporary file and a rename: never a half-written file."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
+    torch.save(to_safe(obj), tmp)
     os.replace(tmp, path)
+
+
+def load_run_file(path: Path) -> dict:
+    """A run directory's ``.pt`` file (policy.pt, checkpoint.pt, a log) as a dict, never unpickling code.
+
+    Loads with ``torch.load(weights_only=True)``: tensors and plain containers
+    only. Raises :class:`CheckpointError` naming the file when it is missing,
+    damaged, not a dict, or holds other Python objects (which are not unpickled).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"no {path.name} in {path.parent}")
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        # torch's message is several paragraphs; keep the culprit: "Unsupported global: GLOBAL os.system ..."
+        m = re.search(r"GLOBAL ([\w.]+)", str(e))
+        what = f" ({m.group(1)})" if m else ""
+        raise CheckpointError(f"{path}: holds non-tensor Python objects{what} and will not be unpickled "
+                              f"(it may come from an older stess_torch or another program)") from None
+    except Exception as e:  # noqa: BLE001 - truncated, not a torch file, ...: say which file
+        detail = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise CheckpointError(f"{path}: cannot be read ({detail})") from None
+    if not isinstance(obj, dict):
+        raise CheckpointError(f"{path}: expected a dict, found a {type(obj).__name__}")
+    return from_safe(obj)
 
 
 def _split(trial) -> tuple[dict, dict]:
@@ -58,6 +132,7 @@ def _split(trial) -> tuple[dict, dict]:
 
 
 def _rng_state() -> dict:
+    # numpy's state is a tuple holding a uint32 array: atomic_save stores that as a tagged tensor.
     return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
 
 
@@ -68,14 +143,11 @@ def _set_rng_state(state: dict) -> None:
 
 
 def read_checkpoint(path: Path) -> dict:
-    """A checkpoint file's dict; CheckpointError naming the file if it is missing, foreign or damaged."""
-    path = Path(path)
-    if not path.exists():
-        raise CheckpointError(f"resume: no {path.name} in {path.parent}")
+    """A checkpoint file's dict; CheckpointError naming the file if it is missing, foreign, damaged or unsafe."""
     try:
-        return torch.load(path, weights_only=False)
-    except Exception as e:  # a foreign or damaged file: say which
-        raise CheckpointError(f"resume: cannot read {path}: {e}") from e
+        return load_run_file(path)
+    except CheckpointError as e:
+        raise CheckpointError(f"resume: {e}") from None
 
 
 class Checkpointer:
@@ -130,7 +202,7 @@ class Checkpointer:
             f = self.logs / f"iter_{i:06d}.pt"
             if not f.exists():
                 raise CheckpointError(f"resume: log {f} of iteration {i} is missing")
-            chunk = torch.load(f, weights_only=False)
+            chunk = read_checkpoint(f)
             for t in trials:
                 for k, v in chunk[t.index].items():
                     getattr(t, k).extend(v)
