@@ -338,8 +338,13 @@ class Robot:
 
     def __init__(self, *, name: str, urdf_path: Path, chain: pk.SerialChain, ee_link: str,
                  tcp_offset: torch.Tensor, q_lower: torch.Tensor, q_upper: torch.Tensor,
-                 qd_max: torch.Tensor, q_home: torch.Tensor, collision_spheres: list[CollisionSphere]):
+                 qd_max: torch.Tensor, q_home: torch.Tensor, collision_spheres: list[CollisionSphere],
+                 off_chain_joint_positions: Mapping[str, float] | None = None):
         self.name = name
+        # Joints off the chain (fingers) held at these values: where the collision spheres were placed,
+        # and where a simulator holds them (scene.json records them for a replay).
+        self.off_chain_joint_positions: dict[str, float] = {str(k): float(v) for k, v in
+                                                             (off_chain_joint_positions or {}).items()}
         self.urdf_path = Path(urdf_path).resolve()
         self._chain = chain
         self.dtype = chain.dtype
@@ -462,7 +467,7 @@ class Robot:
 
         return cls(name=name or ET.fromstring(text).get("name") or path.stem, urdf_path=path, chain=chain,
                    ee_link=end_link, tcp_offset=tcp, q_lower=lower, q_upper=upper, qd_max=qd_max,
-                   q_home=q_home, collision_spheres=spheres)
+                   q_home=q_home, collision_spheres=spheres, off_chain_joint_positions=off_chain_joint_positions)
 
     @classmethod
     def load(cls, name: str, dtype: torch.dtype = torch.float64, device=None) -> "Robot":
@@ -481,7 +486,8 @@ class Robot:
                                               device=torch.device(device) if device is not None else self.device)
         return Robot(name=self.name, urdf_path=self.urdf_path, chain=chain, ee_link=self.ee_link,
                      tcp_offset=self.tcp_offset, q_lower=self.q_lower, q_upper=self.q_upper,
-                     qd_max=self.qd_max, q_home=self.q_home, collision_spheres=self.collision_spheres)
+                     qd_max=self.qd_max, q_home=self.q_home, collision_spheres=self.collision_spheres,
+                     off_chain_joint_positions=self.off_chain_joint_positions)
 
     # ---- kinematics ----------------------------------------------------------------------
 

@@ -10,7 +10,7 @@ import torch
 from stess_torch.geometry import Box, Cylinder, Plane, Sphere, quaternion_to_matrix
 from stess_torch.robot import Robot
 from stess_torch.sim import BulletSim, JointLimitError, KinematicSim, Scene, Simulator, make_sim
-from stess_torch.sim.scene import REPO_ROOT
+from stess_torch.sim.scene import resolve_urdf
 
 DT = 0.02
 
@@ -158,11 +158,15 @@ def test_scene_json_round_trip_matches_design(yumi, tmp_path):
     data = json.loads(path.read_text())
 
     assert set(data) == {"robot", "obstacles", "target"}
-    assert set(data["robot"]) == {"name", "urdf", "base_position", "base_orientation", "joint_names"}
+    assert set(data["robot"]) == {"name", "urdf", "base_position", "base_orientation", "joint_names", "ee_link",
+                                  "tcp_offset", "off_chain_joint_positions"}
     assert data["robot"]["name"] == "yumi_right"
-    assert data["robot"]["urdf"] == "stess_torch/assets/yumi/yumi_right.urdf"
-    assert (REPO_ROOT / data["robot"]["urdf"]).resolve() == yumi.urdf_path
+    # Package-relative, so it resolves after a wheel install too (not against the checkout).
+    assert data["robot"]["urdf"] == {"package": "stess_torch", "resource": "assets/yumi/yumi_right.urdf"}
+    assert resolve_urdf(data["robot"]["urdf"]).resolve() == yumi.urdf_path
     assert data["robot"]["joint_names"] == yumi.joint_names
+    assert data["robot"]["ee_link"] == "gripper_r_tcp"
+    assert data["robot"]["off_chain_joint_positions"] == {"gripper_r_joint": 0.025, "gripper_r_joint_m": 0.025}
     plate = next(o for o in data["obstacles"] if o["name"] == "plate")
     assert set(plate) == {"name", "type", "position", "orientation", "half_extents"} and plate["type"] == "box"
     ball = next(o for o in data["obstacles"] if o["name"] == "ball")

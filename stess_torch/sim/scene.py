@@ -1,8 +1,14 @@
 """The scene a roll-out runs in: robot name and base pose, named obstacles, target.
 
 A :class:`Scene` is simulator-agnostic: both simulators build their collision
-world from it, and ``scene.json`` (DESIGN.md 2.2) records it so that a run can
-be rebuilt in either simulator later.
+world from it, and ``scene.json`` records it so that a run can be rebuilt in
+either simulator later, by anyone: the robot entry names the URDF by package
+and resource (``{"package": "stess_torch", "resource": "assets/yumi/yumi_right.urdf"}``,
+or ``pybullet_data`` for the Panda and the iiwa), so it resolves after a wheel
+install; only a user's own URDF is an absolute path. It also records the chain
+(joint names, end-effector link, TCP offset) and the values the joints off the
+chain (the fingers) were held at; :meth:`Scene.load_robot` rebuilds the robot
+from all that.
 """
 
 from __future__ import annotations
@@ -10,7 +16,8 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
+from typing import Any
 
 import torch
 
@@ -29,8 +36,63 @@ from ..errors import InputError
 OBSTACLE_TYPES = (Box, Sphere, Plane, Cylinder)
 PART_TYPES = (Box, Sphere)
 
-# scene.json stores URDF paths relative to the repository root (the folder above the package).
+# Older scene.json files stored URDF paths relative to the checkout (the folder above the package).
 REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def _package_roots() -> dict[str, Path]:
+    """The packages a scene.json may name a URDF in, and where they are installed.
+
+    A fixed list: resolving a file must not import whatever package a foreign file names.
+    """
+    roots = {"stess_torch": Path(__file__).resolve().parents[1]}
+    try:
+        import pybullet_data
+
+        roots["pybullet_data"] = Path(pybullet_data.getDataPath()).resolve()
+    except ImportError:  # only the Panda and the iiwa need it
+        pass
+    return roots
+
+
+def urdf_entry(path) -> str | dict:
+    """scene.json's form of a URDF path: package + resource inside a known package, else absolute."""
+    urdf = Path(path).resolve()
+    for package, root in _package_roots().items():
+        if urdf.is_relative_to(root):
+            return {"package": package, "resource": urdf.relative_to(root).as_posix()}
+    return str(urdf)
+
+
+def resolve_urdf(entry: str | dict) -> Path:
+    """The file a scene.json ``robot.urdf`` entry names (see :func:`urdf_entry`); InputError if none."""
+    if isinstance(entry, dict):
+        package, resource = entry.get("package"), entry.get("resource")
+        roots = _package_roots()
+        if package not in roots:
+            raise InputError(f"scene.json robot.urdf: package {package!r} is not one of {sorted(roots)}")
+        rel = PurePosixPath(str(resource or ""))
+        if not resource or rel.is_absolute() or ".." in rel.parts:
+            raise InputError(f"scene.json robot.urdf: resource {resource!r} must be a path inside {package}")
+        path = roots[package] / rel
+    elif isinstance(entry, str) and entry:
+        path = Path(entry) if Path(entry).is_absolute() else REPO_ROOT / entry   # older files: checkout-relative
+    else:
+        raise InputError(f"scene.json robot.urdf must be a path or {{package, resource}}, got {entry!r}")
+    if not path.is_file():
+        raise InputError(f"scene.json robot.urdf {entry!r}: no file at {path}")
+    return path
+
+
+def _joint_values(value, key: str) -> dict[str, float]:
+    if not isinstance(value, dict):
+        raise InputError(f"scene.json {key} must be a dict joint name -> value, got {type(value).__name__}")
+    out = {}
+    for name, v in value.items():
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            raise InputError(f"scene.json {key}[{name!r}] must be a finite number, got {v!r}")
+        out[str(name)] = float(v)
+    return out
 
 
 def _floats(value, name: str, size: int) -> tuple[float, ...]:
@@ -132,6 +194,16 @@ class SceneObject:
                    d.get("friction", 1.0), tuple(d.get("no_contact_links", ())), d.get("rgba", (0.8, 0.55, 0.3, 1)))
 
 
+def _off_chain_of(robot) -> dict[str, float]:
+    """The off-chain joint values ``robot`` holds (a robot without the attribute: its built-in ones)."""
+    pos = getattr(robot, "off_chain_joint_positions", None)
+    if pos is None:
+        from stess_torch.robot import KNOWN_ROBOTS
+
+        pos = KNOWN_ROBOTS.get(getattr(robot, "name", None), {}).get("off_chain_joint_positions") or {}
+    return {str(k): float(v) for k, v in pos.items()}
+
+
 def yaw_quaternion(degrees: float) -> tuple:
     """(x, y, z, w) of a rotation by ``degrees`` about the world z axis."""
     h = math.radians(float(degrees)) / 2
@@ -153,8 +225,10 @@ class Scene:
         objects: name -> :class:`SceneObject`, dynamic bodies (not obstacles:
             they do not count in clearances); reset to their start pose with the robot.
         extra: free-form, JSON-serialisable experiment data written to scene.json.
-        urdf, joint_names: what a scene.json said about the robot; filled by
-            :meth:`from_json` so that a replay can check its column order.
+        urdf, joint_names, ee_link, tcp_offset, off_chain_joint_positions: what a
+            scene.json said about the robot; filled by :meth:`from_json` so that a
+            replay can rebuild it (:meth:`load_robot`) and check its column order.
+            None where an older scene.json has no such key.
     """
 
     robot_name: str
@@ -163,9 +237,12 @@ class Scene:
     obstacles: dict = field(default_factory=dict)
     target: torch.Tensor | None = None
     extra: dict = field(default_factory=dict)
-    urdf: str | None = None
+    urdf: str | dict | None = None
     joint_names: list[str] | None = None
     objects: dict = field(default_factory=dict)
+    ee_link: str | None = None
+    tcp_offset: tuple | None = None
+    off_chain_joint_positions: dict[str, float] | None = None
 
     def __post_init__(self):
         if not isinstance(self.robot_name, str) or not self.robot_name:
@@ -184,6 +261,11 @@ class Scene:
                 raise InputError(f"scene object {name!r} has the name of an obstacle")
         if not isinstance(self.extra, dict):
             raise InputError(f"Scene.extra must be a dict, got {type(self.extra).__name__}")
+        if self.tcp_offset is not None:
+            self.tcp_offset = _floats(self.tcp_offset, "tcp_offset", 3)
+        if self.off_chain_joint_positions is not None:
+            self.off_chain_joint_positions = _joint_values(self.off_chain_joint_positions,
+                                                           "robot.off_chain_joint_positions")
 
     @staticmethod
     def _named(obstacles) -> dict:
@@ -215,24 +297,25 @@ class Scene:
         return all(abs(c) < 1e-12 for c in self.base_position) and abs(abs(self.base_orientation[3]) - 1) < 1e-12
 
     def to_dict(self, robot) -> dict:
-        """The scene.json content (DESIGN.md 2.2) for ``robot``, whose name must match.
+        """The scene.json content for ``robot``, whose name must match.
 
-        Keys: robot (name, urdf, base_position, base_orientation, joint_names),
+        Keys: robot (name, urdf (see :func:`urdf_entry`), base_position,
+        base_orientation, joint_names, ee_link, tcp_offset, off_chain_joint_positions),
         obstacles (``geometry.primitive_to_dict`` entries, in insertion order),
-        target; plus ``extra`` when it is not empty.
+        target; plus ``objects`` and ``extra`` when not empty.
         """
         if robot.name != self.robot_name:
             raise InputError(f"scene is for robot {self.robot_name!r}, got robot {robot.name!r}")
-        urdf = Path(robot.urdf_path).resolve()
-        # Relative inside the repository so that a run directory can move between machines.
-        urdf_str = str(urdf.relative_to(REPO_ROOT)) if urdf.is_relative_to(REPO_ROOT) else str(urdf)
         out = {
             "robot": {
                 "name": self.robot_name,
-                "urdf": urdf_str,
+                "urdf": urdf_entry(robot.urdf_path),
                 "base_position": list(self.base_position),
                 "base_orientation": list(self.base_orientation),
                 "joint_names": list(robot.joint_names),
+                "ee_link": robot.ee_link,
+                "tcp_offset": [float(c) for c in robot.tcp_offset.tolist()],
+                "off_chain_joint_positions": _off_chain_of(robot),
             },
             "obstacles": [primitive_to_dict(name, prim) for name, prim in self.obstacles.items()],
             "target": None if self.target is None else self.target.tolist(),
@@ -277,12 +360,62 @@ class Scene:
             objects={e.get("name", f"object_{i}"): SceneObject.from_dict(e) for i, e in enumerate(data.get("objects", []))},
             urdf=rob.get("urdf"),
             joint_names=rob.get("joint_names"),
+            ee_link=rob.get("ee_link"),
+            tcp_offset=rob.get("tcp_offset"),
+            off_chain_joint_positions=rob.get("off_chain_joint_positions"),
         )
 
     @classmethod
     def from_json(cls, path) -> "Scene":
-        """Read a scene.json written by :meth:`to_json`."""
-        return cls.from_dict(json.loads(Path(path).read_text()))
+        """Read a scene.json written by :meth:`to_json`; InputError naming the file if it cannot."""
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, ValueError) as e:
+            raise InputError(f"{path}: not a readable scene.json ({e})") from None
+        if not isinstance(data, dict):
+            raise InputError(f"{path}: expected a JSON object, found {type(data).__name__}")
+        try:
+            return cls.from_dict(data)
+        except InputError as e:
+            raise InputError(f"{path}: {e}") from None
+
+    def load_robot(self, dtype: torch.dtype = torch.float64) -> Any:
+        """The robot this scene recorded: same URDF, chain, TCP and off-chain joint values.
+
+        A built-in robot (``KNOWN_ROBOTS``) keeps its own q_home and collision
+        spheres; keys an older scene.json lacks fall back to the built-in ones
+        (``Robot.load``). Another robot needs its URDF and ``ee_link`` recorded.
+        """
+        from stess_torch.robot import KNOWN_ROBOTS, Robot
+
+        spec = KNOWN_ROBOTS.get(self.robot_name)
+        if spec is None:
+            if self.urdf is None or self.ee_link is None:
+                raise InputError(f"scene.json: robot {self.robot_name!r} is not built in "
+                                 f"({sorted(KNOWN_ROBOTS)}) and needs robot.urdf and robot.ee_link to be rebuilt")
+            urdf, extra = resolve_urdf(self.urdf), {}
+        else:
+            try:
+                urdf = resolve_urdf(self.urdf) if self.urdf is not None else spec["urdf"]()
+            except InputError:
+                if not isinstance(self.urdf, str) or Path(self.urdf).is_absolute():
+                    raise
+                urdf = spec["urdf"]()   # an older, checkout-relative entry: the installed built-in file
+            extra = dict(q_home=spec["q_home"], collision_spheres=spec.get("collision_spheres"),
+                         base_link=spec.get("base_link"))
+        ee = self.ee_link or (spec["end_link"] if spec else None)
+        if self.tcp_offset is not None:
+            tcp = self.tcp_offset
+        else:
+            tcp = spec.get("tcp_offset", (0, 0, 0)) if spec and ee == spec["end_link"] else (0, 0, 0)
+        off = self.off_chain_joint_positions
+        if off is None:
+            off = spec.get("off_chain_joint_positions") if spec else None
+        robot = Robot.from_urdf(urdf, ee, extra.pop("base_link", None), tcp, name=self.robot_name,
+                                off_chain_joint_positions=off, dtype=dtype, **extra)
+        self.check_robot(robot)
+        return robot
 
     def check_robot(self, robot) -> None:
         """Raise if ``robot`` is not the robot this scene was made (or recorded) for."""
