@@ -19,16 +19,15 @@ import sys
 import time
 from pathlib import Path
 
-import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from stess_torch.cli.replay import compare_grasps
+from stess_torch.experiments.checkpoint import load_run_file
 from stess_torch.experiments.report import plot_returns, return_curve
 from stess_torch.experiments.runner import run_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "scripts"))
-from replay import compare_grasps  # noqa: E402
 
 EXPERIMENTS = ["grasp_box", "grasp_toy"]
 
@@ -79,7 +78,7 @@ def main(overrides: list[str]) -> None:
             curves[name] = (x[:last], y[:last])
             saved = json.loads((run_dir / "summary.json").read_text())
             if saved["trials"]:
-                saved_policy = torch.load(run_dir / "trial_00" / "policy.pt", weights_only=False)
+                saved_policy = load_run_file(run_dir / "trial_00" / "policy.pt")
                 compare_grasps(run_dir / "trial_00", cfg, saved_policy, frames_n=6, gif=True)
     cfg_note = " ".join(overrides) or "defaults"
     table = grasp_table(rows)

@@ -1,59 +1,118 @@
 """Replay a trial's learned policy in PyBullet and save a picture strip (and a GIF) of the motion.
 
-    python scripts/replay.py RUN_DIR/trial_XX [--frames 6] [--gif] [--gui] [--initial | --compare]
+    stess-replay RUN_DIR/trial_XX [--frames 6] [--gif] [--gui] [--initial | --compare]
+    (or: python scripts/replay.py RUN_DIR/trial_XX ...)
 
 Rebuilds the experiment from the run's own config (RUN_DIR/.hydra/config.yaml,
 or RUN_DIR/config.yaml), loads trial_XX/policy.pt and rolls the noise-free
-policy out through the same hierarchy in BulletSim. Writes trial_XX/replay.png
-(and replay.gif).
+policy out through the same hierarchy in BulletSim. The robot and the world
+come from RUN_DIR/scene.json when the run wrote one (URDF, end-effector link,
+base pose, obstacles and the finger positions the run held), so that the
+replay sees what the run saw. Writes trial_XX/replay.png (and replay.gif).
 
 Grasp experiments (exp.kind=grasp) replay the roll-out and then the grasp
 (close in, close the fingers, lift) and print whether it held. ``--initial``
 replays the unlearned policy (θ = 0) instead (replay_initial.png/.gif);
 ``--compare`` writes replay_compare.png, the initial grasp above the learned
 one (the paper's Fig. 9), and both GIFs.
+
+policy.pt is read with ``torch.load(weights_only=True)``: replaying someone
+else's run never runs code from its files.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
 import torch
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 from PIL import Image
 
+from stess_torch.errors import InputError, StessError
+from stess_torch.experiments.checkpoint import load_run_file
 from stess_torch.experiments.reach import build_reach
 from stess_torch.experiments.rollout import exploring_policy
 from stess_torch.experiments.runner import make_policy
 from stess_torch.robot import Robot
 from stess_torch.sim import BulletSim
+from stess_torch.sim.scene import Scene
 
 CAMERA = {"target": [0.4, -0.25, 0.25], "distance": 0.9, "yaw": 120, "pitch": -20}
 GRASP_CAMERA = {"target": [0.42, -0.16, 0.08], "distance": 0.6, "yaw": 0, "pitch": -28}
 TABLE_COLOR = (0.75, 0.75, 0.72, 1.0)
 
 
-def load_run(trial: Path):
-    """(cfg, saved policy.pt dict) of a trial folder."""
+def load_run(trial: Path) -> tuple[DictConfig, dict]:
+    """(cfg, saved policy.pt dict) of a trial folder; CheckpointError if policy.pt is unsafe or damaged."""
+    trial = Path(trial)
     cfg_path = next((p for p in (trial.parent / ".hydra" / "config.yaml", trial.parent / "config.yaml") if p.exists()),
                     None)
     if not (trial / "policy.pt").exists() or cfg_path is None:
-        raise SystemExit(f"{trial} must be a trial folder of a train.py run (policy.pt, ../.hydra/config.yaml)")
-    return OmegaConf.load(cfg_path), torch.load(trial / "policy.pt", weights_only=False)
+        raise InputError(f"{trial} must be a trial folder of a train.py run (policy.pt, ../.hydra/config.yaml)")
+    saved = load_run_file(trial / "policy.pt")
+    if "policy" not in saved:
+        raise InputError(f"{trial / 'policy.pt'} lacks key 'policy' (the policy's state_dict)")
+    return OmegaConf.load(cfg_path), saved
 
 
-def replay_reach(trial: Path, cfg, saved, frames_n: int, gif: bool, gui: bool) -> None:
-    robot = Robot.load(cfg.robot.name)
-    setup = build_reach(cfg.exp, robot, solver=cfg.solver.backend, damping=float(cfg.solver.damping))
+def recorded_scene(trial: Path) -> Scene | None:
+    """RUN_DIR/scene.json of a trial folder, or None for a run that wrote none."""
+    path = Path(trial).parent / "scene.json"
+    return Scene.from_json(path) if path.exists() else None
+
+
+def replay_robot(cfg, scene: Scene | None) -> Robot:
+    """The run's robot: rebuilt from scene.json when there is one, else ``Robot.load(robot.name)``."""
+    if scene is None:
+        return Robot.load(cfg.robot.name)
+    if scene.robot_name != cfg.robot.name:
+        raise InputError(f"scene.json is for robot {scene.robot_name!r}, the run's config for {cfg.robot.name!r}")
+    return scene.load_robot()
+
+
+def _solver_spec(cfg, grasp: bool = False) -> dict:
+    """The cascade solver the run used: its backend and options (the runner's ``solver_spec``)."""
+    spec = {str(k): v for k, v in cfg.solver.items() if k != "damping"}
+    if grasp and cfg.exp.get("solver_backend"):
+        spec["backend"] = cfg.exp.solver_backend
+    return spec
+
+
+def _sim_kwargs(cfg, gui: bool) -> dict:
+    """BulletSim's settings: the run's own when it ran in PyBullet (substeps, forces, solver), else dt only."""
+    if cfg.sim.name == "bullet":
+        kw = {str(k): v for k, v in cfg.sim.items() if k not in ("name", "gui")}
+    else:
+        kw = {"dt": float(cfg.sim.dt)}
+    return {**kw, "gui": gui}
+
+
+def _world(setup_scene: Scene, recorded: Scene | None) -> tuple[Scene, dict | None]:
+    """The scene BulletSim builds and the off-chain joint values it holds (None: the robot's own)."""
+    if recorded is None:
+        return setup_scene, None
+    return recorded, recorded.off_chain_joint_positions
+
+
+def replay_reach(trial: Path, cfg, saved, frames_n: int = 6, gif: bool = False, gui: bool = False) -> dict:
+    """Roll the learned policy out once; writes trial/replay.png, returns final distance and min clearance."""
+    trial = Path(trial)
+    recorded = recorded_scene(trial)
+    robot = replay_robot(cfg, recorded)
+    setup = build_reach(cfg.exp, robot, solver=_solver_spec(cfg), damping=float(cfg.solver.damping))
     policy = make_policy(cfg.policy, setup)
     policy.load_state_dict(saved["policy"])
     log: list = []
     setup.policy_slot.set_policy(exploring_policy(policy, policy.get_flat().unsqueeze(0), None, log))
 
-    sim = BulletSim(robot, setup.scene, dt=float(cfg.sim.dt), gui=gui, colors={"plate": (0.1, 0.1, 0.1, 1)})
-    steps = int(round(float(cfg.exp.horizon_s) / float(cfg.sim.dt)))
+    scene, passive = _world(setup.scene, recorded)
+    sim_kw = _sim_kwargs(cfg, gui)
+    colors = {"plate": (0.1, 0.1, 0.1, 1)} if "plate" in scene.obstacles else {}
+    sim = BulletSim(robot, scene, colors=colors, passive_positions=passive, **sim_kw)
+    steps = int(round(float(cfg.exp.horizon_s) / float(sim_kw["dt"])))
     keep = set(np.linspace(0, steps, frames_n).round().astype(int).tolist())
     frames, q = [], sim.reset(setup.q0.unsqueeze(0))
     min_clear = float(sim.min_clearance()[0])
@@ -68,12 +127,14 @@ def replay_reach(trial: Path, cfg, saved, frames_n: int, gif: bool, gui: bool) -
     sim.close()
     strip = np.concatenate([img for t, img in frames if t in keep], axis=1)
     Image.fromarray(strip).save(trial / "replay.png")
-    print(f"final distance {(ee - setup.target).norm().item():.4f} m, min clearance {min_clear:.4f} m")
+    final = (ee - setup.target.to(ee)).norm().item()
+    print(f"final distance {final:.4f} m, min clearance {min_clear:.4f} m")
     print(f"wrote {trial / 'replay.png'}")
     if gif:
         imgs = [Image.fromarray(img) for _, img in frames]
         imgs[0].save(trial / "replay.gif", save_all=True, append_images=imgs[1:], duration=50, loop=0)
         print(f"wrote {trial / 'replay.gif'}")
+    return {"final_distance": final, "min_clearance": min_clear}
 
 
 def replay_grasp(trial: Path, cfg, saved, frames_n: int = 6, gif: bool = False, gui: bool = False,
@@ -85,16 +146,21 @@ def replay_grasp(trial: Path, cfg, saved, frames_n: int = 6, gif: bool = False, 
     from stess_torch.experiments.grasp import build_grasp
     from stess_torch.experiments.grasping import GraspPhase
 
-    robot = Robot.load(cfg.robot.name)
-    backend = cfg.exp.get("solver_backend") or cfg.solver.backend
-    setup = build_grasp(cfg.exp, robot, solver=backend, damping=float(cfg.solver.damping))
+    trial = Path(trial)
+    recorded = recorded_scene(trial)
+    robot = replay_robot(cfg, recorded)
+    solver = _solver_spec(cfg, grasp=True)
+    setup = build_grasp(cfg.exp, robot, solver=solver, damping=float(cfg.solver.damping))
     policy = make_policy(cfg.policy, setup)
     policy.load_state_dict(saved["policy"])
     theta = torch.zeros_like(policy.get_flat()) if initial else policy.get_flat()
     setup.policy_slot.set_policy(exploring_policy(policy, theta.unsqueeze(0), None, []))
-    dt = float(cfg.sim.dt)
-    grasp = GraspPhase(setup, cfg.exp.grasp, dt, solver=backend, damping=float(cfg.solver.damping))
-    sim = BulletSim(robot, setup.scene, dt=dt, gui=gui, colors={"table": TABLE_COLOR})
+    sim_kw = _sim_kwargs(cfg, gui)
+    dt = float(sim_kw["dt"])
+    grasp = GraspPhase(setup, cfg.exp.grasp, dt, solver=solver, damping=float(cfg.solver.damping))
+    scene, passive = _world(setup.scene, recorded)
+    colors = {"table": TABLE_COLOR} if "table" in scene.obstacles else {}
+    sim = BulletSim(robot, scene, colors=colors, passive_positions=passive, **sim_kw)
     steps = int(round(float(cfg.exp.horizon_s) / dt))
     total = steps + grasp.steps
     keep = set(np.linspace(0, total, frames_n).round().astype(int).tolist())
@@ -140,26 +206,30 @@ def compare_grasps(trial: Path, cfg, saved, frames_n: int = 6, gif: bool = True)
     return path
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def main(argv: list[str] | None = None) -> None:
+    """``stess-replay``: a bad or unsafe run directory ends with one line naming the file, exit status 2."""
+    ap = argparse.ArgumentParser(prog="stess-replay", description=__doc__.split("\n")[0])
     ap.add_argument("trial_dir", type=Path)
     ap.add_argument("--frames", type=int, default=6, help="pictures in the strip")
     ap.add_argument("--gif", action="store_true", help="also write an animated GIF")
     ap.add_argument("--gui", action="store_true")
     ap.add_argument("--initial", action="store_true", help="grasp: replay the unlearned policy (θ = 0)")
     ap.add_argument("--compare", action="store_true", help="grasp: initial above learned, as the paper's Fig. 9")
-    args = ap.parse_args()
-
-    cfg, saved = load_run(args.trial_dir)
-    if cfg.exp.get("kind") == "grasp":
-        if args.compare:
-            compare_grasps(args.trial_dir, cfg, saved, args.frames, args.gif)
+    args = ap.parse_args(argv)
+    try:
+        cfg, saved = load_run(args.trial_dir)
+        if cfg.exp.get("kind") == "grasp":
+            if args.compare:
+                compare_grasps(args.trial_dir, cfg, saved, args.frames, args.gif)
+            else:
+                replay_grasp(args.trial_dir, cfg, saved, args.frames, args.gif, args.gui, initial=args.initial)
         else:
-            replay_grasp(args.trial_dir, cfg, saved, args.frames, args.gif, args.gui, initial=args.initial)
-    else:
-        if args.initial or args.compare:
-            raise SystemExit("--initial and --compare are for grasp experiments (exp.kind=grasp)")
-        replay_reach(args.trial_dir, cfg, saved, args.frames, args.gif, args.gui)
+            if args.initial or args.compare:
+                raise InputError("--initial and --compare are for grasp experiments (exp.kind=grasp)")
+            replay_reach(args.trial_dir, cfg, saved, args.frames, args.gif, args.gui)
+    except StessError as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 if __name__ == "__main__":

@@ -1,0 +1,1 @@
+"""Console entry points of stess_torch (installed as ``stess-*`` commands)."""
