@@ -261,7 +261,7 @@ def test_state_dict_round_trip_continues_identically():
 
     pol_b = three_kernels()
     b = PoWER(pol_b, gamma=9.0, n_initial=3, n_best_importance=2, n_best_beta=3, seed=0)  # other seed and gamma
-    b.load_state_dict(torch.load(buf))
+    b.load_state_dict(torch.load(buf, weights_only=True))   # PoWER state: tensors and numbers only
     assert torch.equal(pol_b.get_flat(), pol_a.get_flat())
     _loop(a, pol_a, 6)
     _loop(b, pol_b, 6)
