@@ -152,6 +152,10 @@ def test_to_safe_round_trips_numpy_and_flattens_omegaconf(tmp_path):
     assert back["cfg"] == {"hidden": [64, 64], "act": "tanh"} and type(back["cfg"]["hidden"]) is list
     assert torch.equal(back["x"], obj["x"])
     assert from_safe(to_safe([np.zeros(0)]))[0].shape == (0,)
+    state = MLPPolicy(3, 3, hidden=(4,)).state_dict()   # an OrderedDict whose _metadata load_state_dict reads
+    atomic_save({"policy": state}, tmp_path / "p.pt")
+    back = load_run_file(tmp_path / "p.pt")["policy"]
+    assert type(back) is type(state) and list(back) == list(state) and back._metadata == state._metadata
     with pytest.raises(CheckpointError, match="dtype <U3"):
         to_safe({"names": np.array(["abc"])})
 
@@ -236,8 +240,12 @@ def test_checkpointer_refuses_a_log_that_would_run_code(tmp_path):
 def test_a_raw_pickle_is_refused_too(tmp_path):
     marker = tmp_path / "pwned_raw"
     path = tmp_path / "policy.pt"
-    path.write_bytes(pickle.dumps({"policy": Payload(marker)}))   # not torch's zip format
-    with pytest.raises(CheckpointError) as e:
+    raw = pickle.dumps({"policy": Payload(marker)}, protocol=2)   # not torch's zip format
+    pickle.loads(raw)
+    assert marker.exists(), "the test payload did not run"
+    marker.unlink()
+    path.write_bytes(raw)
+    with pytest.raises(CheckpointError, match="will not be unpickled") as e:
         load_run_file(path)
     assert str(path) in str(e.value) and "\n" not in str(e.value)
     assert not marker.exists()

@@ -32,6 +32,7 @@ import os
 import pickle
 import random
 import re
+from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +46,16 @@ LOGS = "checkpoint_logs"
 VERSION = 2   # 2: only weights_only-loadable content (numpy as tagged tensors); 1 pickled numpy objects
 _OBJECTS = ("policy", "learner")  # saved through their own state_dict
 _NDARRAY = "__ndarray__"          # key of a numpy array or scalar stored as a tensor
+
+
+def _same_dict(original: dict, items: dict) -> dict:
+    """``items`` as the kind of dict ``original`` was: a state_dict stays an OrderedDict with its _metadata."""
+    if not isinstance(original, OrderedDict):
+        return items
+    out = OrderedDict(items)
+    if hasattr(original, "_metadata"):   # module versions that load_state_dict reads
+        out._metadata = original._metadata
+    return out
 
 
 def to_safe(obj: Any) -> Any:
@@ -61,7 +72,7 @@ def to_safe(obj: Any) -> Any:
                                   f"convert it to a list or a numeric array")
         return {_NDARRAY: torch.from_numpy(a.copy()), "scalar": isinstance(obj, np.generic)}
     if isinstance(obj, dict):
-        return {k: to_safe(v) for k, v in obj.items()}
+        return _same_dict(obj, {k: to_safe(v) for k, v in obj.items()})
     if isinstance(obj, (list, tuple)):
         out = [to_safe(v) for v in obj]
         return out if isinstance(obj, list) else tuple(out)
@@ -78,7 +89,7 @@ def from_safe(obj: Any) -> Any:
         if set(obj) == {_NDARRAY, "scalar"} and isinstance(obj[_NDARRAY], torch.Tensor):
             a = obj[_NDARRAY].numpy()
             return a[()] if obj["scalar"] else a
-        return {k: from_safe(v) for k, v in obj.items()}
+        return _same_dict(obj, {k: from_safe(v) for k, v in obj.items()})
     if isinstance(obj, list):
         return [from_safe(v) for v in obj]
     if isinstance(obj, tuple):
