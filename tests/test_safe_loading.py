@@ -101,7 +101,7 @@ def test_every_file_a_real_run_writes_loads_with_weights_only(run_dir):
         assert isinstance(raw, dict) and raw
     state = load_run_file(run_dir / CHECKPOINT)
     assert state["version"] == VERSION and state["finished"]
-    name, key, pos, has_gauss, gauss = state["rng"]["numpy"]   # numpy's state comes back as numpy's tuple
+    name, key, *_ = state["rng"]["numpy"]   # numpy's state comes back as numpy's tuple
     assert name == "MT19937" and key.dtype == np.uint32 and key.shape == (624,)
     np.random.set_state(state["rng"]["numpy"])
     saved = load_run_file(run_dir / "trial_00" / "policy.pt")

@@ -17,7 +17,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
-from typing import Any
+from typing import TYPE_CHECKING
 
 import torch
 
@@ -32,6 +32,9 @@ from stess_torch.geometry import (
 )
 
 from ..errors import InputError
+
+if TYPE_CHECKING:   # robot.py is imported lazily: building a Scene needs no URDF machinery
+    from stess_torch.robot import Robot
 
 OBSTACLE_TYPES = (Box, Sphere, Plane, Cylinder)
 PART_TYPES = (Box, Sphere)
@@ -380,7 +383,7 @@ class Scene:
         except InputError as e:
             raise InputError(f"{path}: {e}") from None
 
-    def load_robot(self, dtype: torch.dtype = torch.float64) -> Any:
+    def load_robot(self, dtype: torch.dtype = torch.float64) -> "Robot":
         """The robot this scene recorded: same URDF, chain, TCP and off-chain joint values.
 
         A built-in robot (``KNOWN_ROBOTS``) keeps its own q_home and collision
@@ -402,8 +405,8 @@ class Scene:
                 if not isinstance(self.urdf, str) or Path(self.urdf).is_absolute():
                     raise
                 urdf = spec["urdf"]()   # an older, checkout-relative entry: the installed built-in file
-            extra = dict(q_home=spec["q_home"], collision_spheres=spec.get("collision_spheres"),
-                         base_link=spec.get("base_link"))
+            extra = {"q_home": spec["q_home"], "collision_spheres": spec.get("collision_spheres"),
+                     "base_link": spec.get("base_link")}
         ee = self.ee_link or (spec["end_link"] if spec else None)
         if self.tcp_offset is not None:
             tcp = self.tcp_offset
