@@ -11,8 +11,8 @@ import torch
 from hydra import compose, initialize_config_module
 from hydra.errors import ConfigCompositionException, MissingConfigException
 
-from stess_torch.experiments.rollout import ExploringCommand, rollout
 from stess_torch.errors import ConfigError
+from stess_torch.experiments.rollout import ExploringCommand, rollout
 from stess_torch.experiments.runner import ReachRunner
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -5,12 +5,33 @@ import math
 import pytest
 import torch
 
-from stess_torch.geometry import Box, Cylinder, Line, Plane, Sphere, primitive_from_dict, primitive_to_dict, quaternion_to_matrix
+from stess_torch.geometry import (
+    Box,
+    Cylinder,
+    Line,
+    Plane,
+    Sphere,
+    primitive_from_dict,
+    primitive_to_dict,
+    quaternion_to_matrix,
+)
 from stess_torch.robot import Robot
 from stess_torch.tasks import (
-    AxisAlignment, AxisPointsAtLine, FirstOrder, JointLimitDynamics, JointPositions, PointBetweenPlanes,
-    PointCoordinates, PointOnCylinder, PointOnPlane, PointOutsideSphere, PointPosition, PolicyDynamics,
-    SphereClearance, Task, VelocityBounds,
+    AxisAlignment,
+    AxisPointsAtLine,
+    FirstOrder,
+    JointLimitDynamics,
+    JointPositions,
+    PointBetweenPlanes,
+    PointCoordinates,
+    PointOnCylinder,
+    PointOnPlane,
+    PointOutsideSphere,
+    PointPosition,
+    PolicyDynamics,
+    SphereClearance,
+    Task,
+    VelocityBounds,
 )
 
 torch.manual_seed(0)

@@ -10,7 +10,7 @@ import pybullet as p
 import pytest
 import torch
 
-from stess_torch.robot import CollisionSphere, KNOWN_ROBOTS, Robot
+from stess_torch.robot import KNOWN_ROBOTS, CollisionSphere, Robot
 
 YUMI_URDF = Path(__file__).resolve().parents[1] / "stess_torch" / "assets" / "yumi" / "yumi_right.urdf"
 

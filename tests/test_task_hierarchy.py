@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from stess_torch.geometry import Plane
-from stess_torch.hierarchy import SafetyViolation, TaskHierarchy, solve_cascade, Level
+from stess_torch.hierarchy import Level, SafetyViolation, TaskHierarchy, solve_cascade
 from stess_torch.robot import Robot
 from stess_torch.tasks import FirstOrder, JointLimitDynamics, JointPositions, PointOnPlane, PointPosition, Task
 
