@@ -491,6 +491,18 @@ class Robot:
 
     # ---- kinematics ----------------------------------------------------------------------
 
+    def reach(self) -> tuple[torch.Tensor, float]:
+        """(origin (3,), radius): every end-effector position the arm can take lies within ``radius`` (m) of
+        ``origin``, the chain's root link.
+
+        Each link's frame sits at a fixed offset in its parent's, so the sum of those
+        offsets (and the TCP offset) bounds how far the end effector can get: a loose
+        bound, good for telling a target 8 m away from one 0.3 m away.
+        """
+        kin = self.kinematics(self.q_home)
+        points = torch.stack([kin.position(link) for link in self.link_names] + [kin.ee_position()])
+        return points[0], float((points[1:] - points[:-1]).norm(dim=1).sum())
+
     def kinematics(self, q) -> Kinematics:
         """One batched FK pass at q (B,n) or (n,); returns the frames and their Jacobians."""
         q = torch.as_tensor(q)

@@ -82,7 +82,7 @@ def test_envelope_holds_along_roll_outs_with_large_exploration_noise(yumi, name)
     batch = rollout(setup, sim, ExploringCommand(policy, torch.zeros_like(noise), noise), 300)
     settled = batch.q[:, 200:].reshape(-1, 7)  # after 2 s the gripper has converged onto the envelope
     kin = yumi.kinematics(settled)
-    env = setup.envelope_cfg
+    env = setup.envelope
     vertical = kin.axis(yumi.ee_link, list(env.vertical_axis))
     assert vertical[:, 2].min() > math.cos(math.radians(2.0))
     p = kin.ee_position()

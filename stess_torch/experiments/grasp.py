@@ -21,6 +21,7 @@ roll-out's final gripper point to the object's principal axis line v.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import torch
@@ -47,37 +48,24 @@ from ..tasks import (
 from .grasping import GraspPhase
 from .reward import grasp_reward
 from .runner import TrialRunner
+from .specs import EnvelopeSpec, GraspGains, GraspSpec, ObjectSpec
 
 MOVE = "move"  # the policy-driven task, as in the reach hierarchies
 UP = (0.0, 0.0, 1.0)
 SAFETY_LEVELS = (0, 1)  # joint limits, arm–table clearance: the levels whose slack is checked
 
 
-def _vec(cfg, key: str, size: int = 3, where: str = "exp") -> torch.Tensor:
-    if cfg.get(key) is None:
-        raise InputError(f"{where}.{key} is missing")
-    t = torch.as_tensor(list(cfg[key]), dtype=torch.float64)
-    if t.numel() != size:
-        raise InputError(f"{where}.{key} must have {size} numbers, got {list(cfg[key])}")
-    return t
-
-
-def build_object(cfg) -> SceneObject:
-    """The object of ``exp.object``: parts (box/sphere in the object frame), pose, mass, friction."""
-    if not cfg.get("parts"):
-        raise InputError("exp.object.parts is missing: name -> {type: box|sphere, center, half_extents|radius}")
+def build_object(spec: ObjectSpec | Mapping) -> SceneObject:
+    """The object to grasp (``exp.object``): parts (box/sphere in the object frame), pose, mass, friction."""
+    if not isinstance(spec, ObjectSpec):
+        spec = ObjectSpec.from_config(spec)
     parts = {}
-    for name, p in cfg.parts.items():
-        where = f"exp.object.parts.{name}"
-        if p.get("type") == "box":
-            parts[name] = Box(_vec(p, "center", 3, where), _vec(p, "half_extents", 3, where))
-        elif p.get("type") == "sphere":
-            parts[name] = Sphere(_vec(p, "center", 3, where), float(p.radius))
-        else:
-            raise InputError(f"{where}.type must be 'box' or 'sphere', got {p.get('type')!r}")
-    return SceneObject(parts, tuple(_vec(cfg, "position", 3, "exp.object").tolist()),
-                       yaw_quaternion(float(cfg.get("yaw_deg", 0.0))), float(cfg.mass), float(cfg.friction),
-                       tuple(cfg.get("no_contact_links", ())), tuple(cfg.get("rgba", (0.8, 0.55, 0.3, 1.0))))
+    for name, p in spec.parts.items():
+        center = torch.tensor(p.center, dtype=torch.float64)
+        parts[name] = (Box(center, torch.tensor(p.half_extents, dtype=torch.float64)) if p.type == "box"
+                       else Sphere(center, float(p.radius)))
+    return SceneObject(parts, tuple(float(x) for x in spec.position), yaw_quaternion(spec.yaw_deg), spec.mass,
+                       spec.friction, tuple(spec.no_contact_links), tuple(spec.rgba))
 
 
 @dataclass
@@ -102,8 +90,8 @@ class GraspSetup:
     axial: bool                   # 2-D search (toy) or 1-D (box)
     ref_dir: tuple
     table: Box
-    envelope_cfg: object
-    gains: object
+    envelope: EnvelopeSpec
+    gains: GraspGains
     joint_margin: float
     clearance_margin: float
     clearance_rows: int | None
@@ -122,9 +110,9 @@ class GraspSetup:
 
     def envelope_tasks(self, cylinder: Cylinder, planes: bool = True) -> list:
         """One level: axis alignment, approach axis at the cylinder axis, point on ``cylinder``, the plane(s)."""
-        env, g = self.envelope_cfg, float(self.gains.envelope)
+        env, g = self.envelope, float(self.gains.envelope)
         ee = self.robot.ee_link
-        guard = math.radians(float(env.get("hemisphere_deg", 60.0)))
+        guard = math.radians(env.hemisphere_deg)
         # Each axis goal twice: full-rank equalities that a cascade can pin at the goal, and wide
         # inequality guards (inactive near it) that pick the hemisphere: z up, approach towards the axis.
         tasks = [
@@ -136,7 +124,7 @@ class GraspSetup:
             Task("on_cylinder", PointOnCylinder(cylinder, "on"), FirstOrder(g)),
         ]
         if planes:
-            if env.get("plane_height") is not None:
+            if env.plane_height is not None:
                 tasks.append(Task("on_plane", PointOnPlane(Plane(UP, float(env.plane_height)), "on"), FirstOrder(g)))
             else:
                 lo, hi = float(env.planes[0]), float(env.planes[1])
@@ -144,30 +132,33 @@ class GraspSetup:
         return tasks
 
 
-def build_grasp(exp, robot, solver: str = "proxsuite", damping: float = 1e-4) -> GraspSetup:
-    """Scene (table + dynamic object), envelope hierarchy with the policy slot, and kernel layout of ``exp``."""
-    q0 = robot.q_home.clone() if exp.get("start_q") is None else _vec(exp, "start_q", robot.n_dof)
-    obj = build_object(exp.object)
-    name = str(exp.object.name)
-    table = Box(_vec(exp.table, "center", 3, "exp.table"), _vec(exp.table, "half_extents", 3, "exp.table"))
-    env = exp.envelope
-    for key in ("outer_radius", "inner_radius", "vertical_axis", "approach_axis"):
-        if env.get(key) is None:
-            raise InputError(f"exp.envelope.{key} is missing")
-    if (env.get("plane_height") is None) == (env.get("planes") is None):
-        raise InputError("exp.envelope needs exactly one of plane_height (one plane: box) or planes [lower, upper] (toy)")
-    axial = env.get("planes") is not None
-    axis_point = obj.to_world(_vec(env, "axis_point", 3, "exp.envelope")) if env.get("axis_point") is not None \
+def build_grasp(spec: GraspSpec | Mapping, robot, solver: str = "proxsuite", damping: float = 1e-4) -> GraspSetup:
+    """Scene (table + dynamic object), envelope hierarchy with the policy slot, and kernel layout.
+
+    spec: a :class:`GraspSpec` (or a config mapping, read by ``GraspSpec.from_config``).
+    """
+    if not isinstance(spec, GraspSpec):
+        spec = GraspSpec.from_config(spec)
+    if spec.start_q is None:
+        q0 = robot.q_home.clone()
+    else:
+        q0 = torch.tensor(spec.start_q, dtype=torch.float64)
+        if q0.numel() != robot.n_dof:
+            raise ConfigError(f"exp.start_q must have {robot.n_dof} numbers, got {list(spec.start_q)}")
+    obj = build_object(spec.object)
+    name = spec.object.name
+    table = Box(torch.tensor(spec.table.center, dtype=torch.float64),
+                torch.tensor(spec.table.half_extents, dtype=torch.float64))
+    env = spec.envelope
+    axial = env.axial
+    axis_point = obj.to_world(torch.tensor(env.axis_point, dtype=torch.float64)) if env.axis_point is not None \
         else torch.tensor(obj.position, dtype=torch.float64)
     axis_point = axis_point.clone()
     axis_point[2] = 0.0
-    r_out, r_in = float(env.outer_radius), float(env.inner_radius)
-    if not r_out > r_in > 0:
-        raise InputError(f"exp.envelope: need outer_radius > inner_radius > 0, got {r_out}, {r_in}")
+    r_out, r_in = env.outer_radius, env.inner_radius
     outer, inner = Cylinder(axis_point, UP, r_out), Cylinder(axis_point, UP, r_in)
-    v = exp.object.principal_axis
-    principal = Line(obj.to_world(_vec(v, "point", 3, "exp.object.principal_axis")),
-                     obj.rotation @ _vec(v, "direction", 3, "exp.object.principal_axis"))
+    principal = Line(obj.to_world(torch.tensor(spec.object.principal_point, dtype=torch.float64)),
+                     obj.rotation @ torch.tensor(spec.object.principal_direction, dtype=torch.float64))
     scene = Scene(robot.name, obstacles={"table": table}, objects={name: obj},
                   extra={"grasp_envelope": {"axis_point": axis_point.tolist(), "outer_radius": r_out,
                                             "inner_radius": r_in, "principal_axis": {
@@ -175,9 +166,8 @@ def build_grasp(exp, robot, solver: str = "proxsuite", damping: float = 1e-4) ->
                                                 "direction": principal.direction.tolist()}}})
 
     # Kernels on the outer cylinder over the reachable angles (and heights for the toy).
-    k = exp.kernels
-    counts = tuple(int(c) for c in k.counts)
-    angles = tuple(math.radians(float(a)) for a in k.angle_deg)
+    counts = tuple(spec.kernel_counts)
+    angles = tuple(math.radians(a) for a in spec.kernel_angle_deg)
     if axial:
         heights = (float(env.planes[0]), float(env.planes[1]))
         if len(counts) != 2:
@@ -198,8 +188,8 @@ def build_grasp(exp, robot, solver: str = "proxsuite", damping: float = 1e-4) ->
         return p[..., :dims]
 
     setup = GraspSetup(robot, scene, q0, principal.point.clone(), None, centers, counts if axial else counts[:1], lo, hi, 2 if axial else 1, to_state, name, principal, outer, inner, axial,
-                       (1.0, 0.0, 0.0), table, env, exp.gains, float(exp.joint_margin),
-                       float(exp.clearance_margin), exp.get("clearance_rows"))
+                       (1.0, 0.0, 0.0), table, env, spec.gains, spec.joint_margin,
+                       spec.clearance_margin, spec.clearance_rows)
     out_dim = setup.out_dim
     slot = PolicyDynamics(lambda x: torch.zeros(x.shape[0], out_dim, dtype=x.dtype),
                           lambda kin: to_state(kin.ee_position()))
@@ -232,7 +222,8 @@ class GraspRunner(TrialRunner):
         return {**spec, "backend": self.exp.get("solver_backend") or spec["backend"]}
 
     def build_setup(self):
-        return build_grasp(self.exp, self.robot, solver=self.solver_spec, damping=float(self.cfg.solver.damping))
+        return build_grasp(GraspSpec.from_config(self.exp), self.robot, solver=self.solver_spec,
+                           damping=float(self.cfg.solver.damping))
 
     def after_rollout(self, batch):
         """Grasp in the worlds that still hold the roll-outs' final states; the grasp phase's table

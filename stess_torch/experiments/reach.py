@@ -12,17 +12,20 @@ coordinates, x the end-effector position (3-D) or its plane coordinates (2-D).
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import torch
 
-from ..errors import InputError
+from ..errors import ConfigError
 from ..geometry import Box, Plane, axis_rotation
 from ..hierarchy.task_hierarchy import TaskHierarchy
 from ..policies.kernels import grid_centers, grid_for_count, plane_coordinates, plane_grid
 from ..sim.scene import Scene
 from ..tasks import PointCoordinates, PointOnPlane, PolicyDynamics, Task, safety_tasks
 from ..tasks.dynamics import FirstOrder
+from .specs import ReachSpec
 
 MOVE = "move"  # name of the policy-driven task in every reach hierarchy
 
@@ -50,45 +53,54 @@ class ReachSetup:
         return self.hierarchy.task(MOVE).dynamics
 
 
-def _vec(cfg, key: str, size: int = 3) -> torch.Tensor:
-    t = torch.as_tensor(list(cfg[key]), dtype=torch.float64)
+def _tensor(values, key: str, size: int) -> torch.Tensor:
+    t = torch.tensor(values, dtype=torch.float64)
     if t.numel() != size:
-        raise InputError(f"exp.{key} must have {size} numbers, got {list(cfg[key])}")
+        raise ConfigError(f"exp.{key} must have {size} numbers, got {list(values)}")
     return t
 
 
-def build_reach(exp, robot, solver="proxsuite", damping: float = 1e-4) -> ReachSetup:
-    """Build the scene, hierarchy and kernel layout of a reaching experiment from its config ``exp``."""
-    q0 = robot.q_home.clone() if exp.get("start_q") is None else _vec(exp, "start_q", robot.n_dof)
-    target = _vec(exp, "target")
+def build_reach(spec: ReachSpec | Mapping, robot, solver="proxsuite", damping: float = 1e-4) -> ReachSetup:
+    """The scene, hierarchy and kernel layout of a reaching experiment.
+
+    spec: a :class:`ReachSpec` (or a config mapping, read by ``ReachSpec.from_config``).
+    solver, damping: the cascade's backend (a name or ``{"backend": name, **options}``) and λ.
+    """
+    if not isinstance(spec, ReachSpec):
+        spec = ReachSpec.from_config(spec)
+    q0 = robot.q_home.clone() if spec.start_q is None else _tensor(spec.start_q, "start_q", robot.n_dof)
+    target = _tensor(spec.target, "target", 3)
     p0 = robot.kinematics(q0.unsqueeze(0)).ee_position()[0]
-    plate_cfg = exp.plate
-    plate = Box(_vec(plate_cfg, "center"), _vec(plate_cfg, "half_extents"),
-                axis_rotation("z", float(plate_cfg.get("yaw_deg", 0.0))))
+    check_reachable(robot, target, "exp.target")
+    pc = spec.plate
+    plate = Box(torch.tensor(pc.center, dtype=torch.float64), torch.tensor(pc.half_extents, dtype=torch.float64),
+                axis_rotation("z", pc.yaw_deg))
     scene = Scene(robot.name, obstacles={"plate": plate}, target=target.tolist())
-    gains = exp.gains
+    gains = spec.gains
 
-    levels = safety_tasks(robot, scene.obstacles if exp.avoidance else None,
-                          joint_margin=float(exp.joint_margin), joint_gain=float(gains.joint_limits),
-                          clearance_margin=float(exp.clearance_margin), clearance_gain=float(gains.get("avoidance", 0.0)),
-                          clearance_rows=exp.get("clearance_rows"), clearance_name="avoid_plate")
+    levels = safety_tasks(robot, scene.obstacles if spec.avoidance else None,
+                          joint_margin=spec.joint_margin, joint_gain=gains.joint_limits,
+                          clearance_margin=spec.clearance_margin, clearance_gain=gains.avoidance,
+                          clearance_rows=spec.clearance_rows, clearance_name="avoid_plate")
 
-    kernels = exp.kernels
+    kernels = spec.kernels
     plane = frame = None
-    if exp.projection:
+    if spec.projection:
         # A vertical plane through start and target: the learned motion stays in it.
         along = target - p0
         normal = torch.linalg.cross(along, torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64))
         if normal.norm() < 1e-6:
-            raise InputError("exp.target lies straight above/below the start: no vertical plane through both")
+            raise ConfigError("exp.target lies straight above/below the start: no vertical plane through both")
         normal = normal / normal.norm()
         plane = Plane.through(p0, normal)
         u = along.clone()
         u[2] = 0.0
         u = u / u.norm()
         v = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)
-        levels.append(Task("on_plane", PointOnPlane(plane, "on"), FirstOrder(float(gains.projection))))
-        lo, hi = _vec(kernels, "lower", 2), _vec(kernels, "upper", 2)
+        levels.append(Task("on_plane", PointOnPlane(plane, "on"), FirstOrder(gains.projection)))
+        lo, hi = _tensor(kernels.lower, "kernels.lower", 2), _tensor(kernels.upper, "kernels.upper", 2)
+        if kernels.counts is None:
+            raise ConfigError("exp.kernels.counts [n_u, n_v] is needed for a plane grid (exp.projection)")
         grid = plane_grid(p0, u, v, (lo[0].item(), hi[0].item()), (lo[1].item(), hi[1].item()),
                           list(kernels.counts))
         centers, counts = grid.coords, grid.counts
@@ -99,9 +111,10 @@ def build_reach(exp, robot, solver="proxsuite", damping: float = 1e-4) -> ReachS
         def to_state(p):
             return plane_coordinates(p, origin, u, v)
     else:
-        lo, hi = _vec(kernels, "lower"), _vec(kernels, "upper")
-        if kernels.get("counts") is not None:
-            counts = tuple(int(c) for c in kernels.counts)
+        lo, hi = _tensor(kernels.lower, "kernels.lower", 3), _tensor(kernels.upper, "kernels.upper", 3)
+        warn_unreachable_box(robot, lo, hi, "exp.kernels")
+        if kernels.counts is not None:
+            counts = tuple(kernels.counts)
             centers = grid_centers(lo, hi, counts)
         else:
             centers, counts = grid_for_count(lo, hi, int(kernels.count))
@@ -117,3 +130,23 @@ def build_reach(exp, robot, solver="proxsuite", damping: float = 1e-4) -> ReachS
     hierarchy = TaskHierarchy(robot, levels, solver=solver, damping=damping)
     return ReachSetup(robot, scene, q0, target, hierarchy, centers, tuple(counts), lo, hi, out_dim, to_state, plane,
                       frame)
+
+
+def check_reachable(robot, point: torch.Tensor, key: str) -> None:
+    """ConfigError when ``point`` lies beyond the arm's reach (``Robot.reach``): no policy could get there."""
+    origin, radius = robot.reach()
+    d = float((point - origin).norm())
+    if d > radius:
+        raise ConfigError(f"{key}={[round(float(x), 3) for x in point]} is {d:.2f} m from the arm's base link "
+                          f"at {[round(float(x), 3) for x in origin]}, beyond its reach of {radius:.2f} m")
+
+
+def warn_unreachable_box(robot, lower: torch.Tensor, upper: torch.Tensor, key: str) -> None:
+    """A warning when part of a kernel box lies beyond the arm's reach: those kernels can never be active."""
+    origin, radius = robot.reach()
+    corners = torch.cartesian_prod(*[torch.stack([lo, hi]) for lo, hi in zip(lower, upper)])
+    far = (corners - origin).norm(dim=1).max()
+    if far > radius:
+        warnings.warn(f"{key}: a corner of the box [{lower.tolist()}, {upper.tolist()}] is {float(far):.2f} m from "
+                      f"the arm's base link, beyond its reach of {radius:.2f} m; kernels there stay unused",
+                      stacklevel=3)

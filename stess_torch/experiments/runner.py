@@ -46,6 +46,7 @@ from .outputs import check_same_config, container, summarize, trial_entry, write
 from .reach import build_reach
 from .reward import reach_rewards, returns
 from .rollout import ExploringCommand, ModuleCommand, rollout
+from .specs import ReachSpec
 from .trial import Trial
 
 __all__ = ["TrialRunner", "ReachRunner"]
@@ -199,7 +200,8 @@ class TrialRunner:
 
     def build_setup(self):
         """The experiment's scene, hierarchy (with a policy slot) and kernel layout."""
-        return build_reach(self.exp, self.robot, solver=self.solver_spec, damping=float(self.cfg.solver.damping))
+        return build_reach(ReachSpec.from_config(self.exp), self.robot, solver=self.solver_spec,
+                           damping=float(self.cfg.solver.damping))
 
     def score(self, batch):
         """(d (B,), Q (B,T), R (B,), success (B,) bool) of a batch of roll-outs (eq. 8).
