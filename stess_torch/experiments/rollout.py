@@ -17,10 +17,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 
 from ..errors import InputError
+
+if TYPE_CHECKING:   # annotations only: the robot module needs none of these
+    from ..robot import Kinematics
 
 __all__ = ["RolloutBatch", "ExploringCommand", "ModuleCommand", "exploring_policy", "rollout"]
 
@@ -99,7 +103,7 @@ def exploring_policy(policy, base: torch.Tensor, noise: torch.Tensor | None, log
     return cmd
 
 
-def _clearance(sim, kin, differentiable: bool) -> torch.Tensor:
+def _clearance(sim, kin: Kinematics | None, differentiable: bool) -> torch.Tensor:
     """(B,) smallest clearance at the simulator's current q, whose FK ``kin`` the hierarchy computed."""
     if differentiable:   # from the step's own FK, outside the graph (KinematicSim does no FK of its own then)
         with torch.no_grad():

@@ -9,6 +9,7 @@ that is reported (``HierarchyStep.violations``), or raised with ``strict=True``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import torch
 
@@ -17,11 +18,14 @@ from ..tasks import Task, TaskRows
 from .cascade import CascadeSolution, CascadeSolver
 from .level import Level
 
+if TYPE_CHECKING:
+    from ..robot import Kinematics
+
 
 @dataclass
 class HierarchyStep:
     qdot: torch.Tensor                      # (B,n)
-    kinematics: object                      # the Kinematics of this step's q
+    kinematics: Kinematics                  # the Kinematics of this step's q
     rows: dict[str, TaskRows]               # per task name
     solution: CascadeSolution
     violations: dict[str, torch.Tensor] = field(default_factory=dict)  # task name -> (B,) max slack

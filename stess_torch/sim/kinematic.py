@@ -9,11 +9,16 @@ collision geometry is these very spheres (the YuMi arm) this agrees with
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 
 from stess_torch.geometry import quaternion_to_matrix
 from stess_torch.sim import Simulator
 from stess_torch.sim.scene import Scene
+
+if TYPE_CHECKING:   # annotations only: the robot module needs none of these
+    from stess_torch.robot import Kinematics
 
 
 class KinematicSim(Simulator):
@@ -78,7 +83,7 @@ class KinematicSim(Simulator):
     def q(self) -> torch.Tensor:
         return self._q
 
-    def adopt_kinematics(self, kin) -> bool:
+    def adopt_kinematics(self, kin: Kinematics) -> bool:
         """Take the sphere centres from ``kin``, a Kinematics computed elsewhere at the current q.
 
         A roll-out's hierarchy runs FK at every q the simulator reaches; reusing

@@ -12,12 +12,16 @@ end-effector point (``ee_link`` + ``tcp_offset``).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import torch
 
 from ..errors import InputError
 from ..geometry import Box, Cylinder, Line, Plane, Sphere
 from .rows import TaskRows
+
+if TYPE_CHECKING:   # annotations only: the robot module needs none of these
+    from ..robot import Kinematics
 
 INF = math.inf
 
@@ -27,7 +31,7 @@ class TaskDefinition:
 
     dim: int
 
-    def compute(self, kin) -> TaskRows:  # pragma: no cover - interface
+    def compute(self, kin: Kinematics) -> TaskRows:  # pragma: no cover - interface
         raise NotImplementedError
 
 
@@ -44,7 +48,7 @@ class _PointTask(TaskDefinition):
         self.link = link
         self.point = None if point is None else torch.as_tensor(point, dtype=torch.float64)
 
-    def _point(self, kin):
+    def _point(self, kin: Kinematics):
         if self.link is None:
             return kin.ee_position(), kin.ee_jacobian()
         return kin.position(self.link, self.point), kin.point_jacobian(self.link, self.point)
@@ -59,7 +63,7 @@ class PointPosition(_PointTask):
         super().__init__(link, point)
         self.target = torch.as_tensor(target, dtype=torch.float64).reshape(3)
 
-    def compute(self, kin) -> TaskRows:
+    def compute(self, kin: Kinematics) -> TaskRows:
         p, Jp = self._point(kin)
         e = p - self.target.to(p)
         return TaskRows(e, Jp, *_interval(e, 0.0, 0.0, 3))
@@ -80,7 +84,7 @@ class PointCoordinates(_PointTask):
         self.directions = D
         self.dim = D.shape[0]
 
-    def compute(self, kin) -> TaskRows:
+    def compute(self, kin: Kinematics) -> TaskRows:
         p, Jp = self._point(kin)
         D = self.directions.to(p)
         e = p @ D.T
@@ -99,7 +103,7 @@ class PointOnPlane(_PointTask):
             raise InputError(f"PointOnPlane.side must be one of {sorted(self._SIDES)}, got {side!r}")
         self.plane, self.side, self.margin = plane, side, float(margin)
 
-    def compute(self, kin) -> TaskRows:
+    def compute(self, kin: Kinematics) -> TaskRows:
         p, Jp = self._point(kin)
         n = self.plane.normal.to(p)
         e = (self.plane.signed_distance(p)).unsqueeze(-1)
@@ -122,7 +126,7 @@ class PointBetweenPlanes(_PointTask):
         self.plane = Plane(normal, lower_offset)
         self.width = float(upper_offset - lower_offset)
 
-    def compute(self, kin) -> TaskRows:
+    def compute(self, kin: Kinematics) -> TaskRows:
         p, Jp = self._point(kin)
         e = self.plane.signed_distance(p).unsqueeze(-1)
         return TaskRows(e, (self.plane.normal.to(p) @ Jp).unsqueeze(1), *_interval(e, 0.0, self.width, 1))
@@ -140,7 +144,7 @@ class PointOnCylinder(_PointTask):
             raise InputError(f"PointOnCylinder.mode must be one of {sorted(self._MODES)}, got {mode!r}")
         self.cylinder, self.mode = cylinder, mode
 
-    def compute(self, kin) -> TaskRows:
+    def compute(self, kin: Kinematics) -> TaskRows:
         p, Jp = self._point(kin)
         r = self.cylinder.line.offset(p)
         rho = r.norm(dim=-1, keepdim=True)
@@ -161,7 +165,7 @@ class PointOutsideSphere(_PointTask):
         super().__init__(link, point)
         self.sphere, self.margin = sphere, float(margin)
 
-    def compute(self, kin) -> TaskRows:
+    def compute(self, kin: Kinematics) -> TaskRows:
         p, Jp = self._point(kin)
         e = self.sphere.signed_distance(p).unsqueeze(-1)
         J = self.sphere.distance_gradient(p).unsqueeze(1) @ Jp
@@ -202,7 +206,7 @@ class SphereClearance(TaskDefinition):
         r = self.radii.to(centers)
         return torch.cat([o.signed_distance(centers) - r for o in self.obstacles], dim=1)
 
-    def compute(self, kin) -> TaskRows:
+    def compute(self, kin: Kinematics) -> TaskRows:
         c, Jc = kin.sphere_centers(), kin.sphere_jacobians()  # (B,S,3), (B,S,3,n)
         S = self.radii.numel()
         if c.shape[1] != S:
@@ -236,7 +240,7 @@ class AxisAlignment(TaskDefinition):
         self.direction = v / v.norm()
         self.cos_max = math.cos(max_angle)
 
-    def compute(self, kin) -> TaskRows:
+    def compute(self, kin: Kinematics) -> TaskRows:
         a, Ja = kin.axis(self.link, self.axis_local), kin.axis_jacobian(self.link, self.axis_local)
         v = self.direction.to(a)
         e = (a @ v).unsqueeze(-1)
@@ -257,7 +261,7 @@ class AxisPointsAtLine(_PointTask):
         self.line = line
         self.cos_max = math.cos(max_angle)
 
-    def compute(self, kin) -> TaskRows:
+    def compute(self, kin: Kinematics) -> TaskRows:
         p, Jp = self._point(kin)
         a, Ja = kin.axis(self.axis_link, self.axis_local), kin.axis_jacobian(self.axis_link, self.axis_local)
         r = self.line.offset(p)
@@ -289,7 +293,7 @@ class JointPositions(TaskDefinition):
     def for_robot(cls, robot, margin: float = 0.0):
         return cls(robot.q_lower, robot.q_upper, margin)
 
-    def compute(self, kin) -> TaskRows:
+    def compute(self, kin: Kinematics) -> TaskRows:
         q = kin.q
         B, n = q.shape
         if n != self.dim:
@@ -330,7 +334,7 @@ class CylinderTangentCoordinates(_PointTask):
         r = self.cylinder.line.offset(p)
         return torch.atan2(r @ self.e2.to(p), r @ self.e1.to(p))
 
-    def compute(self, kin) -> TaskRows:
+    def compute(self, kin: Kinematics) -> TaskRows:
         p, Jp = self._point(kin)
         a, R = self.cylinder.axis.to(p), self.cylinder.radius
         r = self.cylinder.line.offset(p)
@@ -373,7 +377,7 @@ class AxisAlongDirection(TaskDefinition):
         self.direction = v
         self.basis = torch.stack([u1, torch.linalg.cross(v, u1)])  # (2,3), rows ⊥ v
 
-    def compute(self, kin) -> TaskRows:
+    def compute(self, kin: Kinematics) -> TaskRows:
         a, Ja = kin.axis(self.link, self.axis_local), kin.axis_jacobian(self.link, self.axis_local)
         U = self.basis.to(a)
         e = a @ U.T
@@ -397,7 +401,7 @@ class AxisRadialToLine(_PointTask):
         self.axis_local = torch.as_tensor(axis, dtype=torch.float64).reshape(3)
         self.line = line
 
-    def compute(self, kin) -> TaskRows:
+    def compute(self, kin: Kinematics) -> TaskRows:
         p, Jp = self._point(kin)
         a, Ja = kin.axis(self.axis_link, self.axis_local), kin.axis_jacobian(self.axis_link, self.axis_local)
         d = self.line.direction.to(p)

@@ -7,18 +7,21 @@ same measure can be driven by a fixed control law or by a learned policy.
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import torch
 
 from ..errors import InputError
 from .rows import TaskRows
 
+if TYPE_CHECKING:   # annotations only: the robot module needs none of these
+    from ..robot import Kinematics
+
 
 class TaskDynamics:
     """Base class: ``dynamics(rows, kin) -> (lower, upper)``, each (B,m)."""
 
-    def __call__(self, rows: TaskRows, kin) -> tuple[torch.Tensor, torch.Tensor]:  # pragma: no cover
+    def __call__(self, rows: TaskRows, kin: Kinematics) -> tuple[torch.Tensor, torch.Tensor]:  # pragma: no cover
         raise NotImplementedError
 
 
@@ -34,7 +37,7 @@ class FirstOrder(TaskDynamics):
             raise InputError(f"FirstOrder.gain must be positive, got {gain}")
         self.gain = float(gain)
 
-    def __call__(self, rows, kin):
+    def __call__(self, rows: TaskRows, kin: Kinematics):
         return self.gain * (rows.e_lower - rows.e), self.gain * (rows.e_upper - rows.e)
 
 
@@ -46,7 +49,7 @@ class VelocityBounds(TaskDynamics):
         if not (self.limit > 0).all():
             raise InputError(f"VelocityBounds.limit must be positive, got {self.limit.tolist()}")
 
-    def __call__(self, rows, kin):
+    def __call__(self, rows: TaskRows, kin: Kinematics):
         lim = self.limit.to(rows.e).expand_as(rows.e)
         return -lim, lim
 
@@ -62,7 +65,7 @@ class JointLimitDynamics(TaskDynamics):
         self.position = FirstOrder(gain)
         self.velocity = VelocityBounds(velocity_limit)
 
-    def __call__(self, rows, kin):
+    def __call__(self, rows: TaskRows, kin: Kinematics):
         pl, pu = self.position(rows, kin)
         vl, vu = self.velocity(rows, kin)
         lower = torch.minimum(torch.maximum(pl, vl), vu)
@@ -84,7 +87,7 @@ class PolicyDynamics(TaskDynamics):
     def set_policy(self, policy: Callable[[torch.Tensor], torch.Tensor]) -> None:
         self.policy = policy
 
-    def __call__(self, rows, kin):
+    def __call__(self, rows: TaskRows, kin: Kinematics):
         out = self.policy(self.state_fn(kin))
         if out.shape != rows.e.shape:
             raise InputError(f"PolicyDynamics: policy output has shape {tuple(out.shape)}, "

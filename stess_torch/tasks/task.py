@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 
@@ -11,6 +12,9 @@ from .definitions import TaskDefinition
 from .dynamics import TaskDynamics
 from .rows import TaskRows
 
+if TYPE_CHECKING:   # annotations only: the robot module needs none of these
+    from ..robot import Kinematics
+
 
 @dataclass
 class Task:
@@ -18,7 +22,7 @@ class Task:
     definition: TaskDefinition
     dynamics: TaskDynamics
 
-    def compute(self, kin) -> tuple[TaskRows, torch.Tensor, torch.Tensor]:
+    def compute(self, kin: Kinematics) -> tuple[TaskRows, torch.Tensor, torch.Tensor]:
         """Rows of this task at ``kin`` and the bounds on J q̇ they ask for."""
         rows = self.definition.compute(kin)
         lower, upper = self.dynamics(rows, kin)
