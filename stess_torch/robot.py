@@ -15,17 +15,18 @@ World frame = the chain's root frame (the URDF root unless ``base_link`` is give
 from __future__ import annotations
 
 import copy
-import math
-import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Mapping
 
 import pytorch_kinematics as pk
 import torch
 
 from .errors import InputError, UnknownLinkError
+from .kinematics import Kinematics
+from .robots import KNOWN_ROBOTS
+from .urdf import UrdfJoint, build_chain_quietly, joint_transform, parse_urdf, use_exact_offsets
 
 __all__ = ["CollisionSphere", "Kinematics", "Robot", "UnknownLinkError", "KNOWN_ROBOTS"]
 
@@ -46,288 +47,6 @@ class CollisionSphere:
 # --------------------------------------------------------------------------------------------
 # URDF facts that pytorch-kinematics does not keep (limits in q order come from it; sphere
 # collisions, and the joints off the chain for mapping their spheres, come from here).
-
-@dataclass(frozen=True)
-class _UrdfJoint:
-    name: str
-    type: str
-    parent: str
-    child: str
-    xyz: tuple[float, float, float]
-    rpy: tuple[float, float, float]
-    axis: tuple[float, float, float]
-    lower: float
-    upper: float
-    velocity: float
-
-
-def _floats(text: str | None, default: Sequence[float]) -> tuple[float, ...]:
-    return tuple(float(v) for v in text.split()) if text else tuple(default)
-
-
-def _parse_urdf(text: str):
-    """Joints by child link name, and the sphere collisions of every link."""
-    root = ET.fromstring(text)
-    joints: dict[str, _UrdfJoint] = {}
-    for j in root.findall("joint"):
-        origin, axis, limit = j.find("origin"), j.find("axis"), j.find("limit")
-        jtype = j.get("type")
-        unbounded = jtype == "continuous" or limit is None
-        joints[j.find("child").get("link")] = _UrdfJoint(
-            name=j.get("name"), type=jtype,
-            parent=j.find("parent").get("link"), child=j.find("child").get("link"),
-            xyz=_floats(origin.get("xyz") if origin is not None else None, (0, 0, 0)),
-            rpy=_floats(origin.get("rpy") if origin is not None else None, (0, 0, 0)),
-            axis=_floats(axis.get("xyz") if axis is not None else None, (1, 0, 0)),
-            lower=-math.inf if unbounded else float(limit.get("lower", 0.0)),
-            upper=math.inf if unbounded else float(limit.get("upper", 0.0)),
-            velocity=math.inf if limit is None or limit.get("velocity") is None else float(limit.get("velocity")),
-        )
-    spheres: dict[str, list[tuple[tuple[float, ...], float]]] = {}
-    for link in root.findall("link"):
-        for col in link.findall("collision"):
-            sphere = col.find("geometry/sphere")
-            if sphere is None:
-                continue
-            origin = col.find("origin")
-            center = _floats(origin.get("xyz") if origin is not None else None, (0, 0, 0))
-            spheres.setdefault(link.get("name"), []).append((center, float(sphere.get("radius"))))
-    return joints, spheres
-
-
-def _build_chain_quietly(text: str) -> pk.Chain:
-    """pk.build_chain_from_urdf, without its stderr notes on tags it does not model (material, contact)."""
-    try:
-        from pytorch_kinematics.urdf_parser_py.xml_reflection import core
-    except ImportError:  # another pytorch-kinematics layout: let it print
-        return pk.build_chain_from_urdf(text)
-    notes: list[str] = []
-    previous, core.on_error = core.on_error, notes.append
-    try:
-        chain = pk.build_chain_from_urdf(text)
-    finally:
-        core.on_error = previous
-    for note in notes:
-        if not note.startswith("Unknown tag"):
-            warnings.warn(f"URDF parser: {note}", stacklevel=3)
-    return chain
-
-
-def _use_exact_offsets(chain: pk.SerialChain, joints: Mapping[str, _UrdfJoint]) -> None:
-    """Give the chain float64-exact joint offsets.
-
-    pytorch-kinematics 0.10 turns URDF origins into float32 transforms before any
-    ``.to(float64)``, which leaves ~1e-8 m errors (0.1 m reads 0.10000000149). Its FK
-    multiplies ``_static_offsets`` (link offset @ joint offset per frame); we rebuild
-    those from the URDF in float64 where the link has no offset of its own (always, for
-    URDF). If this pk version lays the chain out differently, keep its values.
-    """
-    static = getattr(chain, "_static_offsets", None)
-    if static is None or static.shape != (len(chain.frame_to_idx), 4, 4):
-        return
-    exact = static.clone()
-    eye = torch.eye(4, dtype=static.dtype, device=static.device)
-    for name, f in chain.frame_to_idx.items():
-        link_offset = chain.link_offsets[f]
-        if f == 0 or name not in joints or (link_offset is not None and not torch.equal(link_offset[0], eye)):
-            continue                              # root: identity by construction
-        exact[f] = _joint_transform(joints[name], 0.0).to(exact)
-    chain._static_offsets = exact
-
-
-def _joint_transform(j: _UrdfJoint, value: float) -> torch.Tensor:
-    """(4,4) float64 transform parent link -> child link of a URDF joint at ``value``."""
-    r, p, y = j.rpy
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    T = torch.eye(4, dtype=torch.float64)
-    # URDF rpy: fixed-axis roll, pitch, yaw, i.e. R = Rz(y) Ry(p) Rx(r)
-    T[:3, :3] = torch.tensor([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                              [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                              [-sp, cp * sr, cp * cr]], dtype=torch.float64)
-    T[:3, 3] = torch.tensor(j.xyz, dtype=torch.float64)
-    axis = torch.tensor(j.axis, dtype=torch.float64)
-    axis = axis / axis.norm()
-    motion = torch.eye(4, dtype=torch.float64)
-    if j.type in ("revolute", "continuous") and value != 0.0:
-        K = torch.tensor([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]], dtype=torch.float64)
-        motion[:3, :3] += math.sin(value) * K + (1 - math.cos(value)) * K @ K
-    elif j.type == "prismatic":
-        motion[:3, 3] = value * axis
-    return T @ motion
-
-
-# --------------------------------------------------------------------------------------------
-# Spheres for the pybullet_data arms, whose URDFs collide with meshes. Centres (m) in each
-# link's frame. Fitted once, offline, to the vertices of each link's collision mesh (k-means
-# along the link, then a minimax centre per cluster; radius = farthest vertex + 1 mm, rounded
-# up), so they enclose every mesh vertex: tests/test_robot.py re-checks that. The static base
-# link (panda_link0, lbr_iiwa_link_0) gets none: it cannot move away from anything.
-# Panda finger spheres sit on the finger links; Robot.load carries them onto panda_hand with
-# the fingers open (0.04 m), as the fingers are not part of q.
-_Spheres = dict[str, list[tuple[tuple[float, float, float], float]]]
-
-_PANDA_SPHERES: _Spheres = {
-    "panda_link1": [((0.000, -0.075, 0.000), 0.059), ((0.000, -0.001, 0.007), 0.056), ((0.000, 0.000, -0.156), 0.068)],
-    "panda_link2": [((0.000, -0.156, 0.000), 0.069), ((0.000, 0.008, 0.001), 0.056), ((0.000, 0.001, 0.075), 0.058)],
-    "panda_link3": [((0.083, 0.043, 0.000), 0.071), ((0.000, 0.000, -0.102), 0.060), ((-0.018, -0.005, -0.063), 0.057)],
-    "panda_link4": [((0.001, 0.000, 0.043), 0.071), ((-0.082, 0.109, 0.000), 0.059), ((-0.100, 0.068, -0.005), 0.056)],
-    "panda_link5": [((0.000, 0.063, 0.004), 0.069), ((0.002, 0.067, -0.216), 0.058), ((0.000, -0.001, -0.242), 0.060)],
-    "panda_link6": [((0.080, 0.041, -0.003), 0.061), ((0.073, -0.024, 0.004), 0.067), ((0.008, 0.003, 0.013), 0.065)],
-    "panda_link7": [((-0.004, -0.004, 0.071), 0.053), ((0.043, 0.043, 0.079), 0.042)],
-    "panda_hand": [((0.000, -0.087, 0.021), 0.049), ((0.000, 0.002, -0.015), 0.051), ((0.001, 0.083, 0.027), 0.044)],
-    "panda_leftfinger": [((0.000, 0.014, 0.009), 0.020), ((-0.001, 0.007, 0.044), 0.015)],
-    "panda_rightfinger": [((0.000, -0.014, 0.009), 0.020), ((0.001, -0.007, 0.044), 0.015)],
-}
-
-_IIWA_SPHERES: _Spheres = {
-    "lbr_iiwa_link_1": [((0.000, 0.000, 0.022), 0.095), ((0.000, -0.035, 0.119), 0.094), ((0.000, -0.035, 0.203), 0.094)],
-    "lbr_iiwa_link_2": [((0.000, -0.001, 0.042), 0.097), ((0.007, 0.064, 0.030), 0.096), ((-0.001, 0.172, 0.003), 0.091)],
-    "lbr_iiwa_link_3": [((0.000, 0.046, 0.216), 0.084), ((-0.001, 0.026, 0.148), 0.086), ((0.000, 0.000, 0.041), 0.086)],
-    "lbr_iiwa_link_4": [((0.000, 0.160, 0.001), 0.081), ((0.002, 0.071, 0.030), 0.084), ((0.000, -0.001, 0.042), 0.082)],
-    "lbr_iiwa_link_5": [((0.000, 0.068, 0.194), 0.084), ((-0.008, 0.047, 0.059), 0.078), ((0.000, 0.000, 0.030), 0.078)],
-    "lbr_iiwa_link_6": [((-0.001, -0.023, 0.000), 0.080), ((0.002, 0.028, -0.011), 0.084)],
-    "lbr_iiwa_link_7": [((0.000, 0.000, 0.006), 0.054)],
-}
-
-
-# --------------------------------------------------------------------------------------------
-
-class Kinematics:
-    """All link frames of one batched FK pass at ``q``, and Jacobians assembled from them.
-
-    Outputs have a leading batch dimension B; when ``robot.kinematics`` got an
-    unbatched ``q`` (n,), every output is unbatched too. Points and axes are given
-    in the link's own frame; results are in the world (chain root) frame. Results
-    may share memory with cached intermediates: do not modify them in place.
-    """
-
-    def __init__(self, robot: "Robot", q: torch.Tensor, frames: torch.Tensor, batched: bool):
-        self.robot = robot
-        self.q = q if batched else q[0]
-        self._frames = frames            # (F,B,4,4), pytorch-kinematics frame order
-        self._batched = batched
-        self._basis = None               # (B,4,3n) Jacobian basis, built on first Jacobian
-        self._centers = None             # (B,S,4) homogeneous sphere centres, built on first use
-
-    # ---- helpers -------------------------------------------------------------------------
-
-    def _out(self, t: torch.Tensor) -> torch.Tensor:
-        return t if self._batched else t[0]
-
-    def _homogeneous(self, value, name: str, w: float) -> torch.Tensor:
-        """A link-frame point (w=1) or direction (w=0) as (4,) or (B,4) in the robot's dtype/device."""
-        r = self.robot
-        if value is None:
-            if w == 1.0:
-                return r._origin_h
-            raise InputError(f"{name} is required")
-        v = torch.as_tensor(value, dtype=r.dtype, device=r.device)
-        B = self._frames.shape[1]
-        if not (v.shape == (3,) or (v.ndim == 2 and v.shape[-1] == 3 and v.shape[0] in (1, B))):
-            expected = f"(3,) or ({B}, 3)" if self._batched else "(3,)"
-            raise InputError(f"{name}: expected shape {expected}, got shape {tuple(v.shape)}")
-        return torch.cat([v, v.new_full(v.shape[:-1] + (1,), w)], dim=-1)
-
-    def _apply(self, f: int, v_h: torch.Tensor) -> torch.Tensor:
-        """(B,4) frame f applied to a homogeneous (4,) or (B,4) vector."""
-        T = self._frames[f]                                    # (B,4,4)
-        return (T @ v_h.unsqueeze(-1)).squeeze(-1) if v_h.ndim == 2 else T @ v_h
-
-    def _jacobian_basis(self) -> torch.Tensor:
-        """(B,4,3n) matrix M with  [x; w] @ M = Jacobian columns (3,n) of a homogeneous point/direction.
-
-        Column j of a point p is z_j x p + o_j x z_j (= z_j x (p - o_j)) for a revolute
-        joint and z_j for a prismatic one; z_j x p = sum_l p_l (z_j x e_l) is linear in p,
-        so one (B,P,4) @ (B,4,3n) product gives the Jacobians of P points at once.
-        """
-        if self._basis is None:
-            r = self.robot
-            T = r._select(self._frames, r._dof_frames, r._dof_run)   # (n,B,4,4) joint frames
-            B = T.shape[1]
-            if r._axis_column is not None:                     # every axis is +-e_k: a column of R
-                zT = T[..., :3, r._axis_column].permute(1, 2, 0)  # (B,3,n) world axes
-                if r._axis_sign is not None:
-                    zT = zT * r._axis_sign
-            else:
-                zT = torch.einsum("nbij,nj->bin", T[..., :3, :3], r._dof_axes)
-            oT = T[..., :3, 3].permute(1, 2, 0)                 # (B,3,n) world joint origins
-            zxe = zT.index_select(1, r._cross_index) * r._cross_sign   # (B,9,n): rows (l,i) of z_j x e_l
-            w = torch.linalg.cross(oT, zT, dim=1)               # (B,3,n): o_j x z_j
-            if not r._all_revolute:
-                zxe = zxe * r._dof_revolute_f
-                w = torch.where(r._dof_revolute, w, zT)
-            self._basis = torch.cat([zxe, w], dim=1).view(B, 4, -1)
-        return self._basis
-
-    def _columns(self, v_h: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """Jacobians (B,P,3,n) of homogeneous world vectors v_h (B,P,4); mask (P*3*n,) keeps ancestors."""
-        B, P = v_h.shape[:2]
-        J = v_h @ self._jacobian_basis()                       # (B,P,3n), fresh: safe to mask in place
-        # mask on the flat layout: broadcasting over small inner dims is several times slower
-        J.view(B, -1).mul_(mask)
-        return J.view(B, P, 3, self.robot.n_dof)
-
-    # ---- frames and points ---------------------------------------------------------------
-
-    def transform(self, link: str) -> torch.Tensor:
-        """(B,4,4) pose of ``link``'s frame in the world frame."""
-        return self._out(self._frames[self.robot._frame(link)])
-
-    def position(self, link: str, point=None) -> torch.Tensor:
-        """(B,3) world position of ``point`` (3,) or (B,3), given in ``link``'s frame (default: its origin)."""
-        p = self._apply(self.robot._frame(link), self._homogeneous(point, "point", 1.0))
-        return self._out(p[..., :3])
-
-    def point_jacobian(self, link: str, point=None) -> torch.Tensor:
-        """(B,3,n) d p_world / dq of ``point`` fixed in ``link``'s frame (default: its origin)."""
-        f = self.robot._frame(link)
-        return self._out(self._point_jacobian(f, self._homogeneous(point, "point", 1.0)))
-
-    def _point_jacobian(self, f: int, point_h: torch.Tensor) -> torch.Tensor:
-        p = self._apply(f, point_h)                            # (B,4), last entry 1
-        return self._columns(p.unsqueeze(1), self.robot._ancestors_flat[f])[:, 0]
-
-    def axis(self, link: str, axis_local) -> torch.Tensor:
-        """(B,3) world direction of the link-fixed vector ``axis_local`` (3,) or (B,3)."""
-        a = self._apply(self.robot._frame(link), self._homogeneous(axis_local, "axis_local", 0.0))
-        return self._out(a[..., :3])
-
-    def axis_jacobian(self, link: str, axis_local) -> torch.Tensor:
-        """(B,3,n) d axis_world / dq: column j is ``z_j x a_world`` for revolute ancestors j, else 0."""
-        f = self.robot._frame(link)
-        a = self._apply(f, self._homogeneous(axis_local, "axis_local", 0.0))   # (B,4), last entry 0
-        return self._out(self._columns(a.unsqueeze(1), self.robot._ancestors_flat[f])[:, 0])
-
-    # ---- collision spheres and end effector ----------------------------------------------
-
-    def _sphere_centers_h(self) -> torch.Tensor:
-        if self._centers is None:
-            r = self.robot
-            r._require_spheres()
-            T = r._select(self._frames, r._sphere_frames, None)  # (S,B,4,4)
-            S, B = T.shape[:2]
-            # S matrix-vector products over B*4 rows each; the result is a (B,S,4) view
-            self._centers = torch.bmm(T.view(S, B * 4, 4), r._sphere_local_h).view(S, B, 4).transpose(0, 1)
-        return self._centers
-
-    def sphere_centers(self) -> torch.Tensor:
-        """(B,S,3) world centres of ``robot.collision_spheres``, in that order."""
-        return self._out(self._sphere_centers_h()[..., :3])
-
-    def sphere_jacobians(self) -> torch.Tensor:
-        """(B,S,3,n) point Jacobians of all collision-sphere centres at once."""
-        return self._out(self._columns(self._sphere_centers_h(), self.robot._sphere_mask_flat))
-
-    def ee_position(self) -> torch.Tensor:
-        """(B,3) world position of the end-effector point (``ee_link`` + ``tcp_offset``)."""
-        r = self.robot
-        return self._out(self._apply(r._ee_frame, r._tcp_h)[..., :3])
-
-    def ee_jacobian(self) -> torch.Tensor:
-        """(B,3,n) point Jacobian of the end-effector point."""
-        r = self.robot
-        return self._out(self._point_jacobian(r._ee_frame, r._tcp_h))
-
 
 class Robot:
     """A serial arm: joint order, limits, home pose, collision spheres, and batched kinematics.
@@ -428,7 +147,7 @@ class Robot:
         if not path.is_file():
             raise FileNotFoundError(f"URDF not found: {path}")
         text = path.read_text()
-        full = _build_chain_quietly(text)
+        full = build_chain_quietly(text)
         all_links = full.get_link_names()
         for arg, link in (("end_link", end_link), ("base_link", base_link)):
             if link is not None and link not in all_links:
@@ -440,8 +159,8 @@ class Robot:
         chain = chain.to(dtype=dtype, device=device if device is not None else "cpu")
         chain_links = set(chain.frame_to_idx)
 
-        joints, urdf_spheres = _parse_urdf(text)
-        _use_exact_offsets(chain, joints)
+        joints, urdf_spheres = parse_urdf(text)
+        use_exact_offsets(chain, joints)
         names = chain.get_joint_parameter_names()
         by_name = {j.name: j for j in joints.values()}
         lower = torch.tensor([by_name[n].lower for n in names], dtype=torch.float64)
@@ -536,7 +255,7 @@ class Robot:
                 f"spheres={len(self.collision_spheres)}, dtype={self.dtype}, device={self.device})")
 
 
-def _chain_spheres(spec, chain_links: set[str], joints: Mapping[str, _UrdfJoint],
+def _chain_spheres(spec, chain_links: set[str], joints: Mapping[str, UrdfJoint],
                    off_chain_q: Mapping[str, float], urdf_name: str) -> list[CollisionSphere]:
     """Sphere list on chain links; spheres on off-chain links are moved onto their chain ancestor."""
     if isinstance(spec, Mapping):
@@ -559,43 +278,10 @@ def _chain_spheres(spec, chain_links: set[str], joints: Mapping[str, _UrdfJoint]
             j = joints.get(host)
             if j is None:  # reached the URDF root without meeting the chain: not on this arm
                 break
-            T = _joint_transform(j, float(off_chain_q.get(j.name, 0.0))) @ T
+            T = joint_transform(j, float(off_chain_q.get(j.name, 0.0))) @ T
             host = j.parent
         if host not in chain_links:
             continue
         c = T[:3, :3] @ c + T[:3, 3]
         out.append(CollisionSphere(host, c, float(radius)))
     return out
-
-
-def _pybullet_urdf(relative: str) -> Path:
-    import pybullet_data  # imported lazily: only the pybullet_data robots need it
-
-    return Path(pybullet_data.getDataPath()) / relative
-
-
-_DEG = math.pi / 180
-
-# name -> how to build it. q_home values are in q (kinematic-chain) order.
-KNOWN_ROBOTS: dict[str, dict] = {
-    "yumi_right": dict(
-        urdf=lambda: _ASSETS / "yumi" / "yumi_right.urdf",
-        end_link="gripper_r_tcp",               # fingertip TCP link: 114.2 mm from the flange
-        off_chain_joint_positions={"gripper_r_joint": 0.025, "gripper_r_joint_m": 0.025},  # fingers open
-        q_home=[0.0, -40 * _DEG, -60 * _DEG, 30 * _DEG, 0.0, 30 * _DEG, 0.0],
-    ),
-    "panda": dict(
-        urdf=lambda: _pybullet_urdf("franka_panda/panda.urdf"),
-        end_link="panda_hand",
-        tcp_offset=(0.0, 0.0, 0.105),           # the URDF's panda_grasptarget, between the fingertips
-        q_home=[0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4],
-        collision_spheres=_PANDA_SPHERES,
-        off_chain_joint_positions={"panda_finger_joint1": 0.04, "panda_finger_joint2": 0.04},
-    ),
-    "iiwa": dict(
-        urdf=lambda: _pybullet_urdf("kuka_iiwa/model.urdf"),
-        end_link="lbr_iiwa_link_7",
-        q_home=[0.0, 30 * _DEG, 0.0, -90 * _DEG, 0.0, 60 * _DEG, 0.0],
-        collision_spheres=_IIWA_SPHERES,
-    ),
-}

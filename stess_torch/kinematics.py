@@ -1,0 +1,151 @@
+"""Kinematics: every link frame of one batched FK pass, and the point/axis Jacobians assembled from them."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import torch
+
+from .errors import InputError
+
+if TYPE_CHECKING:   # annotations only: robot.py imports this module
+    from .robot import Robot
+
+__all__ = ["Kinematics"]
+
+
+class Kinematics:
+    """All link frames of one batched FK pass at ``q``, and Jacobians assembled from them.
+
+    Outputs have a leading batch dimension B; when ``robot.kinematics`` got an
+    unbatched ``q`` (n,), every output is unbatched too. Points and axes are given
+    in the link's own frame; results are in the world (chain root) frame. Results
+    may share memory with cached intermediates: do not modify them in place.
+    """
+
+    def __init__(self, robot: "Robot", q: torch.Tensor, frames: torch.Tensor, batched: bool):
+        self.robot = robot
+        self.q = q if batched else q[0]
+        self._frames = frames            # (F,B,4,4), pytorch-kinematics frame order
+        self._batched = batched
+        self._basis = None               # (B,4,3n) Jacobian basis, built on first Jacobian
+        self._centers = None             # (B,S,4) homogeneous sphere centres, built on first use
+
+    # ---- helpers -------------------------------------------------------------------------
+
+    def _out(self, t: torch.Tensor) -> torch.Tensor:
+        return t if self._batched else t[0]
+
+    def _homogeneous(self, value, name: str, w: float) -> torch.Tensor:
+        """A link-frame point (w=1) or direction (w=0) as (4,) or (B,4) in the robot's dtype/device."""
+        r = self.robot
+        if value is None:
+            if w == 1.0:
+                return r._origin_h
+            raise InputError(f"{name} is required")
+        v = torch.as_tensor(value, dtype=r.dtype, device=r.device)
+        B = self._frames.shape[1]
+        if not (v.shape == (3,) or (v.ndim == 2 and v.shape[-1] == 3 and v.shape[0] in (1, B))):
+            expected = f"(3,) or ({B}, 3)" if self._batched else "(3,)"
+            raise InputError(f"{name}: expected shape {expected}, got shape {tuple(v.shape)}")
+        return torch.cat([v, v.new_full(v.shape[:-1] + (1,), w)], dim=-1)
+
+    def _apply(self, f: int, v_h: torch.Tensor) -> torch.Tensor:
+        """(B,4) frame f applied to a homogeneous (4,) or (B,4) vector."""
+        T = self._frames[f]                                    # (B,4,4)
+        return (T @ v_h.unsqueeze(-1)).squeeze(-1) if v_h.ndim == 2 else T @ v_h
+
+    def _jacobian_basis(self) -> torch.Tensor:
+        """(B,4,3n) matrix M with  [x; w] @ M = Jacobian columns (3,n) of a homogeneous point/direction.
+
+        Column j of a point p is z_j x p + o_j x z_j (= z_j x (p - o_j)) for a revolute
+        joint and z_j for a prismatic one; z_j x p = sum_l p_l (z_j x e_l) is linear in p,
+        so one (B,P,4) @ (B,4,3n) product gives the Jacobians of P points at once.
+        """
+        if self._basis is None:
+            r = self.robot
+            T = r._select(self._frames, r._dof_frames, r._dof_run)   # (n,B,4,4) joint frames
+            B = T.shape[1]
+            if r._axis_column is not None:                     # every axis is +-e_k: a column of R
+                zT = T[..., :3, r._axis_column].permute(1, 2, 0)  # (B,3,n) world axes
+                if r._axis_sign is not None:
+                    zT = zT * r._axis_sign
+            else:
+                zT = torch.einsum("nbij,nj->bin", T[..., :3, :3], r._dof_axes)
+            oT = T[..., :3, 3].permute(1, 2, 0)                 # (B,3,n) world joint origins
+            zxe = zT.index_select(1, r._cross_index) * r._cross_sign   # (B,9,n): rows (l,i) of z_j x e_l
+            w = torch.linalg.cross(oT, zT, dim=1)               # (B,3,n): o_j x z_j
+            if not r._all_revolute:
+                zxe = zxe * r._dof_revolute_f
+                w = torch.where(r._dof_revolute, w, zT)
+            self._basis = torch.cat([zxe, w], dim=1).view(B, 4, -1)
+        return self._basis
+
+    def _columns(self, v_h: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Jacobians (B,P,3,n) of homogeneous world vectors v_h (B,P,4); mask (P*3*n,) keeps ancestors."""
+        B, P = v_h.shape[:2]
+        J = v_h @ self._jacobian_basis()                       # (B,P,3n), fresh: safe to mask in place
+        # mask on the flat layout: broadcasting over small inner dims is several times slower
+        J.view(B, -1).mul_(mask)
+        return J.view(B, P, 3, self.robot.n_dof)
+
+    # ---- frames and points ---------------------------------------------------------------
+
+    def transform(self, link: str) -> torch.Tensor:
+        """(B,4,4) pose of ``link``'s frame in the world frame."""
+        return self._out(self._frames[self.robot._frame(link)])
+
+    def position(self, link: str, point=None) -> torch.Tensor:
+        """(B,3) world position of ``point`` (3,) or (B,3), given in ``link``'s frame (default: its origin)."""
+        p = self._apply(self.robot._frame(link), self._homogeneous(point, "point", 1.0))
+        return self._out(p[..., :3])
+
+    def point_jacobian(self, link: str, point=None) -> torch.Tensor:
+        """(B,3,n) d p_world / dq of ``point`` fixed in ``link``'s frame (default: its origin)."""
+        f = self.robot._frame(link)
+        return self._out(self._point_jacobian(f, self._homogeneous(point, "point", 1.0)))
+
+    def _point_jacobian(self, f: int, point_h: torch.Tensor) -> torch.Tensor:
+        p = self._apply(f, point_h)                            # (B,4), last entry 1
+        return self._columns(p.unsqueeze(1), self.robot._ancestors_flat[f])[:, 0]
+
+    def axis(self, link: str, axis_local) -> torch.Tensor:
+        """(B,3) world direction of the link-fixed vector ``axis_local`` (3,) or (B,3)."""
+        a = self._apply(self.robot._frame(link), self._homogeneous(axis_local, "axis_local", 0.0))
+        return self._out(a[..., :3])
+
+    def axis_jacobian(self, link: str, axis_local) -> torch.Tensor:
+        """(B,3,n) d axis_world / dq: column j is ``z_j x a_world`` for revolute ancestors j, else 0."""
+        f = self.robot._frame(link)
+        a = self._apply(f, self._homogeneous(axis_local, "axis_local", 0.0))   # (B,4), last entry 0
+        return self._out(self._columns(a.unsqueeze(1), self.robot._ancestors_flat[f])[:, 0])
+
+    # ---- collision spheres and end effector ----------------------------------------------
+
+    def _sphere_centers_h(self) -> torch.Tensor:
+        if self._centers is None:
+            r = self.robot
+            r._require_spheres()
+            T = r._select(self._frames, r._sphere_frames, None)  # (S,B,4,4)
+            S, B = T.shape[:2]
+            # S matrix-vector products over B*4 rows each; the result is a (B,S,4) view
+            self._centers = torch.bmm(T.view(S, B * 4, 4), r._sphere_local_h).view(S, B, 4).transpose(0, 1)
+        return self._centers
+
+    def sphere_centers(self) -> torch.Tensor:
+        """(B,S,3) world centres of ``robot.collision_spheres``, in that order."""
+        return self._out(self._sphere_centers_h()[..., :3])
+
+    def sphere_jacobians(self) -> torch.Tensor:
+        """(B,S,3,n) point Jacobians of all collision-sphere centres at once."""
+        return self._out(self._columns(self._sphere_centers_h(), self.robot._sphere_mask_flat))
+
+    def ee_position(self) -> torch.Tensor:
+        """(B,3) world position of the end-effector point (``ee_link`` + ``tcp_offset``)."""
+        r = self.robot
+        return self._out(self._apply(r._ee_frame, r._tcp_h)[..., :3])
+
+    def ee_jacobian(self) -> torch.Tensor:
+        """(B,3,n) point Jacobian of the end-effector point."""
+        r = self.robot
+        return self._out(self._point_jacobian(r._ee_frame, r._tcp_h))
