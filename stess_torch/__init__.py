@@ -27,7 +27,7 @@ from .errors import (
 )
 from .geometry import Box, Cylinder, Line, Plane, Point, Sphere, axis_rotation
 from .hierarchy import CascadeSolution, CascadeSolver, HierarchyStep, Level, TaskHierarchy, solve_cascade
-from .learners import Exploration, GradientLearner, PoWER
+from .learners import CEM, Exploration, GradientLearner, Learner, Outcome, PoWER, Proposal
 from .policies import ContextMLPPolicy, MLPPolicy, Policy, RBFPolicy, grid_centers, plane_grid
 from .robot import CollisionSphere, Kinematics, Robot
 from .sim import BulletSim, KinematicSim, Scene, Simulator, make_sim
@@ -76,7 +76,7 @@ __all__ = [
     "Level", "solve_cascade", "CascadeSolver", "CascadeSolution", "TaskHierarchy", "HierarchyStep",
     # policies and learners
     "Policy", "RBFPolicy", "MLPPolicy", "ContextMLPPolicy", "grid_centers", "plane_grid",
-    "PoWER", "Exploration", "GradientLearner",
+    "Learner", "Proposal", "Outcome", "PoWER", "Exploration", "GradientLearner", "CEM",
     # simulation
     "Scene", "SceneObject", "Simulator", "BulletSim", "KinematicSim", "make_sim",
     "__version__",
