@@ -76,7 +76,10 @@ def main() -> None:
     args = ap.parse_args()
     # 3 x 3 x 3 kernels over a box round start and target; θ = 0: the hand does not move at first.
     policy = st.RBFPolicy(st.grid_centers([0.33, -0.35, 0.26], [0.53, -0.17, 0.38], [3, 3, 3]), out_dim=3)
-    res = train(policy, gamma=0.2, rollouts=args.rollouts, steps=args.steps, seed=args.seed)
+    report(train(policy, gamma=0.2, rollouts=args.rollouts, steps=args.steps, seed=args.seed))
+
+
+def report(res: dict) -> None:
     print(f"noise-free return before: {res['before']:.4f}")
     print(f"noise-free return after: {res['after']:.4f}")
     print(f"smallest clearance over all roll-outs: {res['min_clearance']:.4f} m (margin 0.0100 m)")

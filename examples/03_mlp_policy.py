@@ -36,11 +36,7 @@ def main() -> None:
     # Inputs scaled to about [-1, 1] over the same box the RBF kernels covered.
     policy = st.MLPPolicy(3, 3, hidden=(16, 16), input_shift=(lower + upper) / 2, input_scale=(upper - lower) / 2)
     # γ is per parameter; the MLP's noise acts at every step through all 387 of them, so it is smaller.
-    res = ex02.train(policy, gamma=0.01, rollouts=args.rollouts, steps=args.steps, seed=args.seed)
-    print(f"noise-free return before: {res['before']:.4f}")
-    print(f"noise-free return after: {res['after']:.4f}")
-    print(f"smallest clearance over all roll-outs: {res['min_clearance']:.4f} m (margin 0.0100 m)")
-    print(f"collided: {res['min_clearance'] < 0}")
+    ex02.report(ex02.train(policy, gamma=0.01, rollouts=args.rollouts, steps=args.steps, seed=args.seed))
 
 
 if __name__ == "__main__":

@@ -117,20 +117,29 @@ def test_a_real_run_resumes_and_replays(run_dir, tmp_path):
     assert "min clearance" in replay.stdout and (copy / "trial_00" / "replay.png").stat().st_size > 0
 
 
-def test_checkpoint_logs_hold_numpy_records_as_tensors_and_give_them_back(tmp_path):
+def runner_cfg():
     with initialize_config_module("stess_torch.conf", version_base="1.3"):
-        cfg = compose("config", overrides=[*RUN_ARGS[:-2], "exp.rollouts=18", "exp.horizon_s=0.1"])
-    runner = ReachRunner(cfg, tmp_path)
+        return compose("config", overrides=[*RUN_ARGS[:-2], "exp.rollouts=18", "exp.horizon_s=0.1"])
+
+
+def one_iteration_runner(tmp_path) -> ReachRunner:
+    """A runner that has done one lockstep iteration and checkpointed it (the caller closes it)."""
+    runner = ReachRunner(runner_cfg(), tmp_path)
+    runner._iterate(list(runner.trials), 18, {}, None)
+    runner.checkpointer.save(1, runner.trials, {}, {}, 0.0)
+    return runner
+
+
+def test_checkpoint_logs_hold_numpy_records_as_tensors_and_give_them_back(tmp_path):
+    runner = one_iteration_runner(tmp_path)
     try:
-        runner._iterate(list(runner.trials), 18, {}, None)
-        runner.checkpointer.save(1, runner.trials, {}, {}, 0.0)
         q_before = [a.copy() for a in runner.trials[0].q]
     finally:
         runner.close()
     log = tmp_path / LOGS / "iter_000001.pt"
     raw = torch.load(log, weights_only=True)
     assert isinstance(raw[0]["q"][0]["__ndarray__"], torch.Tensor)
-    fresh = ReachRunner(cfg, tmp_path)
+    fresh = ReachRunner(runner_cfg(), tmp_path)
     try:
         Checkpointer(tmp_path).load(fresh.trials)
         q_after = fresh.trials[0].q
@@ -217,18 +226,11 @@ def test_resume_refuses_a_checkpoint_that_would_run_code(run_dir, tmp_path):
 
 
 def test_checkpointer_refuses_a_log_that_would_run_code(tmp_path):
-    with initialize_config_module("stess_torch.conf", version_base="1.3"):
-        cfg = compose("config", overrides=[*RUN_ARGS[:-2], "exp.rollouts=18", "exp.horizon_s=0.1"])
-    runner = ReachRunner(cfg, tmp_path)
-    try:
-        runner._iterate(list(runner.trials), 18, {}, None)
-        runner.checkpointer.save(1, runner.trials, {}, {}, 0.0)
-    finally:
-        runner.close()
+    one_iteration_runner(tmp_path).close()
     marker = tmp_path / "pwned_log"
     log = tmp_path / LOGS / "iter_000001.pt"
     torch.save({0: {"q": [Payload(marker)]}}, log)
-    fresh = ReachRunner(cfg, tmp_path)
+    fresh = ReachRunner(runner_cfg(), tmp_path)
     try:
         with pytest.raises(CheckpointError, match=r"iter_000001\.pt: holds non-tensor Python objects"):
             Checkpointer(tmp_path).load(fresh.trials)
