@@ -1,0 +1,134 @@
+"""See a run in the browser: stess-view RUN_DIR [--trial K] [--port P] [--host 127.0.0.1]
+
+(or: python scripts/view.py RUN_DIR ...). Serves a local web page (viser, the
+``viewer`` extra: ``pip install -e ".[viewer]"``) with the run's robot, the
+collision spheres (toggle), the scene's obstacles, objects and target, the RBF
+kernel centres coloured by the norm of their learned weights, and the trial's
+logged roll-outs as end-effector traces coloured by return. A slider picks the
+roll-out, play/pause runs it over time; at the current step the page shows the
+binding clearance pair (the sphere–obstacle pair of smallest clearance) and
+each level's slack of the run's own cascade at that configuration.
+
+The slacks are recomputed with the trial's learned θ in the movement slot: the
+exploration noise of a logged roll-out is not stored, so the movement level's
+slack is that of the noise-free policy at the logged q; the levels above it do
+not depend on the command.
+
+Binds to 127.0.0.1 unless ``--host`` says otherwise. Reads only RUN_DIR
+(summary.json, scene.json, the run's config, trial_XX/{rollouts.npz, policy.pt}
+with ``weights_only=True``); the page itself serves nothing from disk. A folder
+that is not a run directory, or a trial it does not hold, ends with one line
+naming it, exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from stess_torch.errors import InputError, StessError
+
+
+def check_run_dir(run_dir: Path, trial: int) -> Path:
+    """RUN_DIR/trial_KK of a train.py run directory; InputError naming what is missing."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise InputError(f"{run_dir} is not a directory")
+    missing = [name for name in ("scene.json", "summary.json") if not (run_dir / name).is_file()]
+    if missing:
+        raise InputError(f"{run_dir} is not a run directory of train.py (no {', '.join(missing)})")
+    trial_dir = run_dir / f"trial_{trial:02d}"
+    if not (trial_dir / "rollouts.npz").is_file():
+        held = sorted(int(p.name[6:]) for p in run_dir.glob("trial_[0-9][0-9]") if (p / "rollouts.npz").is_file())
+        raise InputError(f"{run_dir} has no trial {trial} ({trial_dir.name}/rollouts.npz); its trials: {held}")
+    return trial_dir
+
+
+def load_rollouts(trial_dir: Path) -> dict:
+    """q (R,T,n), ee (R,T,3), R (R,) of a trial's rollouts.npz (plain arrays: no pickle)."""
+    path = Path(trial_dir) / "rollouts.npz"
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in ("q", "ee", "R")}
+    except (OSError, ValueError, KeyError) as e:
+        raise InputError(f"{path}: not a readable rollouts.npz ({e})") from None
+
+
+def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8080):
+    """Start the server and draw trial ``trial`` of ``run_dir``; returns (server, RunView)."""
+    import torch
+
+    from stess_torch.cli.replay import _solver_spec, load_run, recorded_scene, replay_robot
+    from stess_torch.experiments.factories import make_policy
+    from stess_torch.experiments.rollout import exploring_policy
+
+    trial_dir = check_run_dir(run_dir, trial)
+    cfg, saved = load_run(trial_dir)
+    data = load_rollouts(trial_dir)
+    scene = recorded_scene(trial_dir)
+    robot = replay_robot(cfg, scene)
+    kind = cfg.exp.get("kind", "reach")
+    if kind == "grasp":
+        from stess_torch.experiments.grasp import build_grasp
+
+        setup = build_grasp(cfg.exp, robot, solver=_solver_spec(cfg, grasp=True), damping=float(cfg.solver.damping))
+    elif kind == "reach":
+        from stess_torch.experiments.reach import build_reach
+
+        setup = build_reach(cfg.exp, robot, solver=_solver_spec(cfg), damping=float(cfg.solver.damping))
+    else:
+        raise InputError(f"{run_dir}: exp.kind={kind!r} is not viewable (reach and grasp runs are)")
+    policy = make_policy(cfg.policy, setup)
+    policy.load_state_dict(saved["policy"])
+    theta = policy.get_flat().detach()
+    setup.policy_slot.set_policy(exploring_policy(policy, theta.unsqueeze(0), None, []))
+
+    from stess_torch import viewer   # viser only from here on: the checks above need no extra
+
+    server = viewer.start_server(host, port)
+    world = viewer.WorldView(server, robot, scene)
+    state = saved["policy"]
+    if "centers" in state:
+        world.draw_kernels(viewer.kernel_points(setup, state["centers"]),
+                           state["weights"].numpy() if "weights" in state else None)
+    summary_line = f"**{cfg.exp.name}** trial {trial}: {len(data['R'])} roll-outs, robot {robot.name}, sim {cfg.sim.name}"
+    dt = float(cfg.sim.get("dt", 0.01))
+
+    def slacks(q):
+        with torch.no_grad():
+            return viewer.level_slacks(setup.hierarchy, q)
+
+    view = viewer.RunView(server, world, data, dt, hierarchy_at=slacks, title=summary_line)
+    return server, view
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``stess-view``: serve one trial of a run directory until Ctrl-C; bad input: one line, exit 2."""
+    ap = argparse.ArgumentParser(prog="stess-view", description=__doc__.split("\n")[0])
+    ap.add_argument("run_dir", type=Path)
+    ap.add_argument("--trial", type=int, default=0, help="which trial_KK (default 0)")
+    ap.add_argument("--port", type=int, default=8080)
+    ap.add_argument("--host", default="127.0.0.1", help="interface to bind (default: this machine only)")
+    args = ap.parse_args(argv)
+    try:
+        check_run_dir(args.run_dir, args.trial)   # before importing viser: a typo is named even without the extra
+        try:
+            import viser  # noqa: F401
+        except ImportError:
+            raise InputError('stess-view needs the viewer extra: pip install -e ".[viewer]"') from None
+        server, view = build_view(args.run_dir, args.trial, args.host, args.port)
+    except StessError as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+    print(f"viewer: http://{'localhost' if args.host in ('127.0.0.1', '::1') else args.host}:{server.get_port()}"
+          f"  (Ctrl-C to stop)", flush=True)
+    from stess_torch.viewer import wait_forever
+
+    wait_forever([view.close, server.stop])
+
+
+if __name__ == "__main__":
+    main()

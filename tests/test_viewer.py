@@ -1,0 +1,228 @@
+"""The browser viewer (stess-view, train.py view=true): a real run, a real server, a real headless Chromium.
+
+The page test needs the ``viewer`` extra (viser, selenium) and Debian's
+``chromium`` + ``chromium-driver``; it is skipped, saying which is missing, only
+when they are absent. Everything else runs without them.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import tomllib
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
+HAVE_EXTRA = all(importlib.util.find_spec(m) is not None for m in ("viser", "selenium"))
+needs_extra = pytest.mark.skipif(not HAVE_EXTRA, reason='needs the viewer extra: pip install -e ".[viewer]"')
+needs_browser = pytest.mark.skipif(not (CHROMIUM and CHROMEDRIVER),
+                                   reason="needs Debian's chromium and chromium-driver (apt-get install chromium "
+                                          "chromium-driver)")
+# A page showing only the ground grid measured ~130 over this region, the reach run ~1300 (1280x800 window).
+MIN_VARIANCE = 500.0
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _train(out: Path, *extra: str, timeout: int = 600) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "train.py"), "exp=reach2d_plane", "sim=kinematic",
+                           "workers=1", "progress=false", f"hydra.run.dir={out}", *extra],
+                          env=ENV, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("viewer") / "run"
+    done = _train(out, "trials=1", "exp.rollouts=16")
+    assert done.returncode == 0, done.stderr[-2000:]
+    return out
+
+
+def _view(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "view.py"), *args], env=ENV, cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_the_package_never_imports_viser():
+    code = ("import sys, stess_torch, stess_torch.experiments.run, stess_torch.cli.view; "
+            "print('viser' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], env=ENV, cwd=ROOT, capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0 and done.stdout.strip().splitlines()[-1] == "False", done.stdout + done.stderr
+
+
+def test_stess_view_is_an_entry_point_and_viser_an_extra():
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert meta["scripts"]["stess-view"] == "stess_torch.cli.view:main"
+    assert any(r.startswith("viser") for r in meta["optional-dependencies"]["viewer"])
+    assert not any(r.startswith("viser") for r in meta["dependencies"])
+
+
+def test_a_folder_that_is_no_run_dir_is_one_error_line(tmp_path):
+    done = _view(str(tmp_path))
+    errors = [line for line in done.stderr.splitlines() if line.startswith("error:")]
+    assert done.returncode == 2 and len(errors) == 1 and str(tmp_path) in errors[0], done.stderr
+    assert "Traceback" not in done.stderr
+
+
+def test_a_trial_the_run_lacks_is_one_error_line(run_dir):
+    done = _view(str(run_dir), "--trial", "7")
+    errors = [line for line in done.stderr.splitlines() if line.startswith("error:")]
+    assert done.returncode == 2 and len(errors) == 1, done.stderr
+    assert "trial 7" in errors[0] and str(run_dir) in errors[0], errors
+
+
+def test_observers_see_every_iteration(run_dir, tmp_path):
+    """The runner's hook: called once per lockstep iteration with the rows and results it rolled out."""
+    from omegaconf import OmegaConf
+
+    from stess_torch.experiments.runner import TrialRunner
+
+    cfg = OmegaConf.load(run_dir / "config.yaml")
+    cfg.trials, cfg.exp.rollouts = 2, 3
+    runner = TrialRunner(cfg, tmp_path, checkpoint=False)
+    seen = []
+    runner.observers.append(lambda r, rows, results: seen.append(
+        (r.iteration, sorted({t.index for t, kind, _ in rows if kind == "learn"}), len(results) == len(rows))))
+    try:
+        runner.run()
+    finally:
+        runner.close()
+    assert [s[0] for s in seen] == list(range(runner.iteration)) and runner.iteration > 0
+    assert seen[0][1] == [0, 1] and all(s[2] for s in seen)
+
+
+@needs_extra
+def test_binding_pair_is_the_smallest_clearance(run_dir):
+    import torch
+
+    from stess_torch.sim import KinematicSim
+    from stess_torch.sim.scene import Scene
+    from stess_torch.viewer import binding_pair
+
+    scene = Scene.from_json(run_dir / "scene.json")
+    robot = scene.load_robot()
+    q = torch.as_tensor(np.load(run_dir / "trial_00" / "rollouts.npz")["q"][0, -1], dtype=torch.float64)
+    pair = binding_pair(robot, scene, robot.kinematics(q.unsqueeze(0)).sphere_centers()[0])
+    sim = KinematicSim(robot, scene)
+    sim.reset(q.unsqueeze(0))
+    assert pair["clearance"] == pytest.approx(float(sim.min_clearance()[0]), abs=1e-9)
+    # The drawn segment joins the sphere's surface to the obstacle's surface: its length is the clearance.
+    assert np.linalg.norm(pair["p_obstacle"] - pair["p_sphere"]) == pytest.approx(abs(pair["clearance"]), abs=1e-6)
+
+
+def _listen_addresses(port: int) -> set[str]:
+    """IPv4/IPv6 addresses a TCP socket listens on at ``port`` (Linux /proc/net/tcp*)."""
+    found = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        if not os.path.exists(table):
+            pytest.skip(f"{table} is absent: cannot see which address the server bound")
+        for line in Path(table).read_text().splitlines()[1:]:
+            local, state = line.split()[1], line.split()[3]
+            addr, hex_port = local.split(":")
+            if state == "0A" and int(hex_port, 16) == port:   # 0A: LISTEN
+                raw = bytes.fromhex(addr)
+                found.add(socket.inet_ntop(socket.AF_INET if len(raw) == 4 else socket.AF_INET6,
+                                           b"".join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))))
+    return found
+
+
+def _serve(run_dir: Path, port: int, *extra: str) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "view.py"), str(run_dir), "--port", str(port),
+                             *extra],
+                            env=ENV, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        line = proc.stdout.readline()
+        if line.startswith("viewer: http"):
+            return proc
+        if proc.poll() is not None:
+            break
+    proc.kill()
+    raise AssertionError(f"stess-view did not come up: {proc.stdout.read()}")
+
+
+@needs_extra
+def test_server_binds_localhost_and_serves_no_run_files(run_dir):
+    port = _free_port()
+    proc = _serve(run_dir, port)
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as r:
+            assert r.status == 200 and b"<html" in r.read(2000).lower()
+        for path in ("/summary.json", "/scene.json", "/trial_00/policy.pt", "/../../../etc/passwd", "/%2e%2e/etc/passwd"):
+            with pytest.raises(urllib.error.HTTPError) as e:
+                urllib.request.urlopen(f"http://127.0.0.1:{port}{path}", timeout=10)
+            assert e.value.code == 404, path
+        # Bound to the loopback interface only: the kernel's table of listening sockets says where.
+        assert _listen_addresses(port) == {"127.0.0.1"}
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+@needs_extra
+@needs_browser
+def test_page_draws_the_run_in_headless_chromium(run_dir, tmp_path):
+    from PIL import Image
+    from selenium import webdriver
+    from selenium.webdriver.chrome.options import Options
+    from selenium.webdriver.chrome.service import Service
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    port = _free_port()
+    proc = _serve(run_dir, port)
+    opts = Options()
+    for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1280,800",
+                "--use-angle=swiftshader", "--enable-unsafe-swiftshader"):   # WebGL without a GPU
+        opts.add_argument(arg)
+    opts.binary_location = CHROMIUM
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+    try:
+        driver.get(f"http://localhost:{port}/")
+        WebDriverWait(driver, 60).until(lambda d: d.find_elements(By.TAG_NAME, "canvas"))
+        # The panel text arrives with the scene over the websocket: wait for it, then let the frame render.
+        WebDriverWait(driver, 60).until(lambda d: "binding pair" in d.find_element(By.TAG_NAME, "body").text)
+        time.sleep(3)
+        shot = tmp_path / "viewer.png"
+        driver.save_screenshot(str(shot))
+        body = driver.find_element(By.TAG_NAME, "body").text
+        logs = driver.get_log("browser")
+    finally:
+        driver.quit()
+        proc.kill()
+        proc.wait()
+    severe = [e for e in logs if e["level"] == "SEVERE"]
+    assert not severe, severe
+    assert "reach2d_plane" in body and "slack per level" in body and "avoid_plate" in body, body
+    img = np.asarray(Image.open(shot).convert("L"), dtype=np.float64)
+    region = img[150:, :900]   # below the WebGL notice, left of the control panel: the 3-D scene alone
+    assert region.var() > MIN_VARIANCE, f"canvas looks blank: pixel variance {region.var():.0f} (screenshot {shot})"
+
+
+@needs_extra
+def test_train_with_view_streams_and_writes_the_same_run(run_dir, tmp_path):
+    port = _free_port()
+    done = _train(tmp_path / "live", "trials=1", "exp.rollouts=16", "view=true", f"view_port={port}")
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert f"viewer: http://localhost:{port}" in done.stdout
+    a = np.load(run_dir / "trial_00" / "rollouts.npz")
+    b = np.load(tmp_path / "live" / "trial_00" / "rollouts.npz")
+    assert np.array_equal(a["q"], b["q"]) and np.array_equal(a["R"], b["R"])   # watching changes nothing
