@@ -33,7 +33,7 @@ from stess_torch.experiments.report import comparison_table, plot_returns, retur
 from stess_torch.experiments.run import run_experiment
 
 CONF = "pkg://stess_torch.conf"   # inside the package: found from a wheel as from a checkout
-SESSION_KEYS = ("resume", "progress", "torch_threads")   # may change between the sessions of one run
+SESSION_KEYS = ("resume", "progress", "torch_threads", "view", "view_port")   # may change between the sessions of one run
 
 
 def resumed_config(cfg: DictConfig, overrides: list[str]) -> DictConfig:

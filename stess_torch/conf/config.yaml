@@ -22,6 +22,8 @@ checkpoint: true    # checkpoint.pt after every iteration of the lockstep loop
 rollouts_per_iteration: 1  # learning roll-outs per trial and lockstep iteration (paper: 1); k > 1 gives
                            # bigger batches: k roll-outs drawn around the same θ, then told one by one
 resume: null        # a run directory: continue that run from its checkpoint
+view: false         # stream the newest roll-out of each trial to a browser (viser: pip install -e ".[viewer]")
+view_port: 8080     # the live view's port on 127.0.0.1
 robot:
   ee_link: null     # another end-effector link of the robot's URDF (null: the robot's own)
 
@@ -35,6 +37,6 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [progress, resume]
+        exclude_keys: [progress, resume, view, view_port]
   # joblib's own default n_jobs=-1 is one job per core (each runs one torch thread); it is not
   # set here, since hydra.launcher.n_jobs would break any other launcher (submitit has no such key).

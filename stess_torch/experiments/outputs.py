@@ -82,7 +82,7 @@ def container(cfg) -> dict:
 
 
 # Keys that may differ between the sessions of one run: they do not change its results.
-SESSION_KEYS = {"progress", "resume", "torch_threads"}
+SESSION_KEYS = {"progress", "resume", "torch_threads", "view", "view_port"}
 
 
 def _flat(d, prefix=""):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import config_context
+from ..errors import ConfigError, config_context
 from .kinds import runner_class
 from .outputs import tensorboard_writers
 from .parallel import read_manifest, resolve_workers, run_sharded
@@ -27,16 +27,30 @@ def run_experiment(cfg, out_dir: Path, resume: bool = False, workers: int | None
         n, sharded = None, read_manifest(out_dir) is not None   # the layout it started with
     else:
         n = resolve_workers(cfg, workers)
+        if cfg.get("view") and n > 1:   # the live view observes one runner: all trials in this process
+            if str(cfg.get("workers")) != "auto" or workers is not None:
+                raise ConfigError(f"view=true shows the trials of one process; got workers={n} (use workers=1)")
+            n = 1
         sharded = n > 1
     bar = tqdm(total=int(cfg.trials) * int(cfg.exp.rollouts), desc=cfg.exp.name, unit="roll-out",
                disable=not cfg.progress)
     with bar:
         if sharded:
+            if cfg.get("view"):
+                raise ConfigError("view=true: this run was started in several processes; resume it with view=false")
             return run_sharded(cfg, out_dir, n, resume=resume, progress=bar)
         cls = runner_class(cfg)
         with config_context(f"setting up exp={cfg.exp.name!r}"):   # a subclass's own checks of its config
             runner = cls(cfg, out_dir, writer_factory=tensorboard_writers(out_dir))
+        live = None
         try:
+            if cfg.get("view"):
+                from ..viewer import LiveView   # viser only when asked for (the viewer extra)
+
+                live = LiveView(runner, port=int(cfg.get("view_port", 8080)))
+                runner.observers.append(live)
             return runner.run(progress=bar, resume=resume)
         finally:
+            if live is not None:
+                live.close()
             runner.close()

@@ -113,6 +113,9 @@ class TrialRunner:
         self.iteration = 0            # completed lockstep iterations
         self._wall_before = 0.0       # wall time of earlier sessions of a resumed run
         self.max_replay_error = 0.0   # differentiable roll-outs: how far the cascade's torch replay strayed
+        # Called as f(runner, rows, results) after every lockstep iteration (the live viewer); results[i] is
+        # (batch, b, d, Q, R, ok) of rows[i] = (trial, "eval" | "learn", proposal). They must not change them.
+        self.observers: list = []
 
     # ------------------------------------------------- what a kind of experiment defines
     def _check_counts(self) -> None:
@@ -341,6 +344,8 @@ class TrialRunner:
                 t.done = True
                 if not t.eval_distance:
                     t.final_distance = d
+        for observe in self.observers:
+            observe(self, rows, results)
 
     def _record_eval(self, t: Trial, batch, b: int, d: float, R: float, ok: bool, writers: dict) -> None:
         """A noise-free roll-out of θ: logged, and the convergence test."""
