@@ -41,9 +41,12 @@ def _free_port() -> int:
 
 
 def _train(out: Path, *extra: str, timeout: int = 600) -> subprocess.CompletedProcess:
+    # MKL's default kernels depend on buffer alignment: any extra import (viser's included) moves the heap
+    # and the last bit of a float32 q with it. COMPATIBLE makes runs bitwise comparable.
     return subprocess.run([sys.executable, str(ROOT / "scripts" / "train.py"), "exp=reach2d_plane", "sim=kinematic",
                            "workers=1", "progress=false", f"hydra.run.dir={out}", *extra],
-                          env=ENV, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+                          env=dict(ENV, MKL_CBWR="COMPATIBLE"), cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout)
 
 
 @pytest.fixture(scope="module")
