@@ -1,6 +1,7 @@
 """The hierarchy at work: YuMi reaches for a target behind a plate without touching it.
 
     python scripts/demo_hierarchy.py [--gui] [--steps 400] [--out demo_hierarchy.png] [--solver proxsuite]
+    python scripts/demo_hierarchy.py --view [--port 8080] [--host 127.0.0.1] [--seconds S]
 
 Level 1 keeps the joints inside their limits (and under their speed limits),
 level 2 keeps every collision sphere of the arm 1 cm clear of the plate, level 3
@@ -8,6 +9,13 @@ pulls the end-effector straight at the target (ė* = −λe). The straight line
 crosses the plate, so the reach can only be met in the null space that the
 avoidance leaves: the arm slides around the plate's edge. Prints the minimal
 clearance that PyBullet measured and saves a PNG of the final scene.
+
+``--view`` serves the same hierarchy in the browser instead (the ``viewer``
+extra), stepped in real time in KinematicSim: drag the target and the plate
+with their gizmos and the arm follows through the cascade; the page and the
+terminal show the smallest clearance so far. The plate follows its gizmo at
+most 0.1 m/s: the avoidance task treats it as static at each step, so it keeps
+the arm clear of an obstacle that moves no faster than the arm can give way.
 """
 
 from __future__ import annotations
@@ -29,6 +37,10 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=400, help="control steps of 10 ms")
     ap.add_argument("--out", default="demo_hierarchy.png", help="PNG of the final scene")
     ap.add_argument("--solver", default="proxsuite", choices=["proxsuite", "daqp", "naive"])
+    ap.add_argument("--view", action="store_true", help="serve it in the browser with draggable target and plate")
+    ap.add_argument("--port", type=int, default=8080, help="--view: the page's port")
+    ap.add_argument("--host", default="127.0.0.1", help="--view: interface to bind (default: this machine only)")
+    ap.add_argument("--seconds", type=float, default=None, help="--view: stop after this long (default: Ctrl-C)")
     args = ap.parse_args()
 
     robot = Robot.load("yumi_right")
@@ -41,6 +53,18 @@ def main() -> None:
         Task("avoid_plate", SphereClearance.for_robot(robot, scene.obstacles, margin=0.01), FirstOrder(5.0)),
         Task("reach", PointPosition(target), FirstOrder(2.0)),
     ], solver=args.solver)
+
+    if args.view:
+        from stess_torch.sim import KinematicSim
+        from stess_torch.viewer import DemoLoop, serve_demo
+
+        # The reach task holds target itself and the avoidance task the plate: the gizmos move them in place.
+        # 20 ms steps: one step (cascade, FK, drawing) takes ~15-30 ms on a shared laptop-class CPU.
+        loop = DemoLoop(robot, scene, hierarchy, hierarchy.task("reach").definition.target, plate,
+                        KinematicSim(robot, scene, dt=0.02))
+        lowest = serve_demo(loop, args.host, args.port, args.seconds)
+        print(f"minimal clearance arm-plate over {loop.steps} steps: {lowest:.4f} m (margin asked: 0.0100 m)")
+        return
 
     sim = BulletSim(robot, scene, dt=0.01, gui=args.gui, colors={"plate": (0.1, 0.1, 0.1, 1.0)})
     q = sim.reset(robot.q_home)

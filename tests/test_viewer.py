@@ -130,6 +130,48 @@ def test_binding_pair_is_the_smallest_clearance(run_dir):
     assert np.linalg.norm(pair["p_obstacle"] - pair["p_sphere"]) == pytest.approx(abs(pair["clearance"]), abs=1e-6)
 
 
+@needs_extra
+def test_demo_loop_follows_a_moved_target_and_stays_clear_of_a_moved_plate():
+    """The loop behind demo_hierarchy.py --view, driven the way its gizmos drive it."""
+
+    from stess_torch.geometry import Box, axis_rotation
+    from stess_torch.hierarchy.task_hierarchy import TaskHierarchy
+    from stess_torch.robot import Robot
+    from stess_torch.sim import KinematicSim, Scene
+    from stess_torch.tasks import (
+        FirstOrder,
+        JointLimitDynamics,
+        JointPositions,
+        PointPosition,
+        SphereClearance,
+        Task,
+    )
+    from stess_torch.viewer import DemoLoop
+
+    robot = Robot.load("yumi_right")
+    plate = Box([0.413, -0.256, 0.231], [0.07, 0.07, 0.004], axis_rotation("z", 50.0) @ axis_rotation("x", 23.0))
+    scene = Scene(robot.name, obstacles={"plate": plate}, target=[0.46, -0.20, 0.12])
+    h = TaskHierarchy(robot, [
+        Task("joint_limits", JointPositions.for_robot(robot, margin=0.05), JointLimitDynamics(5.0, robot.qd_max)),
+        Task("avoid_plate", SphereClearance.for_robot(robot, scene.obstacles, margin=0.01), FirstOrder(5.0)),
+        Task("reach", PointPosition([0.46, -0.20, 0.12]), FirstOrder(2.0))])
+    loop = DemoLoop(robot, scene, h, h.task("reach").definition.target, plate, KinematicSim(robot, scene, dt=0.02))
+    for _ in range(200):
+        out = loop.step()
+    assert out["distance"] < 0.01
+    loop.set_obstacle([0.413, -0.256, 0.17])         # the plate down onto the hand under it
+    for _ in range(100):
+        out = loop.step()
+    assert float(plate.center[2]) == pytest.approx(0.17, abs=1e-9)   # it got there, at 0.1 m/s
+    loop.set_target([0.40, -0.12, 0.30])            # then up beside the plate
+    first = loop.step()
+    for _ in range(150):
+        out = loop.step()
+    assert out["distance"] < 0.2 * first["distance"]
+    # Measured 5.9 mm while the plate came down (the task takes it as static each step, margin 10 mm): clear.
+    assert loop.lowest > 0.0, f"the arm entered the plate: {loop.lowest * 1e3:.1f} mm"
+
+
 def _listen_addresses(port: int) -> set[str]:
     """IPv4/IPv6 addresses a TCP socket listens on at ``port`` (Linux /proc/net/tcp*)."""
     found = set()

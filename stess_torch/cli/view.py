@@ -61,7 +61,12 @@ def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8
     """Start the server and draw trial ``trial`` of ``run_dir``; returns (server, RunView)."""
     import torch
 
-    from stess_torch.cli.replay import _solver_spec, load_run, recorded_scene, replay_robot
+    from stess_torch.cli.replay import (
+        _solver_spec,
+        load_run,
+        recorded_scene,
+        replay_robot,
+    )
     from stess_torch.experiments.factories import make_policy
     from stess_torch.experiments.rollout import exploring_policy
 
@@ -86,7 +91,9 @@ def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8
     theta = policy.get_flat().detach()
     setup.policy_slot.set_policy(exploring_policy(policy, theta.unsqueeze(0), None, []))
 
-    from stess_torch import viewer   # viser only from here on: the checks above need no extra
+    from stess_torch import (
+        viewer,  # viser only from here on: the checks above need no extra
+    )
 
     server = viewer.start_server(host, port)
     world = viewer.WorldView(server, robot, scene)
