@@ -18,6 +18,7 @@ websocket, so no file of the run directory (or elsewhere) is served.
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
@@ -32,7 +33,7 @@ import viser
 import viser.transforms as vtf
 
 from .geometry import Box, Cylinder, Plane, Sphere, quaternion_to_matrix
-from .robot import Robot, _joint_transform, _parse_urdf
+from .robot import Robot, _joint_transform, _parse_urdf, _UrdfJoint
 from .sim.scene import Scene
 
 __all__ = [
@@ -50,7 +51,7 @@ __all__ = [
 SPHERE_RGB = (90, 160, 255)
 TARGET_RGB = (230, 40, 40)
 OBSTACLE_RGB = (60, 60, 66)
-PAIR_RGB = (255, 30, 200)
+PAIR_RGB = (255, 0, 0)
 
 
 def start_server(host: str = "127.0.0.1", port: int = 8080) -> viser.ViserServer:
@@ -59,6 +60,8 @@ def start_server(host: str = "127.0.0.1", port: int = 8080) -> viser.ViserServer
     The default environment map is fetched from a CDN by the client; switched off
     so that the page works offline (and logs no failed request).
     """
+    # Hydra's logging setup would put every websocket open and close into train.log.
+    logging.getLogger("websockets").setLevel(logging.WARNING)
     server = viser.ViserServer(host=host, port=port, verbose=False)
     server.scene.configure_environment_map(hdri=None)
     server.scene.add_light_hemisphere("/sky", sky_color=(255, 255, 255), ground_color=(120, 120, 130), intensity=2.0)
@@ -70,15 +73,16 @@ def _wxyz(R: np.ndarray) -> np.ndarray:
     return vtf.SO3.from_matrix(np.asarray(R, dtype=np.float64)).wxyz
 
 
-def _colormap(values: np.ndarray) -> np.ndarray:
-    """(N,3) uint8 viridis colours of values scaled to their own range (constant: the middle colour)."""
+def _colormap(values: np.ndarray, name: str = "viridis", floor: float = 0.0) -> np.ndarray:
+    """(N,3) uint8 colours of values scaled to their own range (constant: the middle colour), from
+    ``floor`` to the end of the matplotlib colormap ``name``."""
     from matplotlib import colormaps
 
     v = np.asarray(values, dtype=np.float64)
     finite = np.isfinite(v)
     lo, hi = (v[finite].min(), v[finite].max()) if finite.any() else (0.0, 1.0)
     t = np.where(finite, (v - lo) / (hi - lo), 0.0) if hi > lo else np.full(v.shape, 0.5)
-    return (colormaps["viridis"](t)[:, :3] * 255).astype(np.uint8)
+    return (colormaps[name](floor + (1 - floor) * t)[:, :3] * 255).astype(np.uint8)
 
 
 # ------------------------------------------------------------------------- URDF visuals
@@ -92,8 +96,6 @@ class _Visual:
 
 
 def _origin(el) -> np.ndarray:
-    from .robot import _UrdfJoint
-
     o = el.find("origin") if el is not None else None
     xyz = tuple(float(v) for v in o.get("xyz", "0 0 0").split()) if o is not None else (0.0, 0.0, 0.0)
     rpy = tuple(float(v) for v in o.get("rpy", "0 0 0").split()) if o is not None else (0.0, 0.0, 0.0)
@@ -216,7 +218,8 @@ class WorldView:
     def __init__(self, server: viser.ViserServer, robot: Robot, scene: Scene, spheres: bool = True):
         self.server, self.robot, self.scene = server, robot, scene
         s = server.scene
-        s.add_grid("/ground", width=2.0, height=2.0, cell_size=0.1, section_size=0.5, position=(0.3, 0.0, 0.0))
+        # 2 mm under z = 0, where tables put their top: no z-fighting with it.
+        s.add_grid("/ground", width=2.0, height=2.0, cell_size=0.1, section_size=0.5, position=(0.3, 0.0, -0.002))
         self.base = s.add_frame("/robot", show_axes=False, position=np.array(scene.base_position),
                                 wxyz=np.array([scene.base_orientation[3], *scene.base_orientation[:3]]))
         self._link_frames: dict[str, object] = {}
@@ -225,7 +228,7 @@ class WorldView:
         self.spheres = [s.add_icosphere(f"/robot/spheres/{i}", radius=cs.radius, color=SPHERE_RGB, opacity=0.35,
                                         subdivisions=2, visible=spheres)
                         for i, cs in enumerate(robot.collision_spheres)]
-        self.obstacles = {name: self._draw_primitive(f"/obstacles/{name}", prim, OBSTACLE_RGB, 0.85)
+        self.obstacles = {name: self._draw_primitive(f"/obstacles/{name}", prim, OBSTACLE_RGB, 1.0)
                           for name, prim in scene.obstacles.items()}
         for name, obj in scene.objects.items():
             for part, prim in obj.world_parts().items():
@@ -234,13 +237,13 @@ class WorldView:
         if scene.target is not None:
             self.target = s.add_icosphere("/target", radius=0.015, color=TARGET_RGB,
                                           position=scene.target.numpy())
-        self.pair = s.add_line_segments("/binding_pair", np.zeros((1, 2, 3)), PAIR_RGB, thickness=0.004,
+        self.pair = s.add_line_segments("/binding_pair", np.zeros((1, 2, 3)), PAIR_RGB, thickness=0.006,
                                         visible=False)
         # Look at the target (or the hand) from the front right, where the reach and grasp scenes are seen best.
         kin = robot.kinematics(robot.q_home.unsqueeze(0))
         look = scene.target.numpy() if scene.target is not None else kin.ee_position()[0].numpy()
         server.initial_camera.look_at = look
-        server.initial_camera.position = look + np.array([0.55, -0.75, 0.3])
+        server.initial_camera.position = look + np.array([0.45, -0.62, 0.28])
 
     def _draw_robot(self) -> None:
         robot, s = self.robot, self.server.scene
@@ -276,9 +279,10 @@ class WorldView:
 
     def _draw_primitive(self, name: str, prim, rgb: tuple, opacity: float):
         s = self.server.scene
-        if isinstance(prim, Box):
+        if isinstance(prim, Box):   # no shadows: a big table shows shadow acne in software WebGL
             return s.add_box(name, color=rgb, dimensions=(2 * prim.half_extents).numpy(), opacity=opacity,
-                             position=prim.center.numpy(), wxyz=_wxyz(prim.rotation.numpy()))
+                             position=prim.center.numpy(), wxyz=_wxyz(prim.rotation.numpy()),
+                             cast_shadow=False, receive_shadow=False)
         if isinstance(prim, Sphere):
             return s.add_icosphere(name, radius=float(prim.radius), color=rgb, opacity=opacity,
                                    position=prim.center.numpy())
@@ -323,8 +327,10 @@ class WorldView:
         if points is None:
             return
         w = np.zeros(len(points)) if weights is None else np.linalg.norm(weights.reshape(len(points), -1), axis=1)
-        self.kernels = self.server.scene.add_point_cloud("/kernels", points.astype(np.float32), _colormap(w),
-                                                         point_size=0.012, point_shape="circle")
+        # Yellow (no weight) to red (the largest): apart from the traces' viridis colours.
+        self.kernels = self.server.scene.add_point_cloud("/kernels", points.astype(np.float32),
+                                                         _colormap(w, "YlOrRd", 0.25),
+                                                         point_size=0.009, point_shape="circle")
 
 
 def _rotation_to(z: np.ndarray) -> np.ndarray:
@@ -334,6 +340,12 @@ def _rotation_to(z: np.ndarray) -> np.ndarray:
     x = np.cross(helper, z)
     x /= np.linalg.norm(x)
     return _wxyz(np.stack([x, np.cross(z, x), z], axis=1))
+
+
+def _short(level: str) -> str:
+    """A level's name for the panel: its first task and how many more it stacks."""
+    tasks = level.split("+")
+    return tasks[0] if len(tasks) == 1 else f"{tasks[0]} (+{len(tasks) - 1} tasks)"
 
 
 def _traces(ee: np.ndarray, returns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -349,12 +361,13 @@ class RunView:
     """One trial of a run directory: traces, roll-out slider, play/pause, clearance pair and slacks.
 
     ``hierarchy_at(q) -> list[(level name, max |slack|)]`` recomputes the cascade at q
-    (the run's hierarchy, see ``cli/view.py``); None shows no slacks.
+    (the run's hierarchy, see ``cli/view.py``); None shows no slacks. ``rollout`` and
+    ``step`` (negative: from the end) are where the sliders start.
     """
 
     def __init__(self, server: viser.ViserServer, world: WorldView, data: dict, dt: float,
                  hierarchy_at: Callable[[np.ndarray], list[tuple[str, float]]] | None = None,
-                 title: str = ""):
+                 title: str = "", rollout: int = -1, step: int = 0):
         self.server, self.world, self.dt = server, world, float(dt)
         self.q, self.ee, self.R = data["q"], data["ee"], data["R"]
         self.hierarchy_at = hierarchy_at
@@ -363,14 +376,14 @@ class RunView:
         if len(self.R):
             seg, rgb = _traces(self.ee, self.R)
             s.add_line_segments("/traces", seg, rgb, thickness=0.0015)
-            self.current = s.add_spline_catmull_rom("/current", self.ee[0], thickness=0.005, color=(255, 140, 0))
+            self.current = s.add_spline_catmull_rom("/current", self.ee[0], thickness=0.007, color=(255, 120, 0))
         g.add_markdown(title)
         spheres = g.add_checkbox("collision spheres", initial_value=True)
         spheres.on_update(lambda _: world.show_spheres(spheres.value))
         n, T = len(self.R), self.q.shape[1] if len(self.R) else 1
-        self.rollout = g.add_slider("roll-out", min=0, max=max(n - 1, 0), step=1, initial_value=max(n - 1, 0),
-                                    disabled=n < 2)
-        self.step = g.add_slider("step", min=0, max=T - 1, step=1, initial_value=0)
+        self.rollout = g.add_slider("roll-out", min=0, max=max(n - 1, 0), step=1,
+                                    initial_value=range(max(n, 1))[rollout], disabled=n < 2)
+        self.step = g.add_slider("step", min=0, max=T - 1, step=1, initial_value=range(T)[step])
         self.play = g.add_button("play / pause")
         self.info = g.add_markdown("")
         self.playing = False
@@ -407,7 +420,7 @@ class RunView:
                              f"clearance {pair['clearance'] * 1e3:.1f} mm")
             if self.hierarchy_at is not None:
                 lines.append("slack per level (max |w|):")
-                lines += [f"- {name}: {value:.2e}" for name, value in self.hierarchy_at(self.q[r, t])]
+                lines += [f"- {_short(name)}: {value:.2e}" for name, value in self.hierarchy_at(self.q[r, t])]
             self.info.content = "\n\n".join(lines[:2]) + "\n\n" + "\n".join(lines[2:])
 
     def close(self) -> None:
@@ -451,7 +464,7 @@ class LiveView:
               f":{self.server.get_port()}", flush=True)
 
     def __call__(self, runner, rows, results) -> None:
-        for pos, ((t, kind, _), (batch, b, d, Q, R, ok)) in enumerate(zip(rows, results)):
+        for (t, kind, _), (batch, b, _d, _Q, R, _ok) in zip(rows, results):
             if kind != "learn":
                 continue
             self.newest[t.index] = {"q": batch.q[b].float().numpy(), "ee": batch.ee[b].float().numpy(), "R": R,
@@ -468,12 +481,17 @@ class LiveView:
                 self.world.draw_kernels(self.kernel_xyz, weights.detach().numpy())
 
     def _loop(self) -> None:
-        t = 0
-        while not self._stop.wait(self.dt):
+        # ~25 frames/s, stepping through the roll-out at its own pace, and only while a browser watches: the
+        # training thread shares the GIL with this one (per-step frames at load 6 cost it ~40% wall time).
+        t, last = 0, time.perf_counter()
+        while not self._stop.wait(max(self.dt, 0.04)):
+            now = time.perf_counter()
             v = self.newest.get(int(self.trial.value))
-            if v is None:
+            if v is None or not self.server.get_clients():
+                last = now
                 continue
-            t = (t + 1) % len(v["q"])
+            t = (t + max(1, round((now - last) / self.dt))) % len(v["q"])
+            last = now
             centers = self.world.set_q(v["q"][t])
             pair = binding_pair(self.world.robot, self.world.scene, centers)
             self.world.show_pair(pair)

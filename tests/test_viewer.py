@@ -172,6 +172,33 @@ def test_demo_loop_follows_a_moved_target_and_stays_clear_of_a_moved_plate():
     assert loop.lowest > 0.0, f"the arm entered the plate: {loop.lowest * 1e3:.1f} mm"
 
 
+@needs_extra
+def test_run_view_plays_and_follows_the_sliders(run_dir):
+    """Play advances the step; the panel follows the roll-out and step sliders (no browser needed)."""
+    from stess_torch.cli.view import build_view
+
+    server, view = build_view(run_dir, 0, port=_free_port(), rollout=0, step=0)
+    try:
+        assert "roll-out 0**" in view.info.content and "step 0 " in view.info.content
+        view.rollout.value = 5
+        deadline = time.time() + 10
+        while "roll-out 5**" not in view.info.content and time.time() < deadline:
+            time.sleep(0.1)
+        assert "roll-out 5**" in view.info.content
+        view.toggle()
+        time.sleep(1.0)
+        view.toggle()
+        # The last frame may still be drawing (the loop thread, or viser's callback thread): let it land.
+        deadline = time.time() + 10
+        while f"step {int(view.step.value)} " not in view.info.content and time.time() < deadline:
+            time.sleep(0.1)
+        assert int(view.step.value) > 0 and f"step {int(view.step.value)} " in view.info.content, view.info.content
+        assert "avoid_plate" in view.info.content and "binding pair" in view.info.content
+    finally:
+        view.close()
+        server.stop()
+
+
 def _listen_addresses(port: int) -> set[str]:
     """IPv4/IPv6 addresses a TCP socket listens on at ``port`` (Linux /proc/net/tcp*)."""
     found = set()

@@ -1,4 +1,4 @@
-"""See a run in the browser: stess-view RUN_DIR [--trial K] [--port P] [--host 127.0.0.1]
+"""See a run in the browser: stess-view RUN_DIR [--trial K] [--port P] [--host 127.0.0.1] [--rollout R] [--step T]
 
 (or: python scripts/view.py RUN_DIR ...). Serves a local web page (viser, the
 ``viewer`` extra: ``pip install -e ".[viewer]"``) with the run's robot, the
@@ -57,8 +57,9 @@ def load_rollouts(trial_dir: Path) -> dict:
         raise InputError(f"{path}: not a readable rollouts.npz ({e})") from None
 
 
-def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8080):
-    """Start the server and draw trial ``trial`` of ``run_dir``; returns (server, RunView)."""
+def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8080, rollout: int = -1,
+               step: int = 0):
+    """Start the server and draw trial ``trial`` of ``run_dir`` at ``rollout``, ``step``; returns (server, RunView)."""
     import torch
 
     from stess_torch.cli.replay import (
@@ -73,6 +74,9 @@ def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8
     trial_dir = check_run_dir(run_dir, trial)
     cfg, saved = load_run(trial_dir)
     data = load_rollouts(trial_dir)
+    n, T = data["q"].shape[:2]
+    if n and not (-n <= rollout < n and -T <= step < T):
+        raise InputError(f"{trial_dir}: --rollout {rollout} / --step {step} outside its {n} roll-outs of {T} steps")
     scene = recorded_scene(trial_dir)
     robot = replay_robot(cfg, scene)
     kind = cfg.exp.get("kind", "reach")
@@ -108,7 +112,7 @@ def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8
         with torch.no_grad():
             return viewer.level_slacks(setup.hierarchy, q)
 
-    view = viewer.RunView(server, world, data, dt, hierarchy_at=slacks, title=summary_line)
+    view = viewer.RunView(server, world, data, dt, hierarchy_at=slacks, title=summary_line, rollout=rollout, step=step)
     return server, view
 
 
@@ -119,6 +123,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--trial", type=int, default=0, help="which trial_KK (default 0)")
     ap.add_argument("--port", type=int, default=8080)
     ap.add_argument("--host", default="127.0.0.1", help="interface to bind (default: this machine only)")
+    ap.add_argument("--rollout", type=int, default=-1, help="roll-out shown first (negative: from the last)")
+    ap.add_argument("--step", type=int, default=0, help="time step shown first (negative: from the end)")
     args = ap.parse_args(argv)
     try:
         check_run_dir(args.run_dir, args.trial)   # before importing viser: a typo is named even without the extra
@@ -126,7 +132,7 @@ def main(argv: list[str] | None = None) -> None:
             import viser  # noqa: F401
         except ImportError:
             raise InputError('stess-view needs the viewer extra: pip install -e ".[viewer]"') from None
-        server, view = build_view(args.run_dir, args.trial, args.host, args.port)
+        server, view = build_view(args.run_dir, args.trial, args.host, args.port, args.rollout, args.step)
     except StessError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
