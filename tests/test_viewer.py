@@ -298,3 +298,9 @@ def test_train_with_view_streams_and_writes_the_same_run(run_dir, tmp_path):
     a = np.load(run_dir / "trial_00" / "rollouts.npz")
     b = np.load(tmp_path / "live" / "trial_00" / "rollouts.npz")
     assert np.array_equal(a["q"], b["q"]) and np.array_equal(a["R"], b["R"])   # watching changes nothing
+
+
+def test_view_with_several_worker_processes_is_one_error_line(tmp_path):
+    done = _train(tmp_path / "w2", "trials=2", "workers=2", "view=true")
+    errors = [line for line in done.stderr.splitlines() if line.startswith("error:")]
+    assert done.returncode == 2 and len(errors) == 1 and "workers=2" in errors[0], done.stderr[-2000:]
