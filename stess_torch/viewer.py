@@ -33,8 +33,9 @@ import viser
 import viser.transforms as vtf
 
 from .geometry import Box, Cylinder, Plane, Sphere, quaternion_to_matrix
-from .robot import Robot, _joint_transform, _parse_urdf, _UrdfJoint
+from .robot import Robot
 from .sim.scene import Scene
+from .urdf import UrdfJoint, joint_transform, parse_urdf
 
 __all__ = [
     "DemoLoop",
@@ -100,7 +101,7 @@ def _origin(el) -> np.ndarray:
     xyz = tuple(float(v) for v in o.get("xyz", "0 0 0").split()) if o is not None else (0.0, 0.0, 0.0)
     rpy = tuple(float(v) for v in o.get("rpy", "0 0 0").split()) if o is not None else (0.0, 0.0, 0.0)
     # A fixed joint's transform is the URDF origin convention: reuse the robot's own implementation.
-    return _joint_transform(_UrdfJoint("", "fixed", "", "", xyz, rpy, (1, 0, 0), 0, 0, 0), 0.0).numpy()
+    return joint_transform(UrdfJoint("", "fixed", "", "", xyz, rpy, (1, 0, 0), 0, 0, 0), 0.0).numpy()
 
 
 def _urdf_visuals(path: Path) -> dict[str, list[_Visual]]:
@@ -247,7 +248,7 @@ class WorldView:
 
     def _draw_robot(self) -> None:
         robot, s = self.robot, self.server.scene
-        joints, _ = _parse_urdf(robot.urdf_path.read_text())
+        joints, _ = parse_urdf(robot.urdf_path.read_text())
         chain = set(robot.link_names)
         visuals = _urdf_visuals(robot.urdf_path)
         for link, items in visuals.items():
@@ -256,7 +257,7 @@ class WorldView:
                 j = joints.get(host)
                 if j is None:
                     break
-                T = _joint_transform(j, robot.off_chain_joint_positions.get(j.name, 0.0)).numpy() @ T
+                T = joint_transform(j, robot.off_chain_joint_positions.get(j.name, 0.0)).numpy() @ T
                 host = j.parent
             if host not in chain:
                 continue   # above the chain's base link or on another branch: not this arm

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import stess_torch as st
 
+OPTIONAL = {"stess_torch.viewer"}   # modules of optional extras
+
 
 def test_every_exported_name_resolves_and_nothing_is_exported_twice():
     assert len(st.__all__) == len(set(st.__all__))
@@ -21,7 +23,12 @@ def test_every_exception_the_project_defines_derives_from_stess_error():
     for mod in pkgutil.walk_packages(st.__path__, prefix="stess_torch."):
         if mod.name.startswith("stess_torch.cli"):
             continue   # the Hydra entry points: importing them is fine, but they define no exceptions
-        module = importlib.import_module(mod.name)
+        try:
+            module = importlib.import_module(mod.name)
+        except ModuleNotFoundError as e:   # an optional extra (viser for the viewer) is not installed
+            if mod.name in OPTIONAL:
+                continue
+            raise AssertionError(f"{mod.name}: {e}") from e
         for name, obj in inspect.getmembers(module, inspect.isclass):
             if issubclass(obj, BaseException) and obj.__module__.startswith("stess_torch"):
                 classes[f"{obj.__module__}.{name}"] = obj
