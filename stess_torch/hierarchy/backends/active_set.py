@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["equality_cost", "unconstrained_optimum", "active_set_optimum", "rows_at_bounds"]
+__all__ = ["equality_cost", "unconstrained_optimum", "active_set_optimum", "rows_at_bounds", "polish"]
 
 
 def _bmv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -95,7 +95,7 @@ def active_set_optimum(H, g, F, lo, hi, at_lo, at_hi, tol: float):
     v = _bmv(F, z)
     stationarity = _bmv(H, z) + g + _bmv(D.transpose(0, 2, 1), lam)
     ok = np.abs(stationarity).max(axis=1) <= tol
-    ok &= np.where(s, np.abs(v - b), 0.0).max(axis=1) <= tol
+    ok &= np.where(s, np.abs(v - b), 0.0).max(axis=1, initial=0.0) <= tol   # initial: no rows at all
     # The rows outside S hold exactly (NaN, from a singular K, fails).
     ok &= _within(np.where(s, 0.0, v), np.where(s, 0.0, lo), np.where(s, 0.0, hi))
     # λ enters as +λ·F_i: a row held at its lower bound pushes up (λ <= 0), at its upper one down.
@@ -108,3 +108,53 @@ def rows_at_bounds(F, z, lo, hi, tol: float):
     v = _bmv(F, z)
     return (np.isfinite(lo) & (np.abs(v - lo) <= tol * np.maximum(1.0, np.abs(lo))),
             np.isfinite(hi) & (np.abs(v - hi) <= tol * np.maximum(1.0, np.abs(hi))))
+
+
+def polish(H, g, C, lo, hi, x, y, tol: float, active_tol: float = 1e-6, y_min: float = 1e-12):
+    """The exact optimum of min ½xᵀHx + gᵀx s.t. lo <= C x <= hi at the active set an
+    approximate answer (x, multipliers y: > 0 at hi, < 0 at lo) identifies, and (k,) whether it checks out.
+
+    A row is taken as held when its multiplier is not numerically zero (|y| > ``y_min``;
+    ProxQP leaves 1e-40..1e-90 on free rows) and it is within ``active_tol`` (relative above 1)
+    of the bound the multiplier belongs to (loose: ProxQP leaves held rows up to 1e-8 off
+    their bound on the Exp 2 levels; at 1e-9 one answer in ~200 missed a row). The answer is then a function of the problem
+    and that set only, so it no longer depends on the solver's last bits (ProxSuite's
+    AVX2/AVX-512 builds give answers 1e-13 apart depending on where their workspace lies
+    in memory: scripts/proxsuite_repeatability.py); the KKT checks are active_set_optimum's.
+    """
+    v = _bmv(C, x)
+    at_hi = (y > y_min) & (hi - v <= active_tol * np.maximum(1.0, np.abs(hi)))
+    at_lo = (y < -y_min) & (v - lo <= active_tol * np.maximum(1.0, np.abs(lo)))
+    return active_set_optimum(H, g, C, lo, hi, at_lo, at_hi, tol)
+
+
+def polish_one(H, g, C, lo, hi, x, y, tol: float, active_tol: float = 1e-6, y_min: float = 1e-12):
+    """``polish`` for one QP (H (n,n), C (m,n), ...), in few numpy calls (it runs on every
+    ProxSuite answer at B=1): a KKT system over the held rows only, whose residual covers
+    stationarity and the held rows at once. The held set is chosen as in ``polish`` up to
+    the tolerance's scale (here relative to the row's value)."""
+    v = C @ x
+    up = y > 0
+    dist = np.where(up, hi - v, v - lo)   # to the bound the multiplier belongs to
+    S = np.flatnonzero((np.abs(y) > y_min) & (dist <= active_tol * (1.0 + np.abs(v))))
+    n, s = len(x), len(S)
+    up = up[S]
+    b = np.where(up, hi[S], lo[S])
+    K = np.zeros((n + s, n + s))
+    K[:n, :n] = H
+    if s:
+        CS = C[S]
+        K[:n, n:] = CS.T
+        K[n:, :n] = CS
+    rhs = np.concatenate((-g, b))
+    try:
+        sol = np.linalg.solve(K, rhs)
+    except np.linalg.LinAlgError:   # dependent held rows
+        return x, False
+    xp = sol[:n]
+    vp = C @ xp
+    vp[S] = b   # held rows: checked by the residual
+    # NaN fails every comparison.
+    ok = (np.abs(K @ sol - rhs).max() <= tol and bool(np.all((vp >= lo) & (vp <= hi)))
+          and bool(np.all(np.where(up, sol[n:], -sol[n:]) >= 0)))
+    return xp, ok

@@ -21,6 +21,11 @@ bounds their rows are at (``_complementary``: ProxQP once returned such a point,
 ``fallback_eps``), then raises ``SolverError``. A new QP, and one whose last
 answer is older than the previous control step, starts cold.
 
+Repeatability: every answer is then polished, i.e. replaced by the exact KKT point
+at the active set it identifies (``_polish``), because ProxSuite's own last bits
+depend on where its workspace lies in memory (scripts/proxsuite_repeatability.py).
+``polish=False`` turns that off (answers eps_abs-accurate, not repeatable).
+
 Batches: one ``BatchQP`` per level, one slot per element, solved with
 ``solve_in_parallel``; a slot is only ever appended (never past the reserved
 capacity, so the QP references stay valid) and the level's batch is rebuilt
@@ -33,6 +38,7 @@ import numpy as np
 import proxsuite
 
 from ...errors import InputError
+from .active_set import polish, polish_one
 from .base import CascadeBackend, ReducedLevel, SolverError
 
 __all__ = ["ProxsuiteBackend"]
@@ -75,9 +81,12 @@ class ProxsuiteBackend(CascadeBackend):
     def __init__(self, damping: float = 1e-4, skip_satisfied: bool = True, rank_tol: float = 1e-10,
                  guess_active_set: bool = True,
                  warm_start: bool = True, num_threads: int = 2, parallel_min: int = 256,
-                 fallback_eps: float = 1e-9, **settings):
+                 fallback_eps: float = 1e-9, polish: bool = True, **settings):
         super().__init__(damping, skip_satisfied, rank_tol, guess_active_set)
         self.warm_start = bool(warm_start)
+        # Exact KKT solve at the active set of every answer: repeatable bit for bit (see _polish).
+        self.polish = bool(polish)
+        self.polish_misses = 0   # answers whose active set failed the KKT checks (ProxSuite's x kept)
         self.fallback_eps = float(fallback_eps)
         self.complementarity_tol = 1e-9   # |z|·distance to its bound, checked on every answer
         self.retries = 0                  # answers that needed the cold retries (failed or not complementary)
@@ -227,7 +236,9 @@ class ProxsuiteBackend(CascadeBackend):
                     self._init(qp, self._full_H(Hj, r, g.shape[1]), g[j], C[j], l[j], u[j], False)
                     cold.append(qp)
                 lb.solved_at[b] = self.solves
-                work.append((i, b, qp, C[j].copy(), l[j].copy(), u[j].copy()))
+                # Copies: the packing buffers are shared with the next group.
+                work.append((i, b, qp, C[j].copy(), l[j].copy(), u[j].copy(),
+                             None if Hj is None else Hj.copy(), g[j].copy()))
         # solve_in_parallel solves every QP of the batch, also those of elements that
         # skip this level (stale, cheap to re-solve): only worth it for most of them,
         # and only for big batches: a call can stall for a scheduler slice (~5 ms)
@@ -244,7 +255,8 @@ class ProxsuiteBackend(CascadeBackend):
 
         z = np.empty((k, r))
         iters = np.empty(k, dtype=np.int64)
-        for i, b, qp, Cj, lj, uj in work:
+        answers = []
+        for i, b, qp, Cj, lj, uj, Hj, gj in work:
             res = qp.results
             info = res.info
             if info.status != _SOLVED or not self._complementary(res, Cj, lj, uj):
@@ -261,7 +273,43 @@ class ProxsuiteBackend(CascadeBackend):
                                       f"dual residual {info.dua_res:.2e}")
             z[i] = res.x[:r]
             iters[i] = info.iter
+            if self.polish:
+                answers.append((i, Hj, gj, Cj, lj, uj, res.x, res.z))
+        if answers:
+            self._polish(answers, r, z)
         return z, iters
+
+    def _polish(self, answers, r, z):
+        """Replace each answer by the exact optimum at the active set it identifies (active_set.polish).
+
+        ProxSuite's vectorized builds (AVX2, AVX-512; the package loads the best one) return
+        answers that differ by up to 1e-13 with where the QP's workspace lies in memory: the
+        same arrays, fresh QP objects, give two different answers; the SSE2 build does not
+        (scripts/proxsuite_repeatability.py). Along a roll-out such bits grow (the RBF's most
+        active kernel flips), so identical runs gave different results. The active set does
+        not move with those bits, and the KKT point at it is computed here by numpy alone:
+        the same inputs give the same answer. It is also exact, not eps_abs-accurate. An
+        answer whose set fails the checks (a degenerate row, say) keeps ProxSuite's x.
+        """
+        if len(answers) == 1:   # B=1 and small levels: no stacking (half the cost)
+            i, Hj, g, C, lo, hi, x, y = answers[0]
+            xp, ok = polish_one(self._full_H(Hj, r, len(g)), g, C, lo, hi, x, y, self.kkt_tol)
+            if ok:
+                z[i] = xp[:r]
+            else:
+                self.polish_misses += 1
+            return
+        by_shape: dict[tuple, list] = {}
+        for a in answers:
+            by_shape.setdefault((len(a[2]), len(a[4])), []).append(a)
+        for (nv, _), grp in by_shape.items():
+            H = np.stack([self._full_H(a[1], r, nv) for a in grp])
+            g, C, lo, hi, x, y = (np.stack([a[j] for a in grp]) for j in range(2, 8))
+            xp, ok = polish(H, g, C, lo, hi, x, y, self.kkt_tol)
+            self.polish_misses += int(len(grp) - np.count_nonzero(ok))
+            for a, xa, good in zip(grp, xp, ok):
+                if good:
+                    z[a[0]] = xa[:r]
 
     def _complementary(self, res, C, l, u) -> bool:
         """Whether every multiplier of ``res`` belongs to a bound its row is at (capped distance × |z|).
@@ -280,7 +328,11 @@ class ProxsuiteBackend(CascadeBackend):
         return float(np.max(np.abs(z) * np.minimum(gap, 1.0))) <= self.complementarity_tol
 
     def _full_H(self, H, r, nv):
-        """H for init(): the constant diag(damping·I, I) when the pack left it out."""
+        """H for init(): the constant diag(damping·I, I) when the pack left it out (cached: read only)."""
         if H is not None:
             return H
-        return np.diag(np.concatenate([np.full(r, self.damping), np.ones(nv - r)]))
+        key = ("H", r, nv)
+        D = self._buffers.get(key)
+        if D is None:
+            D = self._buffers[key] = np.diag(np.concatenate([np.full(r, self.damping), np.ones(nv - r)]))
+        return D

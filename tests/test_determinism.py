@@ -1,0 +1,66 @@
+"""Two identical runs with the default solver=proxsuite give identical run directories.
+
+ProxSuite's vectorized builds answer the same QP differently in the last bits
+depending on where its workspace lies in memory (scripts/proxsuite_repeatability.py);
+over an Exp 2 run such bits changed outcomes. The backend now polishes every
+answer at its active set (proxsuite_backend.py ``_polish``). Without the polish
+(``+solver.polish=false``) these runs differ (measured: q up to 1.7 rad apart,
+summary.json differing).
+
+A real Exp 2 stack (joint limits, plate clearance, the learned reach) with
+three lockstep trials, i.e. batched cascades at B > 4 where the active-set
+guesses and ProxSuite both answer. Compared exactly: summary.json without its
+wall time, and every array of every trial's rollouts.npz.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from stess_torch.experiments.config import compose_config
+from stess_torch.experiments.run import run_experiment
+
+ROOT = Path(__file__).resolve().parents[1]
+OVERRIDES = ["exp=reach3d_avoid", "sim=kinematic", "solver=proxsuite", "trials=3", "exp.rollouts=40",
+             "exp.horizon_s=1.5", "workers=1", "progress=false"]
+
+
+def contents(run_dir: Path):
+    summary = json.loads((run_dir / "summary.json").read_text())
+    summary.pop("wall_time_s")
+    arrays = {}
+    for f in sorted(run_dir.glob("trial_*/rollouts.npz")):
+        with np.load(f) as data:
+            arrays.update({f"{f.parent.name}/{k}": data[k] for k in data.files})
+    assert len(arrays) >= 3 * 4, f"expected the rollouts of 3 trials in {run_dir}, got {sorted(arrays)}"
+    return summary, arrays
+
+
+def assert_identical(a: Path, b: Path):
+    (sa, xa), (sb, xb) = contents(a), contents(b)
+    assert sa == sb, "summary.json differs between identical runs"
+    assert sorted(xa) == sorted(xb)
+    differ = [k for k in xa if not np.array_equal(xa[k], xb[k], equal_nan=xa[k].dtype.kind in "fc")]
+    assert not differ, f"rollouts.npz arrays differ between identical runs: {differ}"
+
+
+def test_two_runs_in_one_process_are_identical(tmp_path):
+    cfg = compose_config(OVERRIDES)
+    for name in ("a", "b"):
+        run_experiment(cfg, tmp_path / name)
+    assert_identical(tmp_path / "a", tmp_path / "b")
+
+
+def test_two_runs_in_two_processes_are_identical(tmp_path):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    for name in ("a", "b"):
+        subprocess.run([sys.executable, str(ROOT / "scripts" / "train.py"), *OVERRIDES,
+                        f"hydra.run.dir={tmp_path / name}"], cwd=tmp_path, env=env, check=True,
+                       stdout=subprocess.DEVNULL)
+    assert_identical(tmp_path / "a", tmp_path / "b")
