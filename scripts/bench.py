@@ -13,6 +13,9 @@ Figures (µs per control step unless noted):
                         warm-started QPs), daqp (level by level), naive (every QP
                         rebuilt from scratch through qpsolvers each step, as HiQP does)
   hierarchy_daqp_us     one raw call of DAQP's own hierarchical solve on the same rows (the floor)
+  polish_us             the ProxSuite cascade on the recorded rows with and without the polish of
+                        every answer at its active set (repeatability, proxsuite_backend.py _polish),
+                        interleaved rounds: {"polished", "unpolished", "cost"} (medians, µs per step)
   step_us_b1            a whole control step at B=1: FK, tasks, cascade, integration
   steps_per_s           arm control steps per second, batched, {backend: {B: value}}; the
                         B=max / B=1 ratios come from interleaved rounds (batching_ratio_rounds)
@@ -41,10 +44,10 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_cascade import bench_cascade
+from bench_cascade import bench_cascade, time_solver
 
 from stess_torch.geometry import Box, axis_rotation
-from stess_torch.hierarchy import Level
+from stess_torch.hierarchy import CascadeSolver, Level
 from stess_torch.hierarchy.task_hierarchy import TaskHierarchy
 from stess_torch.policies.kernels import grid_for_count
 from stess_torch.policies.rbf import RBFPolicy
@@ -99,6 +102,18 @@ def record_levels(robot, steps: int, B: int = 1) -> list[list[Level]]:
             seq.append(levels)
             q = q + DT * h.solver.solve(levels).qdot
     return seq
+
+
+def polish_cost(levels, steps: int, rounds: int) -> dict:
+    """Median µs per step of the ProxSuite cascade with and without the polish, interleaved rounds."""
+    times = {"polished": [], "unpolished": []}
+    for _ in range(rounds):
+        for label in times:
+            solver = CascadeSolver("proxsuite", polish=label == "polished")
+            times[label].append(time_solver(solver, lambda t: levels[t], steps)[0])
+    out = {k: float(np.median(np.concatenate(v))) for k, v in times.items()}
+    out["cost"] = out["polished"] - out["unpolished"]
+    return out
 
 
 def whole_step_rate(robot, solver: str, B: int, steps: int) -> float:
@@ -206,6 +221,7 @@ def main(argv=None) -> dict:
                 "agree_daqp", "agree_naive", "rows_per_level"):
         out[key] = cas[key]
     out["cascade_detail"] = {k: v for k, v in cas.items() if k not in out}
+    out["polish_us"] = polish_cost(levels, steps, 1 if args.quick else 5)
 
     h = yumi_stack(robot, "proxsuite")
     state = {"q": robot.q_home.unsqueeze(0).clone()}
