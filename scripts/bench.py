@@ -17,6 +17,11 @@ Figures (µs per control step unless noted):
                         every answer at its active set (repeatability, proxsuite_backend.py _polish),
                         interleaved rounds: {"polished", "unpolished", "cost"} (medians, µs per step)
   step_us_b1            a whole control step at B=1: FK, tasks, cascade, integration
+  peers                 the same step by pink (+ DAQP) and mink on the same arm (scripts/bench_peers.py:
+                        the task sets, what each lacks), in interleaved rounds with ours from the same
+                        start: {"step_us": medians, "round_medians_us", "setup", "skipped": reasons};
+                        ratios step_us_b1_ours_over_<peer> and arm_steps_per_s_B<max>_ours_over_<peer>_B1
+                        (our batched arm-steps/s against the peer's single-arm loop, same rounds)
   steps_per_s           arm control steps per second, batched, {backend: {B: value}}; the
                         B=max / B=1 ratios come from interleaved rounds (batching_ratio_rounds)
   kin_policy_per_s      batched FK (+ sphere centres, end-effector Jacobian) and RBF policy
@@ -65,9 +70,13 @@ TARGET = [0.46, -0.20, 0.12]
 DT = 0.01
 
 
-def yumi_stack(robot, solver: str):
+def bench_plate() -> Box:
     # The demo's plate: tilted so that the reach slides along it (scripts/demo_hierarchy.py).
-    plate = Box([0.413, -0.256, 0.231], [0.07, 0.07, 0.004], axis_rotation("z", 50.0) @ axis_rotation("x", 23.0))
+    return Box([0.413, -0.256, 0.231], [0.07, 0.07, 0.004], axis_rotation("z", 50.0) @ axis_rotation("x", 23.0))
+
+
+def yumi_stack(robot, solver: str):
+    plate = bench_plate()
     return TaskHierarchy(robot, [
         Task("joint_limits", JointPositions.for_robot(robot, margin=0.05), JointLimitDynamics(5.0, robot.qd_max)),
         Task("avoid_plate", SphereClearance.for_robot(robot, [plate], margin=0.01, n_closest=8), FirstOrder(5.0)),
@@ -113,6 +122,54 @@ def polish_cost(levels, steps: int, rounds: int) -> dict:
             times[label].append(time_solver(solver, lambda t: levels[t], steps)[0])
     out = {k: float(np.median(np.concatenate(v))) for k, v in times.items()}
     out["cost"] = out["polished"] - out["unpolished"]
+    return out
+
+
+def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
+    """Medians (µs) of one control step, ours (ProxSuite, B=1) against pink and mink, interleaved.
+
+    Every round starts each from q_home and times ``steps`` steps, so all see the same stretch
+    of the reach and the same machine load; with ``big``, each round also times our batched
+    step at B=big (arm-steps/s). A peer that cannot be set up is skipped with the reason."""
+    import importlib.metadata as md
+
+    import bench_peers
+
+    def ours():
+        h = yumi_stack(robot, "proxsuite")
+        state = {"q": robot.q_home.unsqueeze(0).clone()}
+
+        def step():
+            state["q"] = state["q"] + DT * h(state["q"])
+        return step, {}
+
+    makers = {"ours": ours,
+              "pink": lambda: bench_peers.setup_pink(robot, TARGET, DT),
+              "mink": lambda: bench_peers.setup_mink(robot, TARGET, bench_plate(), DT)}
+    out: dict = {"skipped": {}, "setup": {}, "versions": {}}
+    for name in ("pink", "mink"):
+        try:
+            _, info = makers[name]()
+        except Exception as e:   # not installed, or the model does not load: say why, go on without it
+            out["skipped"][name] = f"{type(e).__name__}: {e}"
+            del makers[name]
+            continue
+        out["setup"][name] = {k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                              for k, v in info.items() if k != "state"}
+        dists = {"pink": ("pin-pink", "pin", "daqp"), "mink": ("mink", "mujoco", "daqp")}[name]
+        out["versions"][name] = {d: md.version(d) for d in dists}
+    times: dict[str, list] = {name: [] for name in makers}
+    if big:
+        times[f"ours_B{big}_arm_steps_per_s"] = []
+    with torch.inference_mode():
+        for _ in range(rounds):
+            for name, make in makers.items():
+                step, _ = make()
+                times[name].append(median_us(step, steps))
+            if big:
+                times[f"ours_B{big}_arm_steps_per_s"].append(whole_step_rate(robot, "proxsuite", big, 10))
+    out["round_medians_us"] = times
+    out["step_us"] = {k: float(np.median(v)) for k, v in times.items()}
     return out
 
 
@@ -230,6 +287,8 @@ def main(argv=None) -> dict:
         state["q"] = state["q"] + DT * h(state["q"])
 
     out["step_us_b1"] = median_us(control_step, steps)
+    big = None if args.quick else 1024
+    peers = out["peers"] = peer_rounds(robot, steps, 1 if args.quick else 5, big)
     out["steps_per_s"] = {name: {str(B): whole_step_rate(robot, name, B, max(10, steps // (1 + B // 64)))
                                  for B in batches} for name in ("proxsuite", "daqp")}
     best = max(out["steps_per_s"], key=lambda k: out["steps_per_s"][k][str(batches[-1])])
@@ -239,6 +298,12 @@ def main(argv=None) -> dict:
         f"steps_per_s_B{batches[-1]}_over_B1_{best}": out["steps_per_s"][best][str(batches[-1])]
         / out["steps_per_s"][best]["1"],
     }
+    for name in ("pink", "mink"):
+        if name in peers["step_us"]:
+            out["ratios"][f"step_us_b1_ours_over_{name}"] = peers["step_us"]["ours"] / peers["step_us"][name]
+            if big:
+                out["ratios"][f"arm_steps_per_s_B{big}_ours_over_{name}_B1"] = \
+                    peers["step_us"][f"ours_B{big}_arm_steps_per_s"] / (1e6 / peers["step_us"][name])
     # The batching ratio from interleaved rounds (B=1, then B=max, repeated), so that both sides
     # of each ratio see the same load on a shared machine; the median over rounds.
     big = batches[-1]
