@@ -45,8 +45,13 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-import torch
+# Before any OpenMP runtime starts (ProxSuite's solve_in_parallel): with the default policy its
+# idle threads spin, and on this loaded 2-core machine a B=1 ProxSuite step measured after a
+# B=1024 one took 9x longer (770 -> 85 steps/s; passive: 813 -> 754). Override from outside.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_cascade import bench_cascade, time_solver
@@ -84,14 +89,17 @@ def yumi_stack(robot, solver: str):
     ], solver=solver)
 
 
-def median_us(fn, repeats: int, warmup: int = 5) -> float:
+def median_us(fn, repeats: int, warmup: int = 5, cpu: bool = False) -> float:
+    """Median µs of fn(); ``cpu``: this process's CPU time instead of wall time (what other
+    users of a shared machine do not inflate)."""
+    clock = time.process_time if cpu else time.perf_counter
     for _ in range(warmup):
         fn()
     ts = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        ts.append(time.perf_counter() - t0)
+        ts.append(clock() - t0)
     return float(np.median(ts) * 1e6)
 
 
@@ -159,6 +167,7 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
         dists = {"pink": ("pin-pink", "pin", "daqp"), "mink": ("mink", "mujoco", "daqp")}[name]
         out["versions"][name] = {d: md.version(d) for d in dists}
     times: dict[str, list] = {name: [] for name in makers}
+    cpu: dict[str, list] = {name: [] for name in makers}
     if big:
         times[f"ours_B{big}_arm_steps_per_s"] = []
     with torch.inference_mode():
@@ -166,10 +175,18 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
             for name, make in makers.items():
                 step, _ = make()
                 times[name].append(median_us(step, steps))
+                step, _ = make()
+                cpu[name].append(median_us(step, steps, cpu=True))
             if big:
-                times[f"ours_B{big}_arm_steps_per_s"].append(whole_step_rate(robot, "proxsuite", big, 10))
+                # Serial ProxSuite: after a solve_in_parallel, B=1 steps in this process took 3x the
+                # wall time (its OpenMP threads; 800 -> 260 steps/s, CPU time unchanged), which would
+                # spoil the next round's B=1 figure. Serial and parallel are close at B=1024 here.
+                times[f"ours_B{big}_arm_steps_per_s"].append(
+                    whole_step_rate(robot, {"backend": "proxsuite", "num_threads": 1}, big, 10))
     out["round_medians_us"] = times
     out["step_us"] = {k: float(np.median(v)) for k, v in times.items()}
+    out["round_medians_cpu_us"] = cpu
+    out["step_cpu_us"] = {k: float(np.median(v)) for k, v in cpu.items()}
     return out
 
 
@@ -262,7 +279,8 @@ def main(argv=None) -> dict:
 
     out: dict = {"machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
                              "python": platform.python_version(), "torch": torch.__version__,
-                             "torch_threads": torch.get_num_threads()}}
+                             "torch_threads": torch.get_num_threads(),
+                             "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY")}}
     q = robot.q_home.unsqueeze(0)
 
     def fk_jac():
@@ -301,6 +319,7 @@ def main(argv=None) -> dict:
     for name in ("pink", "mink"):
         if name in peers["step_us"]:
             out["ratios"][f"step_us_b1_ours_over_{name}"] = peers["step_us"]["ours"] / peers["step_us"][name]
+            out["ratios"][f"step_cpu_us_b1_ours_over_{name}"] = peers["step_cpu_us"]["ours"] / peers["step_cpu_us"][name]
             if big:
                 out["ratios"][f"arm_steps_per_s_B{big}_ours_over_{name}_B1"] = \
                     peers["step_us"][f"ours_B{big}_arm_steps_per_s"] / (1e6 / peers["step_us"][name])
