@@ -62,14 +62,7 @@ from stess_torch.hierarchy.task_hierarchy import TaskHierarchy
 from stess_torch.policies.kernels import grid_for_count
 from stess_torch.policies.rbf import RBFPolicy
 from stess_torch.robot import Robot
-from stess_torch.tasks import (
-    FirstOrder,
-    JointLimitDynamics,
-    JointPositions,
-    PointPosition,
-    SphereClearance,
-    Task,
-)
+from stess_torch.tasks import FirstOrder, PointPosition, Task, safety_tasks
 
 TARGET = [0.46, -0.20, 0.12]
 DT = 0.01
@@ -83,8 +76,7 @@ def bench_plate() -> Box:
 def yumi_stack(robot, solver: str):
     plate = bench_plate()
     return TaskHierarchy(robot, [
-        Task("joint_limits", JointPositions.for_robot(robot, margin=0.05), JointLimitDynamics(5.0, robot.qd_max)),
-        Task("avoid_plate", SphereClearance.for_robot(robot, [plate], margin=0.01, n_closest=8), FirstOrder(5.0)),
+        *safety_tasks(robot, {"plate": plate}, clearance_rows=8, clearance_name="avoid_plate"),
         Task("reach", PointPosition(TARGET), FirstOrder(2.0)),
     ], solver=solver)
 

@@ -28,7 +28,7 @@ from stess_torch.geometry import Box, axis_rotation
 from stess_torch.hierarchy.task_hierarchy import TaskHierarchy
 from stess_torch.robot import Robot
 from stess_torch.sim import BulletSim, Scene
-from stess_torch.tasks import FirstOrder, JointLimitDynamics, JointPositions, PointPosition, SphereClearance, Task
+from stess_torch.tasks import FirstOrder, PointPosition, Task, safety_tasks
 
 
 def main() -> None:
@@ -49,8 +49,7 @@ def main() -> None:
     plate = Box([0.413, -0.256, 0.231], [0.07, 0.07, 0.004], axis_rotation("z", 50.0) @ axis_rotation("x", 23.0))
     scene = Scene(robot.name, obstacles={"plate": plate}, target=target.tolist())
     hierarchy = TaskHierarchy(robot, [
-        Task("joint_limits", JointPositions.for_robot(robot, margin=0.05), JointLimitDynamics(5.0, robot.qd_max)),
-        Task("avoid_plate", SphereClearance.for_robot(robot, scene.obstacles, margin=0.01), FirstOrder(5.0)),
+        *safety_tasks(robot, scene.obstacles, joint_margin=0.05, clearance_margin=0.01, clearance_name="avoid_plate"),
         Task("reach", PointPosition(target), FirstOrder(2.0)),
     ], solver=args.solver)
 
