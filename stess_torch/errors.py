@@ -34,8 +34,8 @@ class SafetyViolation(StessError, RuntimeError):
     """A safety level's rows could not be met (non-zero slack) in strict mode."""
 
 
-class UnknownLinkError(StessError, KeyError, ValueError):
-    """A link name that is not in the robot's chain (both a KeyError and a ValueError)."""
+class UnknownLinkError(InputError, KeyError):
+    """A link name that is not in the robot's chain (an InputError, hence a ValueError, and a KeyError)."""
 
     def __str__(self) -> str:  # KeyError would print the message in quotes
         return str(self.args[0]) if self.args else ""

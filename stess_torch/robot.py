@@ -26,6 +26,7 @@ import torch
 from .errors import InputError, UnknownLinkError
 from .kinematics import Kinematics
 from .robots import KNOWN_ROBOTS
+from .spheres import FitOptions, fit_link, has_fittable_geometry
 from .urdf import UrdfJoint, build_chain_quietly, joint_transform, parse_urdf, use_exact_offsets
 
 __all__ = ["CollisionSphere", "Kinematics", "Robot", "UnknownLinkError", "KNOWN_ROBOTS"]
@@ -133,12 +134,17 @@ class Robot:
     def from_urdf(cls, path, end_link: str, base_link: str | None = None, tcp_offset=(0.0, 0.0, 0.0), *,
                   name: str | None = None, q_home=None, collision_spheres=None,
                   off_chain_joint_positions: Mapping[str, float] | None = None,
+                  sphere_fit: FitOptions | None = None,
                   dtype: torch.dtype = torch.float64, device=None) -> "Robot":
         """The serial chain ``base_link`` (default: URDF root) -> ``end_link`` of a URDF.
 
         Joints off that chain (fingers, other branches) are not part of q.
-        ``collision_spheres``: ``None`` takes the URDF's ``<sphere>`` collisions; or
-        give ``{link: [(center, radius), ...]}`` or a list of :class:`CollisionSphere`.
+        ``collision_spheres``: ``None`` takes the URDF's ``<sphere>`` collisions as
+        they are and fits spheres (``stess_torch.spheres``, options ``sphere_fit``) to
+        every other collision geometry (meshes, boxes, cylinders) of the links the
+        joints move; links that no joint moves (the base) get none, and links without
+        collision geometry (tool frames) none either. Or give ``{link: [(center,
+        radius), ...]}`` or a list of :class:`CollisionSphere`, which is used instead.
         Spheres on links off the chain are carried onto their nearest chain ancestor,
         with the off-chain joints at ``off_chain_joint_positions`` (default 0).
         ``q_home`` defaults to the middle of the joint limits.
@@ -158,6 +164,10 @@ class Robot:
             raise InputError(f"no serial chain from {base_link!r} to {end_link!r} in {path.name}: {e}") from e
         chain = chain.to(dtype=dtype, device=device if device is not None else "cpu")
         chain_links = set(chain.frame_to_idx)
+        if not chain.get_joint_parameter_names():
+            root_link = min(chain.frame_to_idx, key=chain.frame_to_idx.get)
+            raise InputError(f"{path.name}: no movable joint between base link {base_link or root_link!r} and "
+                             f"end link {end_link!r}: the chain has no degrees of freedom")
 
         joints, urdf_spheres = parse_urdf(text)
         use_exact_offsets(chain, joints)
@@ -181,7 +191,10 @@ class Robot:
             raise InputError(f"tcp_offset: expected shape (3,), got shape {tuple(tcp.shape)}")
 
         if collision_spheres is None:
-            collision_spheres = urdf_spheres
+            fitted = _fitted_spheres(path, text, chain, joints, sphere_fit or FitOptions())
+            order = [lk.get("name") for lk in ET.fromstring(text).findall("link")]
+            collision_spheres = {lk: urdf_spheres.get(lk, []) + fitted.get(lk, []) for lk in order
+                                 if urdf_spheres.get(lk) or fitted.get(lk)}
         spheres = _chain_spheres(collision_spheres, chain_links, joints, off_chain_joint_positions or {}, path.name)
 
         return cls(name=name or ET.fromstring(text).get("name") or path.stem, urdf_path=path, chain=chain,
@@ -247,12 +260,34 @@ class Robot:
 
     def _require_spheres(self) -> None:
         if not self.collision_spheres:
-            raise InputError(f"robot {self.name!r} has no collision spheres: its URDF has no <sphere> "
-                             "collisions on chain links; pass collision_spheres= to Robot.from_urdf")
+            raise InputError(f"robot {self.name!r} has no collision spheres: {self.urdf_path.name} has no collision "
+                             "geometry on the links its joints move; pass collision_spheres= to Robot.from_urdf")
 
     def __repr__(self) -> str:
         return (f"Robot({self.name!r}, n_dof={self.n_dof}, ee_link={self.ee_link!r}, "
                 f"spheres={len(self.collision_spheres)}, dtype={self.dtype}, device={self.device})")
+
+
+def _host_is_moved(link: str, chain: pk.SerialChain, joints: Mapping[str, UrdfJoint]) -> bool:
+    """Whether a chain joint moves ``link`` (a chain link or one hanging off the chain)."""
+    dofs = set(chain.get_joint_parameter_names())
+    root = min(chain.frame_to_idx, key=chain.frame_to_idx.get)
+    while link != root and link in joints:
+        if joints[link].name in dofs:
+            return True
+        link = joints[link].parent
+    return False
+
+
+def _fitted_spheres(path: Path, text: str, chain: pk.SerialChain, joints: Mapping[str, UrdfJoint],
+                    opts: FitOptions) -> dict[str, list]:
+    """Fitted spheres of every link a chain joint moves, in the link's own frame (moved later)."""
+    out = {}
+    for link in ET.fromstring(text).findall("link"):
+        name = link.get("name")
+        if has_fittable_geometry(link) and _host_is_moved(name, chain, joints):
+            out[name] = fit_link(path, link, opts)
+    return out
 
 
 def _chain_spheres(spec, chain_links: set[str], joints: Mapping[str, UrdfJoint],

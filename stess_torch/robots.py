@@ -5,19 +5,17 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-__all__ = ["KNOWN_ROBOTS"]
+__all__ = ["KNOWN_ROBOTS", "HAND_SPHERES"]
 
 _ASSETS = Path(__file__).resolve().parent / "assets"
 
 
 # --------------------------------------------------------------------------------------------
-# Spheres for the pybullet_data arms, whose URDFs collide with meshes. Centres (m) in each
-# link's frame. Fitted once, offline, to the vertices of each link's collision mesh (k-means
-# along the link, then a minimax centre per cluster; radius = farthest vertex + 1 mm, rounded
-# up), so they enclose every mesh vertex: tests/test_robot.py re-checks that. The static base
-# link (panda_link0, lbr_iiwa_link_0) gets none: it cannot move away from anything.
-# Panda finger spheres sit on the finger links; Robot.load carries them onto panda_hand with
-# the fingers open (0.04 m), as the fingers are not part of q.
+# The hand-typed spheres the pybullet_data arms used before spheres were fitted to their meshes
+# (stess_torch/spheres.py). Kept only as the comparison in docs/results/spheres.md and
+# tests/test_spheres.py: they enclose every mesh *vertex* but not the surface (panda_link5's
+# long faces pass up to 76 mm outside them). Robot.load uses the fitted spheres. Centres (m)
+# in each link's frame; the panda finger spheres sit on the finger links.
 _Spheres = dict[str, list[tuple[tuple[float, float, float], float]]]
 
 _PANDA_SPHERES: _Spheres = {
@@ -50,9 +48,12 @@ def _pybullet_urdf(relative: str) -> Path:
     return Path(pybullet_data.getDataPath()) / relative
 
 
+HAND_SPHERES: dict[str, _Spheres] = {"panda": _PANDA_SPHERES, "iiwa": _IIWA_SPHERES}
+
 _DEG = math.pi / 180
 
-# name -> how to build it. q_home values are in q (kinematic-chain) order.
+# name -> how to build it. q_home values are in q (kinematic-chain) order. No "collision_spheres":
+# YuMi's are its URDF's own spheres, panda's and iiwa's are fitted to their collision meshes.
 KNOWN_ROBOTS: dict[str, dict] = {
     "yumi_right": dict(
         urdf=lambda: _ASSETS / "yumi" / "yumi_right.urdf",
@@ -65,13 +66,11 @@ KNOWN_ROBOTS: dict[str, dict] = {
         end_link="panda_hand",
         tcp_offset=(0.0, 0.0, 0.105),           # the URDF's panda_grasptarget, between the fingertips
         q_home=[0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4],
-        collision_spheres=_PANDA_SPHERES,
         off_chain_joint_positions={"panda_finger_joint1": 0.04, "panda_finger_joint2": 0.04},
     ),
     "iiwa": dict(
         urdf=lambda: _pybullet_urdf("kuka_iiwa/model.urdf"),
         end_link="lbr_iiwa_link_7",
         q_home=[0.0, 30 * _DEG, 0.0, -90 * _DEG, 0.0, 60 * _DEG, 0.0],
-        collision_spheres=_IIWA_SPHERES,
     ),
 }

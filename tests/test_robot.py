@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from stess_torch.robot import KNOWN_ROBOTS, CollisionSphere, Robot
+from stess_torch.robots import HAND_SPHERES
 
 YUMI_URDF = Path(__file__).resolve().parents[1] / "stess_torch" / "assets" / "yumi" / "yumi_right.urdf"
 
@@ -301,7 +302,7 @@ def test_custom_spheres_and_off_chain_mapping():
     assert s.center.tolist() == pytest.approx([0.02, 0.0065, 0.0937], abs=1e-12)
 
 
-# --- mesh coverage of the hand-fitted spheres -------------------------------------------------
+# --- the old hand-typed sphere tables: every vertex inside (the surface is not: tests/test_spheres.py) ---
 
 def mesh_vertices(path):
     path = Path(path)
@@ -315,8 +316,8 @@ def mesh_vertices(path):
 
 
 @pytest.mark.parametrize("name", ["panda", "iiwa"])
-def test_hand_written_spheres_enclose_the_collision_meshes(name):
-    spec = KNOWN_ROBOTS[name]
+def test_hand_written_spheres_enclose_the_mesh_vertices(name):
+    spec = dict(KNOWN_ROBOTS[name], collision_spheres=HAND_SPHERES[name])
     urdf = Path(spec["urdf"]())
     root = ET.parse(urdf).getroot()
     for link in root.findall("link"):
