@@ -48,6 +48,7 @@ from .tasks import (
     PointOutsideSphere,
     PointPosition,
     PolicyDynamics,
+    SelfClearance,
     SphereClearance,
     Task,
     TaskDefinition,
@@ -57,6 +58,7 @@ from .tasks import (
     clearance_task,
     joint_limit_task,
     safety_tasks,
+    self_clearance_task,
 )
 
 __version__ = "0.1.0"
@@ -70,7 +72,7 @@ __all__ = [
     # tasks
     "Task", "TaskDefinition", "TaskDynamics", "TaskRows", "AxisAlignment", "AxisAlongDirection", "AxisPointsAtLine",
     "AxisRadialToLine", "CylinderTangentCoordinates", "JointPositions", "PointBetweenPlanes", "PointCoordinates",
-    "PointOnCylinder", "PointOnPlane", "PointOutsideSphere", "PointPosition", "SphereClearance", "FirstOrder",
+    "PointOnCylinder", "PointOnPlane", "PointOutsideSphere", "PointPosition", "SphereClearance", "SelfClearance", "self_clearance_task", "FirstOrder",
     "JointLimitDynamics", "PolicyDynamics", "VelocityBounds", "joint_limit_task", "clearance_task", "safety_tasks",
     # hierarchy
     "Level", "solve_cascade", "CascadeSolver", "CascadeSolution", "TaskHierarchy", "HierarchyStep",

@@ -59,7 +59,8 @@ class Robot:
     def __init__(self, *, name: str, urdf_path: Path, chain: pk.SerialChain, ee_link: str,
                  tcp_offset: torch.Tensor, q_lower: torch.Tensor, q_upper: torch.Tensor,
                  qd_max: torch.Tensor, q_home: torch.Tensor, collision_spheres: list[CollisionSphere],
-                 off_chain_joint_positions: Mapping[str, float] | None = None):
+                 off_chain_joint_positions: Mapping[str, float] | None = None,
+                 static_spheres: list[CollisionSphere] | None = None):
         self.name = name
         # Joints off the chain (fingers) held at these values: where the collision spheres were placed,
         # and where a simulator holds them (scene.json records them for a replay).
@@ -82,6 +83,9 @@ class Robot:
         self.q_lower, self.q_upper = q_lower.to(**dd), q_upper.to(**dd)
         self.qd_max, self.q_home = qd_max.to(**dd), q_home.to(**dd)
         self.collision_spheres = [CollisionSphere(s.link, s.center.to(**dd), float(s.radius)) for s in collision_spheres]
+        # Spheres on the links no joint moves (the base, YuMi's body): obstacles for self-collision only.
+        self.static_spheres = [CollisionSphere(s.link, s.center.to(**dd), float(s.radius))
+                               for s in (static_spheres or [])]
         self._origin_h = torch.tensor([0.0, 0.0, 0.0, 1.0], **dd)
         self._tcp_h = torch.cat([self.tcp_offset, self._origin_h[3:]])
 
@@ -190,6 +194,8 @@ class Robot:
         if tcp.shape != (3,):
             raise InputError(f"tcp_offset: expected shape (3,), got shape {tuple(tcp.shape)}")
 
+        static = _chain_spheres(_static_spheres(path, text, chain, joints, sphere_fit or FitOptions()),
+                                chain_links, joints, off_chain_joint_positions or {}, path.name)
         if collision_spheres is None:
             fitted = _fitted_spheres(path, text, chain, joints, sphere_fit or FitOptions())
             order = [lk.get("name") for lk in ET.fromstring(text).findall("link")]
@@ -199,7 +205,8 @@ class Robot:
 
         return cls(name=name or ET.fromstring(text).get("name") or path.stem, urdf_path=path, chain=chain,
                    ee_link=end_link, tcp_offset=tcp, q_lower=lower, q_upper=upper, qd_max=qd_max,
-                   q_home=q_home, collision_spheres=spheres, off_chain_joint_positions=off_chain_joint_positions)
+                   q_home=q_home, collision_spheres=spheres, off_chain_joint_positions=off_chain_joint_positions,
+                   static_spheres=static)
 
     @classmethod
     def load(cls, name: str, dtype: torch.dtype = torch.float64, device=None) -> "Robot":
@@ -219,7 +226,7 @@ class Robot:
         return Robot(name=self.name, urdf_path=self.urdf_path, chain=chain, ee_link=self.ee_link,
                      tcp_offset=self.tcp_offset, q_lower=self.q_lower, q_upper=self.q_upper,
                      qd_max=self.qd_max, q_home=self.q_home, collision_spheres=self.collision_spheres,
-                     off_chain_joint_positions=self.off_chain_joint_positions)
+                     off_chain_joint_positions=self.off_chain_joint_positions, static_spheres=self.static_spheres)
 
     # ---- kinematics ----------------------------------------------------------------------
 
@@ -234,6 +241,17 @@ class Robot:
         kin = self.kinematics(self.q_home)
         points = torch.stack([kin.position(link) for link in self.link_names] + [kin.ee_position()])
         return points[0], float((points[1:] - points[:-1]).norm(dim=1).sum())
+
+    def static_centers(self) -> torch.Tensor:
+        """(T,3) world centres of ``static_spheres`` (they do not depend on q)."""
+        if not self.static_spheres:
+            return torch.zeros(0, 3, dtype=self.dtype, device=self.device)
+        kin = self.kinematics(self.q_home)
+        return torch.stack([kin.position(s.link, s.center) for s in self.static_spheres])
+
+    @property
+    def static_radii(self) -> torch.Tensor:
+        return torch.tensor([s.radius for s in self.static_spheres], dtype=self.dtype, device=self.device)
 
     def kinematics(self, q) -> Kinematics:
         """One batched FK pass at q (B,n) or (n,); returns the frames and their Jacobians."""
@@ -287,6 +305,31 @@ def _fitted_spheres(path: Path, text: str, chain: pk.SerialChain, joints: Mappin
         name = link.get("name")
         if has_fittable_geometry(link) and _host_is_moved(name, chain, joints):
             out[name] = fit_link(path, link, opts)
+    return out
+
+
+def _static_spheres(path: Path, text: str, chain: pk.SerialChain, joints: Mapping[str, UrdfJoint],
+                    opts: FitOptions) -> dict[str, list]:
+    """Spheres on the links no chain joint moves: fitted to their collision geometry, or to their visual
+    geometry where they have none (YuMi's body is drawn, not collided: it still blocks the arm)."""
+    out = {}
+    for link in ET.fromstring(text).findall("link"):
+        name = link.get("name")
+        if _host_is_moved(name, chain, joints):
+            continue
+        if not link.findall("collision"):
+            shadow = ET.Element("link", name=name)
+            for vis in link.findall("visual"):
+                col = copy.deepcopy(vis)
+                col.tag = "collision"
+                shadow.append(col)
+            link = shadow
+        given = [(tuple(float(v) for v in (c.find("origin").get("xyz", "0 0 0") if c.find("origin") is not None
+                                           else "0 0 0").split()), float(c.find("geometry/sphere").get("radius")))
+                 for c in link.findall("collision") if c.find("geometry/sphere") is not None]
+        fitted = fit_link(path, link, opts) if has_fittable_geometry(link) else []
+        if given or fitted:
+            out[name] = given + fitted
     return out
 
 

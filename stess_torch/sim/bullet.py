@@ -101,7 +101,8 @@ class BulletSim(Simulator):
                  max_force: float = 1000.0, query_distance: float = 2.0, extent: float = 2.0,
                  solver_residual: float = 1e-12, solver_iterations: int = 1000, obstacle_margin: float = 0.0,
                  colors: dict | None = None, passive_positions: dict | None = None,
-                 on_limit: str = "record", limit_tolerance: float = 1e-6, finger_friction: float = 1.0):
+                 on_limit: str = "record", limit_tolerance: float = 1e-6, finger_friction: float = 1.0,
+                 self_collision: bool = False):
         super().__init__(robot, scene, dt=dt, on_limit=on_limit, limit_tolerance=limit_tolerance)
         if int(substeps) < 1:
             raise InputError(f"substeps must be a positive integer, got {substeps}")
@@ -114,6 +115,9 @@ class BulletSim(Simulator):
         self.solver_residual = float(solver_residual)
         self.solver_iterations = int(solver_iterations)
         self.finger_friction = float(finger_friction)
+        # PyBullet's self-collision (a link against its parent excluded): off by default, as it
+        # adds contact forces between links that the other runs never had
+        self.self_collision = bool(self_collision)
         self.colors = dict(colors or {})
         unknown = sorted(set(self.colors) - set(scene.obstacles))
         if unknown:
@@ -155,8 +159,11 @@ class BulletSim(Simulator):
         # 1e-3 rad per second off the commanded q̇; at 1e-12 the drift is a few 1e-6 rad per second.
         pb.setPhysicsEngineParameter(solverResidualThreshold=self.solver_residual,
                                      numSolverIterations=self.solver_iterations, **kw)
+        flags = pb.URDF_USE_SELF_COLLISION | pb.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT if self.self_collision else 0
         rid = pb.loadURDF(self.urdf_path, basePosition=self.scene.base_position,
-                          baseOrientation=self.scene.base_orientation, useFixedBase=True, **kw)
+                          baseOrientation=self.scene.base_orientation, useFixedBase=True, flags=flags, **kw)
+        if self.self_collision:
+            self._exclude_adjacent(rid, cid)
         obstacles = {name: self._add_obstacle(cid, name, i, prim)
                      for i, (name, prim) in enumerate(self.scene.obstacles.items())}
         if self.scene.target is not None:
@@ -408,6 +415,27 @@ class BulletSim(Simulator):
             for p in pb.getContactPoints(w["robot"], oid, physicsClientId=w["cid"]):
                 out.append((links[p[3]], name, float(p[8])))
         return out
+
+    @staticmethod
+    def _exclude_adjacent(rid: int, cid: int) -> None:
+        """No self-collision between a link and its nearest ancestor that has collision geometry: PyBullet
+        excludes only the parent, and a link with no geometry between (panda_link8 between panda_link7
+        and panda_hand) would leave two links that touch by construction pressing on each other."""
+        def has_shape(i):
+            return bool(pb.getCollisionShapeData(rid, i, physicsClientId=cid))
+
+        for i in range(pb.getNumJoints(rid, physicsClientId=cid)):
+            parent = pb.getJointInfo(rid, i, physicsClientId=cid)[16]
+            while parent >= 0 and not has_shape(parent):
+                parent = pb.getJointInfo(rid, parent, physicsClientId=cid)[16]
+            pb.setCollisionFilterPair(rid, rid, i, parent, 0, physicsClientId=cid)
+
+    def self_contacts(self) -> torch.Tensor:
+        """(B,) number of link-link contact points of the robot with itself after the last step
+        (0 unless built with ``self_collision=True``; a link and its parent never count, nor a link and
+        its nearest ancestor with collision geometry)."""
+        return torch.tensor([len(pb.getContactPoints(w["robot"], w["robot"], physicsClientId=w["cid"]))
+                             for w in self._worlds], dtype=torch.long)
 
     # --- output ----------------------------------------------------------------
     def render(self, width: int = 320, height: int = 240, camera: dict | None = None, index: int = 0) -> np.ndarray:

@@ -52,6 +52,7 @@ class KinematicSim(Simulator):
         self._identity_base = scene.has_identity_base
         self._obstacles = {name: prim.to(self._device, self._dtype) for name, prim in scene.obstacles.items()}
         self._centers = None  # sphere centers of the current q, computed on demand
+        self._self = None     # the self-collision pairs, built on first self_contacts()
         self.reset(torch.as_tensor(robot.q_home, dtype=torch.float64))
 
     def _prepare(self, x: torch.Tensor) -> torch.Tensor:
@@ -128,6 +129,14 @@ class KinematicSim(Simulator):
             c = c @ self._base_R.T + self._base_p
         return {name: (prim.signed_distance(c) - self._radii).min(dim=1).values
                 for name, prim in self._obstacles.items()}
+
+    def self_contacts(self, margin: float = 0.0) -> torch.Tensor:
+        """(B,) sphere pairs that can meet (``self_collision_pairs``) closer than ``margin``: overlapping ones."""
+        if self._self is None:
+            from ..tasks.self_collision import SelfClearance   # lazily: the tasks need no simulator
+            self._self = SelfClearance.for_robot(self.robot)
+        c = self.robot.kinematics(self._q).sphere_centers()
+        return (self._self.distances(c) < margin).sum(dim=1)
 
     def min_clearance(self) -> torch.Tensor:
         """(B,) smallest sphere clearance over all obstacles; +inf without obstacles."""

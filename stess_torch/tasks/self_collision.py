@@ -1,0 +1,157 @@
+"""Self-collision avoidance: clearance between the robot's own collision spheres, and to its static parts.
+
+Which sphere pairs get a row (``self_collision_pairs``):
+
+- spheres on two different links that a chain joint moves relative to each other;
+- not on links adjacent in the chain (parent and child share a joint: their
+  spheres overlap around it by construction);
+- not overlapping (clearance below the margin) at ``q_home``: such a pair is
+  built to touch (a link and the one two down across a short link, as on the
+  Panda), and a row for it could never be met;
+- not overlapping in more than ``always`` of ``samples`` seeded uniform draws of
+  the joint box (a pair that overlaps nearly everywhere is one the geometry
+  cannot separate, wherever home is).
+
+Every other pair keeps its row, even ones the draws never brought close: a
+missed draw must not turn a possible collision into an unguarded one.
+Static parts (spheres on links no joint moves, e.g. YuMi's body: ``robot.static_spheres``)
+are obstacles for the moving spheres, under the same rules.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import torch
+
+from ..errors import InputError
+from .definitions import TaskDefinition, _interval
+from .rows import TaskRows
+
+if TYPE_CHECKING:
+    from ..kinematics import Kinematics
+    from ..robot import Robot
+
+__all__ = ["SelfClearance", "self_collision_pairs"]
+
+
+def _adjacent(robot: "Robot") -> set[frozenset[str]]:
+    """Link pairs that share a joint, counting links with no spheres as glue (panda_link8 sits between
+    panda_link7 and panda_hand with a fixed joint: the two are adjacent)."""
+    chain = robot._chain
+    has = {s.link for s in robot.collision_spheres} | {s.link for s in robot.static_spheres}
+    out = set()
+    names = robot.link_names
+    for f, path in enumerate(chain.parents_indices):
+        anc = [names[g] for g in path.tolist()[:-1]][::-1]     # nearest ancestor first
+        for a in anc:
+            out.add(frozenset((names[f], a)))
+            if a in has:
+                break
+    return out
+
+
+def self_collision_pairs(robot: "Robot", margin: float = 0.0, samples: int = 1000, always: float = 0.95,
+                         seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """(pairs (P,2) of moving sphere indices, static pairs (Q,2): moving index, static index), per the module doc."""
+    S = robot.collision_spheres
+    T = robot.static_spheres
+    adjacent = _adjacent(robot)
+    moves = robot._ancestors                               # (F,n): joint j moves frame f
+    frame = {name: i for i, name in enumerate(robot.link_names)}
+
+    def relative(a: str, b: str) -> bool:                  # some joint moves one link and not the other
+        return bool((moves[frame[a]] != moves[frame[b]]).any())
+
+    cand = [(i, j) for i in range(len(S)) for j in range(i + 1, len(S))
+            if S[i].link != S[j].link and frozenset((S[i].link, S[j].link)) not in adjacent
+            and relative(S[i].link, S[j].link)]
+    cand_s = [(i, k) for i in range(len(S)) for k in range(len(T))
+              if frozenset((S[i].link, T[k].link)) not in adjacent and relative(S[i].link, T[k].link)]
+    dd = dict(dtype=robot.dtype, device=robot.device)
+    pairs = torch.tensor(cand, dtype=torch.long, device=robot.device).reshape(-1, 2)
+    spairs = torch.tensor(cand_s, dtype=torch.long, device=robot.device).reshape(-1, 2)
+    lo, hi = robot.q_lower.clamp(min=-math.pi), robot.q_upper.clamp(max=math.pi)
+    u = torch.rand(samples, robot.n_dof, generator=torch.Generator().manual_seed(seed), dtype=torch.float64).to(**dd)
+    q = torch.cat([robot.q_home.unsqueeze(0), lo + u * (hi - lo)])
+    c = robot.kinematics(q).sphere_centers() if S else torch.zeros(len(q), 0, 3, **dd)
+    r = robot.sphere_radii
+    sc, sr = robot.static_centers(), robot.static_radii
+
+    def keep(d: torch.Tensor) -> torch.Tensor:             # d (1+samples, P) clearances
+        bad = d < margin
+        return ~bad[0] & (bad[1:].double().mean(0) <= always)
+
+    if len(pairs):
+        d = (c[:, pairs[:, 0]] - c[:, pairs[:, 1]]).norm(dim=-1) - r[pairs[:, 0]] - r[pairs[:, 1]]
+        pairs = pairs[keep(d)]
+    if len(spairs):
+        d = (c[:, spairs[:, 0]] - sc[spairs[:, 1]]).norm(dim=-1) - r[spairs[:, 0]] - sr[spairs[:, 1]]
+        spairs = spairs[keep(d)]
+    return pairs, spairs
+
+
+class SelfClearance(TaskDefinition):
+    """Rows ``|c_a − c_b| − r_a − r_b ≥ margin`` for sphere pairs (a, b) of the robot, and
+    ``|c_a − s| − r_a − r_s ≥ margin`` for moving spheres against static ones.
+
+    With n = (c_a − c_b)/|c_a − c_b|, the row's Jacobian is nᵀ (J_a − J_b) (a static
+    sphere has J = 0). ``n_closest`` keeps the k smallest rows per batch element.
+    """
+
+    def __init__(self, pairs, radii, margin: float = 0.0, static_pairs=None, static_centers=None,
+                 static_radii=None, n_closest: int | None = None):
+        self.pairs = torch.as_tensor(pairs, dtype=torch.long).reshape(-1, 2)
+        self.static_pairs = torch.as_tensor(static_pairs if static_pairs is not None else [],
+                                            dtype=torch.long).reshape(-1, 2)
+        self.radii = torch.as_tensor(radii, dtype=torch.float64).reshape(-1)
+        self.static_centers = torch.as_tensor(static_centers if static_centers is not None else [],
+                                              dtype=torch.float64).reshape(-1, 3)
+        self.static_radii = torch.as_tensor(static_radii if static_radii is not None else [],
+                                            dtype=torch.float64).reshape(-1)
+        total = len(self.pairs) + len(self.static_pairs)
+        if total == 0:
+            raise InputError("SelfClearance: no sphere pair can meet (every pair is adjacent or overlaps at home)")
+        if n_closest is not None and not 1 <= n_closest <= total:
+            raise InputError(f"SelfClearance.n_closest must be in [1, {total}], got {n_closest}")
+        self.margin = float(margin)
+        self.n_closest = n_closest
+        self.dim = n_closest or total
+
+    @classmethod
+    def for_robot(cls, robot: "Robot", margin: float = 0.0, n_closest: int | None = None,
+                  samples: int = 1000, seed: int = 0) -> "SelfClearance":
+        pairs, spairs = self_collision_pairs(robot, margin, samples=samples, seed=seed)
+        total = len(pairs) + len(spairs)
+        return cls(pairs, robot.sphere_radii, margin, spairs, robot.static_centers(), robot.static_radii,
+                   n_closest=None if n_closest is None else min(n_closest, total))
+
+    def distances(self, centers: torch.Tensor) -> torch.Tensor:
+        """(B, P+Q) clearances of the pairs at sphere centres (B,S,3), static pairs last."""
+        return self._rows(centers, None)[0]
+
+    def _rows(self, c: torch.Tensor, Jc: torch.Tensor | None):
+        r = self.radii.to(c)
+        a, b = self.pairs[:, 0].to(c.device), self.pairs[:, 1].to(c.device)
+        diff = c[:, a] - c[:, b]                                               # (B,P,3)
+        sa, sk = self.static_pairs[:, 0].to(c.device), self.static_pairs[:, 1].to(c.device)
+        sdiff = c[:, sa] - self.static_centers.to(c)[sk]                       # (B,Q,3)
+        dist = torch.cat([diff, sdiff], dim=1).norm(dim=-1)                    # (B,P+Q)
+        e = dist - torch.cat([r[a] + r[b], r[sa] + self.static_radii.to(c)[sk]])
+        if Jc is None:
+            return e, None
+        nrm = torch.cat([diff, sdiff], dim=1) / dist.clamp_min(1e-12).unsqueeze(-1)   # (B,P+Q,3)
+        Jrel = torch.cat([Jc[:, a] - Jc[:, b], Jc[:, sa]], dim=1)                     # (B,P+Q,3,n)
+        return e, (nrm.unsqueeze(2) @ Jrel).squeeze(2)
+
+    def compute(self, kin: "Kinematics") -> TaskRows:
+        c, Jc = kin.sphere_centers(), kin.sphere_jacobians()
+        if c.ndim == 2:
+            c, Jc = c.unsqueeze(0), Jc.unsqueeze(0)
+        e, J = self._rows(c, Jc)
+        if self.n_closest is not None:
+            idx = e.topk(self.n_closest, dim=1, largest=False, sorted=False).indices
+            e = e.gather(1, idx)
+            J = J.gather(1, idx.unsqueeze(-1).expand(-1, -1, J.shape[-1]))
+        return TaskRows(e, J, *_interval(e, self.margin, math.inf, self.dim))

@@ -1,0 +1,71 @@
+"""SelfClearance: which pairs, its rows against the sphere geometry, its Jacobian against finite differences."""
+
+import math
+
+import pytest
+import torch
+
+import stess_torch as st
+from stess_torch.tasks.self_collision import _adjacent, self_collision_pairs
+
+
+@pytest.fixture(scope="module", params=["panda", "iiwa", "yumi_right"])
+def robot(request):
+    return st.Robot.load(request.param)
+
+
+def test_pairs_skip_adjacent_links_and_overlaps_at_home(robot):
+    pairs, spairs = self_collision_pairs(robot, margin=0.01)
+    S, adj = robot.collision_spheres, _adjacent(robot)
+    assert len(pairs) > 10 and len(spairs) > 0
+    for a, b in pairs.tolist():
+        assert S[a].link != S[b].link and frozenset((S[a].link, S[b].link)) not in adj
+    task = st.SelfClearance.for_robot(robot, margin=0.01)
+    e = task.compute(robot.kinematics(robot.q_home)).e
+    assert float(e.min()) >= 0.01                     # every kept pair is clear at home
+    # the rows are the sphere geometry itself: recompute one pair by hand
+    c = robot.kinematics(robot.q_home).sphere_centers()
+    a, b = pairs[0].tolist()
+    ref = (c[a] - c[b]).norm() - S[a].radius - S[b].radius
+    assert float(e[0, 0]) == pytest.approx(float(ref), abs=1e-12)
+
+
+def test_jacobian_matches_finite_differences(robot):
+    task = st.SelfClearance.for_robot(robot, margin=0.01)
+    g = torch.Generator().manual_seed(0)
+    lo, hi = robot.q_lower.clamp(min=-math.pi), robot.q_upper.clamp(max=math.pi)
+    q = lo + (0.1 + 0.8 * torch.rand(3, robot.n_dof, generator=g, dtype=torch.float64)) * (hi - lo)
+    rows = task.compute(robot.kinematics(q))
+    eps = 1e-6
+    for j in range(robot.n_dof):
+        dq = torch.zeros_like(q)
+        dq[:, j] = eps
+        fd = (task.compute(robot.kinematics(q + dq)).e - task.compute(robot.kinematics(q - dq)).e) / (2 * eps)
+        assert torch.allclose(rows.J[..., j], fd, atol=1e-7), j
+
+
+def test_the_level_keeps_a_folding_arm_clear():
+    """Drive the Panda's hand behind its own shoulder: with the self level the spheres stay apart and PyBullet
+    (the URDF's meshes, self-collision on) sees no self-contact; without it the spheres and the meshes meet."""
+    robot = st.Robot.load("panda")
+    reach = st.Task("reach", st.PointPosition([-0.1, 0.0, 0.3]), st.FirstOrder(3.0))
+    task = st.SelfClearance.for_robot(robot, margin=0.01)
+    worst, contacts, kin_contacts = {}, {}, {}
+    for on in (True, False):
+        h = st.TaskHierarchy(robot, [*st.safety_tasks(robot, self_collision=on), reach])
+        ksim = st.KinematicSim(robot, st.Scene(robot.name), dt=0.01)
+        with st.BulletSim(robot, st.Scene(robot.name), dt=0.01, self_collision=True) as sim:
+            q = sim.reset(robot.q_home.unsqueeze(0))
+            ksim.reset(q)
+            low, n, nk = math.inf, 0, 0
+            for _ in range(200):
+                step = h.step(q)
+                q = sim.step(step.qdot)
+                ksim.reset(q)
+                low = min(low, float(task.compute(robot.kinematics(q)).e.min()))
+                n += int(sim.self_contacts()[0])
+                nk += int(ksim.self_contacts()[0])
+        worst[on], contacts[on], kin_contacts[on] = low, n, nk
+    assert worst[True] >= 0.01 - 1e-3 and contacts[True] == 0 and kin_contacts[True] == 0, (worst, contacts)
+    assert worst[False] < 0.0 and kin_contacts[False] > 0, (worst, kin_contacts)
+    assert contacts[False] > 0, contacts          # PyBullet's meshes meet too: the spheres did not invent it
