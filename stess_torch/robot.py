@@ -155,7 +155,7 @@ class Robot:
         """
         path = Path(path).resolve()
         if not path.is_file():
-            raise FileNotFoundError(f"URDF not found: {path}")
+            raise InputError(f"URDF not found: {path}")
         text = path.read_text()
         full = build_chain_quietly(text)
         all_links = full.get_link_names()

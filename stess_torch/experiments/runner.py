@@ -38,6 +38,7 @@ from ..geometry import quaternion_to_matrix
 from ..hierarchy.task_hierarchy import make_solver
 from ..learners.base import Outcome, Proposal
 from ..robot import KNOWN_ROBOTS, Robot
+from ..spheres import FitOptions
 from ..sim import KinematicSim, make_sim
 from .checkpoint import Checkpointer
 from .devices import resolve_device, tensors_to
@@ -134,6 +135,14 @@ class TrialRunner:
         """
         rc = self.cfg.robot
         ee = rc.get("ee_link")
+        if rc.name == "urdf" and (rc.get("urdf") is None or (ee or rc.get("end_link")) is None):
+            raise ConfigError("robot=urdf needs robot.urdf=PATH and robot.end_link=LINK")
+        if rc.get("urdf") is not None:   # robot=urdf: any arm from its URDF (conf/robot/urdf.yaml)
+            with config_context(f"robot.urdf={rc.urdf!r}"):
+                return Robot.from_urdf(rc.urdf, str(ee or rc.end_link), rc.get("base_link"),
+                                       tuple(rc.get("tcp_offset") or (0, 0, 0)), name=Path(str(rc.urdf)).stem,
+                                       q_home=None if rc.get("q_home") is None else list(rc.q_home),
+                                       sphere_fit=FitOptions(spheres_per_link=int(rc.get("spheres_per_link", 3))))
         if ee is None or rc.name not in KNOWN_ROBOTS:
             return Robot.load(rc.name)   # an unknown name raises, listing the known robots
         spec = KNOWN_ROBOTS[rc.name]
