@@ -172,3 +172,19 @@ def test_end_link_not_in_urdf_and_no_joint_between(tmp_path):
         Robot.from_urdf(urdf, "arm", base_link="arm")
     with pytest.raises(InputError, match=r"prim.urdf"):
         Robot.from_urdf(urdf, "base", base_link="arm")    # base below the end link: no chain
+
+
+def test_cli_robot_urdf_bad_end_link_is_one_line_exit_2(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    urdf = primitive_urdf(tmp_path, '<box size="0.1 0.1 0.1"/>')
+    out = subprocess.run([sys.executable, str(root / "scripts" / "train.py"), "exp=reach3d", "robot=urdf",
+                          f"robot.urdf={urdf}", "robot.end_link=hand", "sim=kinematic", "trials=1", "progress=false",
+                          f"hydra.run.dir={tmp_path / 'run'}"], cwd=root, env=dict(os.environ, PYTHONPATH=str(root)),
+                         capture_output=True, text=True, timeout=120, check=False)
+    assert out.returncode == 2, out.stderr
+    lines = [ln for ln in out.stderr.splitlines() if ln.startswith("error:")]
+    assert len(lines) == 1 and "unknown link 'hand' in prim.urdf" in lines[0], out.stderr
