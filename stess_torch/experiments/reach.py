@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 
@@ -25,7 +25,7 @@ from ..policies.kernels import grid_centers, grid_for_count, plane_coordinates, 
 from ..sim.scene import Scene
 from ..tasks import PointCoordinates, PointOnPlane, PolicyDynamics, Task, safety_tasks
 from ..tasks.dynamics import FirstOrder
-from .specs import ReachSpec
+from .specs import BoxSpec, KernelGrid, ReachSpec
 
 MOVE = "move"  # name of the policy-driven task in every reach hierarchy
 
@@ -68,6 +68,7 @@ def build_reach(spec: ReachSpec | Mapping, robot, solver="proxsuite", damping: f
     """
     if not isinstance(spec, ReachSpec):
         spec = ReachSpec.from_config(spec)
+    spec = place_for_robot(spec, robot)
     q0 = robot.q_home.clone() if spec.start_q is None else _tensor(spec.start_q, "start_q", robot.n_dof)
     target = _tensor(spec.target, "target", 3)
     p0 = robot.kinematics(q0.unsqueeze(0)).ee_position()[0]
@@ -130,6 +131,44 @@ def build_reach(spec: ReachSpec | Mapping, robot, solver="proxsuite", damping: f
     hierarchy = TaskHierarchy(robot, levels, solver=solver, damping=damping)
     return ReachSetup(robot, scene, q0, target, hierarchy, centers, tuple(counts), lo, hi, out_dim, to_state, plane,
                       frame)
+
+
+def place_for_robot(spec: ReachSpec, robot) -> ReachSpec:
+    """The spec's geometry moved from ``spec.geometry_robot`` (the arm it was written for) onto ``robot``.
+
+    A point p becomes p0' + s·(p − p0): p0, p0' the two arms' end-effector at their
+    start (``start_q``, else ``q_home``), s the ratio of their reaches (``Robot.reach``).
+    Only a shift and a scale: the plate keeps its yaw and the kernel box stays an
+    axis-aligned box, so the search grid is the same grid, scaled. The plate's
+    thickness is not scaled. For the arm the geometry was written for the spec is
+    returned as it is (no float round trip: the YuMi runs are bit-identical).
+    """
+    ref_name = spec.geometry_robot
+    if ref_name is None or ref_name == robot.name:
+        return spec
+    from ..robot import KNOWN_ROBOTS, Robot   # lazily: only a moved experiment loads the reference arm
+
+    if ref_name not in KNOWN_ROBOTS:
+        raise ConfigError(f"exp.geometry_robot={ref_name!r} is not a known robot {sorted(KNOWN_ROBOTS)}")
+    if spec.start_q is not None:
+        raise ConfigError(f"exp.start_q is in {ref_name!r}'s joints; for robot {robot.name!r} set it to null "
+                          "(its q_home) or set exp.geometry_robot=null and give absolute geometry")
+    ref = Robot.load(ref_name)
+    p_ref = ref.kinematics(ref.q_home.unsqueeze(0)).ee_position()[0]
+    p_new = robot.kinematics(robot.q_home.unsqueeze(0)).ee_position()[0]
+    s = robot.reach()[1] / ref.reach()[1]
+
+    def move(p):
+        return tuple(float(x) for x in p_new + s * (torch.as_tensor(p, dtype=torch.float64) - p_ref))
+
+    pc, k = spec.plate, spec.kernels
+    h = pc.half_extents
+    plate = BoxSpec(move(pc.center), (s * h[0], s * h[1], h[2]), pc.yaw_deg)
+    if spec.projection:     # plane coordinates relative to the start: only scaled
+        kernels = replace(k, lower=tuple(s * x for x in k.lower), upper=tuple(s * x for x in k.upper))
+    else:
+        kernels = replace(k, lower=move(k.lower), upper=move(k.upper))
+    return replace(spec, target=move(spec.target), plate=plate, kernels=kernels, geometry_robot=robot.name)
 
 
 def check_reachable(robot, point: torch.Tensor, key: str) -> None:

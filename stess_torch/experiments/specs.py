@@ -107,6 +107,9 @@ class ReachSpec:
     clearance_margin: float = 0.01
     clearance_rows: int | None = None
     gains: ReachGains = field(default_factory=ReachGains)
+    # The arm the geometry above is written for (None: absolute, any arm takes it as it is).
+    # Another arm gets it moved to its own home end-effector and scaled by its reach (build_reach).
+    geometry_robot: str | None = None
 
     @classmethod
     def from_config(cls, exp: Mapping) -> ReachSpec:
@@ -117,7 +120,8 @@ class ReachSpec:
                    KernelGrid.from_config(_get(exp, "kernels", "exp")), bool(_get(exp, "avoidance", "exp", False)),
                    bool(_get(exp, "projection", "exp", False)), _floats(exp, "start_q", "exp", None, None),
                    float(_get(exp, "joint_margin", "exp", 0.05)), float(_get(exp, "clearance_margin", "exp", 0.01)),
-                   None if rows is None else int(rows), gains)
+                   None if rows is None else int(rows), gains,
+                   None if _get(exp, "geometry_robot", "exp", None) is None else str(exp["geometry_robot"]))
 
 
 @dataclass(frozen=True)

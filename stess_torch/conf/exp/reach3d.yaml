@@ -6,6 +6,9 @@ kind: reach
 avoidance: false     # Exp 2 adds arm–plate clearance above the movement
 projection: false    # Exp 3 adds the projection onto a plane through start and target
 
+geometry_robot: yumi_right           # start, target, plate and kernels below are the YuMi's; robot=panda (or any
+                                     # other arm) gets them moved to its home end-effector and scaled by its reach
+                                     # (experiments/reach.py, place_for_robot); null: take them as absolute
 start_q: null                        # null: robot.q_home (end-effector at about (0.366, -0.312, 0.342))
 target: [0.46, -0.20, 0.12]          # behind the plate, 0.27 m from the start
 plate:                               # a thin plate across the straight line start -> target
