@@ -38,3 +38,29 @@ def test_other_arms_get_the_same_problem_at_their_home(name):
     # and the arm starts clear of the plate
     c = robot.kinematics(robot.q_home).sphere_centers()
     assert float((plate.signed_distance(c) - robot.sphere_radii).min()) > 0
+
+
+def test_summary_counts_self_contacts_only_when_asked(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+
+    def run(name, *extra):
+        out = subprocess.run([sys.executable, str(root / "scripts" / "train.py"), "exp=reach3d_avoid", "robot=panda",
+                              "sim=kinematic", "trials=1", "exp.rollouts=4", "exp.horizon_s=1.0", "exp.gamma=4000",
+                              "progress=false", "workers=1", f"hydra.run.dir={tmp_path / name}", *extra],
+                             cwd=root, env=dict(os.environ, PYTHONPATH=str(root)), capture_output=True, text=True,
+                             timeout=300, check=False)
+        assert out.returncode == 0, out.stderr[-2000:]
+        return json.loads((tmp_path / name / "summary.json").read_text())
+
+    plain = run("plain")
+    assert "self_contact_trials" not in plain and "self_contact_rollouts" not in plain["trials"][0]
+    wild = run("wild", "sim.self_collision=true")                  # γ × 1000, no self level: the arm hits itself
+    assert wild["trials"][0]["self_contact_rollouts"] > 0 and wild["self_contact_trials"] == 1
+    safe = run("safe", "sim.self_collision=true", "exp.self_collision=true")
+    assert safe["trials"][0]["self_contact_rollouts"] == 0 and safe["self_contact_trials"] == 0

@@ -15,14 +15,14 @@ def robot(request):
 
 
 def test_pairs_skip_adjacent_links_and_overlaps_at_home(robot):
-    pairs, spairs = self_collision_pairs(robot, margin=0.01)
+    pairs, spairs = self_collision_pairs(robot, margin=0.0)
     S, adj = robot.collision_spheres, _adjacent(robot)
     assert len(pairs) > 10 and len(spairs) > 0
     for a, b in pairs.tolist():
         assert S[a].link != S[b].link and frozenset((S[a].link, S[b].link)) not in adj
     task = st.SelfClearance.for_robot(robot, margin=0.01)
     e = task.compute(robot.kinematics(robot.q_home)).e
-    assert float(e.min()) >= 0.01                     # every kept pair is clear at home
+    assert float(e.min()) >= 0.0                      # every kept pair is clear (no overlap) at home
     # the rows are the sphere geometry itself: recompute one pair by hand
     c = robot.kinematics(robot.q_home).sphere_centers()
     a, b = pairs[0].tolist()
@@ -62,10 +62,11 @@ def test_the_level_keeps_a_folding_arm_clear():
                 step = h.step(q)
                 q = sim.step(step.qdot)
                 ksim.reset(q)
-                low = min(low, float(task.compute(robot.kinematics(q)).e.min()))
+                rows = task.compute(robot.kinematics(q))
+                low = min(low, float((rows.e - rows.e_lower).min()))   # each row past its own margin
                 n += int(sim.self_contacts()[0])
                 nk += int(ksim.self_contacts()[0])
         worst[on], contacts[on], kin_contacts[on] = low, n, nk
-    assert worst[True] >= 0.01 - 1e-3 and contacts[True] == 0 and kin_contacts[True] == 0, (worst, contacts)
-    assert worst[False] < 0.0 and kin_contacts[False] > 0, (worst, kin_contacts)
+    assert worst[True] >= -1e-3 and contacts[True] == 0 and kin_contacts[True] == 0, (worst, contacts)
+    assert worst[False] < -0.01 and kin_contacts[False] > 0, (worst, kin_contacts)
     assert contacts[False] > 0, contacts          # PyBullet's meshes meet too: the spheres did not invent it

@@ -27,8 +27,11 @@ AGGREGATES = ("collision_trials", "converged_trials", "mean_rollouts_to_converge
 def summarize(meta: dict, trials: list[dict], wall: float) -> dict:
     """summary.json's content: ``meta`` (exp, robot, ...), the per-trial entries and the figures over them."""
     conv = [t["rollouts_to_converge"] for t in trials if t["converged"]]
+    # only runs that counted self-contacts (sim.self_collision=true) carry the key: others stay as they were
+    counted = [t["self_contact_rollouts"] for t in trials if "self_contact_rollouts" in t]
+    self_part = {"self_contact_trials": sum(n > 0 for n in counted)} if counted else {}
     return {**meta, "trials": trials,
-            "collision_trials": sum(t["collided"] for t in trials),
+            "collision_trials": sum(t["collided"] for t in trials), **self_part,
             "converged_trials": len(conv),
             "mean_rollouts_to_converge": float(np.mean(conv)) if conv else None,
             "nan_trials": sum(t["nan_rollouts"] > 0 for t in trials),
@@ -44,11 +47,14 @@ def write_summary(out_dir: Path, summary: dict) -> None:
 
 def trial_entry(t: Trial) -> dict:
     """A trial's entry in summary.json."""
-    return {"seed": t.seed, "collided": t.collided, "converged": t.converged,
-            "rollouts": t.learner.n_rollouts, "rollouts_to_converge": t.rollouts_to_converge,
-            "min_clearance": t.min_clearance, "final_distance": t.final_distance,
-            "max_safety_slack": t.safety_slack, "nan_rollouts": t.nan_rollouts,
-            "first_nan_rollout": t.first_nan_rollout}
+    entry = {"seed": t.seed, "collided": t.collided, "converged": t.converged,
+             "rollouts": t.learner.n_rollouts, "rollouts_to_converge": t.rollouts_to_converge,
+             "min_clearance": t.min_clearance, "final_distance": t.final_distance,
+             "max_safety_slack": t.safety_slack, "nan_rollouts": t.nan_rollouts,
+             "first_nan_rollout": t.first_nan_rollout}
+    if t.self_contact_rollouts is not None:
+        entry["self_contact_rollouts"] = t.self_contact_rollouts
+    return entry
 
 
 def write_trial(out_dir: Path, t: Trial, steps: int, n_dof: int, policy_cfg: dict, exp_name: str) -> Path:

@@ -82,7 +82,8 @@ def build_reach(spec: ReachSpec | Mapping, robot, solver="proxsuite", damping: f
     levels = safety_tasks(robot, scene.obstacles if spec.avoidance else None,
                           joint_margin=spec.joint_margin, joint_gain=gains.joint_limits,
                           clearance_margin=spec.clearance_margin, clearance_gain=gains.avoidance,
-                          clearance_rows=spec.clearance_rows, clearance_name="avoid_plate")
+                          clearance_rows=spec.clearance_rows, clearance_name="avoid_plate",
+                          self_collision=spec.self_collision)
 
     kernels = spec.kernels
     plane = frame = None

@@ -43,6 +43,7 @@ class RolloutBatch:
     safety_slack: torch.Tensor    # (B,) largest slack of a safety level (0: every safety task met)
     nan_step: torch.Tensor | None = None  # (B,) long: first step with a non-finite policy output, -1 without
     replay_error: float = 0.0     # differentiable: largest |q̇ replay − numeric| (hierarchy/differentiable.py)
+    self_contacts: torch.Tensor | None = None   # (B,) long: steps with a self-contact; None: the sim does not count
 
 
 class _Command:
@@ -155,6 +156,8 @@ def rollout(setup, sim, command, steps: int, q0: torch.Tensor | None = None, bat
         collision_step = torch.full((B,), -1, dtype=torch.long, device=dev)
         nan_step = torch.full((B,), -1, dtype=torch.long, device=dev)
         slack = torch.zeros(B, dtype=torch.float64, device=dev)
+        # self-contacts only where the simulator was asked to look (sim.self_collision=true)
+        self_hits = torch.zeros(B, dtype=torch.long, device=dev) if getattr(sim, "self_collision", False) else None
         replay_error = 0.0
         # The hierarchy's step at q_t comes before q_t's collision check, so that the
         # clearance can reuse that step's FK.
@@ -175,6 +178,8 @@ def rollout(setup, sim, command, steps: int, q0: torch.Tensor | None = None, bat
             if differentiable:
                 replay_error = max(replay_error, step.solution.replay_error or 0.0)
             q = sim.step(qdot)
+            if self_hits is not None:
+                self_hits += (sim.self_contacts().to(dev) > 0).long()
             kin = None
             if t + 1 < steps:
                 step = h.step(q)
@@ -194,4 +199,4 @@ def rollout(setup, sim, command, steps: int, q0: torch.Tensor | None = None, bat
     active = torch.stack(log, 1) if log else torch.zeros(B, steps, dtype=torch.long)
     return RolloutBatch(torch.stack(qs, 1), torch.stack(ees, 1), torch.stack(qdots, 1), active,
                         q.detach().clone(), final_ee, collided, collision_step, min_clear, slack, nan_step,
-                        replay_error)
+                        replay_error, self_hits)

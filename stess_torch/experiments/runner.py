@@ -324,6 +324,7 @@ class TrialRunner:
             if kind != _LEARN or t.done:
                 continue
             t.note_nan(batch.nan_step, b)
+            t.note_self_contacts(batch.self_contacts, b)
             collided = bool(batch.collided[b])
             last = collided or (p.evaluates and ok) or t.learner.n_rollouts + 1 >= max_rollouts
             t.learner.update(p, Outcome(Q, R, batch.active[b], d, ok, collided, last))

@@ -110,6 +110,7 @@ class ReachSpec:
     # The arm the geometry above is written for (None: absolute, any arm takes it as it is).
     # Another arm gets it moved to its own home end-effector and scaled by its reach (build_reach).
     geometry_robot: str | None = None
+    self_collision: bool = False       # a self-clearance level under the joint limits (tasks/self_collision.py)
 
     @classmethod
     def from_config(cls, exp: Mapping) -> ReachSpec:
@@ -121,7 +122,8 @@ class ReachSpec:
                    bool(_get(exp, "projection", "exp", False)), _floats(exp, "start_q", "exp", None, None),
                    float(_get(exp, "joint_margin", "exp", 0.05)), float(_get(exp, "clearance_margin", "exp", 0.01)),
                    None if rows is None else int(rows), gains,
-                   None if _get(exp, "geometry_robot", "exp", None) is None else str(exp["geometry_robot"]))
+                   None if _get(exp, "geometry_robot", "exp", None) is None else str(exp["geometry_robot"]),
+                   bool(_get(exp, "self_collision", "exp", False)))
 
 
 @dataclass(frozen=True)

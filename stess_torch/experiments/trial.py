@@ -34,6 +34,12 @@ class Trial:
     safety_slack: float = 0.0
     nan_rollouts: int = 0           # roll-outs stopped because the policy gave a non-finite output
     first_nan_rollout: int | None = None   # learning roll-outs done before the first of them
+    self_contact_rollouts: int | None = None   # roll-outs with an arm-arm contact; None: not counted
+
+    def note_self_contacts(self, self_contacts, b: int) -> None:
+        """Count roll-out b of a batch if the simulator saw the arm touch itself (when it looks)."""
+        if self_contacts is not None:
+            self.self_contact_rollouts = (self.self_contact_rollouts or 0) + int(int(self_contacts[b]) > 0)
 
     def note_nan(self, nan_step, b: int) -> None:
         """Count roll-out b of a batch if its policy output went non-finite."""

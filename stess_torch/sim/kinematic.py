@@ -39,9 +39,10 @@ class KinematicSim(Simulator):
     name = "kinematic"
 
     def __init__(self, robot, scene: Scene, dt: float = 0.01, on_limit: str = "raise",
-                 limit_tolerance: float = 1e-6, differentiable: bool = False):
+                 limit_tolerance: float = 1e-6, differentiable: bool = False, self_collision: bool = False):
         super().__init__(robot, scene, dt=dt, on_limit=on_limit, limit_tolerance=limit_tolerance)
         self.differentiable = bool(differentiable)
+        self.self_collision = bool(self_collision)   # roll-outs count self_contacts() (sphere pairs)
         ref = torch.as_tensor(robot.q_lower)
         # The robot's FK device (its chain), which may differ from where its limit tensors live.
         self._device, self._dtype = torch.device(getattr(robot, "device", ref.device)), ref.dtype

@@ -5,7 +5,7 @@ Which sphere pairs get a row (``self_collision_pairs``):
 - spheres on two different links that a chain joint moves relative to each other;
 - not on links adjacent in the chain (parent and child share a joint: their
   spheres overlap around it by construction);
-- not overlapping (clearance below the margin) at ``q_home``: such a pair is
+- not overlapping (clearance below 0) at ``q_home``: such a pair is
   built to touch (a link and the one two down across a short link, as on the
   Panda), and a row for it could never be met;
 - not overlapping in more than ``always`` of ``samples`` seeded uniform draws of
@@ -94,7 +94,8 @@ def self_collision_pairs(robot: "Robot", margin: float = 0.0, samples: int = 100
 
 class SelfClearance(TaskDefinition):
     """Rows ``|c_a − c_b| − r_a − r_b ≥ margin`` for sphere pairs (a, b) of the robot, and
-    ``|c_a − s| − r_a − r_s ≥ margin`` for moving spheres against static ones.
+    ``|c_a − s| − r_a − r_s ≥ margin`` for moving spheres against static ones (``margins``: per row;
+    ``for_robot`` lowers it to 0.9× the home clearance for pairs closer than ``margin`` at home).
 
     With n = (c_a − c_b)/|c_a − c_b|, the row's Jacobian is nᵀ (J_a − J_b) (a static
     sphere has J = 0). ``n_closest`` keeps the k smallest rows per batch element.
@@ -116,16 +117,23 @@ class SelfClearance(TaskDefinition):
         if n_closest is not None and not 1 <= n_closest <= total:
             raise InputError(f"SelfClearance.n_closest must be in [1, {total}], got {n_closest}")
         self.margin = float(margin)
+        self.margins = torch.full((total,), self.margin, dtype=torch.float64)   # per row (for_robot lowers some)
         self.n_closest = n_closest
         self.dim = n_closest or total
 
     @classmethod
     def for_robot(cls, robot: "Robot", margin: float = 0.0, n_closest: int | None = None,
                   samples: int = 1000, seed: int = 0) -> "SelfClearance":
-        pairs, spairs = self_collision_pairs(robot, margin, samples=samples, seed=seed)
+        # pairs chosen by overlap (clearance < 0), as the simulators count contacts; a kept pair closer than
+        # the margin at home gets that home clearance as its own margin: a row unmet at the start would
+        # leave slack that the levels below must keep exactly, and the cascade's QPs then turn infeasible
+        pairs, spairs = self_collision_pairs(robot, 0.0, samples=samples, seed=seed)
         total = len(pairs) + len(spairs)
-        return cls(pairs, robot.sphere_radii, margin, spairs, robot.static_centers(), robot.static_radii,
+        task = cls(pairs, robot.sphere_radii, margin, spairs, robot.static_centers(), robot.static_radii,
                    n_closest=None if n_closest is None else min(n_closest, total))
+        home = task.distances(robot.kinematics(robot.q_home.unsqueeze(0)).sphere_centers())[0]
+        task.margins = torch.minimum(torch.full_like(home, float(margin)), home * 0.9)   # (P+Q,)
+        return task
 
     def distances(self, centers: torch.Tensor) -> torch.Tensor:
         """(B, P+Q) clearances of the pairs at sphere centres (B,S,3), static pairs last."""
@@ -150,8 +158,10 @@ class SelfClearance(TaskDefinition):
         if c.ndim == 2:
             c, Jc = c.unsqueeze(0), Jc.unsqueeze(0)
         e, J = self._rows(c, Jc)
+        lower = self.margins.to(e).unsqueeze(0).expand_as(e)
         if self.n_closest is not None:
-            idx = e.topk(self.n_closest, dim=1, largest=False, sorted=False).indices
-            e = e.gather(1, idx)
+            # the rows nearest their own bound, so the kept rows are the ones about to bind
+            idx = (e - lower).topk(self.n_closest, dim=1, largest=False, sorted=False).indices
+            e, lower = e.gather(1, idx), lower.gather(1, idx)
             J = J.gather(1, idx.unsqueeze(-1).expand(-1, -1, J.shape[-1]))
-        return TaskRows(e, J, *_interval(e, self.margin, math.inf, self.dim))
+        return TaskRows(e, J, lower, torch.full_like(lower, math.inf))

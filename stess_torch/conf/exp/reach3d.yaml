@@ -36,6 +36,7 @@ reward:
 joint_margin: 0.05         # rad kept from every joint limit
 clearance_margin: 0.01     # m kept between every arm sphere and the plate
 clearance_rows: 8          # the 8 closest sphere–plate pairs: a fixed-size level
+self_collision: false      # true: a self-clearance level (sphere pairs of the arm, 1 cm) under the joint limits
 gains: {joint_limits: 5.0, avoidance: 5.0, projection: 5.0}
 max_batch: 64              # roll-outs per batched step
 paper: {collision_trials: 4, converged_trials: 0, mean_rollouts_to_converge: null}
