@@ -163,7 +163,7 @@ class BulletSim(Simulator):
         rid = pb.loadURDF(self.urdf_path, basePosition=self.scene.base_position,
                           baseOrientation=self.scene.base_orientation, useFixedBase=True, flags=flags, **kw)
         if self.self_collision:
-            self._exclude_adjacent(rid, cid)
+            self._exclude_adjacent(rid, cid, set(self.robot.link_names))
         obstacles = {name: self._add_obstacle(cid, name, i, prim)
                      for i, (name, prim) in enumerate(self.scene.obstacles.items())}
         if self.scene.target is not None:
@@ -417,23 +417,39 @@ class BulletSim(Simulator):
         return out
 
     @staticmethod
-    def _exclude_adjacent(rid: int, cid: int) -> None:
+    def _exclude_adjacent(rid: int, cid: int, chain_links: set[str]) -> None:
         """No self-collision between a link and its nearest ancestor that has collision geometry: PyBullet
         excludes only the parent, and a link with no geometry between (panda_link8 between panda_link7
-        and panda_hand) would leave two links that touch by construction pressing on each other."""
+        and panda_hand) would leave two links that touch by construction pressing on each other.
+        Nor between links off the chain that hang from the same chain link (the two fingers): the
+        controller holds them as one rigid part (open), so it can neither see nor avoid their contact."""
         def has_shape(i):
             return bool(pb.getCollisionShapeData(rid, i, physicsClientId=cid))
 
+        def info(i):
+            return pb.getJointInfo(rid, i, physicsClientId=cid)
+
+        hosts: dict[int, list[int]] = {}
         for i in range(pb.getNumJoints(rid, physicsClientId=cid)):
-            parent = pb.getJointInfo(rid, i, physicsClientId=cid)[16]
+            parent = info(i)[16]
             while parent >= 0 and not has_shape(parent):
-                parent = pb.getJointInfo(rid, parent, physicsClientId=cid)[16]
+                parent = info(parent)[16]
             pb.setCollisionFilterPair(rid, rid, i, parent, 0, physicsClientId=cid)
+            if info(i)[12].decode() not in chain_links:
+                host = info(i)[16]
+                while host >= 0 and info(host)[12].decode() not in chain_links:
+                    host = info(host)[16]
+                hosts.setdefault(host, []).append(i)
+        for group in hosts.values():
+            for a in group:
+                for b in group:
+                    if a < b:
+                        pb.setCollisionFilterPair(rid, rid, a, b, 0, physicsClientId=cid)
 
     def self_contacts(self) -> torch.Tensor:
         """(B,) number of link-link contact points of the robot with itself after the last step
         (0 unless built with ``self_collision=True``; a link and its parent never count, nor a link and
-        its nearest ancestor with collision geometry)."""
+        its nearest ancestor with collision geometry, nor two off-chain links on one chain link)."""
         return torch.tensor([len(pb.getContactPoints(w["robot"], w["robot"], physicsClientId=w["cid"]))
                              for w in self._worlds], dtype=torch.long)
 
