@@ -39,9 +39,10 @@ class KinematicSim(Simulator):
     name = "kinematic"
 
     def __init__(self, robot, scene: Scene, dt: float = 0.01, on_limit: str = "raise",
-                 limit_tolerance: float = 1e-6, differentiable: bool = False):
+                 limit_tolerance: float = 1e-6, differentiable: bool = False, self_collision: bool = False):
         super().__init__(robot, scene, dt=dt, on_limit=on_limit, limit_tolerance=limit_tolerance)
         self.differentiable = bool(differentiable)
+        self.self_collision = bool(self_collision)   # roll-outs count self_contacts() (sphere pairs)
         ref = torch.as_tensor(robot.q_lower)
         # The robot's FK device (its chain), which may differ from where its limit tensors live.
         self._device, self._dtype = torch.device(getattr(robot, "device", ref.device)), ref.dtype
@@ -52,6 +53,7 @@ class KinematicSim(Simulator):
         self._identity_base = scene.has_identity_base
         self._obstacles = {name: prim.to(self._device, self._dtype) for name, prim in scene.obstacles.items()}
         self._centers = None  # sphere centers of the current q, computed on demand
+        self._self = None     # the self-collision pairs, built on first self_contacts()
         self.reset(torch.as_tensor(robot.q_home, dtype=torch.float64))
 
     def _prepare(self, x: torch.Tensor) -> torch.Tensor:
@@ -128,6 +130,14 @@ class KinematicSim(Simulator):
             c = c @ self._base_R.T + self._base_p
         return {name: (prim.signed_distance(c) - self._radii).min(dim=1).values
                 for name, prim in self._obstacles.items()}
+
+    def self_contacts(self, margin: float = 0.0) -> torch.Tensor:
+        """(B,) sphere pairs that can meet (``self_collision_pairs``) closer than ``margin``: overlapping ones."""
+        if self._self is None:
+            from ..tasks.self_collision import SelfClearance   # lazily: the tasks need no simulator
+            self._self = SelfClearance.for_robot(self.robot)
+        c = self.robot.kinematics(self._q).sphere_centers()
+        return (self._self.distances(c) < margin).sum(dim=1)
 
     def min_clearance(self) -> torch.Tensor:
         """(B,) smallest sphere clearance over all obstacles; +inf without obstacles."""

@@ -6,6 +6,9 @@ kind: reach
 avoidance: false     # Exp 2 adds arm–plate clearance above the movement
 projection: false    # Exp 3 adds the projection onto a plane through start and target
 
+geometry_robot: yumi_right           # start, target, plate and kernels below are the YuMi's; robot=panda (or any
+                                     # other arm) gets them moved to its home end-effector and scaled by its reach
+                                     # (experiments/reach.py, place_for_robot); null: take them as absolute
 start_q: null                        # null: robot.q_home (end-effector at about (0.366, -0.312, 0.342))
 target: [0.46, -0.20, 0.12]          # behind the plate, 0.27 m from the start
 plate:                               # a thin plate across the straight line start -> target
@@ -33,6 +36,7 @@ reward:
 joint_margin: 0.05         # rad kept from every joint limit
 clearance_margin: 0.01     # m kept between every arm sphere and the plate
 clearance_rows: 8          # the 8 closest sphere–plate pairs: a fixed-size level
+self_collision: false      # true: a self-clearance level (sphere pairs of the arm, 1 cm) under the joint limits
 gains: {joint_limits: 5.0, avoidance: 5.0, projection: 5.0}
 max_batch: 64              # roll-outs per batched step
 paper: {collision_trials: 4, converged_trials: 0, mean_rollouts_to_converge: null}
