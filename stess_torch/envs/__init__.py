@@ -5,6 +5,8 @@ Importing this package registers (``gymnasium.make("stess_torch/ReachAvoid-v0")`
 * ``stess_torch/ReachAvoid-v0``: Exp 2 (joint limits, arm–plate clearance); action: 3-D end-effector velocity.
 * ``stess_torch/ReachPlane-v0``: Exp 3 (+ projection on the plane); action: 2-D velocity in the plane.
 * ``stess_torch/Reach-v0``: Exp 1 (joint limits only: it can collide; the unsafe baseline).
+* ``stess_torch/ReachAvoidUnsafe-v0`` / ``ReachPlaneUnsafe-v0``: the same scenes, targets, rewards and
+  actions without the clearance level (``safe=False``: joint limits only); a collision ends the episode.
 * ``stess_torch/ReachAvoidRandom-v0`` / ``ReachPlaneRandom-v0``: a new target from the
   ``reach3d_global`` / ``reach2d_global`` region at every reset (observation holds the target).
 * ``stess_torch/GraspBox-v0``: the box grasp in PyBullet; action: velocity around the grasp
@@ -19,6 +21,8 @@ _ENVS = {
     "stess_torch/ReachAvoid-v0": {"exp": "reach3d_avoid"},
     "stess_torch/ReachPlane-v0": {"exp": "reach2d_plane"},
     "stess_torch/Reach-v0": {"exp": "reach3d"},
+    "stess_torch/ReachAvoidUnsafe-v0": {"exp": "reach3d_avoid", "safe": False},
+    "stess_torch/ReachPlaneUnsafe-v0": {"exp": "reach2d_plane", "safe": False},
     "stess_torch/ReachAvoidRandom-v0": {"exp": "reach3d_global", "random_target": True},
     "stess_torch/ReachPlaneRandom-v0": {"exp": "reach2d_global", "random_target": True},
 }

@@ -14,6 +14,14 @@ step: the decrease of the target distance (m, potential-based), minus
 eq. 8's α1·‖q̇‖₁·dt; +1 and termination when the distance drops below
 ``converge_tol``; truncation at ``horizon_s``. ``info``: distance,
 min_clearance, collided, safety_slack.
+
+``safe=False`` is the unconstrained baseline on the same scene, target, reward
+and action space: the arm–plate clearance level is dropped and the plane
+projection (Exp 3) moves down into the movement level, so joint limits are
+the only constraint above the action. A collision ends the episode with −1
+(as it does in the safe envs, where it cannot happen).
+``reset(options={"target": c})`` sets the target (policy coordinates) for
+that episode: a fixed held-out set for ``*Random`` envs.
 """
 
 from __future__ import annotations
@@ -24,7 +32,8 @@ import torch
 from gymnasium import spaces
 
 from ..errors import InputError
-from ..experiments.reach import build_reach
+from ..experiments.reach import MOVE, build_reach
+from ..hierarchy.task_hierarchy import TaskHierarchy
 from ..robot import Robot
 from ..sim import make_sim
 from .actions import command_from_action
@@ -37,13 +46,14 @@ class SafeReachEnv(gym.Env):
     random_target: draw the target at every reset uniformly from ``exp.targets``
     (e.g. ``exp="reach3d_global"``), otherwise use ``exp.target``.
     exp_overrides: dict merged into the exp config.
+    safe: False drops the clearance level (and puts the projection beside the movement): the baseline.
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012  (Gymnasium's convention)
 
     def __init__(self, exp: str = "reach3d_avoid", random_target: bool = False, max_action: float = 0.5,
                  sim: str = "kinematic", dt: float = 0.01, robot: str = "yumi_right", solver: str = "proxsuite",
-                 exp_overrides: dict | None = None, render_mode=None):
+                 exp_overrides: dict | None = None, render_mode=None, safe: bool = True):
         super().__init__()
         if render_mode is not None:
             raise InputError(f"SafeReachEnv has no render modes, got render_mode={render_mode!r}")
@@ -52,6 +62,10 @@ class SafeReachEnv(gym.Env):
         self.exp = load_exp(exp, exp_overrides)
         self.robot = Robot.load(robot)
         self.setup = build_reach(self.exp, self.robot, solver=solver)
+        self.safe = bool(safe)
+        if not self.safe:
+            self.setup.hierarchy = unsafe_hierarchy(self.setup.hierarchy, self.robot, solver)
+        # The scene keeps the plate either way: the sim measures the clearance the baseline may break.
         self.sim = make_sim(sim, self.robot, self.setup.scene, dt=dt)
         self.dt = float(dt)
         self.horizon = round(float(self.exp.horizon_s) / self.dt)
@@ -99,7 +113,13 @@ class SafeReachEnv(gym.Env):
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
-        if self.random_target:
+        if options and "target" in options:
+            c = np.asarray(options["target"], dtype=np.float64).reshape(-1)
+            if c.shape != (self.setup.out_dim,) or not np.isfinite(c).all():
+                raise InputError(f"reset: options['target'] must be {self.setup.out_dim} finite numbers, got {c}")
+            self.target_state = torch.as_tensor(c, dtype=torch.float64)
+            self.target_world = self._world(self.target_state)
+        elif self.random_target:
             c = self.np_random.uniform(self.t_lower, self.t_upper)
             self.target_state = torch.as_tensor(c, dtype=torch.float64)
             self.target_world = self._world(self.target_state)
@@ -137,3 +157,23 @@ class SafeReachEnv(gym.Env):
 
     def close(self):
         self.sim.close()
+
+
+# Levels the baseline drops (clearance) or moves beside the movement (projection); joint limits stay on top.
+_DROP, _BESIDE_MOVE = ("avoid_plate",), ("on_plane",)
+
+
+def unsafe_hierarchy(h: TaskHierarchy, robot, solver) -> TaskHierarchy:
+    """``h`` without its clearance level, its projection (if any) moved into the movement's level."""
+    kept, beside = [], []
+    for lvl in h.levels:
+        names = [t.name for t in lvl]
+        if any(n in _DROP for n in names):
+            continue
+        if any(n in _BESIDE_MOVE for n in names):
+            beside.extend(lvl)
+        elif any(n == MOVE for n in names):
+            kept.append(list(lvl) + beside)
+        else:
+            kept.append(list(lvl))
+    return TaskHierarchy(robot, kept, solver=solver, damping=h.solver.damping)
