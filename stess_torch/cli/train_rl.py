@@ -1,0 +1,302 @@
+"""Deep RL in the safe space: stess-train-rl algo=sac env=ReachAvoid seed=0 timesteps=20000
+
+(``python scripts/train_rl.py ...`` is the same command from a checkout; needs the ``rl`` extra,
+``pip install -e ".[rl]"``.) Config: ``stess_torch/conf/rl.yaml``.
+
+Trains a stable-baselines3 PPO or SAC agent on ``stess_torch/<env>-v0`` and writes into the
+Hydra run directory:
+
+* ``summary.json``: success rate of the deterministic evaluation at the end (held-out targets
+  for ``*Random`` envs), collisions during training (counted from every env step's info),
+  the smallest clearance over training, episodes and steps to the first successful training
+  episode, wall time and where it went (env steps vs agent updates);
+* ``model.zip`` (saved every ``checkpoint_every`` steps and at the end), ``tb/`` (TensorBoard);
+* ``qlog/steps_XXXXXXXX.npz``: every training step's joint configuration (float32), clearance,
+  collided flag and episode index, so a collision audit can replay them (scripts/audit_rl.py).
+
+A configuration mistake ends with one line naming it, exit status 2.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import sys
+import time
+from importlib.resources import files
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from stess_torch.errors import ConfigError
+
+CONF = "pkg://stess_torch.conf"
+ALGOS = ("sac", "ppo")
+# name -> (Gymnasium id, safety levels on, random targets)
+ENVS = {
+    "ReachAvoid": ("stess_torch/ReachAvoid-v0", True, False),
+    "ReachPlane": ("stess_torch/ReachPlane-v0", True, False),
+    "ReachAvoidRandom": ("stess_torch/ReachAvoidRandom-v0", True, True),
+    "ReachPlaneRandom": ("stess_torch/ReachPlaneRandom-v0", True, True),
+    "ReachAvoidUnsafe": ("stess_torch/ReachAvoidUnsafe-v0", False, False),
+    "ReachPlaneUnsafe": ("stess_torch/ReachPlaneUnsafe-v0", False, False),
+}
+ROLLOUT_STEPS = 200   # one 2 s roll-out of the paper at dt = 10 ms: the unit PoWER's figures count
+
+
+class AuditWrapper(gym.Wrapper):
+    """Counts and logs what every env step did: collisions, clearance, configuration, success.
+
+    Sits directly on the env (below SB3's Monitor), so no step escapes it, including the
+    steps SB3 takes before learning starts. ``qlog_every`` steps go into one npz chunk.
+    """
+
+    def __init__(self, env: gym.Env, qlog_dir: Path, qlog_every: int):
+        super().__init__(env)
+        self.qlog_dir = Path(qlog_dir)
+        self.qlog_dir.mkdir(parents=True, exist_ok=True)
+        self.qlog_every = int(qlog_every)
+        self.steps = self.episodes = self.collisions = self.collision_episodes = self.successes = 0
+        self.min_clearance = float("inf")
+        self.first_success_episode: int | None = None
+        self.first_success_step: int | None = None
+        self.env_time = 0.0
+        self._buf: dict[str, list] = {"q": [], "clearance": [], "collided": [], "episode": []}
+        self._chunk_start = 0
+        self._collided_this_episode = False
+
+    def reset(self, **kw):
+        self._collided_this_episode = False
+        return self.env.reset(**kw)
+
+    def step(self, action):
+        t0 = time.perf_counter()
+        obs, reward, term, trunc, info = self.env.step(action)
+        self.env_time += time.perf_counter() - t0
+        self.steps += 1
+        clear, hit = float(info["min_clearance"]), bool(info["collided"])
+        self.min_clearance = min(self.min_clearance, clear)
+        self.collisions += hit
+        self._collided_this_episode |= hit
+        b = self._buf
+        b["q"].append(self.env.unwrapped._q[0].numpy().astype(np.float32))
+        b["clearance"].append(clear)
+        b["collided"].append(hit)
+        b["episode"].append(self.episodes)
+        if term or trunc:
+            self.episodes += 1
+            self.collision_episodes += self._collided_this_episode
+            if info.get("is_success"):
+                self.successes += 1
+                if self.first_success_episode is None:
+                    self.first_success_episode, self.first_success_step = self.episodes, self.steps
+        if len(b["q"]) >= self.qlog_every:
+            self.flush()
+        return obs, reward, term, trunc, info
+
+    def flush(self) -> None:
+        """Write the buffered steps as qlog/steps_<first step>.npz (whole, then renamed)."""
+        b = self._buf
+        if not b["q"]:
+            return
+        name = self.qlog_dir / f"steps_{self._chunk_start:08d}.npz"
+        tmp = name.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, q=np.stack(b["q"]), clearance=np.asarray(b["clearance"], np.float32),
+                            collided=np.asarray(b["collided"], bool), episode=np.asarray(b["episode"], np.int32),
+                            first_step=np.int64(self._chunk_start))
+        os.replace(tmp, name)
+        self._chunk_start += len(b["q"])
+        for v in b.values():
+            v.clear()
+
+
+def check_config(cfg: DictConfig) -> None:
+    """ConfigError naming the first bad value."""
+    if cfg.algo not in ALGOS:
+        raise ConfigError(f"algo={cfg.algo!r}: one of {list(ALGOS)}")
+    if cfg.env not in ENVS:
+        raise ConfigError(f"env={cfg.env!r}: one of {list(ENVS)}")
+    for key in ("timesteps", "checkpoint_every", "qlog_every", "eval.episodes", "eval.heldout", "torch_threads"):
+        v = OmegaConf.select(cfg, key)
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise ConfigError(f"{key}={v!r}: a positive integer")
+
+
+def heldout_targets(env: gym.Env, n: int, seed: int) -> np.ndarray:
+    """(n, d) targets drawn once from the env's region, as the global runs draw exp.heldout."""
+    import torch
+
+    u = env.unwrapped
+    lo, hi = torch.as_tensor(u.t_lower), torch.as_tensor(u.t_upper)
+    r = torch.rand(n, lo.numel(), dtype=torch.float64, generator=torch.Generator().manual_seed(seed))
+    return (lo + r * (hi - lo)).numpy()
+
+
+def evaluate(model, env_id: str, random: bool, cfg: DictConfig) -> dict:
+    """Deterministic episodes of the trained agent: success rate, final distances, collisions."""
+    env = gym.make(env_id)
+    if random:
+        targets = heldout_targets(env, int(cfg.eval.heldout), int(cfg.eval.heldout_seed))
+        starts = [{"target": t} for t in targets]
+    else:
+        starts = [None] * int(cfg.eval.episodes)
+    finals, successes, collisions, closest = [], 0, 0, float("inf")
+    for k, options in enumerate(starts):
+        obs, _ = env.reset(seed=int(cfg.eval.heldout_seed) + k, options=options)
+        done = False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, term, trunc, info = env.step(action)
+            collisions += bool(info["collided"])
+            closest = min(closest, float(info["min_clearance"]))
+            done = term or trunc
+        finals.append(float(info["distance"]))
+        successes += bool(info["is_success"])
+    env.close()
+    return {"episodes": len(starts), "success_rate": successes / len(starts), "successes": successes,
+            "collisions": collisions, "min_clearance": closest, "final_distance": finals,
+            "median_final_distance": float(np.median(finals)), "heldout": random}
+
+
+def make_callback(audit: AuditWrapper, out: Path, every: int):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Audit(BaseCallback):
+        """TensorBoard scalars of the audit counters; model.zip every ``every`` steps."""
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps % ROLLOUT_STEPS == 0:
+                self.logger.record("audit/collisions", audit.collisions)
+                self.logger.record("audit/min_clearance_m", audit.min_clearance)
+                self.logger.record("audit/successful_episodes", audit.successes)
+                self.logger.record("audit/episodes", audit.episodes)
+            if self.num_timesteps % every == 0:
+                save_model(self.model, out)
+            return True
+
+    return Audit()
+
+
+def save_model(model, out: Path) -> None:
+    """model.zip, written whole and renamed: a kill never leaves half a checkpoint."""
+    model.save(str(out / "model.tmp.zip"), exclude=["train"])   # not our timing wrapper (it holds the env)
+    os.replace(out / "model.tmp.zip", out / "model.zip")
+
+
+def train(cfg: DictConfig, out: Path) -> dict:
+    check_config(cfg)
+    import torch
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.monitor import Monitor
+
+    import stess_torch.envs  # noqa: F401  (registers the environments)
+
+    torch.set_num_threads(int(cfg.torch_threads))
+    env_id, safe, random = ENVS[cfg.env]
+    out.mkdir(parents=True, exist_ok=True)
+    audit = AuditWrapper(gym.make(env_id), out / "qlog", int(cfg.qlog_every))
+    env = Monitor(audit)
+    kwargs = OmegaConf.to_container(cfg[cfg.algo], resolve=True)
+    cls = {"sac": SAC, "ppo": PPO}[cfg.algo]
+    model = cls("MlpPolicy", env, seed=int(cfg.seed), verbose=0, tensorboard_log=str(out / "tb"), **kwargs)
+    update_time = [0.0]
+    sb3_train = model.train
+
+    def timed_train(*a, **kw):   # the agent's gradient updates, timed apart from everything else
+        t0 = time.perf_counter()
+        sb3_train(*a, **kw)
+        update_time[0] += time.perf_counter() - t0
+
+    model.train = timed_train
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=int(cfg.timesteps), callback=make_callback(audit, out, int(cfg.checkpoint_every)),
+                progress_bar=bool(cfg.progress), tb_log_name=cfg.algo)
+    wall_train = time.perf_counter() - t0
+    audit.flush()
+    save_model(model, out)
+    ev = evaluate(model, env_id, random, cfg)
+    wall = time.perf_counter() - t0
+    steps = audit.steps
+    per10k = 1e4 / max(steps, 1)
+    summary = {
+        "env": cfg.env, "env_id": env_id, "algo": cfg.algo, "seed": int(cfg.seed), "safe": safe,
+        "random_target": random, "timesteps": steps,
+        "success_rate": ev["success_rate"],           # of the evaluation at the end (held-out for *Random)
+        "training_collisions": audit.collisions,     # env steps with a collision, over all of training
+        "collision_episodes": audit.collision_episodes,
+        "min_clearance": audit.min_clearance,
+        "episodes": audit.episodes, "successful_episodes": audit.successes,
+        "first_success_episode": audit.first_success_episode, "first_success_step": audit.first_success_step,
+        "first_success_rollouts": (None if audit.first_success_step is None
+                                   else audit.first_success_step / ROLLOUT_STEPS),
+        "eval": ev,
+        "wall_time_s": wall,
+        "time_s": {"train": wall_train, "env_step": audit.env_time, "agent_update": update_time[0],
+                   "agent_other": wall_train - audit.env_time - update_time[0], "eval": wall - wall_train},
+        "per_10k_steps_s": {"train": wall_train * per10k, "env_step": audit.env_time * per10k,
+                            "agent_update": update_time[0] * per10k,
+                            "agent_other": (wall_train - audit.env_time - update_time[0]) * per10k},
+        "config": OmegaConf.to_container(cfg, resolve=True),
+    }
+    tmp = out / "summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=2))
+    os.replace(tmp, out / "summary.json")
+    env.close()
+    return summary
+
+
+def unknown_key(argv: list[str]) -> str | None:
+    """One line naming the first ``KEY=VALUE`` whose key rl.yaml lacks (Hydra's own is several lines)."""
+    cfg = OmegaConf.create((files("stess_torch.conf") / "rl.yaml").read_text())
+    missing = object()
+    for item in argv:
+        if item.startswith("-") or "=" not in item:
+            continue
+        key = item.split("=", 1)[0].lstrip("+~")
+        if key.startswith("hydra"):
+            continue
+        if OmegaConf.select(cfg, key, default=missing) is missing:
+            return f"{item}: unknown key {key!r} (not in stess_torch/conf/rl.yaml)"
+    return None
+
+
+def _app():
+    import hydra
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    @hydra.main(config_path=CONF, config_name="rl", version_base="1.3")
+    def app(cfg: DictConfig) -> dict:
+        try:
+            summary = train(cfg, Path(HydraConfig.get().runtime.output_dir))
+        except ConfigError as e:
+            if HydraConfig.get().mode == RunMode.MULTIRUN:
+                raise
+            print(f"error: {e}", file=sys.stderr)
+            raise SystemExit(2) from None
+        print(f"{cfg.algo} on {cfg.env} seed {cfg.seed}: success {summary['success_rate']:.2f}, "
+              f"training collisions {summary['training_collisions']}, smallest clearance "
+              f"{summary['min_clearance'] * 1000:.1f} mm, first success at step {summary['first_success_step']}, "
+              f"wall {summary['wall_time_s']:.0f} s")
+        return summary
+
+    return app
+
+
+def main() -> None:
+    """The ``stess-train-rl`` console script: Hydra's command line (sys.argv)."""
+    if importlib.util.find_spec("stable_baselines3") is None:
+        print('error: stable-baselines3 is not installed: pip install -e ".[rl]"', file=sys.stderr)
+        raise SystemExit(2)
+    problem = unknown_key(sys.argv[1:])
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        raise SystemExit(2)
+    _app()()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,40 @@
+# Deep RL inside the safe space (issue 15): stess-train-rl algo=sac env=ReachAvoid seed=0 timesteps=20000
+# env: ReachAvoid (Exp 2), ReachPlane (Exp 3), ReachAvoidRandom / ReachPlaneRandom (a new target per
+# episode; judged on a fixed held-out set), ReachAvoidUnsafe / ReachPlaneUnsafe (the unconstrained
+# baseline: joint limits only, a collision ends the episode with −1). Ids: stess_torch/<env>-v0.
+algo: sac            # sac or ppo; its stable-baselines3 keyword arguments are under sac: / ppo:
+env: ReachAvoid
+seed: 0
+timesteps: 20000     # environment steps (10 ms each; a 2 s roll-out is 200)
+torch_threads: 1     # small MLPs on a shared machine: extra intra-op threads only spin
+progress: true       # SB3's progress bar (tqdm + rich)
+checkpoint_every: 5000   # steps between saves of model.zip (and a final one)
+qlog_every: 5000     # steps per qlog/steps_XXXXXXXX.npz (float32 joint configurations of every step)
+eval:
+  episodes: 1        # deterministic evaluation episodes at the end (fixed target: one is exact)
+  heldout: 50        # *Random envs: held-out targets, drawn once with heldout_seed as exp.heldout is
+  heldout_seed: 12345
+sac:                 # SB3 defaults except where a comment says why
+  learning_starts: 1000   # one random exploration phase of 5 roll-outs before updates
+  buffer_size: 1000000
+  batch_size: 128    # SB3: 256 with [256, 256]; on this shared 2-core machine an update then takes
+                     # 24 ms against 9.5 ms at 128/[128, 128] (docs/results/rl.md, "Wall time")
+  gamma: 0.99
+  learning_rate: 0.0003
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: {net_arch: [128, 128]}
+ppo:
+  n_steps: 1024      # 5 roll-outs per update: short budgets still get updates
+  batch_size: 64
+  n_epochs: 10
+  gamma: 0.99
+  learning_rate: 0.0003
+  ent_coef: 0.0
+  policy_kwargs: {net_arch: [64, 64]}
+
+hydra:
+  run:
+    dir: outputs/rl/${env}/${algo}_seed${seed}_${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false
