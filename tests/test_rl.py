@@ -85,7 +85,8 @@ def test_bad_config_is_one_line_and_exit_2(tmp_path):
 
 
 @pytest.mark.parametrize("override, message", [("env=Reach3d", "env='Reach3d'"), ("timesteps=0", "timesteps=0"),
-                                               ("eval.heldout=-1", "eval.heldout=-1")])
+                                               ("eval.heldout=-1", "eval.heldout=-1"),
+                                               ("reward_scale=0", "reward_scale=0")])
 def test_bad_values_are_named(override, message):
     # the checks the entry point runs before anything is built (in-process: a subprocess costs ~10 s here)
     from hydra import compose, initialize_config_module

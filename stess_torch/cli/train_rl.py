@@ -119,6 +119,8 @@ def check_config(cfg: DictConfig) -> None:
         raise ConfigError(f"algo={cfg.algo!r}: one of {list(ALGOS)}")
     if cfg.env not in ENVS:
         raise ConfigError(f"env={cfg.env!r}: one of {list(ENVS)}")
+    if not isinstance(cfg.reward_scale, (int, float)) or not cfg.reward_scale > 0:
+        raise ConfigError(f"reward_scale={cfg.reward_scale!r}: a positive number")
     for key in ("timesteps", "checkpoint_every", "qlog_every", "eval.episodes", "eval.heldout", "torch_threads"):
         v = OmegaConf.select(cfg, key)
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
@@ -198,7 +200,9 @@ def train(cfg: DictConfig, out: Path) -> dict:
     env_id, safe, random = ENVS[cfg.env]
     out.mkdir(parents=True, exist_ok=True)
     audit = AuditWrapper(gym.make(env_id), out / "qlog", int(cfg.qlog_every))
-    env = Monitor(audit)
+    # Scaled above Monitor: the agent learns from reward × scale, the logged episode returns stay the env's.
+    scale = float(cfg.reward_scale)
+    env = gym.wrappers.TransformReward(Monitor(audit), lambda r: scale * r)
     kwargs = OmegaConf.to_container(cfg[cfg.algo], resolve=True)
     cls = {"sac": SAC, "ppo": PPO}[cfg.algo]
     model = cls("MlpPolicy", env, seed=int(cfg.seed), verbose=0, tensorboard_log=str(out / "tb"), **kwargs)

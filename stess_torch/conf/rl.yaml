@@ -9,6 +9,9 @@ timesteps: 20000     # environment steps (10 ms each; a 2 s roll-out is 200)
 torch_threads: 1     # small MLPs on a shared machine: extra intra-op threads only spin
 progress: true       # SB3's progress bar (tqdm + rich)
 checkpoint_every: 5000   # steps between saves of model.zip (and a final one)
+reward_scale: 100.0  # the agent sees reward × this (summary.json, TensorBoard and Monitor keep the env's own):
+                     # a step moves the hand by at most 5 mm, so the env's rewards are ~1e-3 per step and
+                     # SAC's entropy bonus (α starts at 1) swamps them; 100 brings them to SB3's usual scale
 qlog_every: 5000     # steps per qlog/steps_XXXXXXXX.npz (float32 joint configurations of every step)
 eval:
   episodes: 1        # deterministic evaluation episodes at the end (fixed target: one is exact)
@@ -25,7 +28,7 @@ sac:                 # SB3 defaults except where a comment says why
   gradient_steps: 1
   policy_kwargs: {net_arch: [128, 128]}
 ppo:
-  n_steps: 1024      # 5 roll-outs per update: short budgets still get updates
+  n_steps: 512       # 2.5 roll-outs per update: a 5k-step budget still gets 10 updates
   batch_size: 64
   n_epochs: 10
   gamma: 0.99
