@@ -18,9 +18,9 @@ def rows(root: Path) -> list[str]:
         s = json.loads(f.read_text())
         a = f.with_name("audit.json")
         cells[(s["env"], s["algo"], s["timesteps"])].append((s, json.loads(a.read_text()) if a.is_file() else None))
-    out = ["| env | algo | steps/run | seeds | success at the end | steps to first success (per seed) | "
+    out = ["| env | algo | steps/run | seeds | success at the end | final distance, mm (median per seed) | steps to first success (per seed) | "
            "training collisions (per seed) | PyBullet audit: contact steps | smallest clearance | wall s / 10k steps |",
-           "|---|---|---|---|---|---|---|---|---|---|"]
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for (env, algo, steps), runs in sorted(cells.items()):
         runs.sort(key=lambda r: r[0]["seed"])
         ss = [r[0] for r in runs]
@@ -34,7 +34,8 @@ def rows(root: Path) -> list[str]:
         seeds = ",".join(str(s["seed"]) for s in ss)
         rate = (f"{succ:.2f}/{len(ss)}" if any(s["random_target"] for s in ss)
                 else f"{round(succ)}/{len(ss)}")
-        out.append(f"| {env} | {algo.upper()} | {steps} | {seeds} | {rate} | {first} | {coll} | {aud} | "
+        dist = ", ".join(f"{s['eval']['median_final_distance'] * 1000:.0f}" for s in ss)
+        out.append(f"| {env} | {algo.upper()} | {steps} | {seeds} | {rate} | {dist} | {first} | {coll} | {aud} | "
                    f"{clear * 1000:.1f} mm | {wall:.0f} |")
     return out
 
