@@ -25,7 +25,7 @@ from ..policies.kernels import grid_centers, grid_for_count, plane_coordinates, 
 from ..sim.scene import Scene
 from ..tasks import PointCoordinates, PointOnPlane, PolicyDynamics, Task, safety_tasks
 from ..tasks.dynamics import FirstOrder
-from .specs import BoxSpec, KernelGrid, ReachSpec
+from .specs import BoxSpec, ReachSpec
 
 MOVE = "move"  # name of the policy-driven task in every reach hierarchy
 

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 import torch
 
 from ..errors import InputError
-from .definitions import TaskDefinition, _interval
+from .definitions import TaskDefinition
 from .rows import TaskRows
 
 if TYPE_CHECKING:
