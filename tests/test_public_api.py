@@ -9,7 +9,7 @@ from pathlib import Path
 
 import stess_torch as st
 
-OPTIONAL = {"stess_torch.viewer"}   # modules of optional extras
+OPTIONAL = {"stess_torch.viewer"}   # packages of optional extras (viser)
 
 
 def test_every_exported_name_resolves_and_nothing_is_exported_twice():
@@ -26,7 +26,7 @@ def test_every_exception_the_project_defines_derives_from_stess_error():
         try:
             module = importlib.import_module(mod.name)
         except ModuleNotFoundError as e:   # an optional extra (viser for the viewer) is not installed
-            if mod.name in OPTIONAL:
+            if any(mod.name == o or mod.name.startswith(o + ".") for o in OPTIONAL):
                 continue
             raise AssertionError(f"{mod.name}: {e}") from e
         for name, obj in inspect.getmembers(module, inspect.isclass):
