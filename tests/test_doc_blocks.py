@@ -107,8 +107,38 @@ def test_relative_links_resolve() -> None:
     assert not bad, "\n".join(bad)
 
 
+def _repository_files() -> list[Path]:
+    """The files git tracks (what a user's clone holds)."""
+    out = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    return [ROOT / line for line in out.splitlines()]
+
+
+def _prose_of(f: Path) -> str:
+    """What a reader reads: a whole page or config, or a Python file's comments and strings (not its code)."""
+    text = f.read_text(errors="replace")
+    if f.suffix != ".py":
+        return text
+    import io
+    import tokenize
+    kinds = (tokenize.COMMENT, tokenize.STRING)
+    return "\n".join(t.string for t in tokenize.generate_tokens(io.StringIO(text).readline) if t.type in kinds)
+
+
 def test_nothing_points_outside_the_repository() -> None:
-    for page in PAGES:
-        text = page.read_text()
-        for word in ("DESIGN.md", "YUMI.md", "../shared", "shared/"):
-            assert word not in text, f"{page.relative_to(ROOT)} points outside the repository: {word}"
+    """Every page name (``*.md``) that docs, code, configs or tests mention is a page of this repository,
+    and no doc path climbs out of it: a user has nothing else."""
+    files = _repository_files()
+    pages = {f.name for f in files if f.suffix == ".md"}
+    bad = []
+    for f in files:
+        if f.suffix not in (".md", ".py", ".yaml", ".toml", ".urdf", ".txt") or not f.is_file():
+            continue
+        text = _prose_of(f)
+        # An output file a user names on the command line (--md NAME.md) is no pointer.
+        for name in sorted(set(re.findall(r"(?<!--md )\b([A-Za-z0-9_-]+\.md)\b", text)) - pages):
+            bad.append(f"{f.relative_to(ROOT)} names {name}, which is not in the repository")
+        if f.suffix == ".md":
+            for path in re.findall(r"(?<![\w.])((?:\.\./)+[\w./-]*)", text):
+                if ROOT not in (f.parent / path).resolve().parents:
+                    bad.append(f"{f.relative_to(ROOT)} points outside the repository: {path}")
+    assert not bad, "\n".join(bad)
