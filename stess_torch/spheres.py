@@ -166,7 +166,7 @@ def _cylinder_elements(radius: float, length: float, max_edge: float) -> np.ndar
 
 def _load_mesh(path: Path, where: str):
     """(merged trimesh, [hull per object]) of a mesh file; InputError naming it if it cannot be read."""
-    import trimesh   # imported lazily: only mesh robots need it
+    import trimesh  # imported lazily: only mesh robots need it
 
     try:
         scene = trimesh.load(str(path), force="scene", split_object=True, group_material=False, process=False)

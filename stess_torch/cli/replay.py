@@ -35,7 +35,7 @@ from stess_torch.errors import InputError, StessError
 from stess_torch.experiments.checkpoint import load_run_file
 from stess_torch.experiments.factories import make_policy
 from stess_torch.experiments.reach import build_reach
-from stess_torch.experiments.rollout import exploring_policy
+from stess_torch.experiments.rollout import ExploringCommand
 from stess_torch.robot import Robot
 from stess_torch.sim import BulletSim
 from stess_torch.sim.scene import Scene
@@ -105,8 +105,8 @@ def replay_reach(trial: Path, cfg, saved, frames_n: int = 6, gif: bool = False, 
     setup = build_reach(cfg.exp, robot, solver=_solver_spec(cfg), damping=float(cfg.solver.damping))
     policy = make_policy(cfg.policy, setup)
     policy.load_state_dict(saved["policy"])
-    log: list = []
-    setup.policy_slot.set_policy(exploring_policy(policy, policy.get_flat().unsqueeze(0), None, log))
+    command = ExploringCommand(policy, policy.get_flat().unsqueeze(0), None, guard=False)
+    setup.policy_slot.set_policy(command)
 
     scene, passive = _world(setup.scene, recorded)
     sim_kw = _sim_kwargs(cfg, gui)
@@ -154,7 +154,7 @@ def replay_grasp(trial: Path, cfg, saved, frames_n: int = 6, gif: bool = False, 
     policy = make_policy(cfg.policy, setup)
     policy.load_state_dict(saved["policy"])
     theta = torch.zeros_like(policy.get_flat()) if initial else policy.get_flat()
-    setup.policy_slot.set_policy(exploring_policy(policy, theta.unsqueeze(0), None, []))
+    setup.policy_slot.set_policy(ExploringCommand(policy, theta.unsqueeze(0), None, guard=False))
     sim_kw = _sim_kwargs(cfg, gui)
     dt = float(sim_kw["dt"])
     grasp = GraspPhase(setup, cfg.exp.grasp, dt, solver=solver, damping=float(cfg.solver.damping))

@@ -69,7 +69,7 @@ def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8
         replay_robot,
     )
     from stess_torch.experiments.factories import make_policy
-    from stess_torch.experiments.rollout import exploring_policy
+    from stess_torch.experiments.rollout import ExploringCommand
 
     trial_dir = check_run_dir(run_dir, trial)
     cfg, saved = load_run(trial_dir)
@@ -93,7 +93,7 @@ def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8
     policy = make_policy(cfg.policy, setup)
     policy.load_state_dict(saved["policy"])
     theta = policy.get_flat().detach()
-    setup.policy_slot.set_policy(exploring_policy(policy, theta.unsqueeze(0), None, []))
+    setup.policy_slot.set_policy(ExploringCommand(policy, theta.unsqueeze(0), None, guard=False))
 
     from stess_torch import (
         viewer,  # viser only from here on: the checks above need no extra

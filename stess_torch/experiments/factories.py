@@ -78,10 +78,7 @@ def _cem(cl, exp, policy, seed: int, cp) -> CEM:
     # σ₀ from the experiment's exploration rate (a variance, as PoWER reads γ) unless given.
     std = cl.get("init_std")
     if std is None:
-        std = torch.as_tensor(_gamma(exp, policy, cp), dtype=torch.float64).sqrt()
-        if std.numel() not in (1, policy.n_params):   # per output: map onto the parameters
-            idx = policy.output_index()
-            std = torch.where(idx >= 0, std[idx.clamp(min=0)], std.mean())
+        std = policy.per_parameter(_gamma(exp, policy, cp), "exp.gamma").sqrt()
     return CEM(policy, init_std=std, population=int(cl.population), n_elite=int(cl.n_elite),
                std_floor=float(cl.get("std_floor", 0.01)), seed=seed)
 

@@ -147,7 +147,7 @@ def place_for_robot(spec: ReachSpec, robot) -> ReachSpec:
     ref_name = spec.geometry_robot
     if ref_name is None or ref_name == robot.name:
         return spec
-    from ..robot import KNOWN_ROBOTS, Robot   # lazily: only a moved experiment loads the reference arm
+    from ..robot import KNOWN_ROBOTS, Robot  # lazily: only a moved experiment loads the reference arm
 
     if ref_name not in KNOWN_ROBOTS:
         raise ConfigError(f"exp.geometry_robot={ref_name!r} is not a known robot {sorted(KNOWN_ROBOTS)}")

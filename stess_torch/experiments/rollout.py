@@ -9,8 +9,9 @@ by a *command*, a callable x (B,d) -> ė* (B,D):
 - :class:`ModuleCommand`: each trial's own policy module on its rows, so that
   gradients reach its parameters (``differentiable=True``).
 
-Both log the active parameter group of every step and replace a non-finite
-output row by 0; the roll-out then stops that row (``nan_step``).
+Both replace a non-finite output row by 0, and the roll-out then stops that row
+(``nan_step``); the exploring one also logs each step's active parameter group
+(PoWER's per-kernel credit; a batch without it reports group 0).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from ..errors import InputError
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
     from ..robot import Kinematics
 
-__all__ = ["RolloutBatch", "ExploringCommand", "ModuleCommand", "exploring_policy", "rollout"]
+__all__ = ["RolloutBatch", "ExploringCommand", "ModuleCommand", "rollout"]
 
 
 @dataclass
@@ -53,8 +54,9 @@ class _Command:
         self.active: list[torch.Tensor] = []
         self.bad: list[torch.Tensor] | None = [] if guard else None
 
-    def _output(self, y: torch.Tensor, active: torch.Tensor) -> torch.Tensor:
-        self.active.append(active)
+    def _output(self, y: torch.Tensor, active: torch.Tensor | None) -> torch.Tensor:
+        if active is not None:
+            self.active.append(active)
         if self.bad is not None:
             bad = ~torch.isfinite(y).all(dim=1)
             self.bad.append(bad)
@@ -90,18 +92,7 @@ class ModuleCommand(_Command):
         inp = x if self.context is None else torch.cat([x, self.context.to(x)], dim=1)
         k = self.k
         y = torch.cat([p(inp[i * k:(i + 1) * k]) for i, p in enumerate(self.policies)], dim=0)
-        active = torch.cat([p.active_group(inp[i * k:(i + 1) * k].detach()) for i, p in enumerate(self.policies)])
-        return self._output(y, active)
-
-
-def exploring_policy(policy, base: torch.Tensor, noise: torch.Tensor | None, log: list,
-                     bad_log: list | None = None) -> ExploringCommand:
-    """An :class:`ExploringCommand` that appends its active groups to ``log`` (and bad rows to ``bad_log``)."""
-    cmd = ExploringCommand(policy, base, noise, guard=bad_log is not None)
-    cmd.active = log
-    if bad_log is not None:
-        cmd.bad = bad_log
-    return cmd
+        return self._output(y, None)   # no per-kernel credit for a gradient: skip the active groups
 
 
 def _clearance(sim, kin: Kinematics | None, differentiable: bool) -> torch.Tensor:

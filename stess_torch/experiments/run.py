@@ -45,7 +45,7 @@ def run_experiment(cfg, out_dir: Path, resume: bool = False, workers: int | None
         live = None
         try:
             if cfg.get("view"):
-                from ..viewer import LiveView   # viser only when asked for (the viewer extra)
+                from ..viewer import LiveView  # viser only when asked for (the viewer extra)
 
                 live = LiveView(runner, port=int(cfg.get("view_port", 8080)))
                 runner.observers.append(live)

@@ -38,8 +38,8 @@ from ..geometry import quaternion_to_matrix
 from ..hierarchy.task_hierarchy import make_solver
 from ..learners.base import Outcome, Proposal
 from ..robot import KNOWN_ROBOTS, Robot
-from ..spheres import FitOptions
 from ..sim import KinematicSim, make_sim
+from ..spheres import FitOptions
 from .checkpoint import Checkpointer
 from .devices import resolve_device, tensors_to
 from .factories import make_learner, make_policy

@@ -307,17 +307,9 @@ class PoWER(Learner):
 
     def _gamma_vector(self, gamma) -> torch.Tensor:
         g = torch.as_tensor(gamma, dtype=torch.float64).reshape(-1).cpu()
-        P, D = self._theta.numel(), self.policy.out_dim
         if not (torch.isfinite(g).all() and (g >= 0).all()):
             raise InputError(f"gamma must be finite and >= 0, got {g.tolist()}")
-        if g.numel() == 1:
-            return g.expand(P).clone()
-        if g.numel() == D:
-            idx = self.policy.output_index().cpu()
-            return torch.where(idx >= 0, g[idx.clamp(min=0)], g.mean())
-        if g.numel() == P:
-            return g.clone()
-        raise InputError(f"gamma must be a float, ({D},) per output or ({P},) per parameter; got {tuple(g.shape)}")
+        return self.policy.per_parameter(g, "gamma")
 
     # -------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict:

@@ -158,6 +158,23 @@ class Policy(nn.Module):
         """
         return torch.full((self.n_params,), -1, dtype=torch.long, device=self.device)
 
+    def per_parameter(self, values, name: str = "value") -> torch.Tensor:
+        """(P,) float64 on the CPU from a float, a (D,) per-output or a (P,) per-parameter ``values``.
+
+        Per output goes through ``output_index``; a parameter feeding several outputs gets their mean.
+        (When D == P the per-output reading is used.)
+        """
+        v = torch.as_tensor(values, dtype=torch.float64).reshape(-1).cpu()
+        P, D = self.n_params, self.out_dim
+        if v.numel() == 1:
+            return v.expand(P).clone()
+        if v.numel() == D:
+            idx = self.output_index().cpu()
+            return torch.where(idx >= 0, v[idx.clamp(min=0)], v.mean())
+        if v.numel() == P:
+            return v.clone()
+        raise InputError(f"{name} must be a float, ({D},) per output or ({P},) per parameter; got {tuple(v.shape)}")
+
     # ------------------------------------------------------------------ helpers
     def _check_input(self, x) -> tuple[torch.Tensor, bool]:
         t = torch.as_tensor(x, dtype=self.dtype, device=self.device)

@@ -134,7 +134,7 @@ class KinematicSim(Simulator):
     def self_contacts(self, margin: float = 0.0) -> torch.Tensor:
         """(B,) sphere pairs that can meet (``self_collision_pairs``) closer than ``margin``: overlapping ones."""
         if self._self is None:
-            from ..tasks.self_collision import SelfClearance   # lazily: the tasks need no simulator
+            from ..tasks.self_collision import SelfClearance  # lazily: the tasks need no simulator
             self._self = SelfClearance.for_robot(self.robot)
         c = self.robot.kinematics(self._q).sphere_centers()
         return (self._self.distances(c) < margin).sum(dim=1)
