@@ -232,6 +232,38 @@ def test_proxsuite_answers_with_a_wrong_signed_multiplier_are_rejected():
     assert backend._complementary(tiny, C, lo, np.array([1.0, np.inf]))
 
 
+def test_proxsuite_stalled_answer_is_certified_at_its_active_set():
+    """A QP recorded from a Panda Exp 3 run with the self-clearance level (tests/data): ProxQP's
+    answer at the fallback tolerance carries a tolerance-sized multiplier on a row with no upper
+    bound, so it fails the complementarity check; the exact KKT point at the set its other
+    multipliers hold passes the checks and is the optimum DAQP (an active-set solver) finds."""
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    import proxsuite
+
+    from stess_torch.hierarchy.backends.proxsuite_backend import ProxsuiteBackend
+
+    d = np.load(Path(__file__).parent / "data" / "proxsuite_stall_qp.npz")
+    H, g, C, lo, up = (d[k] for k in ("H", "g", "C", "l", "u"))
+    backend = ProxsuiteBackend()
+    qp = proxsuite.proxqp.dense.QP(H.shape[0], 0, C.shape[0])
+    backend._init(qp, H, g, C, lo, up, False, backend.fallback_eps)
+    qp.solve()
+    res = SimpleNamespace(x=np.array(qp.results.x), z=np.array(qp.results.z))
+    ref = solve_qp(H, g, np.vstack([C, -C]), np.concatenate([up, -lo]), solver="daqp")
+    # the certificate must not depend on ProxQP's last bits: also from an answer whose only
+    # flaw is a 2e-9 multiplier on the unbounded side of a free row
+    bad = SimpleNamespace(x=ref + 1e-10, z=np.where(np.arange(len(lo)) == 35, 2e-9, 0.0) + np.minimum(res.z, 0))
+    for answer in (res, bad):
+        x = backend._certify(H, g, C, lo, up, answer, H.shape[0])
+        assert x is not None
+        np.testing.assert_allclose(x, ref, rtol=0, atol=1e-14)
+    assert not backend._complementary(bad, C, lo, up)
+    # an answer that names the wrong active set (here: none binds) is no certificate
+    wrong = SimpleNamespace(x=ref, z=np.where(np.arange(len(lo)) == 0, -1e-3, 0.0))
+    assert backend._certify(H, g, C, lo, up, wrong, H.shape[0]) is None
+
 def _rank_deficient_stacks():
     rng = np.random.default_rng(7)
     J = rng.standard_normal((3, N))

@@ -18,7 +18,9 @@ and of 2e-2 at 1e-9, on slowly varying sequences).
 Any status but "solved", and any answer whose multipliers do not belong to the
 bounds their rows are at (``_complementary``: ProxQP once returned such a point,
 1e-2 from the optimum, as "solved"), gets cold retries (same tolerance, then
-``fallback_eps``), then raises ``SolverError``. A new QP, and one whose last
+``fallback_eps``); an answer still not complementary is kept only if the
+exact KKT point at its active set passes the checks (``_certify``), else
+``SolverError`` is raised. A new QP, and one whose last
 answer is older than the previous control step, starts cold.
 
 Repeatability: every answer is then polished, i.e. replaced by the exact KKT point
@@ -89,6 +91,7 @@ class ProxsuiteBackend(CascadeBackend):
         self.polish_misses = 0   # answers whose active set failed the KKT checks (ProxSuite's x kept)
         self.fallback_eps = float(fallback_eps)
         self.complementarity_tol = 1e-9   # |z|·distance to its bound, checked on every answer
+        self.certified = 0                # of those, answers kept because their active set passed the KKT checks
         self.retries = 0                  # answers that needed the cold retries (failed or not complementary)
         self.num_threads = int(num_threads)
         self.parallel_min = max(2, int(parallel_min))
@@ -259,18 +262,24 @@ class ProxsuiteBackend(CascadeBackend):
         for i, b, qp, Cj, lj, uj, Hj, gj in work:
             res = qp.results
             info = res.info
+            rescued = None
             if info.status != _SOLVED or not self._complementary(res, Cj, lj, uj):
                 self.retries += 1
                 res = self._retry(qp)
                 info = res.info
                 status = info.status.name
                 if info.status == _SOLVED and not self._complementary(res, Cj, lj, uj):
-                    status = "solved, but not complementary"
+                    rescued = self._certify(Hj, gj, Cj, lj, uj, res, r)
+                    status = _SOLVED.name if rescued is not None else "solved, but not complementary"
                 if status != _SOLVED.name:
                     lb.sig[b] = ("failed",)   # force a rebuild next time
                     raise SolverError(prob.level, b, status, self.name,
                                       f"{info.iter} iterations, primal residual {info.pri_res:.2e}, "
                                       f"dual residual {info.dua_res:.2e}")
+            if rescued is not None:   # already the exact KKT point: nothing to polish
+                z[i] = rescued[:r]
+                iters[i] = info.iter
+                continue
             z[i] = res.x[:r]
             iters[i] = info.iter
             if self.polish:
@@ -310,6 +319,22 @@ class ProxsuiteBackend(CascadeBackend):
             for a, xa, good in zip(grp, xp, ok):
                 if good:
                     z[a[0]] = xa[:r]
+
+    def _certify(self, Hj, g, C, lo, hi, res, r: int):
+        """The exact optimum at the active set of an answer that failed ``_complementary`` after the
+        retries, or None when that set fails the KKT checks (active_set.polish_one).
+
+        Seen on a Panda Exp 3 level with the self-clearance rows (H's diagonal 1e-4..5e-2, g ~1e-5):
+        the cold solve at eps_abs 1e-11 stalls, the one at ``fallback_eps`` 1e-9 is "solved" with
+        a 2e-9 multiplier on a row with no upper bound. That multiplier is the tolerance's noise; the
+        held set its other multipliers give passes stationarity, feasibility and the signs, so the
+        point is the optimum (here 2e-17 from DAQP's), and a certified optimum needs no other check.
+        """
+        xp, ok = polish_one(self._full_H(Hj, r, len(g)), g, C, lo, hi, res.x, res.z, self.kkt_tol)
+        if not ok:
+            return None
+        self.certified += 1
+        return xp
 
     def _complementary(self, res, C, l, u) -> bool:
         """Whether every multiplier of ``res`` belongs to a bound its row is at (capped distance × |z|).
