@@ -14,7 +14,7 @@ def robot(request):
     return st.Robot.load(request.param)
 
 
-def test_pairs_skip_adjacent_links_and_overlaps_at_home(robot):
+def test_pairs_skip_adjacent_links_and_guard_overlaps_at_home(robot):
     pairs, spairs = self_collision_pairs(robot, margin=0.0)
     S, adj = robot.collision_spheres, _adjacent(robot)
     assert len(pairs) > 10 and len(spairs) > 0
@@ -22,7 +22,14 @@ def test_pairs_skip_adjacent_links_and_overlaps_at_home(robot):
         assert S[a].link != S[b].link and frozenset((S[a].link, S[b].link)) not in adj
     task = st.SelfClearance.for_robot(robot, margin=0.01)
     e = task.compute(robot.kinematics(robot.q_home)).e
-    assert float(e.min()) >= 0.0                      # every kept pair is clear (no overlap) at home
+    # every kept row is met at home: a pair clear there by at least its margin, one closer (or
+    # overlapping, as the fitted spheres of the Panda's and iiwa's wrist pairs do) by a margin below
+    # its home clearance; the overlapping ones are guarded, not left out
+    assert bool((e[0] > task.margins).all())
+    overlap = task.home < 0
+    assert bool((task.margins[overlap] < task.home[overlap]).all())
+    if robot.name in ("panda", "iiwa"):
+        assert int(overlap.sum()) > 0
     # the rows are the sphere geometry itself: recompute one pair by hand
     c = robot.kinematics(robot.q_home).sphere_centers()
     a, b = pairs[0].tolist()

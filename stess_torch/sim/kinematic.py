@@ -131,13 +131,12 @@ class KinematicSim(Simulator):
         return {name: (prim.signed_distance(c) - self._radii).min(dim=1).values
                 for name, prim in self._obstacles.items()}
 
-    def self_contacts(self, margin: float = 0.0) -> torch.Tensor:
-        """(B,) sphere pairs that can meet (``self_collision_pairs``) closer than ``margin``: overlapping ones."""
+    def self_contacts(self) -> torch.Tensor:
+        """(B,) sphere pairs that can meet (``self_collision_pairs``) overlapping (``SelfClearance.contacts``)."""
         if self._self is None:
             from ..tasks.self_collision import SelfClearance  # lazily: the tasks need no simulator
             self._self = SelfClearance.for_robot(self.robot)
-        c = self.robot.kinematics(self._q).sphere_centers()
-        return (self._self.distances(c) < margin).sum(dim=1)
+        return self._self.contacts(self.robot.kinematics(self._q).sphere_centers())
 
     def min_clearance(self) -> torch.Tensor:
         """(B,) smallest sphere clearance over all obstacles; +inf without obstacles."""

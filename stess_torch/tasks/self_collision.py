@@ -5,15 +5,18 @@ Which sphere pairs get a row (``self_collision_pairs``):
 - spheres on two different links that a chain joint moves relative to each other;
 - not on links adjacent in the chain (parent and child share a joint: their
   spheres overlap around it by construction);
-- not overlapping (clearance below 0) at ``q_home``: such a pair is
-  built to touch (a link and the one two down across a short link, as on the
-  Panda), and a row for it could never be met;
 - not overlapping in more than ``always`` of ``samples`` seeded uniform draws of
   the joint box (a pair that overlaps nearly everywhere is one the geometry
   cannot separate, wherever home is).
 
 Every other pair keeps its row, even ones the draws never brought close: a
-missed draw must not turn a possible collision into an unguarded one.
+missed draw must not turn a possible collision into an unguarded one. That
+includes pairs that already overlap at ``q_home`` (the fitted spheres of a link
+and the one two down across a short wrist link, as on the Panda and the iiwa,
+overlap by 5–17 mm while the meshes are apart): their row may not get deeper
+than at home (``SelfClearance.for_robot``). Leaving them out let Exp 3's
+exploration fold the wrist onto the forearm (PyBullet: link 7 into link 5 by
+5.5 mm on the Panda, 3 mm on the iiwa, with every other pair guarded).
 Static parts (spheres on links no joint moves, e.g. YuMi's body: ``robot.static_spheres``)
 are obstacles for the moving spheres, under the same rules.
 """
@@ -80,8 +83,7 @@ def self_collision_pairs(robot: "Robot", margin: float = 0.0, samples: int = 100
     sc, sr = robot.static_centers(), robot.static_radii
 
     def keep(d: torch.Tensor) -> torch.Tensor:             # d (1+samples, P) clearances
-        bad = d < margin
-        return ~bad[0] & (bad[1:].double().mean(0) <= always)
+        return (d[1:] < margin).double().mean(0) <= always
 
     if len(pairs):
         d = (c[:, pairs[:, 0]] - c[:, pairs[:, 1]]).norm(dim=-1) - r[pairs[:, 0]] - r[pairs[:, 1]]
@@ -95,7 +97,7 @@ def self_collision_pairs(robot: "Robot", margin: float = 0.0, samples: int = 100
 class SelfClearance(TaskDefinition):
     """Rows ``|c_a − c_b| − r_a − r_b ≥ margin`` for sphere pairs (a, b) of the robot, and
     ``|c_a − s| − r_a − r_s ≥ margin`` for moving spheres against static ones (``margins``: per row;
-    ``for_robot`` lowers it to 0.9× the home clearance for pairs closer than ``margin`` at home).
+    ``for_robot`` lowers it below the home clearance for pairs closer than ``margin`` at home).
 
     With n = (c_a − c_b)/|c_a − c_b|, the row's Jacobian is nᵀ (J_a − J_b) (a static
     sphere has J = 0). ``n_closest`` keeps the k smallest rows per batch element.
@@ -118,22 +120,40 @@ class SelfClearance(TaskDefinition):
             raise InputError(f"SelfClearance.n_closest must be in [1, {total}], got {n_closest}")
         self.margin = float(margin)
         self.margins = torch.full((total,), self.margin, dtype=torch.float64)   # per row (for_robot lowers some)
+        self.home: torch.Tensor | None = None   # (P+Q,) clearances at q_home, where for_robot measured them
         self.n_closest = n_closest
         self.dim = n_closest or total
 
     @classmethod
     def for_robot(cls, robot: "Robot", margin: float = 0.0, n_closest: int | None = None,
                   samples: int = 1000, seed: int = 0) -> "SelfClearance":
-        # pairs chosen by overlap (clearance < 0), as the simulators count contacts; a kept pair closer than
-        # the margin at home gets that home clearance as its own margin: a row unmet at the start would
-        # leave slack that the levels below must keep exactly, and the cascade's QPs then turn infeasible
+        # pairs chosen by overlap (clearance < 0), as the simulators count contacts; a pair closer than
+        # the margin at home (overlapping ones included) gets a margin 10 % of its home clearance below
+        # it: a row unmet at the start would leave slack that the levels below must keep exactly, and
+        # the cascade's QPs then turn infeasible
         pairs, spairs = self_collision_pairs(robot, 0.0, samples=samples, seed=seed)
         total = len(pairs) + len(spairs)
         task = cls(pairs, robot.sphere_radii, margin, spairs, robot.static_centers(), robot.static_radii,
                    n_closest=None if n_closest is None else min(n_closest, total))
         home = task.distances(robot.kinematics(robot.q_home.unsqueeze(0)).sphere_centers())[0]
-        task.margins = torch.minimum(torch.full_like(home, float(margin)), home * 0.9)   # (P+Q,)
+        task.home = home                                                                   # (P+Q,)
+        task.margins = torch.minimum(torch.full_like(home, float(margin)), home - 0.1 * home.abs())
         return task
+
+    def contacts(self, centers: torch.Tensor, tol: float = 1e-6) -> torch.Tensor:
+        """(B,) pairs overlapping at sphere centres (B,S,3): clearance below 0 (−``tol``), or, for a
+        pair that overlaps at home (``for_robot``), deeper than the row lets it (its spheres overlap
+        by construction, its meshes need not: only going deeper than guarded counts)."""
+        d = self.distances(centers)
+        floor = torch.zeros_like(d[0]) if self.home is None else self.home_floor().to(d)
+        return (d < floor - tol).sum(dim=1)
+
+    def home_floor(self) -> torch.Tensor:
+        """(P+Q,) the clearance each pair may not go below whatever the margin: 0, or 10 % of its
+        home clearance below that clearance for pairs that overlap at home."""
+        if self.home is None:
+            return torch.zeros_like(self.margins)
+        return (self.home - 0.1 * self.home.abs()).clamp(max=0.0)
 
     def distances(self, centers: torch.Tensor) -> torch.Tensor:
         """(B, P+Q) clearances of the pairs at sphere centres (B,S,3), static pairs last."""
