@@ -248,7 +248,7 @@ def test_proxsuite_stalled_answer_is_certified_at_its_active_set():
     H, g, C, lo, up = (d[k] for k in ("H", "g", "C", "l", "u"))
     backend = ProxsuiteBackend()
     qp = proxsuite.proxqp.dense.QP(H.shape[0], 0, C.shape[0])
-    backend._init(qp, H, g, C, lo, up, False, backend.fallback_eps)
+    backend._init(qp, H, g, C, lo, up, False, 1e-9)   # the stall at 1e-11 takes seconds
     qp.solve()
     res = SimpleNamespace(x=np.array(qp.results.x), z=np.array(qp.results.z))
     ref = solve_qp(H, g, np.vstack([C, -C]), np.concatenate([up, -lo]), solver="daqp")
@@ -256,13 +256,13 @@ def test_proxsuite_stalled_answer_is_certified_at_its_active_set():
     # flaw is a 2e-9 multiplier on the unbounded side of a free row
     bad = SimpleNamespace(x=ref + 1e-10, z=np.where(np.arange(len(lo)) == 35, 2e-9, 0.0) + np.minimum(res.z, 0))
     for answer in (res, bad):
-        x = backend._certify(H, g, C, lo, up, answer, H.shape[0])
+        x = backend._certify(H, g, C, lo, up, answer)
         assert x is not None
         np.testing.assert_allclose(x, ref, rtol=0, atol=1e-14)
     assert not backend._complementary(bad, C, lo, up)
     # an answer that names the wrong active set (here: none binds) is no certificate
     wrong = SimpleNamespace(x=ref, z=np.where(np.arange(len(lo)) == 0, -1e-3, 0.0))
-    assert backend._certify(H, g, C, lo, up, wrong, H.shape[0]) is None
+    assert backend._certify(H, g, C, lo, up, wrong) is None
 
 def _rank_deficient_stacks():
     rng = np.random.default_rng(7)
@@ -492,8 +492,8 @@ def test_cascade_validation_names_the_level():
         solve_cascade([ok], damping=0.1, solver=CascadeSolver("daqp"))
 
 
-@pytest.mark.parametrize("backend, option", [("proxsuite", {"max_iter": 1}), ("daqp", {"iter_limit": 1}),
-                                             ("naive", {"max_iter": 1})])
+@pytest.mark.parametrize("backend, option", [("proxsuite", {"max_iter": 1, "exact_fallback": False}),
+                                             ("daqp", {"iter_limit": 1}), ("naive", {"max_iter": 1})])
 def test_forced_non_convergence_raises(backend, option):
     rng = np.random.default_rng(1)
     problem = [random_rows(rng, 6), (rng.standard_normal((5, N)), np.ones(5), np.full(5, np.inf)),
@@ -502,6 +502,18 @@ def test_forced_non_convergence_raises(backend, option):
         solve_cascade([Level(*lvl) for lvl in problem], solver=backend, **option)
     e = err.value
     assert e.batch_index == 0 and 0 <= e.level < 3 and str(e.level) in str(e) and str(e.status) in str(e)
+
+
+def test_proxsuite_failures_fall_back_to_daqp_and_match_the_reference():
+    """ProxQP held to one iteration fails every QP; each then gets DAQP's exact answer, and the
+    cascade still equals the independent reference (qpsolvers, level by level)."""
+    rng = np.random.default_rng(1)
+    problem = [random_rows(rng, 6), (rng.standard_normal((5, N)), np.ones(5), np.full(5, np.inf)),
+               (rng.standard_normal((4, N)), np.ones(4), np.ones(4))]
+    solver = CascadeSolver("proxsuite", damping=DAMPING, max_iter=1, guess_active_set=False, skip_satisfied=False)
+    sol = solver.solve([Level(*lvl) for lvl in problem])
+    assert solver.backend.exact > 0
+    assert_matches(sol, [reference(problem)], batched=False)
 
 
 def test_torch_in_torch_out_and_unbatched_levels_broadcast():

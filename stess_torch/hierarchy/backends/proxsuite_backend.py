@@ -17,11 +17,12 @@ stationary but non-complementary point (without it: errors of 3e-6 at 1e-11,
 and of 2e-2 at 1e-9, on slowly varying sequences).
 Any status but "solved", and any answer whose multipliers do not belong to the
 bounds their rows are at (``_complementary``: ProxQP once returned such a point,
-1e-2 from the optimum, as "solved"), gets cold retries (same tolerance, then
-``fallback_eps``); an answer still not complementary is kept only if the
-exact KKT point at its active set passes the checks (``_certify``), else
-``SolverError`` is raised. A new QP, and one whose last
-answer is older than the previous control step, starts cold.
+1e-2 from the optimum, as "solved"), gets a cold retry if it was warm-started;
+one still not answered is kept if the exact KKT point at its active set passes
+the checks (``_certify``), else solved by DAQP (``_exact``, an active-set
+method: at degenerate vertices ProxQP can creep for thousands of iterations),
+else ``SolverError`` is raised. A new QP, and one whose last answer is older
+than the previous control step, starts cold.
 
 Repeatability: every answer is then polished, i.e. replaced by the exact KKT point
 at the active set it identifies (``_polish``), because ProxSuite's own last bits
@@ -36,6 +37,7 @@ when an element's problem changes shape.
 
 from __future__ import annotations
 
+import daqp
 import numpy as np
 import proxsuite
 
@@ -58,7 +60,7 @@ DEFAULT_SETTINGS = {
     "eps_duality_gap_rel": 0.0,
     # z = 0 is feasible by construction: an infeasibility verdict is never right.
     "eps_primal_inf": 1e-15,
-    "max_iter": 5000,
+    "max_iter": 500,     # a stall (stale warm start, degenerate vertex) goes to the cold retry / DAQP sooner
 }
 
 
@@ -83,16 +85,17 @@ class ProxsuiteBackend(CascadeBackend):
     def __init__(self, damping: float = 1e-4, skip_satisfied: bool = True, rank_tol: float = 1e-10,
                  guess_active_set: bool = True,
                  warm_start: bool = True, num_threads: int = 2, parallel_min: int = 256,
-                 fallback_eps: float = 1e-9, polish: bool = True, **settings):
+                 polish: bool = True, exact_fallback: bool = True, **settings):
         super().__init__(damping, skip_satisfied, rank_tol, guess_active_set)
         self.warm_start = bool(warm_start)
         # Exact KKT solve at the active set of every answer: repeatable bit for bit (see _polish).
         self.polish = bool(polish)
         self.polish_misses = 0   # answers whose active set failed the KKT checks (ProxSuite's x kept)
-        self.fallback_eps = float(fallback_eps)
         self.complementarity_tol = 1e-9   # |z|·distance to its bound, checked on every answer
-        self.certified = 0                # of those, answers kept because their active set passed the KKT checks
-        self.retries = 0                  # answers that needed the cold retries (failed or not complementary)
+        self.retries = 0                  # answers that needed a cold retry or more (failed or not complementary)
+        self.certified = 0                # of those, kept because their active set passed the KKT checks
+        self.exact = 0                    # of those, solved by DAQP instead
+        self.exact_fallback = bool(exact_fallback)   # False: no DAQP, a ProxQP failure raises SolverError
         self.num_threads = int(num_threads)
         self.parallel_min = max(2, int(parallel_min))
         bad = [k for k in settings if not hasattr(_dense.QP(1, 0, 0).settings, k)]
@@ -162,20 +165,12 @@ class ProxsuiteBackend(CascadeBackend):
         qp.init(H, g, None, None, C, l, u)
 
     def _retry(self, qp):
-        """Cold re-solves after a failure: same tolerance, then ``fallback_eps``.
-
-        A stale warm start can stall ProxQP; and on a degenerate frozen vertex it
-        can stall a hair above eps_abs = 1e-11 (seen: primal residual 2.4e-11
-        after 5000 iterations), where the looser tolerance still meets the 1e-6
-        agreement the cascade promises.
-        """
+        """A cold re-solve after a warm-started one failed: a stale warm start can stall ProxQP
+        (YuMi Exp 2: 7 in 300 roll-outs hit max_iter warm, and were solved cold in 3–7 iterations)."""
         mdl = qp.model   # the QP's own (unscaled) copy of its data
         H, g, C, l, u = (np.array(a) for a in (mdl.H, mdl.g, mdl.C, mdl.l, mdl.u))
-        for eps in (None, self.fallback_eps):
-            self._init(qp, H, g, C, l, u, False, eps)
-            qp.solve()
-            if qp.results.info.status == _SOLVED:
-                break
+        self._init(qp, H, g, C, l, u, False)
+        qp.solve()
         res = qp.results
         # Later warm starts use the normal settings again.
         self._init_settings_only(qp)
@@ -259,23 +254,23 @@ class ProxsuiteBackend(CascadeBackend):
         z = np.empty((k, r))
         iters = np.empty(k, dtype=np.int64)
         answers = []
+        cold_ids = {id(qp) for qp in cold}
         for i, b, qp, Cj, lj, uj, Hj, gj in work:
             res = qp.results
             info = res.info
             rescued = None
             if info.status != _SOLVED or not self._complementary(res, Cj, lj, uj):
                 self.retries += 1
-                res = self._retry(qp)
-                info = res.info
-                status = info.status.name
-                if info.status == _SOLVED and not self._complementary(res, Cj, lj, uj):
-                    rescued = self._certify(Hj, gj, Cj, lj, uj, res, r)
-                    status = _SOLVED.name if rescued is not None else "solved, but not complementary"
-                if status != _SOLVED.name:
-                    lb.sig[b] = ("failed",)   # force a rebuild next time
-                    raise SolverError(prob.level, b, status, self.name,
-                                      f"{info.iter} iterations, primal residual {info.pri_res:.2e}, "
-                                      f"dual residual {info.dua_res:.2e}")
+                if id(qp) not in cold_ids:   # a warm start failed: once more from cold
+                    res = self._retry(qp)
+                    info = res.info
+                if info.status != _SOLVED or not self._complementary(res, Cj, lj, uj):
+                    lb.sig[b] = ("failed",)   # the next call rebuilds this QP
+                    Hf = self._full_H(Hj, r, len(gj))
+                    if info.status == _SOLVED:
+                        rescued = self._certify(Hf, gj, Cj, lj, uj, res)
+                    if rescued is None:
+                        rescued = self._exact(Hf, gj, Cj, lj, uj, prob.level, b, info)
             if rescued is not None:   # already the exact KKT point: nothing to polish
                 z[i] = rescued[:r]
                 iters[i] = info.iter
@@ -320,21 +315,36 @@ class ProxsuiteBackend(CascadeBackend):
                 if good:
                     z[a[0]] = xa[:r]
 
-    def _certify(self, Hj, g, C, lo, hi, res, r: int):
-        """The exact optimum at the active set of an answer that failed ``_complementary`` after the
-        retries, or None when that set fails the KKT checks (active_set.polish_one).
+    def _certify(self, H, g, C, lo, hi, res):
+        """The exact optimum at the active set of an answer that failed ``_complementary``, or None
+        when that set fails the KKT checks (active_set.polish_one).
 
         Seen on a Panda Exp 3 level with the self-clearance rows (H's diagonal 1e-4..5e-2, g ~1e-5):
-        the cold solve at eps_abs 1e-11 stalls, the one at ``fallback_eps`` 1e-9 is "solved" with
-        a 2e-9 multiplier on a row with no upper bound. That multiplier is the tolerance's noise; the
-        held set its other multipliers give passes stationarity, feasibility and the signs, so the
-        point is the optimum (here 2e-17 from DAQP's), and a certified optimum needs no other check.
+        ProxQP at eps_abs 1e-11 stalls, at 1e-9 it is "solved" with a 2e-9 multiplier on a row with
+        no upper bound. That multiplier is the tolerance's noise; the held set the other multipliers
+        give passes stationarity, feasibility and the signs, so the point is the optimum (2e-17
+        from DAQP's), and a certified optimum needs no other check.
         """
-        xp, ok = polish_one(self._full_H(Hj, r, len(g)), g, C, lo, hi, res.x, res.z, self.kkt_tol)
+        xp, ok = polish_one(H, g, C, lo, hi, res.x, res.z, self.kkt_tol)
         if not ok:
             return None
         self.certified += 1
         return xp
+
+    def _exact(self, H, g, C, lo, hi, level: int, b: int, info):
+        """DAQP's answer where ProxQP gave none: degenerate vertices (several near-parallel
+        self-clearance rows binding at once) can keep ProxQP's augmented Lagrangian creeping for
+        tens of thousands of iterations (Panda Exp 3: 21,413, 3.5 s for one QP), while an active-set
+        method lands on the vertex exactly. Raises ``SolverError`` when DAQP fails too."""
+        x, flag = None, "off"
+        if self.exact_fallback:
+            x, _, flag, _ = daqp.solve(H, g, C, hi, lo, np.zeros(len(lo), dtype=np.int32))
+        if flag not in (1, 2):
+            raise SolverError(level, b, info.status.name, self.name,
+                              f"{info.iter} iterations, primal residual {info.pri_res:.2e}, dual residual "
+                              f"{info.dua_res:.2e}; DAQP's fallback exit flag {flag}")
+        self.exact += 1
+        return np.asarray(x)
 
     def _complementary(self, res, C, l, u) -> bool:
         """Whether every multiplier of ``res`` belongs to a bound its row is at (capped distance × |z|).
