@@ -136,9 +136,35 @@ class Kinematics:
         """(B,S,3) world centres of ``robot.collision_spheres``, in that order."""
         return self._out(self._sphere_centers_h()[..., :3])
 
-    def sphere_jacobians(self) -> torch.Tensor:
-        """(B,S,3,n) point Jacobians of all collision-sphere centres at once."""
-        return self._out(self._columns(self._sphere_centers_h(), self.robot._sphere_mask_flat))
+    def sphere_jacobians(self, index: torch.Tensor | None = None) -> torch.Tensor:
+        """(B,S,3,n) point Jacobians of all collision-sphere centres at once; with ``index``
+        (B,K) of sphere numbers (K,) unbatched, only those: (B,K,3,n), in that order.
+
+        A task that keeps its K closest spheres asks for those only (the clearance keeps 8
+        of YuMi's 21): the columns cost one small product per sphere.
+        """
+        if index is None:
+            return self._out(self._columns(self._sphere_centers_h(), self.robot._sphere_mask_flat))
+        r = self.robot
+        c = self._sphere_centers_h()                           # (B,S,4)
+        B, S = c.shape[:2]
+        idx = torch.as_tensor(index, device=c.device)
+        if idx.dtype not in (torch.int64, torch.int32) or idx.ndim not in (1, 2):
+            raise InputError(f"sphere_jacobians: index must be an integer tensor (B,K) or (K,), "
+                             f"got {idx.dtype} of shape {tuple(idx.shape)}")
+        if idx.ndim == 1:
+            idx = idx.expand(B, -1)
+        if idx.shape[0] != B:
+            raise InputError(f"sphere_jacobians: index has {idx.shape[0]} rows, the kinematics B={B}")
+        K, n = idx.shape[1], r.n_dof
+        try:   # gather checks the range itself: no extra pass over idx on the hot path
+            v = c.gather(1, idx.unsqueeze(-1).expand(-1, -1, 4))   # (B,K,4)
+        except RuntimeError:
+            raise InputError(f"sphere_jacobians: index out of range [0, {S}): "
+                             f"{idx.min().item()}..{idx.max().item()}") from None
+        J = v @ self._jacobian_basis()                         # (B,K,3n), fresh
+        J.mul_(r._sphere_mask.index_select(0, idx.reshape(-1)).view(B, K, -1))
+        return self._out(J.view(B, K, 3, n))
 
     def ee_position(self) -> torch.Tensor:
         """(B,3) world position of the end-effector point (``ee_link`` + ``tcp_offset``)."""

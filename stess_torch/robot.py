@@ -131,6 +131,7 @@ class Robot:
         self._sphere_local_h = torch.cat([local, torch.ones(len(S), 1, **dd)], dim=1).unsqueeze(-1)  # (S,4,1)
         self.sphere_radii = torch.tensor([s.radius for s in S], **dd)
         self._sphere_mask_flat = self._ancestors_flat[self._sphere_frames].reshape(-1)   # (S*3n,)
+        self._sphere_mask = self._ancestors_flat[self._sphere_frames]   # (S,3n)
 
     # ---- construction --------------------------------------------------------------------
 

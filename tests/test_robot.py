@@ -246,6 +246,26 @@ def test_batched_and_unbatched_agree(robots):
     assert kin.q.shape == (5, 7) and robot.kinematics(q[0]).q.shape == (7,)
 
 
+@pytest.mark.parametrize("name", ROBOTS)
+def test_sphere_jacobians_of_chosen_spheres_equal_those_of_all(robots, name):
+    # The clearance task asks for its kept spheres only: the same numbers, bit for bit.
+    from stess_torch.errors import InputError
+    robot = robots[name]
+    S = len(robot.collision_spheres)
+    q = random_q(robot, 4, seed=11)
+    kin = robot.kinematics(q)
+    idx = torch.randint(0, S, (4, 5), generator=torch.Generator().manual_seed(3))
+    every = kin.sphere_jacobians()
+    assert torch.equal(kin.sphere_jacobians(idx), every.gather(1, idx[..., None, None].expand(-1, -1, 3, robot.n_dof)))
+    assert torch.equal(robot.kinematics(q[1]).sphere_jacobians(idx[1]), every[1, idx[1]])
+    with pytest.raises(InputError, match="out of range"):
+        kin.sphere_jacobians(torch.full((4, 2), S))
+    with pytest.raises(InputError, match="integer"):
+        kin.sphere_jacobians(torch.zeros(4, 2))
+    with pytest.raises(InputError, match="rows"):
+        kin.sphere_jacobians(idx[:2])
+
+
 def test_to_float32_gives_float32_and_same_numbers(robots):
     robot = robots["yumi_right"]
     r32 = robot.to(dtype=torch.float32)

@@ -207,7 +207,7 @@ class SphereClearance(TaskDefinition):
         return torch.cat([o.signed_distance(centers) - r for o in self.obstacles], dim=1)
 
     def compute(self, kin: Kinematics) -> TaskRows:
-        c, Jc = kin.sphere_centers(), kin.sphere_jacobians()  # (B,S,3), (B,S,3,n)
+        c = kin.sphere_centers()  # (B,S,3)
         S = self.radii.numel()
         if c.shape[1] != S:
             raise InputError(f"SphereClearance: {S} radii but the kinematics has {c.shape[1]} spheres")
@@ -220,10 +220,12 @@ class SphereClearance(TaskDefinition):
             idx = e.topk(self.n_closest, dim=1, largest=False, sorted=False).indices
             e = e.gather(1, idx)
             grads = grads.gather(1, idx.unsqueeze(-1).expand(-1, -1, 3))
-            sphere = idx % S
+            # The Jacobians of the kept spheres only (8 of YuMi's 21 in Exp 2).
+            Jsel = kin.sphere_jacobians(idx % S)
         else:
+            Jc = kin.sphere_jacobians()   # (B,S,3,n)
             sphere = torch.arange(S, device=c.device).repeat(len(self.obstacles)).expand(c.shape[0], -1)
-        Jsel = Jc.gather(1, sphere[..., None, None].expand(-1, -1, 3, Jc.shape[-1]))
+            Jsel = Jc.gather(1, sphere[..., None, None].expand(-1, -1, 3, Jc.shape[-1]))
         J = (grads.unsqueeze(2) @ Jsel).squeeze(2)  # (B,rows,n)
         return TaskRows(e, J, *_interval(e, self.margin, INF, self.dim))
 
