@@ -25,6 +25,7 @@ import torch
 
 from .errors import InputError, UnknownLinkError
 from .kinematics import Kinematics
+from .kinematics_pinocchio import CompiledKinematics, PinocchioChain, pinocchio_available
 from .robots import KNOWN_ROBOTS
 from .spheres import FitOptions, fit_link, has_fittable_geometry
 from .urdf import UrdfJoint, build_chain_quietly, joint_transform, parse_urdf, use_exact_offsets
@@ -133,6 +134,21 @@ class Robot:
         self._sphere_mask_flat = self._ancestors_flat[self._sphere_frames].reshape(-1)   # (S*3n,)
         self._sphere_mask = self._ancestors_flat[self._sphere_frames]   # (S,3n)
 
+        # NumPy copies of the constants for the compiled path (kinematics_pinocchio.py)
+        self._dof_frames_np = self._dof_frames.cpu().numpy()
+        self._dof_axes_np = self._dof_axes.cpu().numpy()
+        self._axis_sign_np = None if self._axis_sign is None else self._axis_sign.cpu().numpy()
+        self._cross_index_np = self._cross_index.cpu().numpy()
+        self._cross_sign_np = self._cross_sign.cpu().numpy()
+        self._dof_revolute_np = self._dof_revolute.cpu().numpy()
+        self._sphere_frames_np = self._sphere_frames.cpu().numpy()
+        self._sphere_local_np = self._sphere_local_h.cpu().numpy()
+        # "torch" by default: Pinocchio's FK differs from it at 1e-16, which a chaotic Exp 2 roll-out
+        # grows to 0.1 rad within a trial (docs/scale.md); "auto" is the fast path, opted into
+        self._kinematics_mode = "torch"
+        self._pinocchio = None            # the PinocchioChain, built on first use (False: not installed)
+        self.pinocchio_max_batch = 8      # "auto": B <= 8 on Pinocchio (bench: the break-even is ~12-16)
+
     # ---- construction --------------------------------------------------------------------
 
     @classmethod
@@ -227,7 +243,12 @@ class Robot:
         return Robot(name=self.name, urdf_path=self.urdf_path, chain=chain, ee_link=self.ee_link,
                      tcp_offset=self.tcp_offset, q_lower=self.q_lower, q_upper=self.q_upper,
                      qd_max=self.qd_max, q_home=self.q_home, collision_spheres=self.collision_spheres,
-                     off_chain_joint_positions=self.off_chain_joint_positions, static_spheres=self.static_spheres)
+                     off_chain_joint_positions=self.off_chain_joint_positions,
+                     static_spheres=self.static_spheres).use_kinematics(*self._kinematics_args())
+
+    def _kinematics_args(self) -> tuple[str, int]:
+        # "pinocchio" on a robot moved off the CPU/float64 raises there: the request cannot be met
+        return self._kinematics_mode, self.pinocchio_max_batch
 
     # ---- kinematics ----------------------------------------------------------------------
 
@@ -254,6 +275,38 @@ class Robot:
     def static_radii(self) -> torch.Tensor:
         return torch.tensor([s.radius for s in self.static_spheres], dtype=self.dtype, device=self.device)
 
+    KINEMATICS_MODES = ("auto", "torch", "pinocchio")
+
+    @property
+    def kinematics_mode(self) -> str:
+        """"torch", "auto" or "pinocchio" (``use_kinematics``)."""
+        return self._kinematics_mode
+
+    def use_kinematics(self, mode: str = "auto", max_batch: int = 8) -> "Robot":
+        """Which FK ``kinematics(q)`` runs (returns self).
+
+        "torch" (the default): pytorch-kinematics always (batched, differentiable, any device).
+        "auto": Pinocchio (kinematics_pinocchio.py) for batches of at most ``max_batch`` on the
+        CPU in float64 when q needs no gradient and Pinocchio is installed, else pytorch-kinematics;
+        the two agree to ~1e-15. "pinocchio": Pinocchio for every call, any batch size; raises
+        ``InputError`` here when it cannot be had (not installed, not CPU float64) and in
+        ``kinematics`` for a q that requires grad.
+        """
+        if mode not in self.KINEMATICS_MODES:
+            raise InputError(f"kinematics: unknown mode {mode!r}; expected one of {list(self.KINEMATICS_MODES)}")
+        if isinstance(max_batch, bool) or not isinstance(max_batch, int) or max_batch < 1:
+            raise InputError(f"kinematics: max_batch must be an integer >= 1, got {max_batch!r}")
+        chain = None
+        if mode == "pinocchio":
+            if not self._plain:
+                raise InputError(f"kinematics='pinocchio' runs on the CPU in float64; robot {self.name!r} is "
+                                 f"{self.dtype} on {self.device}: use 'auto' or 'torch'")
+            chain = PinocchioChain(self)      # raises InputError when Pinocchio is not installed
+        self._kinematics_mode = mode
+        self._pinocchio = chain
+        self.pinocchio_max_batch = max_batch   # read in "auto" mode only
+        return self
+
     def kinematics(self, q) -> Kinematics:
         """One batched FK pass at q (B,n) or (n,); returns the frames and their Jacobians."""
         q = torch.as_tensor(q)
@@ -263,7 +316,36 @@ class Robot:
         batched = q.ndim == 2
         q = q.to(dtype=self.dtype, device=self.device)
         q2 = q if batched else q.unsqueeze(0)
+        mode = self._kinematics_mode
+        if mode != "torch":
+            grad = q2.requires_grad and torch.is_grad_enabled()
+            if mode == "pinocchio":
+                if grad:
+                    raise InputError("kinematics='pinocchio' has no gradients, and q requires grad: "
+                                     "use 'auto' (pytorch-kinematics where gradients are needed) or 'torch'")
+                if not self._pinocchio:   # unpickled: build it again (it was there when asked for)
+                    self._pinocchio = PinocchioChain(self)
+                return CompiledKinematics(self, q2, batched)
+            if not grad and q2.shape[0] <= self.pinocchio_max_batch and self._auto_chain():
+                return CompiledKinematics(self, q2, batched)
         return Kinematics(self, q2, self._chain.forward_kinematics_tensor(q2), batched)
+
+    @property
+    def _plain(self) -> bool:
+        return self.device.type == "cpu" and self.dtype == torch.float64
+
+    def _auto_chain(self) -> bool:
+        """Whether "auto" can use Pinocchio: built on first use, so a robot that never runs small
+        batches never imports it (False, once, when it is not installed: logged at debug level)."""
+        if self._pinocchio is None:
+            self._pinocchio = PinocchioChain(self) if self._plain and pinocchio_available() else False
+        return self._pinocchio is not False
+
+    def __getstate__(self) -> dict:
+        # Pinocchio's model is rebuilt where the robot is unpickled (worker processes)
+        state = self.__dict__.copy()
+        state["_pinocchio"] = None
+        return state
 
     @staticmethod
     def _select(frames: torch.Tensor, index: torch.Tensor, run: tuple[int, int] | None) -> torch.Tensor:

@@ -65,12 +65,14 @@ def recorded_scene(trial: Path) -> Scene | None:
 
 
 def replay_robot(cfg, scene: Scene | None) -> Robot:
-    """The run's robot: rebuilt from scene.json when there is one, else ``Robot.load(robot.name)``."""
+    """The run's robot: rebuilt from scene.json when there is one, else ``Robot.load(robot.name)``;
+    with the run's ``robot.kinematics`` (the FK it ran on, to rounding the same, not bit for bit)."""
+    mode = str(cfg.robot.get("kinematics", "torch"))
     if scene is None:
-        return Robot.load(cfg.robot.name)
+        return Robot.load(cfg.robot.name).use_kinematics(mode)
     if scene.robot_name != cfg.robot.name:
         raise InputError(f"scene.json is for robot {scene.robot_name!r}, the run's config for {cfg.robot.name!r}")
-    return scene.load_robot()
+    return scene.load_robot().use_kinematics(mode)
 
 
 def _solver_spec(cfg, grasp: bool = False) -> dict:

@@ -26,6 +26,9 @@ view: false         # stream the newest roll-out of each trial to a browser (vis
 view_port: 8080     # the live view's port on 127.0.0.1
 robot:
   ee_link: null     # another end-effector link of the robot's URDF (null: the robot's own)
+  kinematics: torch # FK: torch (pytorch-kinematics), auto (Pinocchio for batches of <= 8 arms on the CPU without
+                    # gradients, if installed: ~15x faster FK at B=1, equal to 1e-15, not bit for bit), or
+                    # pinocchio (always; an error where it cannot be had). pip install -e '.[fast]'
 
 hydra:
   run:

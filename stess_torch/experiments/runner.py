@@ -74,6 +74,8 @@ class TrialRunner:
         self._check_counts()
         with config_context(f"robot.name={cfg.robot.name!r}"):
             self.robot = self.load_robot()
+        with config_context(f"robot.kinematics={cfg.robot.get('kinematics', 'torch')!r}"):
+            self.robot.use_kinematics(str(cfg.robot.get("kinematics", "torch")))
         self.check_solver()
         with config_context(f"exp={self.exp.name!r}"):
             self.setup = self.build_setup()

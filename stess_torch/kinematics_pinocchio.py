@@ -1,0 +1,173 @@
+"""Compiled kinematics for small batches: the chain's frames by Pinocchio, the Jacobians in NumPy.
+
+At B = 1 a pytorch-kinematics FK pass is ~60 small tensor ops (~300 µs of per-op
+overhead on this machine); Pinocchio's is a few µs of C++. ``PinocchioChain`` is a
+Pinocchio model built from the robot's own pytorch-kinematics chain (same frames,
+same float64 offsets, same joint axes), so the two agree to rounding (1e-15 here;
+tests/test_kinematics_pinocchio.py holds them to 1e-12 on every known robot).
+``CompiledKinematics`` is a :class:`~stess_torch.kinematics.Kinematics` whose frames
+come from it and whose Jacobian basis and sphere centres are built in NumPy: every
+task sees the same interface and gets torch tensors.
+
+It has no gradients, runs on the CPU and in float64 only; ``Robot.kinematics``
+decides when it is used (``Robot.use_kinematics``).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+
+from .errors import InputError
+from .kinematics import Kinematics
+
+if TYPE_CHECKING:
+    from .robot import Robot
+
+__all__ = ["PinocchioChain", "CompiledKinematics", "pinocchio_available"]
+
+_log = logging.getLogger(__name__)
+_pin = None          # the module once imported; False when it is not installed
+
+
+def _import_pin():
+    global _pin
+    if _pin is None:
+        try:
+            import pinocchio
+            _pin = pinocchio
+        except ImportError as e:
+            _log.debug("pinocchio is not installed (%s): kinematics stay on pytorch-kinematics", e)
+            _pin = False
+    return _pin
+
+
+def pinocchio_available() -> bool:
+    """Whether ``import pinocchio`` works (package ``pin``, extra ``fast``)."""
+    return bool(_import_pin())
+
+
+def _joint_model(pin, kind: int, axis: np.ndarray):
+    """Pinocchio's joint for a pytorch-kinematics joint type (1 revolute, 2 prismatic) about ``axis``."""
+    unit = {(1, 0): pin.JointModelRX, (1, 1): pin.JointModelRY, (1, 2): pin.JointModelRZ,
+            (2, 0): pin.JointModelPX, (2, 1): pin.JointModelPY, (2, 2): pin.JointModelPZ}
+    k = int(np.argmax(np.abs(axis)))
+    if axis[k] == 1.0 and np.count_nonzero(axis) == 1:   # the usual URDF case: an aligned joint
+        return unit[(kind, k)]()
+    a = axis / np.linalg.norm(axis)
+    return pin.JointModelRevoluteUnaligned(a) if kind == 1 else pin.JointModelPrismaticUnaligned(a)
+
+
+class PinocchioChain:
+    """A Pinocchio model of ``robot``'s chain: one joint per degree of freedom, one frame per chain link.
+
+    pytorch-kinematics computes frame f as ``T[parent] @ offset[f] @ motion_f(q)``; each
+    joint here is placed at the product of the fixed offsets since the previous joint,
+    and each link's frame at that product in its joint's frame.
+    """
+
+    def __init__(self, robot: "Robot"):
+        pin = _import_pin()
+        if not pin:
+            raise InputError("kinematics='pinocchio' needs Pinocchio: pip install -e '.[fast]' (package pin)")
+        chain = robot._chain
+        static = chain._static_offsets.detach().cpu().to(torch.float64).numpy()   # (F,4,4)
+        parents = chain._direct_parent_idx.tolist()
+        kinds = chain.joint_type_indices.tolist()
+        jidx = chain._joint_indices_clamped.tolist()
+        axes = chain.axes.detach().cpu().to(torch.float64).numpy()
+        model = pin.Model()
+        # frame f -> (pinocchio joint id, placement of f in that joint's frame as 4x4)
+        where: list[tuple[int, np.ndarray]] = []
+        q_index = np.empty(robot.n_dof, dtype=np.int64)   # our joint j -> its entry of pinocchio's q
+        for f in range(len(static)):
+            parent_joint, above = (0, np.eye(4)) if parents[f] < 0 else where[parents[f]]
+            placement = above @ static[f]
+            if kinds[f] == 0:
+                where.append((parent_joint, placement))
+                continue
+            if kinds[f] not in (1, 2):
+                raise InputError(f"{robot.name}: joint type {kinds[f]} of link {robot.link_names[f]!r} "
+                                 "is neither revolute nor prismatic")
+            jid = model.addJoint(parent_joint, _joint_model(pin, kinds[f], axes[jidx[f]]),
+                                 pin.SE3(placement[:3, :3].copy(), placement[:3, 3].copy()), f"j{f}")
+            q_index[jidx[f]] = model.joints[jid].idx_q
+            where.append((jid, np.eye(4)))
+        for f, (jid, placement) in enumerate(where):
+            model.addFrame(pin.Frame(f"f{f}", jid, pin.SE3(placement[:3, :3].copy(), placement[:3, 3].copy()),
+                                     pin.FrameType.OP_FRAME))
+        if model.nq != robot.n_dof:
+            raise InputError(f"{robot.name}: the Pinocchio model has {model.nq} joint coordinates, "
+                             f"the chain {robot.n_dof}")
+        self.model = model
+        self.data = model.createData()
+        self._pin = pin
+        self._q_index = q_index
+        self._identity_q = bool(np.array_equal(q_index, np.arange(robot.n_dof)))
+        self._frame_ids = [model.getFrameId(f"f{f}") for f in range(len(where))]
+
+    def frames(self, q: np.ndarray) -> np.ndarray:
+        """(F,B,4,4) world frames of every chain link, pytorch-kinematics' frame order, at q (B,n)."""
+        pin, model, data, ids = self._pin, self.model, self.data, self._frame_ids
+        B = q.shape[0]
+        out = np.empty((len(ids), B, 4, 4))
+        for b in range(B):
+            qb = q[b] if self._identity_q else q[b, np.argsort(self._q_index)]
+            pin.framesForwardKinematics(model, data, qb)
+            oMf = data.oMf
+            for i, fid in enumerate(ids):
+                out[i, b] = oMf[fid].homogeneous
+        return out
+
+
+def _cross_cols(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products along axis 1 of (B,3,n) arrays (np.cross's wrapper costs more than this)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=1)
+
+
+class CompiledKinematics(Kinematics):
+    """:class:`Kinematics` from Pinocchio's frames, its Jacobian basis and sphere centres in NumPy.
+
+    Same outputs as the pytorch-kinematics path (to rounding), no autograd graph.
+    """
+
+    def __init__(self, robot: "Robot", q: torch.Tensor, batched: bool):
+        frames = robot._pinocchio.frames(q.detach().numpy())
+        self._frames_np = frames
+        super().__init__(robot, q, torch.from_numpy(frames), batched)
+
+    def _jacobian_basis(self) -> torch.Tensor:
+        if self._basis is None:
+            r = self.robot
+            T = self._frames_np[r._dof_frames_np]                   # (n,B,4,4) joint frames
+            B = T.shape[1]
+            if r._axis_column is not None:
+                zT = T[..., :3, r._axis_column].transpose(1, 2, 0)   # (B,3,n) world axes
+                if r._axis_sign is not None:
+                    zT = zT * r._axis_sign_np
+            else:
+                zT = np.einsum("nbij,nj->bin", T[..., :3, :3], r._dof_axes_np)
+            oT = T[..., :3, 3].transpose(1, 2, 0)                    # (B,3,n) world joint origins
+            zxe = zT[:, r._cross_index_np] * r._cross_sign_np       # (B,9,n): rows (l,i) of z_j x e_l
+            w = _cross_cols(oT, zT)                                  # o_j x z_j
+            if not r._all_revolute:
+                rev = r._dof_revolute_np
+                zxe = zxe * rev
+                w = np.where(rev, w, zT)
+            self._basis = torch.from_numpy(np.concatenate([zxe, w], axis=1).reshape(B, 4, -1))
+        return self._basis
+
+    def _sphere_centers_h(self) -> torch.Tensor:
+        if self._centers is None:
+            r = self.robot
+            r._require_spheres()
+            T = self._frames_np[r._sphere_frames_np]                 # (S,B,4,4)
+            # (S,B,4,4) @ (S,1,4,1): each sphere's centre in every batch element
+            c = np.matmul(T, r._sphere_local_np[:, None])[..., 0]    # (S,B,4)
+            self._centers = torch.from_numpy(c.transpose(1, 0, 2))
+        return self._centers
