@@ -31,7 +31,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["equality_cost", "unconstrained_optimum", "active_set_optimum", "rows_at_bounds", "polish"]
+__all__ = ["equality_cost", "unconstrained_optimum", "active_set_optimum", "rows_at_bounds", "polish",
+           "polish_one", "multiplier_gaps"]
 
 
 def _bmv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -128,14 +129,21 @@ def polish(H, g, C, lo, hi, x, y, tol: float, active_tol: float = 1e-6, y_min: f
     return active_set_optimum(H, g, C, lo, hi, at_lo, at_hi, tol)
 
 
-def polish_one(H, g, C, lo, hi, x, y, tol: float, active_tol: float = 1e-6, y_min: float = 1e-12):
+def multiplier_gaps(C, lo, hi, x, y):
+    """(C x, y > 0, distance of each row from the bound its multiplier belongs to) of one answer:
+    what the complementarity check and ``polish_one`` both read, computed once."""
+    v = C @ x
+    up = y > 0
+    return v, up, np.where(up, hi - v, v - lo)
+
+
+def polish_one(H, g, C, lo, hi, x, y, tol: float, active_tol: float = 1e-6, y_min: float = 1e-12, gaps=None):
     """``polish`` for one QP (H (n,n), C (m,n), ...), in few numpy calls (it runs on every
     ProxSuite answer at B=1): a KKT system over the held rows only, whose residual covers
     stationarity and the held rows at once. The held set is chosen as in ``polish`` up to
-    the tolerance's scale (here relative to the row's value)."""
-    v = C @ x
-    up = y > 0
-    dist = np.where(up, hi - v, v - lo)   # to the bound the multiplier belongs to
+    the tolerance's scale (here relative to the row's value). ``gaps``: ``multiplier_gaps``
+    of (x, y) when the caller has them."""
+    v, up, dist = multiplier_gaps(C, lo, hi, x, y) if gaps is None else gaps
     S = np.flatnonzero((np.abs(y) > y_min) & (dist <= active_tol * (1.0 + np.abs(v))))
     n, s = len(x), len(S)
     up = up[S]

@@ -38,7 +38,7 @@ import numpy as np
 import proxsuite
 
 from ...errors import InputError
-from .active_set import polish, polish_one
+from .active_set import multiplier_gaps, polish, polish_one
 from .base import CascadeBackend, ReducedLevel, SolverError
 
 __all__ = ["ProxsuiteBackend"]
@@ -259,13 +259,20 @@ class ProxsuiteBackend(CascadeBackend):
         for i, b, qp, Cj, lj, uj, Hj, gj in work:
             res = qp.results
             info = res.info
-            if info.status != _SOLVED or not self._complementary(res, Cj, lj, uj):
+            # The check's row values and gaps are the polish's too: computed once per answer.
+            gaps = None
+            if info.status == _SOLVED:
+                gaps = multiplier_gaps(Cj, lj, uj, res.x, res.z)
+            if gaps is None or not self._complementary(res, Cj, lj, uj, gaps):
                 self.retries += 1
                 res = self._retry(qp)
                 info = res.info
                 status = info.status.name
-                if info.status == _SOLVED and not self._complementary(res, Cj, lj, uj):
-                    status = "solved, but not complementary"
+                gaps = None
+                if info.status == _SOLVED:
+                    gaps = multiplier_gaps(Cj, lj, uj, res.x, res.z)
+                    if not self._complementary(res, Cj, lj, uj, gaps):
+                        status = "solved, but not complementary"
                 if status != _SOLVED.name:
                     lb.sig[b] = ("failed",)   # force a rebuild next time
                     raise SolverError(prob.level, b, status, self.name,
@@ -274,7 +281,7 @@ class ProxsuiteBackend(CascadeBackend):
             z[i] = res.x[:r]
             iters[i] = info.iter
             if self.polish:
-                answers.append((i, Hj, gj, Cj, lj, uj, res.x, res.z))
+                answers.append((i, Hj, gj, Cj, lj, uj, res.x, res.z, gaps))
         if answers:
             self._polish(answers, r, z)
         return z, iters
@@ -292,8 +299,8 @@ class ProxsuiteBackend(CascadeBackend):
         answer whose set fails the checks (a degenerate row, say) keeps ProxSuite's x.
         """
         if len(answers) == 1:   # B=1 and small levels: no stacking (half the cost)
-            i, Hj, g, C, lo, hi, x, y = answers[0]
-            xp, ok = polish_one(self._full_H(Hj, r, len(g)), g, C, lo, hi, x, y, self.kkt_tol)
+            i, Hj, g, C, lo, hi, x, y, gaps = answers[0]
+            xp, ok = polish_one(self._full_H(Hj, r, len(g)), g, C, lo, hi, x, y, self.kkt_tol, gaps=gaps)
             if ok:
                 z[i] = xp[:r]
             else:
@@ -311,7 +318,7 @@ class ProxsuiteBackend(CascadeBackend):
                 if good:
                     z[a[0]] = xa[:r]
 
-    def _complementary(self, res, C, l, u) -> bool:
+    def _complementary(self, res, C, l, u, gaps=None) -> bool:
         """Whether every multiplier of ``res`` belongs to a bound its row is at (capped distance × |z|).
 
         ProxQP has been seen to return, with status "solved" and a duality gap of
@@ -319,11 +326,11 @@ class ProxsuiteBackend(CascadeBackend):
         had the lower bound's sign (|z| 5e-6, the row 14 away from that bound):
         1e-2 from the optimum. Such an answer gets the cold retries.
         """
-        x, z = res.x, res.z
+        z = res.z
         if not len(z):
             return True
-        v = C @ x
-        gap = np.where(z > 0, u - v, v - l)   # how far each row is from the bound its multiplier belongs to
+        # how far each row is from the bound its multiplier belongs to (the polish reads the same gaps)
+        gap = (gaps if gaps is not None else multiplier_gaps(C, l, u, res.x, z))[2]
         # Capped at 1: an infinite distance times a 1e-90 multiplier is no violation. NaN fails.
         return float(np.max(np.abs(z) * np.minimum(gap, 1.0))) <= self.complementarity_tol
 
