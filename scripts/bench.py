@@ -17,6 +17,8 @@ Figures (µs per control step unless noted):
                         every answer at its active set (repeatability, proxsuite_backend.py _polish),
                         interleaved rounds: {"polished", "unpolished", "cost"} (medians, µs per step)
   step_us_b1            a whole control step at B=1: FK, tasks, cascade, integration
+  fk_jac_us_auto, step_us_b1_auto   the same with robot.kinematics=auto (Pinocchio FK, when installed);
+                        the peer rounds time it too ("ours_auto")
   peers                 the same step by pink (+ DAQP) and mink on the same arm (scripts/bench_peers.py:
                         the task sets, what each lacks), in interleaved rounds with ours from the same
                         start: {"step_us": medians, "round_medians_us", "setup", "skipped": reasons};
@@ -135,9 +137,11 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
 
     import bench_peers
 
-    def ours():
-        h = yumi_stack(robot, "proxsuite")
-        state = {"q": robot.q_home.unsqueeze(0).clone()}
+    fast = fast_robot(robot)
+
+    def ours(rob=robot):
+        h = yumi_stack(rob, "proxsuite")
+        state = {"q": rob.q_home.unsqueeze(0).clone()}
 
         def step():
             state["q"] = state["q"] + DT * h(state["q"])
@@ -147,6 +151,10 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
               "pink": lambda: bench_peers.setup_pink(robot, TARGET, DT),
               "mink": lambda: bench_peers.setup_mink(robot, TARGET, bench_plate(), DT)}
     out: dict = {"skipped": {}, "setup": {}, "versions": {}}
+    if fast is not None:   # the same step with robot.kinematics=auto (Pinocchio FK at B=1)
+        makers = {"ours": ours, "ours_auto": lambda: ours(fast), **{k: v for k, v in makers.items() if k != "ours"}}
+    else:
+        out["skipped"]["ours_auto"] = "Pinocchio is not installed (pip install -e .[fast])"
     for name in ("pink", "mink"):
         try:
             _, info = makers[name]()
@@ -180,6 +188,13 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
     out["round_medians_cpu_us"] = cpu
     out["step_cpu_us"] = {k: float(np.median(v)) for k, v in cpu.items()}
     return out
+
+
+def fast_robot(robot):
+    """A copy of ``robot`` with the compiled kinematics for small batches ("auto"), or None without Pinocchio."""
+    from stess_torch.kinematics_pinocchio import pinocchio_available
+
+    return robot.to().use_kinematics("auto") if pinocchio_available() else None
 
 
 def whole_step_rate(robot, solver: str, B: int, steps: int) -> float:
@@ -281,6 +296,14 @@ def main(argv=None) -> dict:
 
     with torch.inference_mode():
         out["fk_jac_us"] = median_us(fk_jac, steps)
+    fast = fast_robot(robot)
+    if fast is not None:
+        def fk_jac_auto():
+            kin = fast.kinematics(q)
+            kin.sphere_jacobians(), kin.ee_jacobian()
+
+        with torch.inference_mode():
+            out["fk_jac_us_auto"] = median_us(fk_jac_auto, steps)
 
     levels = record_levels(robot, steps)
     cas = bench_cascade(lambda t: levels[t], steps, naive_steps=min(steps, 100), rounds=1 if args.quick else 3)
@@ -297,6 +320,14 @@ def main(argv=None) -> dict:
         state["q"] = state["q"] + DT * h(state["q"])
 
     out["step_us_b1"] = median_us(control_step, steps)
+    if fast is not None:
+        h_fast = yumi_stack(fast, "proxsuite")
+        state_fast = {"q": fast.q_home.unsqueeze(0).clone()}
+
+        def control_step_auto():
+            state_fast["q"] = state_fast["q"] + DT * h_fast(state_fast["q"])
+
+        out["step_us_b1_auto"] = median_us(control_step_auto, steps)
     big = None if args.quick else 1024
     peers = out["peers"] = peer_rounds(robot, steps, 1 if args.quick else 5, big)
     out["steps_per_s"] = {name: {str(B): whole_step_rate(robot, name, B, max(10, steps // (1 + B // 64)))
@@ -312,6 +343,10 @@ def main(argv=None) -> dict:
         if name in peers["step_us"]:
             out["ratios"][f"step_us_b1_ours_over_{name}"] = peers["step_us"]["ours"] / peers["step_us"][name]
             out["ratios"][f"step_cpu_us_b1_ours_over_{name}"] = peers["step_cpu_us"]["ours"] / peers["step_cpu_us"][name]
+            if "ours_auto" in peers["step_us"]:
+                out["ratios"][f"step_us_b1_ours_auto_over_{name}"] = peers["step_us"]["ours_auto"] / peers["step_us"][name]
+                out["ratios"][f"step_cpu_us_b1_ours_auto_over_{name}"] = (peers["step_cpu_us"]["ours_auto"]
+                                                                         / peers["step_cpu_us"][name])
             if big:
                 out["ratios"][f"arm_steps_per_s_B{big}_ours_over_{name}_B1"] = \
                     peers["step_us"][f"ours_B{big}_arm_steps_per_s"] / (1e6 / peers["step_us"][name])

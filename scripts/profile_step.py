@@ -28,7 +28,7 @@ import torch  # noqa: E402
 
 from stess_torch.experiments.config import compose_config  # noqa: E402
 from stess_torch.experiments.reach import build_reach  # noqa: E402
-from stess_torch.hierarchy.level import Level  # noqa: E402
+from stess_torch.hierarchy.task_hierarchy import stack_level  # noqa: E402
 from stess_torch.policies.rbf import RBFPolicy  # noqa: E402
 from stess_torch.robot import Robot  # noqa: E402
 
@@ -82,7 +82,7 @@ def main(argv=None):
             for t in lvl:
                 r, l, u = timed(f"task {t.name}", t.compute, kin)
                 A.append(r.J), lo.append(l), hi.append(u)
-            levels.append(timed("level build", lambda: Level(torch.cat(A, 1), torch.cat(lo, 1), torch.cat(hi, 1))))
+            levels.append(timed("level build", stack_level, lvl, A, lo, hi))
         sol = timed("cascade", h.solver.solve, levels)
         q = timed("integrate", lambda: q + dt * sol.qdot)
         parts.setdefault("whole step", []).append(clock() - t_all)

@@ -31,6 +31,16 @@ class HierarchyStep:
     violations: dict[str, torch.Tensor] = field(default_factory=dict)  # task name -> (B,) max slack
 
 
+def stack_level(tasks: list[Task], A: list[torch.Tensor], lower: list[torch.Tensor],
+                upper: list[torch.Tensor]) -> Level:
+    """One Level of the tasks' rows (J, bounds on J q̇), named after its tasks, so that a bad row's
+    error says which task produced it. A level of one task (every level of the reach stacks)
+    takes its rows as they are: no concatenation."""
+    if len(A) == 1:
+        return Level(A[0], lower[0], upper[0], name=tasks[0].name)
+    return Level(torch.cat(A, 1), torch.cat(lower, 1), torch.cat(upper, 1), name="+".join(t.name for t in tasks))
+
+
 def make_solver(solver, damping: float = 1e-4) -> CascadeSolver:
     """A CascadeSolver from a backend name, a mapping ``{"backend": name, **options}``
     (the ``solver`` config group minus ``damping``), or a CascadeSolver (used as is)."""
@@ -104,9 +114,7 @@ class TaskHierarchy:
                 A.append(r.J), lo.append(l), hi.append(u)
                 span.append((t.name, start, start + r.m))
                 start += r.m
-            # Named after its tasks, so a bad row's error says which task produced it.
-            qp_levels.append(Level(torch.cat(A, 1), torch.cat(lo, 1), torch.cat(hi, 1),
-                                   name="+".join(t.name for t in lvl)))
+            qp_levels.append(stack_level(lvl, A, lo, hi))
             spans.append(span)
         sol = self.solver.solve(qp_levels)
         violations = {}
