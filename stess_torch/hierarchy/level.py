@@ -7,6 +7,8 @@ input are remembered so that the cascade returns tensors where they came from.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 
@@ -32,6 +34,7 @@ def _to_numpy(x, what: str, name: str) -> np.ndarray:
 
 
 _all = np.logical_and.reduce   # ndarray.all without its Python wrapper
+_MAX = float(np.finfo(np.float64).max)
 
 
 def _first_index(mask: np.ndarray) -> tuple[int, ...]:
@@ -87,10 +90,12 @@ class Level:
             lo = lo[None] if B == 1 else np.broadcast_to(lo, (B, m))
         if up.ndim == 1:
             up = up[None] if B == 1 else np.broadcast_to(up, (B, m))
-        # One cheap pass for the common case; the detailed diagnosis only on failure.
-        # (lo <= up) is False for NaN, so it covers NaN bounds and lower > upper.
-        if not (_all(np.isfinite(A_np), None) and _all(lo <= up, None) and _all(lo < np.inf, None)
-                and _all(up > -np.inf, None)):
+        # Few numpy calls for the common case; the detailed diagnosis only on failure. A's sum is
+        # finite when every entry is (an overflowing sum only costs the diagnosis, which then passes).
+        # With lower raised to -MAX and upper cut to MAX, lower <= upper fails for NaN, lower > upper,
+        # lower = +inf and upper = -inf: every bad bound.
+        if not (math.isfinite(np.add.reduce(A_np, axis=None))
+                and _all(np.maximum(lo, -_MAX) <= np.minimum(up, _MAX), None)):
             self._diagnose(label, A_np, lo, up)
         self.A_np = A_np
         self.lower_np = lo if lo.flags.c_contiguous else np.ascontiguousarray(lo)
@@ -111,7 +116,10 @@ class Level:
             raise InputError(f"{label}: lower > upper at row {i}, batch {b}: "
                              f"lower={float(lo[b, i])}, upper={float(up[b, i])}")
         # lower=+inf or upper=-inf can only be met with an infinite slack.
-        b, i = _first_index((lo == np.inf) | (up == -np.inf))
+        bad = (lo == np.inf) | (up == -np.inf)
+        if not bad.any():
+            return   # a false alarm of the fast check (A's sum overflowed): the level is fine
+        b, i = _first_index(bad)
         raise InputError(f"{label}: row {i}, batch {b} has an unsatisfiable bound "
                          f"(lower={float(lo[b, i])}, upper={float(up[b, i])})")
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+import numpy as np
 import torch
 
 from ..errors import InputError, SafetyViolation
@@ -119,11 +120,21 @@ class TaskHierarchy:
         sol = self.solver.solve(qp_levels)
         violations = {}
         for i in self.safety_levels:
-            slack = sol.slacks[i].abs()
+            w = sol.slacks[i]
+            if w.requires_grad or w.device.type != "cpu":
+                slack = w.abs()
+                for name, a, b in spans[i]:
+                    worst = slack[:, a:b].max(dim=1).values
+                    if (worst > self.slack_tol).any():
+                        violations[name] = worst
+                continue
+            # The cascade's slacks are NumPy arrays seen as tensors: checked in NumPy (a few µs less a level).
+            slack = np.abs(w.numpy())
+            slack = slack if slack.ndim == 2 else slack[None]
             for name, a, b in spans[i]:
-                worst = slack[:, a:b].max(dim=1).values
-                if (worst > self.slack_tol).any():
-                    violations[name] = worst
+                worst = np.maximum.reduce(slack[:, a:b], axis=1)
+                if np.logical_or.reduce(worst > self.slack_tol):
+                    violations[name] = torch.from_numpy(worst).to(w.dtype)
         if violations and self.strict:
             detail = ", ".join(f"{k}: {v.max().item():.3g}" for k, v in violations.items())
             raise SafetyViolation(f"safety tasks cannot be met (max slack) {detail}")

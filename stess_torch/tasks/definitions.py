@@ -212,9 +212,13 @@ class SphereClearance(TaskDefinition):
         if c.shape[1] != S:
             raise InputError(f"SphereClearance: {S} radii but the kinematics has {c.shape[1]} spheres")
         r = self.radii.to(c)
-        pairs = [o.distance_and_gradient(c) for o in self.obstacles]
-        e = torch.cat([d - r for d, _ in pairs], dim=1)  # (B,S·O)
-        grads = torch.cat([g for _, g in pairs], dim=1)  # (B,S·O,3)
+        if len(self.obstacles) == 1:   # one obstacle (the plate): no concatenation, ~2 torch ops less a step
+            d, grads = self.obstacles[0].distance_and_gradient(c)
+            e = d - r                                     # (B,S)
+        else:
+            pairs = [o.distance_and_gradient(c) for o in self.obstacles]
+            e = torch.cat([d - r for d, _ in pairs], dim=1)  # (B,S·O)
+            grads = torch.cat([g for _, g in pairs], dim=1)  # (B,S·O,3)
         if self.n_closest is not None:
             # Select first, so only the kept rows pay for their Jacobian.
             idx = e.topk(self.n_closest, dim=1, largest=False, sorted=False).indices
