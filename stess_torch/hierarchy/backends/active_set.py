@@ -35,6 +35,9 @@ __all__ = ["equality_cost", "unconstrained_optimum", "active_set_optimum", "rows
            "polish_one", "multiplier_gaps"]
 
 
+_and = np.logical_and.reduce
+
+
 def _bmv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
     return np.matmul(A, x[:, :, None])[:, :, 0]
 
@@ -144,7 +147,7 @@ def polish_one(H, g, C, lo, hi, x, y, tol: float, active_tol: float = 1e-6, y_mi
     the tolerance's scale (here relative to the row's value). ``gaps``: ``multiplier_gaps``
     of (x, y) when the caller has them."""
     v, up, dist = multiplier_gaps(C, lo, hi, x, y) if gaps is None else gaps
-    S = np.flatnonzero((np.abs(y) > y_min) & (dist <= active_tol * (1.0 + np.abs(v))))
+    S = ((np.abs(y) > y_min) & (dist <= active_tol * (1.0 + np.abs(v)))).nonzero()[0]
     n, s = len(x), len(S)
     up = up[S]
     b = np.where(up, hi[S], lo[S])
@@ -162,7 +165,8 @@ def polish_one(H, g, C, lo, hi, x, y, tol: float, active_tol: float = 1e-6, y_mi
     xp = sol[:n]
     vp = C @ xp
     vp[S] = b   # held rows: checked by the residual
-    # NaN fails every comparison.
-    ok = (np.abs(K @ sol - rhs).max() <= tol and bool(np.all((vp >= lo) & (vp <= hi)))
-          and bool(np.all(np.where(up, sol[n:], -sol[n:]) >= 0)))
+    # NaN fails every comparison (and propagates through the max). Ufunc reductions: the
+    # ndarray.max / np.all wrappers cost more than the work on these few rows.
+    ok = bool(np.maximum.reduce(np.abs(K @ sol - rhs)) <= tol and _and((vp >= lo) & (vp <= hi))
+              and _and(np.where(up, sol[n:], -sol[n:]) >= 0))
     return xp, ok

@@ -214,6 +214,8 @@ class ProxsuiteBackend(CascadeBackend):
             plan.append((sel, eq, ineq, sig, idx))
         work = []   # (index in prob, element, QP, its C, l, u) of the elements to solve
         cold = []   # QPs re-initialised without a warm start this call
+        # One group (always at B=1): its packing buffers stay as they are until this call returns.
+        keep = (lambda a: a) if len(plan) == 1 else np.copy
         for sel, eq, ineq, sig, idx in plan:
             # Packed into shared buffers: hand each group to its QPs before the next is packed.
             H, g, C, l, u = self._pack(prob, sel, eq, ineq)
@@ -236,9 +238,9 @@ class ProxsuiteBackend(CascadeBackend):
                     self._init(qp, self._full_H(Hj, r, g.shape[1]), g[j], C[j], l[j], u[j], False)
                     cold.append(qp)
                 lb.solved_at[b] = self.solves
-                # Copies: the packing buffers are shared with the next group.
-                work.append((i, b, qp, C[j].copy(), l[j].copy(), u[j].copy(),
-                             None if Hj is None else Hj.copy(), g[j].copy()))
+                # Copies when there are more groups: the packing buffers are shared with the next one.
+                work.append((i, b, qp, keep(C[j]), keep(l[j]), keep(u[j]), None if Hj is None else keep(Hj),
+                             keep(g[j])))
         # solve_in_parallel solves every QP of the batch, also those of elements that
         # skip this level (stale, cheap to re-solve): only worth it for most of them,
         # and only for big batches: a call can stall for a scheduler slice (~5 ms)
