@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+import numpy as np
 import torch
 
 from ..errors import InputError, SafetyViolation
@@ -29,6 +30,16 @@ class HierarchyStep:
     rows: dict[str, TaskRows]               # per task name
     solution: CascadeSolution
     violations: dict[str, torch.Tensor] = field(default_factory=dict)  # task name -> (B,) max slack
+
+
+def stack_level(tasks: list[Task], A: list[torch.Tensor], lower: list[torch.Tensor],
+                upper: list[torch.Tensor]) -> Level:
+    """One Level of the tasks' rows (J, bounds on J q̇), named after its tasks, so that a bad row's
+    error says which task produced it. A level of one task (every level of the reach stacks)
+    takes its rows as they are: no concatenation."""
+    if len(A) == 1:
+        return Level(A[0], lower[0], upper[0], name=tasks[0].name)
+    return Level(torch.cat(A, 1), torch.cat(lower, 1), torch.cat(upper, 1), name="+".join(t.name for t in tasks))
 
 
 def make_solver(solver, damping: float = 1e-4) -> CascadeSolver:
@@ -104,18 +115,26 @@ class TaskHierarchy:
                 A.append(r.J), lo.append(l), hi.append(u)
                 span.append((t.name, start, start + r.m))
                 start += r.m
-            # Named after its tasks, so a bad row's error says which task produced it.
-            qp_levels.append(Level(torch.cat(A, 1), torch.cat(lo, 1), torch.cat(hi, 1),
-                                   name="+".join(t.name for t in lvl)))
+            qp_levels.append(stack_level(lvl, A, lo, hi))
             spans.append(span)
         sol = self.solver.solve(qp_levels)
         violations = {}
         for i in self.safety_levels:
-            slack = sol.slacks[i].abs()
+            w = sol.slacks[i]
+            if w.requires_grad or w.device.type != "cpu":
+                slack = w.abs()
+                for name, a, b in spans[i]:
+                    worst = slack[:, a:b].max(dim=1).values
+                    if (worst > self.slack_tol).any():
+                        violations[name] = worst
+                continue
+            # The cascade's slacks are NumPy arrays seen as tensors: checked in NumPy (a few µs less a level).
+            slack = np.abs(w.numpy())
+            slack = slack if slack.ndim == 2 else slack[None]
             for name, a, b in spans[i]:
-                worst = slack[:, a:b].max(dim=1).values
-                if (worst > self.slack_tol).any():
-                    violations[name] = worst
+                worst = np.maximum.reduce(slack[:, a:b], axis=1)
+                if np.logical_or.reduce(worst > self.slack_tol):
+                    violations[name] = torch.from_numpy(worst).to(w.dtype)
         if violations and self.strict:
             detail = ", ".join(f"{k}: {v.max().item():.3g}" for k, v in violations.items())
             raise SafetyViolation(f"safety tasks cannot be met (max slack) {detail}")

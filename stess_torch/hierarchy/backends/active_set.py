@@ -31,7 +31,11 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["equality_cost", "unconstrained_optimum", "active_set_optimum", "rows_at_bounds", "polish"]
+__all__ = ["equality_cost", "unconstrained_optimum", "active_set_optimum", "rows_at_bounds", "polish",
+           "polish_one", "multiplier_gaps"]
+
+
+_and = np.logical_and.reduce
 
 
 def _bmv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -128,15 +132,22 @@ def polish(H, g, C, lo, hi, x, y, tol: float, active_tol: float = 1e-6, y_min: f
     return active_set_optimum(H, g, C, lo, hi, at_lo, at_hi, tol)
 
 
-def polish_one(H, g, C, lo, hi, x, y, tol: float, active_tol: float = 1e-6, y_min: float = 1e-12):
+def multiplier_gaps(C, lo, hi, x, y):
+    """(C x, y > 0, distance of each row from the bound its multiplier belongs to) of one answer:
+    what the complementarity check and ``polish_one`` both read, computed once."""
+    v = C @ x
+    up = y > 0
+    return v, up, np.where(up, hi - v, v - lo)
+
+
+def polish_one(H, g, C, lo, hi, x, y, tol: float, active_tol: float = 1e-6, y_min: float = 1e-12, gaps=None):
     """``polish`` for one QP (H (n,n), C (m,n), ...), in few numpy calls (it runs on every
     ProxSuite answer at B=1): a KKT system over the held rows only, whose residual covers
     stationarity and the held rows at once. The held set is chosen as in ``polish`` up to
-    the tolerance's scale (here relative to the row's value)."""
-    v = C @ x
-    up = y > 0
-    dist = np.where(up, hi - v, v - lo)   # to the bound the multiplier belongs to
-    S = np.flatnonzero((np.abs(y) > y_min) & (dist <= active_tol * (1.0 + np.abs(v))))
+    the tolerance's scale (here relative to the row's value). ``gaps``: ``multiplier_gaps``
+    of (x, y) when the caller has them."""
+    v, up, dist = multiplier_gaps(C, lo, hi, x, y) if gaps is None else gaps
+    S = ((np.abs(y) > y_min) & (dist <= active_tol * (1.0 + np.abs(v)))).nonzero()[0]
     n, s = len(x), len(S)
     up = up[S]
     b = np.where(up, hi[S], lo[S])
@@ -154,7 +165,8 @@ def polish_one(H, g, C, lo, hi, x, y, tol: float, active_tol: float = 1e-6, y_mi
     xp = sol[:n]
     vp = C @ xp
     vp[S] = b   # held rows: checked by the residual
-    # NaN fails every comparison.
-    ok = (np.abs(K @ sol - rhs).max() <= tol and bool(np.all((vp >= lo) & (vp <= hi)))
-          and bool(np.all(np.where(up, sol[n:], -sol[n:]) >= 0)))
+    # NaN fails every comparison (and propagates through the max). Ufunc reductions: the
+    # ndarray.max / np.all wrappers cost more than the work on these few rows.
+    ok = bool(np.maximum.reduce(np.abs(K @ sol - rhs)) <= tol and _and((vp >= lo) & (vp <= hi))
+              and _and(np.where(up, sol[n:], -sol[n:]) >= 0))
     return xp, ok

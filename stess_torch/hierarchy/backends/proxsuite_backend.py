@@ -42,7 +42,7 @@ import numpy as np
 import proxsuite
 
 from ...errors import InputError
-from .active_set import polish, polish_one
+from .active_set import multiplier_gaps, polish, polish_one
 from .base import CascadeBackend, ReducedLevel, SolverError
 
 __all__ = ["ProxsuiteBackend"]
@@ -212,6 +212,8 @@ class ProxsuiteBackend(CascadeBackend):
             plan.append((sel, eq, ineq, sig, idx))
         work = []   # (index in prob, element, QP, its C, l, u) of the elements to solve
         cold = []   # QPs re-initialised without a warm start this call
+        # One group (always at B=1): its packing buffers stay as they are until this call returns.
+        keep = (lambda a: a) if len(plan) == 1 else np.copy
         for sel, eq, ineq, sig, idx in plan:
             # Packed into shared buffers: hand each group to its QPs before the next is packed.
             H, g, C, l, u = self._pack(prob, sel, eq, ineq)
@@ -234,9 +236,9 @@ class ProxsuiteBackend(CascadeBackend):
                     self._init(qp, self._full_H(Hj, r, g.shape[1]), g[j], C[j], l[j], u[j], False)
                     cold.append(qp)
                 lb.solved_at[b] = self.solves
-                # Copies: the packing buffers are shared with the next group.
-                work.append((i, b, qp, C[j].copy(), l[j].copy(), u[j].copy(),
-                             None if Hj is None else Hj.copy(), g[j].copy()))
+                # Copies when there are more groups: the packing buffers are shared with the next one.
+                work.append((i, b, qp, keep(C[j]), keep(l[j]), keep(u[j]), None if Hj is None else keep(Hj),
+                             keep(g[j])))
         # solve_in_parallel solves every QP of the batch, also those of elements that
         # skip this level (stale, cheap to re-solve): only worth it for most of them,
         # and only for big batches: a call can stall for a scheduler slice (~5 ms)
@@ -259,15 +261,18 @@ class ProxsuiteBackend(CascadeBackend):
             res = qp.results
             info = res.info
             rescued = None
-            if info.status != _SOLVED or not self._complementary(res, Cj, lj, uj):
+            # The check's row values and gaps are the polish's too: computed once per answer.
+            gaps = multiplier_gaps(Cj, lj, uj, res.x, res.z) if info.status == _SOLVED else None
+            if gaps is None or not self._complementary(res, Cj, lj, uj, gaps):
                 self.retries += 1
                 if id(qp) not in cold_ids:   # a warm start failed: once more from cold
                     res = self._retry(qp)
                     info = res.info
-                if info.status != _SOLVED or not self._complementary(res, Cj, lj, uj):
+                    gaps = multiplier_gaps(Cj, lj, uj, res.x, res.z) if info.status == _SOLVED else None
+                if gaps is None or not self._complementary(res, Cj, lj, uj, gaps):
                     lb.sig[b] = ("failed",)   # the next call rebuilds this QP
                     Hf = self._full_H(Hj, r, len(gj))
-                    if info.status == _SOLVED:
+                    if gaps is not None:
                         rescued = self._certify(Hf, gj, Cj, lj, uj, res)
                     if rescued is None:
                         rescued = self._exact(Hf, gj, Cj, lj, uj, prob.level, b, info)
@@ -278,7 +283,7 @@ class ProxsuiteBackend(CascadeBackend):
             z[i] = res.x[:r]
             iters[i] = info.iter
             if self.polish:
-                answers.append((i, Hj, gj, Cj, lj, uj, res.x, res.z))
+                answers.append((i, Hj, gj, Cj, lj, uj, res.x, res.z, gaps))
         if answers:
             self._polish(answers, r, z)
         return z, iters
@@ -296,8 +301,8 @@ class ProxsuiteBackend(CascadeBackend):
         answer whose set fails the checks (a degenerate row, say) keeps ProxSuite's x.
         """
         if len(answers) == 1:   # B=1 and small levels: no stacking (half the cost)
-            i, Hj, g, C, lo, hi, x, y = answers[0]
-            xp, ok = polish_one(self._full_H(Hj, r, len(g)), g, C, lo, hi, x, y, self.kkt_tol)
+            i, Hj, g, C, lo, hi, x, y, gaps = answers[0]
+            xp, ok = polish_one(self._full_H(Hj, r, len(g)), g, C, lo, hi, x, y, self.kkt_tol, gaps=gaps)
             if ok:
                 z[i] = xp[:r]
             else:
@@ -346,7 +351,7 @@ class ProxsuiteBackend(CascadeBackend):
         self.exact += 1
         return np.asarray(x)
 
-    def _complementary(self, res, C, l, u) -> bool:
+    def _complementary(self, res, C, l, u, gaps=None) -> bool:
         """Whether every multiplier of ``res`` belongs to a bound its row is at (capped distance × |z|).
 
         ProxQP has been seen to return, with status "solved" and a duality gap of
@@ -354,11 +359,11 @@ class ProxsuiteBackend(CascadeBackend):
         had the lower bound's sign (|z| 5e-6, the row 14 away from that bound):
         1e-2 from the optimum. Such an answer gets the cold retries.
         """
-        x, z = res.x, res.z
+        z = res.z
         if not len(z):
             return True
-        v = C @ x
-        gap = np.where(z > 0, u - v, v - l)   # how far each row is from the bound its multiplier belongs to
+        # how far each row is from the bound its multiplier belongs to (the polish reads the same gaps)
+        gap = (gaps if gaps is not None else multiplier_gaps(C, l, u, res.x, z))[2]
         # Capped at 1: an infinite distance times a 1e-90 multiplier is no violation. NaN fails.
         return float(np.max(np.abs(z) * np.minimum(gap, 1.0))) <= self.complementarity_tol
 
