@@ -121,6 +121,7 @@ class SelfClearance(TaskDefinition):
         self.margin = float(margin)
         self.margins = torch.full((total,), self.margin, dtype=torch.float64)   # per row (for_robot lowers some)
         self.home: torch.Tensor | None = None   # (P+Q,) clearances at q_home, where for_robot measured them
+        self._cache = None                      # row indices on a device (_index)
         self.n_closest = n_closest
         self.dim = n_closest or total
 
@@ -155,33 +156,56 @@ class SelfClearance(TaskDefinition):
             return torch.zeros_like(self.margins)
         return (self.home - 0.1 * self.home.abs()).clamp(max=0.0)
 
+    def _index(self, like: torch.Tensor):
+        """Every row as a pair (a, b) of an extended sphere list: the robot's S spheres, then the
+        static ones (S + k); the Jacobian of a static sphere is an appended zero block (index S).
+        Built once per device and dtype: the rows are re-evaluated every control step."""
+        key = (like.device, like.dtype)
+        if self._cache is None or self._cache[0] != key:
+            S = len(self.radii)
+            dev = like.device
+            a = torch.cat([self.pairs[:, 0], self.static_pairs[:, 0]]).to(dev)
+            b = torch.cat([self.pairs[:, 1], S + self.static_pairs[:, 1]]).to(dev)
+            bj = torch.cat([self.pairs[:, 1], torch.full((len(self.static_pairs),), S, dtype=torch.long)]).to(dev)
+            r = torch.cat([self.radii, self.static_radii]).to(like)
+            self._cache = (key, a, b, bj, r[a] + r[b], self.static_centers.to(like))
+        return self._cache[1:]
+
+    def _geometry(self, c: torch.Tensor):
+        """(differences c_a − c_b (B,R,3), clearances (B,R)) of every row at sphere centres (B,S,3)."""
+        a, b, _, rsum, sc = self._index(c)
+        ext = torch.cat([c, sc.unsqueeze(0).expand(len(c), -1, -1)], dim=1)
+        diff = ext[:, a] - ext[:, b]
+        return diff, diff.norm(dim=-1) - rsum
+
     def distances(self, centers: torch.Tensor) -> torch.Tensor:
         """(B, P+Q) clearances of the pairs at sphere centres (B,S,3), static pairs last."""
-        return self._rows(centers, None)[0]
-
-    def _rows(self, c: torch.Tensor, Jc: torch.Tensor | None):
-        r = self.radii.to(c)
-        a, b = self.pairs[:, 0].to(c.device), self.pairs[:, 1].to(c.device)
-        diff = c[:, a] - c[:, b]                                               # (B,P,3)
-        sa, sk = self.static_pairs[:, 0].to(c.device), self.static_pairs[:, 1].to(c.device)
-        sdiff = c[:, sa] - self.static_centers.to(c)[sk]                       # (B,Q,3)
-        dist = torch.cat([diff, sdiff], dim=1).norm(dim=-1)                    # (B,P+Q)
-        e = dist - torch.cat([r[a] + r[b], r[sa] + self.static_radii.to(c)[sk]])
-        if Jc is None:
-            return e, None
-        nrm = torch.cat([diff, sdiff], dim=1) / dist.clamp_min(1e-12).unsqueeze(-1)   # (B,P+Q,3)
-        Jrel = torch.cat([Jc[:, a] - Jc[:, b], Jc[:, sa]], dim=1)                     # (B,P+Q,3,n)
-        return e, (nrm.unsqueeze(2) @ Jrel).squeeze(2)
+        return self._geometry(centers)[1]
 
     def compute(self, kin: "Kinematics") -> TaskRows:
-        c, Jc = kin.sphere_centers(), kin.sphere_jacobians()
+        c = kin.sphere_centers()
         if c.ndim == 2:
-            c, Jc = c.unsqueeze(0), Jc.unsqueeze(0)
-        e, J = self._rows(c, Jc)
+            c = c.unsqueeze(0)
+        diff, e = self._geometry(c)
+        a, _, bj, _, _ = self._index(c)
         lower = self.margins.to(e).unsqueeze(0).expand_as(e)
+        rows = None
         if self.n_closest is not None:
-            # the rows nearest their own bound, so the kept rows are the ones about to bind
-            idx = (e - lower).topk(self.n_closest, dim=1, largest=False, sorted=False).indices
-            e, lower = e.gather(1, idx), lower.gather(1, idx)
-            J = J.gather(1, idx.unsqueeze(-1).expand(-1, -1, J.shape[-1]))
+            # the rows nearest their own bound, so the kept rows are the ones about to bind; only their
+            # Jacobians are formed (some hundreds of pairs on a Panda, 24 kept)
+            rows = (e - lower).topk(self.n_closest, dim=1, largest=False, sorted=False).indices   # (B,k)
+            e, lower = e.gather(1, rows), lower.gather(1, rows)
+            diff = diff.gather(1, rows.unsqueeze(-1).expand(-1, -1, 3))
+        Jc = kin.sphere_jacobians()
+        if Jc.ndim == 3:
+            Jc = Jc.unsqueeze(0)
+        Jext = torch.cat([Jc, Jc.new_zeros(Jc.shape[0], 1, *Jc.shape[2:])], dim=1)          # (B,S+1,3,n)
+        ia, ib = (a, bj) if rows is None else (a[rows], bj[rows])                           # (R,) or (B,k)
+        if rows is None:
+            Jrel = Jext[:, ia] - Jext[:, ib]
+        else:
+            bidx = torch.arange(len(c), device=c.device).unsqueeze(1)
+            Jrel = Jext[bidx, ia] - Jext[bidx, ib]
+        nrm = diff / diff.norm(dim=-1).clamp_min(1e-12).unsqueeze(-1)
+        J = (nrm.unsqueeze(2) @ Jrel).squeeze(2)
         return TaskRows(e, J, lower, torch.full_like(lower, math.inf))
