@@ -70,3 +70,34 @@ def test_the_level_keeps_a_folding_arm_clear():
     assert worst[True] >= -1e-3 and contacts[True] == 0 and kin_contacts[True] == 0, (worst, contacts)
     assert worst[False] < -0.01 and kin_contacts[False] > 0, (worst, kin_contacts)
     assert contacts[False] > 0, contacts          # PyBullet's meshes meet too: the spheres did not invent it
+
+
+def _yumi_body_clearance(robot, q):
+    """(B,) smallest clearance of the YuMi's arm spheres (not the first link's, which sits on the body) to
+    the two torso boxes as the URDF's <visual> elements write them (body frame 0.1 m above the base)."""
+    boxes = [st.Box([-0.07, 0.0, 0.28], [0.13, 0.17, 0.18]), st.Box([-0.02, 0.0, 0.50], [0.08, 0.08, 0.04])]
+    c = robot.kinematics(q).sphere_centers()
+    arm = torch.tensor([s.link != "yumi_link_1_r" for s in robot.collision_spheres])
+    d = torch.stack([b.signed_distance(c) - robot.sphere_radii for b in boxes]).min(dim=0).values
+    return d[:, arm].min(dim=1).values
+
+
+def test_bullet_counts_the_yumi_striking_its_own_torso():
+    """The YuMi's torso has no <collision> in the URDF (it rests on the table), yet the self level keeps the
+    arm off it: PyBullet must see it too. At home nothing counts (the wrist and gripper spheres that overlap by
+    construction are left out); a pose with an arm sphere 1 cm inside a torso box counts, one clear does not."""
+    robot = st.Robot.load("yumi_right")
+    g = torch.Generator().manual_seed(0)
+    lo, hi = robot.q_lower, robot.q_upper
+    q = lo + torch.rand(4000, robot.n_dof, generator=g, dtype=torch.float64) * (hi - lo)
+    d = _yumi_body_clearance(robot, q)
+    arm_arm = st.SelfClearance.for_robot(robot)
+    arm_free = (arm_arm.distances(robot.kinematics(q).sphere_centers())[:, : len(arm_arm.pairs)] > 0.01).all(dim=1)
+    inside = q[(d < -0.01) & arm_free][:1]
+    clear = q[(d > 0.02) & arm_free][:1]
+    assert len(inside) and len(clear)
+    with st.BulletSim(robot, st.Scene(robot.name), dt=0.01, self_collision=True) as sim:
+        for q0, hits in ((robot.q_home.unsqueeze(0), False), (clear, False), (inside, True)):
+            sim.reset(q0)
+            sim.step(torch.zeros(1, robot.n_dof))
+            assert (int(sim.self_contacts()[0]) > 0) == hits, (q0, hits)

@@ -9,6 +9,8 @@ simulator's own view of contact, as docs/protocol.md#the-run-directory asks for 
 from __future__ import annotations
 
 import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pybullet as pb
@@ -17,6 +19,7 @@ import torch
 from stess_torch.geometry import Box, Cylinder, Plane, Sphere, matrix_to_quaternion
 from stess_torch.sim import Simulator
 from stess_torch.sim.scene import Scene, SceneObject
+from stess_torch.spheres import _origin, resolve_mesh_path
 
 from ..errors import InputError
 
@@ -146,6 +149,10 @@ class BulletSim(Simulator):
         self._worlds[0]["passive_target"] = list(self._passive_start)
         self._setup_objects(self._worlds[0])
         self.reset(torch.as_tensor(robot.q_home, dtype=torch.float64))
+        self._home_pairs: list[tuple[int, int, int]] = []
+        if self.self_collision:
+            self._home_pairs = self._touching(self._worlds[0])
+            self._exclude(self._worlds[0])
 
     # --- building the worlds ----------------------------------------------
     def _add_world(self, gui: bool) -> None:
@@ -162,18 +169,21 @@ class BulletSim(Simulator):
         flags = pb.URDF_USE_SELF_COLLISION | pb.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT if self.self_collision else 0
         rid = pb.loadURDF(self.urdf_path, basePosition=self.scene.base_position,
                           baseOrientation=self.scene.base_orientation, useFixedBase=True, flags=flags, **kw)
+        parts: list[int] = []
         if self.self_collision:
             self._exclude_adjacent(rid, cid, set(self.robot.link_names))
+            parts = self._add_drawn_parts(rid, cid)
         obstacles = {name: self._add_obstacle(cid, name, i, prim)
                      for i, (name, prim) in enumerate(self.scene.obstacles.items())}
         if self.scene.target is not None:
             vis = pb.createVisualShape(pb.GEOM_SPHERE, radius=0.015, rgbaColor=(0.1, 0.8, 0.1, 0.8), **kw)
             pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=-1, baseVisualShapeIndex=vis,
                                basePosition=self.scene.target.tolist(), **kw)
-        self._worlds.append({"cid": cid, "robot": rid, "obstacles": obstacles,
+        self._worlds.append({"cid": cid, "robot": rid, "obstacles": obstacles, "static_parts": parts,
                              "passive_target": list(self._passive_start) if self._worlds else []})
         if len(self._worlds) > 1:  # the first world's joints are mapped only after it exists
             self._setup_objects(self._worlds[-1])
+            self._exclude(self._worlds[-1])
 
     def _setup_objects(self, w: dict) -> None:
         """Build the scene's dynamic objects in world ``w`` and roughen the fingers for them."""
@@ -446,11 +456,107 @@ class BulletSim(Simulator):
                     if a < b:
                         pb.setCollisionFilterPair(rid, rid, a, b, 0, physicsClientId=cid)
 
+    def _add_drawn_parts(self, rid: int, cid: int) -> list[int]:
+        """Static bodies for the robot's static links that the URDF draws but does not collide (YuMi's body
+        and base), built from their ``<visual>`` geometry; returns their body ids.
+
+        These are the links whose visuals ``Robot`` fits its ``static_spheres`` to, the obstacles of the
+        self-collision level: without them PyBullet could not see the arm strike its own torso. They are
+        separate bodies, so the arm–obstacle clearances stay the arm's own. A robot link whose nearest
+        ancestor with geometry is such a link (the YuMi's first link on the body) never counts against it,
+        as ``SelfClearance`` pairs no adjacent links."""
+        kw = {"physicsClientId": cid}
+        static = {s.link for s in getattr(self.robot, "static_spheres", [])}
+        if not static:
+            return []
+        links = {lk.get("name"): lk for lk in ET.parse(self.urdf_path).getroot().findall("link")}
+        drawn = {n for n in static if n in links and not links[n].findall("collision") and links[n].findall("visual")}
+        if not drawn:
+            return []
+        index = {pb.getBodyInfo(rid, **kw)[0].decode(): -1}
+        parent = {}
+        for j in range(pb.getNumJoints(rid, **kw)):
+            info = pb.getJointInfo(rid, j, **kw)
+            index[info[12].decode()] = j
+            parent[j] = info[16]
+        bodies, by_link = [], {}
+        for name in sorted(drawn):
+            j = index[name]
+            if j < 0:   # the base's reported pose is its inertial frame: undo the inertial offset
+                com_p, com_q = pb.getBasePositionAndOrientation(rid, **kw)
+                ip, iq = pb.getDynamicsInfo(rid, -1, **kw)[3:5]
+                lp, lq = pb.multiplyTransforms(com_p, com_q, *pb.invertTransform(ip, iq))
+            else:
+                lp, lq = pb.getLinkState(rid, j, computeForwardKinematics=True, **kw)[4:6]
+            for vis in links[name].findall("visual"):
+                col = self._visual_shape(vis, name, cid)
+                T = _origin(vis)   # the URDF origin convention the sphere fit uses
+                vp, vq = pb.multiplyTransforms(lp, lq, T[:3, 3].tolist(), matrix_to_quaternion(torch.as_tensor(T[:3, :3])))
+                body = pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=col, baseVisualShapeIndex=-1,
+                                          basePosition=vp, baseOrientation=vq, **kw)
+                pb.changeDynamics(body, -1, collisionMargin=self.obstacle_margin, **kw)
+                bodies.append(body)
+                by_link.setdefault(j, []).append(body)
+        # adjacency as the self-collision level reads it: a link's nearest ancestor with geometry
+        for i in range(pb.getNumJoints(rid, **kw)):
+            a = parent[i]
+            while a >= 0 and a not in by_link and not pb.getCollisionShapeData(rid, a, **kw):
+                a = parent[a]
+            for body in by_link.get(a, []):
+                pb.setCollisionFilterPair(rid, body, i, -1, 0, **kw)
+        return bodies
+
+    @staticmethod
+    def _touching(w: dict) -> list[tuple[int, int, int]]:
+        """(link a, body b, link b) pairs PyBullet finds in contact at home (the robot is there now): built
+        to touch (the YuMi's wrist link 5 and gripper, across the short link 7 that has no geometry).
+        ``SelfClearance`` has no row for a pair that overlaps at home; counting it would report a contact
+        in every roll-out that no controller could avoid."""
+        cid, rid = w["cid"], w["robot"]
+        pb.performCollisionDetection(physicsClientId=cid)
+        out = {(p[3], rid, p[4]) for p in pb.getContactPoints(rid, rid, physicsClientId=cid)}
+        for b in w["static_parts"]:
+            out |= {(p[3], b, -1) for p in pb.getContactPoints(rid, b, physicsClientId=cid)}
+        # as indices into this world's bodies, so every later world excludes the same pairs
+        parts = {b: i for i, b in enumerate(w["static_parts"])}
+        return sorted((a, -1 if b == rid else parts[b], lb) for a, b, lb in out)
+
+    def _exclude(self, w: dict) -> None:
+        """Switch off, in world ``w``, the self-collision pairs that touch at home (``_touching``)."""
+        for a, part, lb in getattr(self, "_home_pairs", []):
+            other = w["robot"] if part < 0 else w["static_parts"][part]
+            pb.setCollisionFilterPair(w["robot"], other, a, lb, 0, physicsClientId=w["cid"])
+
+    def _visual_shape(self, vis: ET.Element, link: str, cid: int) -> int:
+        """A collision shape of one ``<visual>`` element's geometry (box, sphere, cylinder or mesh)."""
+        kw = {"physicsClientId": cid}
+        geo = vis.find("geometry")
+        kind = geo[0] if geo is not None and len(geo) else None
+        if kind is None:
+            raise InputError(f"{Path(self.urdf_path).name}: link {link!r}: a <visual> without geometry")
+        if kind.tag == "box":
+            return pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[float(v) / 2 for v in kind.get("size").split()], **kw)
+        if kind.tag == "sphere":
+            return pb.createCollisionShape(pb.GEOM_SPHERE, radius=float(kind.get("radius")), **kw)
+        if kind.tag == "cylinder":
+            return pb.createCollisionShape(pb.GEOM_CYLINDER, radius=float(kind.get("radius")),
+                                           height=float(kind.get("length")), **kw)
+        if kind.tag == "mesh":
+            f = resolve_mesh_path(kind.get("filename", ""), Path(self.urdf_path))
+            if f is None:
+                raise InputError(f"{Path(self.urdf_path).name}: link {link!r}: visual mesh "
+                                 f"{kind.get('filename')!r} not found")
+            scale = [float(v) for v in (kind.get("scale") or "1 1 1").split()]
+            return pb.createCollisionShape(pb.GEOM_MESH, fileName=str(f), meshScale=scale, **kw)
+        raise InputError(f"{Path(self.urdf_path).name}: link {link!r}: cannot collide a <{kind.tag}> visual")
+
     def self_contacts(self) -> torch.Tensor:
-        """(B,) number of link-link contact points of the robot with itself after the last step
-        (0 unless built with ``self_collision=True``; a link and its parent never count, nor a link and
-        its nearest ancestor with collision geometry, nor two off-chain links on one chain link)."""
+        """(B,) number of contact points of the robot with itself after the last step, its drawn-only
+        static links included (0 unless built with ``self_collision=True``; a link and its parent never
+        count, nor a link and its nearest ancestor with geometry, nor two off-chain links on one chain link)."""
         return torch.tensor([len(pb.getContactPoints(w["robot"], w["robot"], physicsClientId=w["cid"]))
+                             + sum(len(pb.getContactPoints(w["robot"], b, physicsClientId=w["cid"]))
+                                   for b in w.get("static_parts", ()))
                              for w in self._worlds], dtype=torch.long)
 
     # --- output ----------------------------------------------------------------
