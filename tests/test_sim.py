@@ -254,3 +254,19 @@ def test_two_bullet_sims_coexist(yumi):
         assert float(b.min_clearance()[0]) > float(a.min_clearance()[0]) + 0.5
         a.step(torch.full((7,), 0.2))
         assert not torch.equal(a.q, b.q)
+
+
+def test_bullet_holds_the_fingers_where_the_spheres_assume_them():
+    """Reach scenes (no objects): wild joint-velocity reversals must not throw the Panda's fingers off the
+    opening its collision spheres were placed at (at their 20 N URDF effort they moved by centimetres)."""
+    robot = Robot.load("panda")
+    with BulletSim(robot, Scene(robot.name), dt=0.01) as sim:
+        sim.reset(robot.q_home.unsqueeze(0))
+        start = sim.gripper_opening().item()
+        worst = 0.0
+        for t in range(60):
+            sign = 1.0 if (t // 3) % 2 == 0 else -1.0       # full speed, reversed every 30 ms
+            sim.step(sign * robot.qd_max.unsqueeze(0))
+            worst = max(worst, abs(sim.gripper_opening().item() - start))
+    assert start == pytest.approx(robot.off_chain_joint_positions["panda_finger_joint1"])
+    assert worst < 1e-3, worst

@@ -284,7 +284,11 @@ class BulletSim(Simulator):
         self._passive_idx = [m[1] for m in passive]
         # PyBullet reports lower > upper for joints without limits.
         self._passive_limits = [(lo, hi) if lo <= hi else (-math.inf, math.inf) for _, _, _, lo, hi, _ in passive]
-        self._passive_force = [f if f > 0 else self.max_force for *_, f in passive]
+        # Without objects to grasp the fingers are held as rigidly as the arm is driven (max_force): the
+        # controller's spheres assume them where they started, and at their URDF effort (the Panda's 20 N)
+        # wild accelerations threw them up to 25 mm off, past the spheres and beyond their limits.
+        # With objects the URDF effort stays: it is the grip force.
+        self._passive_force = [f if f > 0 and self.scene.objects else self.max_force for *_, f in passive]
         self.gripper_joint_names = [m[0] for m in passive if m[2] == pb.JOINT_PRISMATIC]
         self._gripper = [i for i, m in enumerate(passive) if m[2] == pb.JOINT_PRISMATIC]
 
