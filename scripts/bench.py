@@ -30,6 +30,10 @@ Figures (µs per control step unless noted):
   table1_s              with --table1 SIMS: wall seconds of scripts/reproduce_reach.py sim=SIM
   workers_s             with --workers SIM: wall seconds of a short Exp 2 run (trials=4, 60 roll-outs)
                         with workers=1 and with one worker per core, in interleaved rounds
+  self_collision_us     with --self-collision: a whole control step of the Exp 2 stack on the Panda
+                        (build_reach, geometry placed for it, the move slot driven straight at the target)
+                        with and without the SelfClearance level (DAQP), at B=1 and B=64, in interleaved
+                        rounds: {"step_us": {"B1": {"on", "off", "on_over_off"}, "B64": ...}, "round_medians_us"}
 Ratios against the baselines measured in the same run are reported beside them
 (``ratios``; ``targets`` says which issue targets are met).
 """
@@ -254,6 +258,54 @@ def workers_walls(sim: str, rounds: int) -> dict:
     return walls
 
 
+def self_collision_rounds(steps: int, rounds: int, batches: tuple[int, ...] = (1, 64), solver: str = "daqp") -> dict:
+    """Median µs of one Exp 2 control step on the Panda with the self-clearance level on and off.
+
+    DAQP, not ProxSuite: with the self level on, ProxSuite's answers on the move level fail its
+    complementarity check within the first second here (a SolverError), as in a wild iiwa run.
+
+    Rounds interleave on/off at every B, so both sides of a ratio see the same load; each figure
+    is the median over rounds of the per-round median. The move slot heads for the target at
+    at most 0.2 m/s (2/s of the distance), so the rows change from step to step as in a roll-out.
+    """
+    from hydra import compose, initialize_config_module
+
+    from stess_torch.experiments.reach import build_reach
+
+    robot = Robot.load("panda")
+    stacks = {}
+    for label, flag in (("on", "true"), ("off", "false")):
+        with initialize_config_module("stess_torch.conf", version_base="1.3"):
+            exp = compose("config", overrides=["exp=reach3d_avoid", "robot=panda", f"exp.self_collision={flag}"]).exp
+        setup = build_reach(exp, robot, solver=solver)
+        target = setup.target
+
+        def head_for_target(x, target=target):   # 2/s towards the target, at most 0.2 m/s
+            d = 2.0 * (target - x)
+            return d * (0.2 / d.norm(dim=1, keepdim=True).clamp_min(0.2))
+
+        setup.policy_slot.set_policy(head_for_target)
+        stacks[label] = setup
+    times: dict = {f"B{B}": {"on": [], "off": []} for B in batches}
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(rounds):
+        for B in batches:
+            q0 = robot.q_home + 0.02 * torch.randn(B, robot.n_dof, generator=gen, dtype=torch.float64)
+            for label, setup in stacks.items():
+                state = {"q": q0.clone()}
+
+                def step(h=setup.hierarchy, state=state):
+                    state["q"] = state["q"] + DT * h(state["q"])
+
+                # at most 1 s of motion from the start per median: a roll-out's first second
+                times[f"B{B}"][label].append(median_us(step, min(100, max(10, steps // (1 + B // 64)))))
+    med = {k: {label: float(np.median(v)) for label, v in per.items()} for k, per in times.items()}
+    for per in med.values():
+        per["on_over_off"] = per["on"] / per["off"]
+    rows = {label: [[t.name for t in lvl] for lvl in st.hierarchy.levels] for label, st in stacks.items()}
+    return {"robot": "panda", "solver": solver, "step_us": med, "round_medians_us": times, "rounds": rounds, "levels": rows}
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", type=Path, help="write the figures here")
@@ -261,6 +313,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--quick", action="store_true", help="fewer steps and B up to 64 (a smoke run)")
     ap.add_argument("--table1", default="", help="also time reproduce_reach.py for these sims, e.g. kinematic,bullet")
     ap.add_argument("--workers", default="", help="also time a short run with workers=1 and one per core (a sim)")
+    ap.add_argument("--self-collision", action="store_true",
+                    help="also time the Panda's Exp 2 step with the self-clearance level on and off (B=1, 64)")
     args = ap.parse_args(argv)
     steps = 40 if args.quick else args.steps
     batches = [1, 64] if args.quick else [1, 64, 1024]
@@ -344,6 +398,8 @@ def main(argv=None) -> dict:
         walls = out["workers_s"] = {"sim": args.workers, **workers_walls(args.workers, 1 if args.quick else 3)}
         many = max((k for k in walls if k != "sim"), key=int)
         out["ratios"][f"workers_1_over_{many}"] = float(np.median(walls["1"]) / np.median(walls[many]))
+    if args.self_collision:
+        out["self_collision_us"] = self_collision_rounds(steps, 1 if args.quick else 5)
     targets = {}
     if "1024" in out["steps_per_s"]["proxsuite"]:
         targets["steps_per_s_B1024_over_B1_proxsuite >= 10"] = \
