@@ -1,6 +1,9 @@
 """Fitted collision spheres against the collision meshes, per robot: docs/results/spheres.md.
 
     python scripts/sphere_report.py [--spheres-per-link 3 4 6] [--samples 200000]
+    python scripts/sphere_report.py --robots panda --spheres-per-link 3 --max-excess 0.03 0.02
+
+``--max-excess``: one more row per tolerance (``FitOptions(max_excess=...)``) for each robot that has a fit.
 
 For each robot: the spheres per link and in all; over-coverage = Σ union volume of a link's
 spheres / Σ volume of what PyBullet collides for that link (the convex hull of each mesh
@@ -49,18 +52,22 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spheres-per-link", type=int, nargs="+", default=[3, 4, 6])
     ap.add_argument("--samples", type=int, default=200_000)
+    ap.add_argument("--max-excess", type=float, nargs="*", default=[], help="tolerances (m), one row each")
+    ap.add_argument("--robots", nargs="+", default=["panda", "iiwa", "yumi_right"])
     args = ap.parse_args()
     print("| robot | spheres | spheres per link (knob) | over-coverage | worst outside the mesh surface (mm) "
           "| worst outside the hulls PyBullet collides (mm) |")
     print("|---|---|---|---|---|---|")
-    for name in ("panda", "iiwa", "yumi_right"):
+    for name in args.robots:
         urdf = KNOWN_ROBOTS[name]["urdf"]()
         root = ET.parse(urdf).getroot()
         if name in HAND_SPHERES:
             m = measure(urdf, HAND_SPHERES[name], args.samples)
             print(f"| {name} | {m['spheres']} | hand table | {m['over']:.2f} | {1000 * m['worst']:.1f} ({m['worst_link']}) | {1000 * m['worst_hull']:.1f} |")
-        for k in args.spheres_per_link if name in HAND_SPHERES else [None]:
-            table = {lk.get("name"): fit_link_spheres(urdf, lk.get("name"), FitOptions(spheres_per_link=k or 3))
+        settings = [(k, FitOptions(spheres_per_link=k)) for k in args.spheres_per_link] + \
+                   [(f"max_excess={x}", FitOptions(max_excess=x)) for x in args.max_excess]
+        for k, opts in settings if name in HAND_SPHERES else [(None, FitOptions())]:
+            table = {lk.get("name"): fit_link_spheres(urdf, lk.get("name"), opts)
                      for lk in root.findall("link") if lk.findall("collision")
                      and lk.get("name") not in ("panda_link0", "lbr_iiwa_link_0")}   # static bases get none
             if k is None:   # YuMi: URDF spheres only; its "mesh" is those spheres, nothing to compare

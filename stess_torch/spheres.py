@@ -50,7 +50,8 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["FitOptions", "LinkGeometry", "link_geometry", "fit_elements", "fit_link", "fit_link_spheres",
-           "fit_urdf_spheres", "has_fittable_geometry", "resolve_mesh_path", "cache_dir"]
+           "fit_urdf_spheres", "has_fittable_geometry", "resolve_mesh_path", "cache_dir", "fit_within",
+           "sphere_excess"]
 
 _VERSION = 1      # bump when the fit changes: old cache entries are then ignored
 _K = 6            # points per element (shorter elements repeat their last point)
@@ -61,16 +62,29 @@ Spheres = list[tuple[tuple[float, float, float], float]]
 @dataclass(frozen=True)
 class FitOptions:
     """``spheres_per_link``: at most that many spheres per link (fewer where the link is small);
-    ``max_edge`` (m): elements are split until no edge is longer (smaller: tighter, slower)."""
+    ``max_edge`` (m): elements are split until no edge is longer (smaller: tighter, slower).
+
+    ``max_excess`` (m), the tolerance: if set, it replaces ``spheres_per_link``. Each link gets as
+    many spheres as it takes (at most ``max_spheres``) that no sphere reaches farther than
+    ``max_excess`` (+1e-9) outside the convex hull of the link's collision geometry
+    (:func:`sphere_excess`); a link that would need more is an InputError naming it. They still
+    enclose the surface exactly. None (default): ``spheres_per_link`` spheres."""
 
     spheres_per_link: int = 3
     max_edge: float = 0.02
+    max_excess: float | None = None
+    max_spheres: int = 64
 
     def __post_init__(self):
         if int(self.spheres_per_link) < 1:
             raise InputError(f"spheres_per_link must be >= 1, got {self.spheres_per_link}")
         if not self.max_edge > 0:
             raise InputError(f"max_edge must be > 0, got {self.max_edge}")
+        x = self.max_excess
+        if x is not None and (isinstance(x, bool) or not isinstance(x, (int, float)) or not x > 0):
+            raise InputError(f"max_excess must be a positive number of metres or None, got {x!r}")
+        if int(self.max_spheres) < 1:
+            raise InputError(f"max_spheres must be >= 1, got {self.max_spheres}")
 
 
 @dataclass
@@ -287,6 +301,91 @@ def fit_elements(elements: np.ndarray, n_spheres: int) -> tuple[np.ndarray, np.n
     return centers, radii
 
 
+def _hull_planes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A (F,3) unit outward normals, b (F,), hull vertices): A x + b <= 0 inside the hull of ``points``."""
+    from scipy.spatial import ConvexHull
+
+    hull = ConvexHull(points)
+    return hull.equations[:, :3], hull.equations[:, 3], points[hull.vertices]
+
+
+def sphere_excess(centers: np.ndarray, radii: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(K,) how far each sphere reaches outside the convex hull of ``points`` (an upper bound, exact
+    when the centre lies inside the hull).
+
+    For a convex hull H and a ball B(c, r) with c in H, the ball's farthest point from H
+    lies r − depth(c) outside it, depth(c) being c's distance to H's boundary: the smallest
+    facet distance. A centre outside H gets r + its distance to the nearest hull vertex (at
+    least its distance to H), so the bound never understates.
+    """
+    A, b, v = _hull_planes(points)
+    c = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
+    r = np.asarray(radii, dtype=np.float64).reshape(-1)
+    s = (c @ A.T + b).max(axis=1)                                   # -depth inside, > 0 outside
+    far = np.sqrt(((c[:, None] - v[None]) ** 2).sum(-1)).min(axis=1)
+    return r + np.where(s <= 0, s, far)
+
+
+def fit_within(elements: np.ndarray, max_excess: float, max_spheres: int = 64,
+               where: str = "link") -> tuple[np.ndarray, np.ndarray]:
+    """Spheres (centres (K,3), radii (K,)) holding every element's points, none reaching more than
+    ``max_excess`` outside the elements' convex hull: a greedy cover.
+
+    Candidate centres: a grid inside the hull, and the centroids of elements no grid point can
+    hold. A candidate c may
+    take radius depth(c) + max_excess (depth: its distance to the hull's boundary), so any
+    sphere built from it meets the tolerance; it holds the elements whose points all lie
+    within that radius. The candidate holding the most elements not yet held is taken (ties:
+    the first), until every element is held; each sphere's radius is then *measured* over the
+    elements it was given. Deterministic: no randomness, fixed order.
+    """
+    E = len(elements)
+    if E == 0:
+        return np.zeros((0, 3)), np.zeros(0)
+    verts, inv = np.unique(elements.reshape(-1, 3), axis=0, return_inverse=True)
+    inv = inv.reshape(E, _K)
+    A, b, _ = _hull_planes(verts)
+    lo, hi = verts.min(axis=0), verts.max(axis=0)
+    step = max(max_excess / 2, float((hi - lo).max()) / 20)      # at most 20³ grid points
+    axes = [np.arange(lo[i] + step / 2, hi[i], step) for i in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+    def holding(cand):   # (E,M): candidate m, at its allowed radius, holds element e
+        depth = -(cand @ A.T + b).max(axis=1)
+        cand = cand[depth >= 0]                                     # inside (a centroid on a face: depth 0)
+        allowed = -(cand @ A.T + b).max(axis=1) + max_excess
+        out = np.zeros((E, len(cand)), dtype=bool)
+        for i in range(0, len(cand), 64):                           # chunks: E x 6 x 64 distances at a time
+            d = np.sqrt(((verts[:, None] - cand[None, i:i + 64]) ** 2).sum(-1))   # (V,m)
+            out[:, i:i + 64] = d[inv].max(axis=1) <= allowed[None, i:i + 64]
+        return cand, out
+
+    cand, holds = holding(grid)
+    lone = ~holds.any(axis=1)
+    if lone.any():   # elements no grid point can hold (at sharp corners): their centroids are candidates too
+        more, more_holds = holding(elements[lone].mean(axis=1))
+        cand, holds = np.concatenate([cand, more]), np.concatenate([holds, more_holds], axis=1)
+    free = np.ones(E, dtype=bool)
+    chosen, labels = [], np.full(E, -1)
+    while free.any():
+        gain = holds[free].sum(axis=0)
+        m = int(np.argmax(gain))
+        if gain[m] == 0:   # cannot happen for max_excess >= an element's size; say so if it does
+            raise InputError(f"{where}: no sphere within max_excess={max_excess} m holds some elements "
+                             f"(smaller than the elements, max_edge); raise max_excess")
+        if len(chosen) == max_spheres:
+            raise InputError(f"{where}: max_excess={max_excess} m needs more than max_spheres={max_spheres} "
+                             f"spheres ({int(free.sum())} of {E} elements left); raise max_excess or max_spheres")
+        take = free & holds[:, m]
+        labels[take] = len(chosen)
+        chosen.append(m)
+        free &= ~take
+    centers = cand[chosen]
+    reach = np.linalg.norm(elements - centers[labels][:, None], axis=-1).max(axis=1)
+    radii = np.array([reach[labels == k].max() for k in range(len(centers))])
+    return centers, radii
+
+
 def _radii(verts: np.ndarray, inv: np.ndarray, centers: np.ndarray, labels: np.ndarray):
     reach = np.sqrt(((verts[:, None] - centers[None]) ** 2).sum(-1))[inv].max(axis=1)     # (E,K)
     r = np.array([reach[labels == k, k].max() if (labels == k).any() else 0.0 for k in range(len(centers))])
@@ -314,7 +413,9 @@ def _shrink(verts, inv, centers, labels, rounds: int = 10):
 
 def _cache_key(urdf_path: Path, link: ET.Element, files: list[Path], opts: FitOptions) -> str:
     h = hashlib.sha256()
-    h.update(f"v{_VERSION} {opts.spheres_per_link} {opts.max_edge!r}\n".encode())
+    # the tolerance enters only when set, so the default fits keep their keys (and cache entries)
+    tol = "" if opts.max_excess is None else f" excess {float(opts.max_excess)!r} max {int(opts.max_spheres)}"
+    h.update(f"v{_VERSION} {opts.spheres_per_link} {opts.max_edge!r}{tol}\n".encode())
     for col in link.findall("collision"):       # origins, sizes, filenames and scales, in order
         h.update(ET.tostring(col))
     for f in files:
@@ -378,7 +479,11 @@ def fit_link(urdf_path: Path, link: ET.Element, opts: FitOptions, cache: bool = 
         except (OSError, ValueError, TypeError):
             pass                             # no entry yet (or a damaged one): fit again
     geo = link_geometry(urdf_path, link, opts.max_edge)
-    centers, radii = fit_elements(geo.elements, int(opts.spheres_per_link))
+    if opts.max_excess is None:
+        centers, radii = fit_elements(geo.elements, int(opts.spheres_per_link))
+    else:
+        centers, radii = fit_within(geo.elements, float(opts.max_excess), int(opts.max_spheres),
+                                    f"{urdf_path.name}: link {link.get('name')!r}")
     # +1e-9 m: the radius is a float64 maximum; this keeps its rounding on the outside
     out = [(tuple(float(v) for v in c), float(r) + 1e-9) for c, r in zip(centers, radii)]
     if path is not None:

@@ -188,3 +188,39 @@ def test_cli_robot_urdf_bad_end_link_is_one_line_exit_2(tmp_path):
     assert out.returncode == 2, out.stderr
     lines = [ln for ln in out.stderr.splitlines() if ln.startswith("error:")]
     assert len(lines) == 1 and "unknown link 'hand' in prim.urdf" in lines[0], out.stderr
+
+
+def test_max_excess_bounds_how_far_spheres_reach_past_the_hull():
+    """The tolerance knob, against the mesh itself: no point of a fitted sphere lies more than max_excess outside
+    the convex hull of panda_link5's mesh (trimesh's hull; distance to 300 000 samples of its surface, so up to
+    the samples' ~1 mm spacing too far), the spheres still hold the surface, and the default fit reaches farther."""
+    from scipy.spatial import cKDTree
+
+    urdf, links = moving_links("panda")
+    link = next(lk for lk in links if lk.get("name") == "panda_link5")
+    col = link.find("collision")
+    mesh = trimesh.load(urdf.parent / col.find("geometry/mesh").get("filename").replace("package://", ""),
+                        force="mesh")
+    mesh.apply_transform(origin(col))
+    hull = mesh.convex_hull
+    tree = cKDTree(trimesh.sample.sample_surface(hull, 300_000, seed=0)[0])
+    u = np.random.default_rng(0).normal(size=(4000, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+
+    def reach_out(spheres):   # how far the spheres' surface points get outside the hull
+        pts = np.concatenate([np.asarray(c) + r * u for c, r in spheres])
+        n, p0 = hull.face_normals, hull.triangles[:, 0]
+        outside = pts[(pts @ n.T - (n * p0).sum(1)).max(axis=1) > 0]     # a convex hull: past some face
+        return float(tree.query(outside)[0].max()) if len(outside) else 0.0
+
+    default = fit_link_spheres(urdf, "panda_link5", cache=False)
+    assert reach_out(default) > 0.035                        # the default reaches ~42 mm past the hull
+    for tol in (0.03, 0.02):
+        tight = fit_link_spheres(urdf, "panda_link5", FitOptions(max_excess=tol), cache=False)
+        assert reach_out(tight) <= tol + 1.5e-3, tol
+        assert len(tight) > len(default)
+        assert outside_distance(surface_points(urdf, link, n=20_000), tight).max() <= 1e-9
+    with pytest.raises(InputError, match="max_excess"):
+        FitOptions(max_excess=-0.01)
+    with pytest.raises(InputError, match="panda_link5.*max_spheres=8"):
+        fit_link_spheres(urdf, "panda_link5", FitOptions(max_excess=0.02, max_spheres=8), cache=False)
