@@ -514,8 +514,9 @@ class BulletSim(Simulator):
     def _touching(w: dict) -> list[tuple[int, int, int]]:
         """(link a, body b, link b) pairs PyBullet finds in contact at home (the robot is there now): built
         to touch (the YuMi's wrist link 5 and gripper, across the short link 7 that has no geometry).
-        ``SelfClearance`` has no row for a pair that overlaps at home; counting it would report a contact
-        in every roll-out that no controller could avoid."""
+        Counting them would report a contact in every roll-out that no controller could avoid;
+        ``SelfClearance`` keeps such a pair from going deeper than at home, which PyBullet's contact
+        points cannot tell from touching, so the pair is left out of the count."""
         cid, rid = w["cid"], w["robot"]
         pb.performCollisionDetection(physicsClientId=cid)
         out = {(p[3], rid, p[4]) for p in pb.getContactPoints(rid, rid, physicsClientId=cid)}
