@@ -94,6 +94,11 @@ def self_collision_pairs(robot: "Robot", margin: float = 0.0, samples: int = 100
     return pairs, spairs
 
 
+def _below(home: torch.Tensor) -> torch.Tensor:
+    """10 % of each home clearance below it: the margin of a pair closer than the margin at home."""
+    return home - 0.1 * home.abs()
+
+
 class SelfClearance(TaskDefinition):
     """Rows ``|c_a − c_b| − r_a − r_b ≥ margin`` for sphere pairs (a, b) of the robot, and
     ``|c_a − s| − r_a − r_s ≥ margin`` for moving spheres against static ones (``margins``: per row;
@@ -138,7 +143,7 @@ class SelfClearance(TaskDefinition):
                    n_closest=None if n_closest is None else min(n_closest, total))
         home = task.distances(robot.kinematics(robot.q_home.unsqueeze(0)).sphere_centers())[0]
         task.home = home                                                                   # (P+Q,)
-        task.margins = torch.minimum(torch.full_like(home, float(margin)), home - 0.1 * home.abs())
+        task.margins = torch.minimum(torch.full_like(home, float(margin)), _below(home))
         return task
 
     def contacts(self, centers: torch.Tensor, tol: float = 1e-6) -> torch.Tensor:
@@ -154,7 +159,7 @@ class SelfClearance(TaskDefinition):
         home clearance below that clearance for pairs that overlap at home."""
         if self.home is None:
             return torch.zeros_like(self.margins)
-        return (self.home - 0.1 * self.home.abs()).clamp(max=0.0)
+        return _below(self.home).clamp(max=0.0)
 
     def _index(self, like: torch.Tensor):
         """Every row as a pair (a, b) of an extended sphere list: the robot's S spheres, then the
@@ -172,21 +177,23 @@ class SelfClearance(TaskDefinition):
         return self._cache[1:]
 
     def _geometry(self, c: torch.Tensor):
-        """(differences c_a − c_b (B,R,3), clearances (B,R)) of every row at sphere centres (B,S,3)."""
+        """(differences c_a − c_b (B,R,3), their lengths (B,R), clearances (B,R)) of every row at
+        sphere centres (B,S,3)."""
         a, b, _, rsum, sc = self._index(c)
         ext = torch.cat([c, sc.unsqueeze(0).expand(len(c), -1, -1)], dim=1)
         diff = ext[:, a] - ext[:, b]
-        return diff, diff.norm(dim=-1) - rsum
+        dist = diff.norm(dim=-1)
+        return diff, dist, dist - rsum
 
     def distances(self, centers: torch.Tensor) -> torch.Tensor:
         """(B, P+Q) clearances of the pairs at sphere centres (B,S,3), static pairs last."""
-        return self._geometry(centers)[1]
+        return self._geometry(centers)[2]
 
     def compute(self, kin: "Kinematics") -> TaskRows:
         c = kin.sphere_centers()
         if c.ndim == 2:
             c = c.unsqueeze(0)
-        diff, e = self._geometry(c)
+        diff, dist, e = self._geometry(c)
         a, _, bj, _, _ = self._index(c)
         lower = self.margins.to(e).unsqueeze(0).expand_as(e)
         rows = None
@@ -196,6 +203,7 @@ class SelfClearance(TaskDefinition):
             rows = (e - lower).topk(self.n_closest, dim=1, largest=False, sorted=False).indices   # (B,k)
             e, lower = e.gather(1, rows), lower.gather(1, rows)
             diff = diff.gather(1, rows.unsqueeze(-1).expand(-1, -1, 3))
+            dist = dist.gather(1, rows)
         Jc = kin.sphere_jacobians()
         if Jc.ndim == 3:
             Jc = Jc.unsqueeze(0)
@@ -206,6 +214,6 @@ class SelfClearance(TaskDefinition):
         else:
             bidx = torch.arange(len(c), device=c.device).unsqueeze(1)
             Jrel = Jext[bidx, ia] - Jext[bidx, ib]
-        nrm = diff / diff.norm(dim=-1).clamp_min(1e-12).unsqueeze(-1)
+        nrm = diff / dist.clamp_min(1e-12).unsqueeze(-1)
         J = (nrm.unsqueeze(2) @ Jrel).squeeze(2)
         return TaskRows(e, J, lower, torch.full_like(lower, math.inf))
