@@ -47,6 +47,24 @@ def test_random_actions_never_collide():
     env.close()
 
 
+@pytest.mark.parametrize("env_id", ["stess_torch/ReachAvoid-v0", "stess_torch/ReachPlane-v0"])
+def test_one_fk_pass_per_step_changes_nothing(env_id):
+    """The env's FK at the new q feeds its observation, the clearance and the next control step: the
+    same episode with that reuse cut (the hierarchy's own FK, a fresh clearance) is equal bit for bit."""
+    reuse, fresh = gym.make(env_id).unwrapped, gym.make(env_id).unwrapped
+    reuse.reset(seed=0), fresh.reset(seed=0)
+    rng = np.random.default_rng(4)
+    for _ in range(40):
+        a = rng.uniform(-1, 1, reuse.action_space.shape).astype(np.float32) * reuse.action_space.high
+        fresh._kin = None   # the control step then runs its own FK pass
+        got, want = reuse.step(a), fresh.step(a)
+        assert np.array_equal(got[0], want[0]) and got[1] == want[1]
+        centers = fresh.robot.kinematics(fresh._q).sphere_centers()
+        clear = min(float(c[0]) for c in fresh.sim.clearances_of(centers).values())
+        assert got[4]["min_clearance"] == clear
+    reuse.close(), fresh.close()
+
+
 def test_env_rejects_bad_action():
     env = gym.make("stess_torch/ReachPlane-v0")
     env.reset(seed=0)

@@ -72,3 +72,18 @@ def test_inconsistent_bounds_name_the_task(robot):
     h = TaskHierarchy(robot, [Task("broken_reach", PointPosition([0.4, -0.2, 0.3]), Backwards())])
     with pytest.raises(ValueError, match="broken_reach"):
         h.step(robot.q_home)
+
+
+def test_step_reuses_a_kinematics_of_the_same_q_and_refuses_another(robot):
+    h = TaskHierarchy(robot, [
+        Task("joints", JointPositions.for_robot(robot, 0.05), JointLimitDynamics(5.0, robot.qd_max)),
+        Task("reach", PointPosition([0.45, -0.25, 0.2]), FirstOrder(2.0)),
+    ], solver="daqp")
+    q = robot.q_home.unsqueeze(0) + 0.05
+    own = h.step(q).qdot
+    h.solver.reset()   # both steps cold: a warm start would move the last bits
+    assert torch.equal(h.step(q, kin=robot.kinematics(q)).qdot, own)
+    with pytest.raises(ValueError, match="another q"):
+        h.step(q, kin=robot.kinematics(q + 1e-9))
+    with pytest.raises(ValueError, match="another q"):
+        h.step(q, kin=robot.kinematics(q[0]))   # unbatched: not the pass the step would run

@@ -50,10 +50,13 @@ class SafeGraspEnv(gym.Env):
         self._action = torch.zeros(1, D, dtype=torch.float64)
         self.setup.policy_slot.set_policy(lambda x: self._action.expand(x.shape[0], -1))
         self._q = None
+        self._kin = None   # robot.kinematics(self._q), from the last observation
 
     def _obs(self, q) -> np.ndarray:
+        """The observation at q; its FK pass (``self._kin``) also serves the distance and the next step."""
         with torch.inference_mode():
-            x = self.setup.to_state(self.robot.kinematics(q).ee_position())[0]
+            self._kin = self.robot.kinematics(q)
+            x = self.setup.to_state(self._kin.ee_position())[0]
         return np.concatenate([x.numpy(), [self._t / self.horizon]]).astype(np.float32)
 
     def reset(self, *, seed=None, options=None):
@@ -68,23 +71,23 @@ class SafeGraspEnv(gym.Env):
         if self._q is None:
             raise RuntimeError("SafeGraspEnv.step called before reset")
         self._action = command_from_action(action, self.action_space, "SafeGraspEnv")
-        qdot = self.setup.hierarchy.step(self._q).qdot
+        qdot = self.setup.hierarchy.step(self._q, kin=self._kin).qdot
         self._q = self.sim.step(qdot)
         self._t += 1
         self._clear = min(self._clear, float(self.sim.min_clearance()[0]))
+        obs = self._obs(self._q)
         with torch.inference_mode():
-            ee = self.robot.kinematics(self._q).ee_position()
-        d = float(self.setup.principal.distance(ee)[0])
+            d = float(self.setup.principal.distance(self._kin.ee_position())[0])
         info = {"distance": d, "min_clearance": self._clear, "is_success": False}
         if self._t < self.horizon:
-            return self._obs(self._q), 0.0, False, False, info
+            return obs, 0.0, False, False, info
         out = self.grasp.run(self.sim, self._q)
         self._clear = min(self._clear, float(out.min_clearance[0]))
         ok = bool(out.success[0])
         rw = self.exp.reward
         r = float(grasp_reward(torch.tensor([d]), torch.tensor([not ok]), float(rw.eta1), float(rw.eta2))[0])
         info.update(min_clearance=self._clear, is_success=ok, rise=float(out.rise[0]))
-        return self._obs(self._q), r, True, False, info
+        return obs, r, True, False, info   # the grasp phase moved the sim, not self._q
 
     def close(self):
         self.sim.close()

@@ -92,6 +92,7 @@ class SafeReachEnv(gym.Env):
         self.target_state = self.setup.to_state(self.setup.target.unsqueeze(0))[0]
         self.target_world = self.setup.target.clone()
         self._q = None
+        self._kin = None   # robot.kinematics(self._q), shared by the observation, the sim and the next step
         self._t = 0
 
     # ------------------------------------------------------------------ helpers
@@ -101,9 +102,15 @@ class SafeReachEnv(gym.Env):
         o, u, v = self._frame
         return o + c[0] * u + c[1] * v
 
-    def _state_and_distance(self, q):
-        ee = self.robot.kinematics(q).ee_position()
-        x = self.setup.to_state(ee)[0]
+    def _observe(self, q):
+        """One FK pass at the new q serves the distance, the simulator's clearance and the next step."""
+        with torch.inference_mode():
+            self._kin = self.robot.kinematics(q)
+            ee = self._kin.ee_position()
+            x = self.setup.to_state(ee)[0]
+        adopt = getattr(self.sim, "adopt_kinematics", None)   # KinematicSim: no FK pass of its own
+        if adopt is not None:
+            adopt(self._kin)
         return x, float((ee[0] - self.target_world).norm())
 
     def _obs(self, x) -> np.ndarray:
@@ -126,8 +133,7 @@ class SafeReachEnv(gym.Env):
         self._q = self.sim.reset(self.setup.q0.unsqueeze(0).clone())
         self.setup.hierarchy.solver.reset()   # no warm start from the last episode: reset(seed) repeats exactly
         self._t = 0
-        with torch.inference_mode():
-            x, d = self._state_and_distance(self._q)
+        x, d = self._observe(self._q)
         self._dist = d
         return self._obs(x), {"distance": d, "target": self.target_world.numpy().copy()}
 
@@ -135,14 +141,13 @@ class SafeReachEnv(gym.Env):
         if self._q is None:
             raise RuntimeError("SafeReachEnv.step called before reset")
         self._action = command_from_action(action, self.action_space, "SafeReachEnv")
-        step = self.setup.hierarchy.step(self._q)
+        step = self.setup.hierarchy.step(self._q, kin=self._kin)
         qdot = step.qdot
         self._q = self.sim.step(qdot)
         self._t += 1
+        x, d = self._observe(self._q)
         clear = float(self.sim.min_clearance()[0])
         collided = clear < 0
-        with torch.inference_mode():
-            x, d = self._state_and_distance(self._q)
         reward = (self._dist - d) - self.alpha1 * float(qdot.abs().sum()) * self.dt
         self._dist = d
         success = d < self.tol

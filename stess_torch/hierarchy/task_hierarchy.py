@@ -94,17 +94,27 @@ class TaskHierarchy:
                     return t
         raise KeyError(f"no task {name!r}; tasks: {[t.name for lvl in self.levels for t in lvl]}")
 
-    def step(self, q: torch.Tensor) -> HierarchyStep:
-        """Joint velocities for configurations q (B,n) or (n,)."""
+    def step(self, q: torch.Tensor, kin: Kinematics | None = None) -> HierarchyStep:
+        """Joint velocities for configurations q (B,n) or (n,).
+
+        kin: the batched ``robot.kinematics`` of exactly this q, computed elsewhere (say, for
+        a clearance check after the simulator's step), so the step skips its own FK pass.
+        """
         if self.differentiable:
-            return self._step(q)
+            return self._step(q, kin)
         # A control step needs no autograd graph: skipping it saves a sixth of the step time.
         with torch.inference_mode():
-            return self._step(q)
+            return self._step(q, kin)
 
-    def _step(self, q: torch.Tensor) -> HierarchyStep:
+    def _step(self, q: torch.Tensor, kin: Kinematics | None) -> HierarchyStep:
         unbatched = q.ndim == 1
-        kin = self.robot.kinematics(q.unsqueeze(0) if unbatched else q)
+        q2 = q.unsqueeze(0) if unbatched else q
+        if kin is None:
+            kin = self.robot.kinematics(q2)
+        elif kin.q.shape != q2.shape or not torch.equal(kin.q, q2.to(kin.q)):
+            raise InputError(f"TaskHierarchy.step: kin was computed at another q (kin.q of shape "
+                             f"{tuple(kin.q.shape)}, q of shape {tuple(q.shape)}); pass the batched "
+                             f"robot.kinematics of this very q, or none")
         rows: dict[str, TaskRows] = {}
         qp_levels, spans = [], []
         for lvl in self.levels:
