@@ -264,6 +264,68 @@ def test_proxsuite_stalled_answer_is_certified_at_its_active_set():
     wrong = SimpleNamespace(x=ref, z=np.where(np.arange(len(lo)) == 0, -1e-3, 0.0))
     assert backend._certify(H, g, C, lo, up, wrong) is None
 
+
+def _primal_stall_levels():
+    """The QPs of tests/data/proxsuite_primal_stall_qps.npz (Panda Exp 3 with the self-clearance
+    level: movement and projection levels, 6-7 variables under 39-40 frozen rows) as reduced
+    equality levels: the rows M of H - damping·I = MᵀM with targets 0, the cost's linear part g."""
+    from pathlib import Path
+
+    from stess_torch.hierarchy.backends import ReducedLevel
+
+    d = np.load(Path(__file__).parent / "data" / "proxsuite_primal_stall_qps.npz")
+    out = []
+    for j in range(len(d.files) // 5):
+        H, g, F, lo, up = (d[f"{k}{j}"] for k in ("H", "g", "C", "l", "u"))
+        lam, V = np.linalg.eigh(H - DAMPING * np.eye(len(g)))
+        M = (np.sqrt(lam[lam > 1e-10])[:, None] * V[:, lam > 1e-10].T)
+        m, f = len(M), len(lo)
+        C = np.vstack([F, M])
+        lo_, up_ = np.concatenate([lo, np.zeros(m)]), np.concatenate([up, np.zeros(m)])
+        prob = ReducedLevel(3, np.array([0]), DAMPING, g[None], C[None], lo_[None], up_[None], f,
+                            np.ones((1, m), bool), np.ones((1, m), bool))
+        Hp = DAMPING * np.eye(len(g)) + M.T @ M   # what the backend packs
+        ref = solve_qp(Hp, g, np.vstack([F, -F]), np.concatenate([up, -lo]), solver="daqp")
+        out.append((prob, ref))
+    return out
+
+
+def _stack(probs):
+    """One ReducedLevel of several elements with the same shape."""
+    from stess_torch.hierarchy.backends import ReducedLevel
+
+    c, C, lo, hi, eq, active = (np.concatenate([getattr(p, name) for p in probs])
+                                for name in ("c", "C", "lo", "hi", "eq", "active"))
+    return ReducedLevel(probs[0].level, np.arange(len(probs)), DAMPING, c, C, lo, hi, probs[0].f, eq, active)
+
+
+def test_proxsuite_many_row_levels_do_not_stall():
+    """Recorded QPs on which ProxSuite's primal factorization (its automatic choice from ~3 rows per
+    variable on) stalled: 1,593 to 725,852 inner iterations, three at max_iter. The backend gives
+    such shapes a primal-dual QP: solved in a few iterations, and the polished answer is DAQP's."""
+    import proxsuite
+
+    from stess_torch.hierarchy.backends.proxsuite_backend import ProxsuiteBackend
+
+    levels = _primal_stall_levels()
+    assert len(levels) == 6
+    for prob, ref in levels:
+        backend = ProxsuiteBackend(damping=DAMPING)
+        z, iters = backend.solve_reduced(prob, 1)
+        assert iters[0] <= 30, iters
+        np.testing.assert_allclose(z[0], ref, rtol=0, atol=1e-12)
+        qp = backend._levels[prob.level].slot[0]
+        assert qp.which_dense_backend() == proxsuite.proxqp.dense.DenseBackend.PrimalDualLDLT
+        assert backend.retries == backend.exact == backend.polish_misses == 0
+    # A batch that goes to solve_in_parallel: the QPs outside the BatchQP are solved too.
+    same = [(p, r) for p, r in levels if p.r == levels[1][0].r]
+    backend = ProxsuiteBackend(damping=DAMPING, parallel_min=2, num_threads=2)
+    for _ in range(2):   # cold, then warm-started
+        z, iters = backend.solve_reduced(_stack([p for p, _ in same]), len(same))
+        assert (iters <= 30).all(), iters
+        np.testing.assert_allclose(z, np.stack([r for _, r in same]), rtol=0, atol=1e-12)
+        backend.solves += 1
+
 def _rank_deficient_stacks():
     rng = np.random.default_rng(7)
     J = rng.standard_normal((3, N))

@@ -33,9 +33,26 @@ Batches: one ``BatchQP`` per level, one slot per element, solved with
 ``solve_in_parallel``; a slot is only ever appended (never past the reserved
 capacity, so the QP references stay valid) and the level's batch is rebuilt
 when an element's problem changes shape.
+
+Factorization: ProxSuite factorizes a QP either the primal way (PrimalLDLT:
+H + rho·I + C_AᵀC_A/mu_in over the active rows) or the primal-dual way
+(PrimalDualLDLT: the whole KKT matrix). ``BatchQP.init_qp_in_place`` always takes
+ProxSuite's automatic choice, the primal one from about 3 rows per variable on. On
+the Panda's stacks with the self-clearance level (7 variables, 39-41 rows) its
+semi-smooth Newton stalled there: the linear solves' residual stayed at ~1e-8,
+above the inner loop's target (eps_abs) but below the 1e-6 at which ProxSuite
+refactorizes, and the inner residual stalled with it, so every outer iteration ran
+to max_iter_in (1,500): one QP took 725,852 inner iterations (7 s), DAQP solves it
+in a few. Such shapes get a primal-dual QP of their own instead (``_new_qp``; not in
+the batch, so solved one by one also where the batch goes to ``solve_in_parallel``):
+the 86 recorded QPs of that stack then take at most 8 iterations each
+(docs/scale.md, "Why ProxQP was slow there"). Shapes that ProxSuite factorizes
+primal-dual anyway (fewer rows: the YuMi's levels) stay in the batch, as before.
 """
 
 from __future__ import annotations
+
+from functools import lru_cache
 
 import daqp
 import numpy as np
@@ -51,6 +68,7 @@ _dense = proxsuite.proxqp.dense
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
 _WARM = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
 _COLD = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
+_PRIMAL_DUAL = _dense.DenseBackend.PrimalDualLDLT
 
 DEFAULT_SETTINGS = {
     "eps_abs": 1e-11,
@@ -64,6 +82,13 @@ DEFAULT_SETTINGS = {
 }
 
 
+@lru_cache(maxsize=None)
+def batch_factorizes_primal_dual(n: int, n_in: int) -> bool:
+    """Whether ProxSuite's automatic choice, which ``BatchQP.init_qp_in_place`` takes, factorizes
+    a QP of n variables and n_in rows the primal-dual way (asked of a QP of that shape, once)."""
+    return _dense.QP(n, 0, n_in).which_dense_backend() == _PRIMAL_DUAL
+
+
 class _LevelBatch:
     """The QP objects of one level: a BatchQP with a slot per batch element."""
 
@@ -72,6 +97,7 @@ class _LevelBatch:
         self.slot = [None] * batch_size           # element -> QP reference
         self.sig = [None] * batch_size            # element -> problem signature
         self.solved_at = [-1] * batch_size        # element -> backend.solves when its QP last ran
+        self.alone = [False] * batch_size         # element -> its QP is its own, outside the batch
 
 
 class ProxsuiteBackend(CascadeBackend):
@@ -155,6 +181,16 @@ class ProxsuiteBackend(CascadeBackend):
         keep = np.concatenate([np.ones(f, bool), ineq])
         return H, g, C, los[:, keep], his[:, keep]
 
+    @staticmethod
+    def _new_qp(lb: _LevelBatch, b: int, n: int, n_in: int):
+        """Element b's QP: a slot of the level's batch where ProxSuite factorizes its shape the
+        primal-dual way, else a primal-dual QP of its own (the primal factorization stalls on
+        the many-row levels: module doc, "Factorization")."""
+        lb.alone[b] = not batch_factorizes_primal_dual(n, n_in)
+        if lb.alone[b]:
+            return _dense.QP(n, 0, n_in, False, _dense.HessianType.Dense, _PRIMAL_DUAL)
+        return lb.batch.init_qp_in_place(n, 0, n_in)
+
     def _init(self, qp, H, g, C, l, u, warm: bool, eps: float | None = None):
         s = qp.settings
         for key, val in self.settings.items():
@@ -222,7 +258,7 @@ class ProxsuiteBackend(CascadeBackend):
                 Hj = None if H is None else H[j]
                 qp = lb.slot[b]
                 if qp is None:
-                    qp = lb.batch.init_qp_in_place(g.shape[1], 0, C.shape[1])
+                    qp = self._new_qp(lb, b, g.shape[1], C.shape[1])
                     # A new QP has no previous result to start from: cold (warm from the next call).
                     self._init(qp, self._full_H(Hj, r, g.shape[1]), g[j], C[j], l[j], u[j], False)
                     cold.append(qp)
@@ -247,6 +283,9 @@ class ProxsuiteBackend(CascadeBackend):
         if (self.num_threads > 1 and len(work) >= self.parallel_min
                 and 2 * len(work) >= lb.batch.size()):
             _dense.solve_in_parallel(lb.batch, self.num_threads)
+            for _, b, qp, *_ in work:   # the QPs outside the batch
+                if lb.alone[b]:
+                    qp.solve()
         else:
             for _, _, qp, *_ in work:
                 qp.solve()
