@@ -265,29 +265,34 @@ def test_proxsuite_stalled_answer_is_certified_at_its_active_set():
     assert backend._certify(H, g, C, lo, up, wrong) is None
 
 
-def _primal_stall_levels():
-    """The QPs of tests/data/proxsuite_primal_stall_qps.npz (Panda Exp 3 with the self-clearance
-    level: movement and projection levels, 6-7 variables under 39-40 frozen rows) as reduced
-    equality levels: the rows M of H - damping·I = MᵀM with targets 0, the cost's linear part g."""
-    from pathlib import Path
-
+def _as_equality_level(H, g, F, lo, up):
+    """A recorded QP (min ½xᵀHx + gᵀx s.t. lo <= F x <= up, H = damping·I + MᵀM) as the reduced
+    equality level that packs to it (rows M, targets 0), and DAQP's optimum of what it packs to."""
     from stess_torch.hierarchy.backends import ReducedLevel
 
-    d = np.load(Path(__file__).parent / "data" / "proxsuite_primal_stall_qps.npz")
-    out = []
-    for j in range(len(d.files) // 5):
-        H, g, F, lo, up = (d[f"{k}{j}"] for k in ("H", "g", "C", "l", "u"))
-        lam, V = np.linalg.eigh(H - DAMPING * np.eye(len(g)))
-        M = (np.sqrt(lam[lam > 1e-10])[:, None] * V[:, lam > 1e-10].T)
-        m, f = len(M), len(lo)
-        C = np.vstack([F, M])
-        lo_, up_ = np.concatenate([lo, np.zeros(m)]), np.concatenate([up, np.zeros(m)])
-        prob = ReducedLevel(3, np.array([0]), DAMPING, g[None], C[None], lo_[None], up_[None], f,
-                            np.ones((1, m), bool), np.ones((1, m), bool))
-        Hp = DAMPING * np.eye(len(g)) + M.T @ M   # what the backend packs
-        ref = solve_qp(Hp, g, np.vstack([F, -F]), np.concatenate([up, -lo]), solver="daqp")
-        out.append((prob, ref))
-    return out
+    lam, V = np.linalg.eigh(H - DAMPING * np.eye(len(g)))
+    M = np.sqrt(lam[lam > 1e-10])[:, None] * V[:, lam > 1e-10].T
+    m, f = len(M), len(lo)
+    C = np.vstack([F, M])
+    lo_, up_ = np.concatenate([lo, np.zeros(m)]), np.concatenate([up, np.zeros(m)])
+    prob = ReducedLevel(3, np.array([0]), DAMPING, g[None], C[None], lo_[None], up_[None], f,
+                        np.ones((1, m), bool), np.ones((1, m), bool))
+    Hp = DAMPING * np.eye(len(g)) + M.T @ M   # what the backend packs
+    return prob, solve_qp(Hp, g, np.vstack([F, -F]), np.concatenate([up, -lo]), solver="daqp")
+
+
+def _recorded(name, tag=""):
+    from pathlib import Path
+
+    d = np.load(Path(__file__).parent / "data" / name)
+    return [_as_equality_level(*(d[f"{k}{j}{tag}"] for k in ("H", "g", "C", "l", "u")))
+            for j in range(len(d.files) // (5 if not tag else 10))]
+
+
+def _primal_stall_levels():
+    """The QPs of tests/data/proxsuite_primal_stall_qps.npz (Panda Exp 3 with the self-clearance
+    level: movement and projection levels, 6-7 variables under 39-40 frozen rows)."""
+    return _recorded("proxsuite_primal_stall_qps.npz")
 
 
 def _stack(probs):
@@ -325,6 +330,28 @@ def test_proxsuite_many_row_levels_do_not_stall():
         assert (iters <= 30).all(), iters
         np.testing.assert_allclose(z, np.stack([r for _, r in same]), rtol=0, atol=1e-12)
         backend.solves += 1
+
+
+def test_proxsuite_warm_start_from_a_small_mu_in_starts_from_the_default_penalties():
+    """Pairs of consecutive movement-level QPs of that Panda run (tests/data): a warm start that
+    inherits mu_in = 1e-8 (where ProxQP leaves it after a long run of warm starts) failed on each
+    second QP and went to the cold retry (alone: 9,000 to 47,000 inner iterations). The backend
+    restarts such a QP's penalties (mu_in <= 1e-5) from the defaults, keeping x, y, z: a few
+    iterations, no retry, and the optimum."""
+    from stess_torch.hierarchy.backends.proxsuite_backend import ProxsuiteBackend
+
+    pairs = list(zip(_recorded("proxsuite_warm_mu_qps.npz", "a"), _recorded("proxsuite_warm_mu_qps.npz", "b")))
+    assert len(pairs) == 3
+    for (first, _), (second, ref) in pairs:
+        backend = ProxsuiteBackend(damping=DAMPING)
+        backend.solves = 1
+        backend.solve_reduced(first, 1)
+        qp = backend._levels[first.level].slot[0]
+        qp.update(mu_in=1e-8)   # as a long run of warm starts leaves it
+        backend.solves = 2      # the next control step: a warm start
+        z, iters = backend.solve_reduced(second, 1)
+        assert backend.retries == 0 and iters[0] <= 30, iters
+        np.testing.assert_allclose(z[0], ref, rtol=0, atol=1e-12)
 
 def _rank_deficient_stacks():
     rng = np.random.default_rng(7)

@@ -69,6 +69,13 @@ _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
 _WARM = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
 _COLD = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
 _PRIMAL_DUAL = _dense.DenseBackend.PrimalDualLDLT
+# A warm start keeps the last solve's penalties. One whose mu_in was driven down to this
+# (ProxQP's own "small mu_in" in its cold-restart rule; its floor mu_min_in is 1e-8) starts
+# from the defaults instead: inherited by the next control step's changed QP, mu_in = 1e-8 made
+# warm starts of the movement level take 469 inner iterations on average on the Panda stack
+# with self-clearance (up to 8,855) and 82 on YuMi Exp 2 (up to 2,583), against 4-5 for the
+# others (docs/scale.md).
+_MU_IN_SMALL = 1e-5
 
 DEFAULT_SETTINGS = {
     "eps_abs": 1e-11,
@@ -124,10 +131,14 @@ class ProxsuiteBackend(CascadeBackend):
         self.exact_fallback = bool(exact_fallback)   # False: no DAQP, a ProxQP failure raises SolverError
         self.num_threads = int(num_threads)
         self.parallel_min = max(2, int(parallel_min))
-        bad = [k for k in settings if not hasattr(_dense.QP(1, 0, 0).settings, k)]
+        defaults = _dense.QP(1, 0, 0).settings
+        bad = [k for k in settings if not hasattr(defaults, k)]
         if bad:
             raise InputError(f"proxsuite backend: unknown settings {bad}")
         self.settings = {**DEFAULT_SETTINGS, **settings}
+        # the penalties a warm start from a small mu_in begins with (ProxQP's defaults unless overridden)
+        self._mu_defaults = tuple(float(self.settings.get(k, getattr(defaults, k)))
+                                  for k in ("default_mu_eq", "default_mu_in"))
         self._levels: dict[int, _LevelBatch] = {}
         self._buffers: dict[tuple, tuple] = {}   # packing buffers per (level, k, sizes)
 
@@ -246,6 +257,7 @@ class ProxsuiteBackend(CascadeBackend):
                     lb = self._levels[prob.level] = _LevelBatch(batch_size)
                     break
             plan.append((sel, eq, ineq, sig, idx))
+        mu_eq, mu_in = self._mu_defaults
         work = []   # (index in prob, element, QP, its C, l, u) of the elements to solve
         cold = []   # QPs re-initialised without a warm start this call
         # One group (always at B=1): its packing buffers stay as they are until this call returns.
@@ -264,7 +276,11 @@ class ProxsuiteBackend(CascadeBackend):
                     cold.append(qp)
                     lb.slot[b], lb.sig[b] = qp, sig
                 elif self.warm_start and lb.solved_at[b] == self.solves - 1:
-                    qp.update(H=Hj, g=g[j], C=C[j], l=l[j], u=u[j])
+                    if qp.results.info.mu_in <= _MU_IN_SMALL:
+                        # x, y, z start warm, the penalties from their defaults (see _MU_IN_SMALL)
+                        qp.update(H=Hj, g=g[j], C=C[j], l=l[j], u=u[j], mu_eq=mu_eq, mu_in=mu_in)
+                    else:
+                        qp.update(H=Hj, g=g[j], C=C[j], l=l[j], u=u[j])
                 else:
                     # Warm starts only from the previous control step's answer: an older one (the
                     # level was skipped or guessed since) is a poor guess. On a recorded Exp 2 sequence
