@@ -392,11 +392,10 @@ class ProxsuiteBackend(CascadeBackend):
         return xp
 
     def _exact(self, H, g, C, lo, hi, level: int, b: int, info):
-        """DAQP's answer where ProxQP gave none. On badly scaled levels ProxQP's augmented Lagrangian
-        can creep: a Panda Exp 3 movement level under the self-clearance rows, one binding row of
-        norm 0.014 and curvature 1e-4 along other directions, took it 134,337 inner iterations
-        (1.2 s); DAQP, an active-set method, lands on that vertex in 4. Raises ``SolverError``
-        when DAQP fails too."""
+        """DAQP's answer where ProxQP gave none. A Panda Exp 3 movement level under the
+        self-clearance rows once took ProxQP 134,337 inner iterations (1.2 s; its primal
+        factorization, which such shapes no longer get: module doc, "Factorization"); DAQP, an
+        active-set method, lands on that vertex in 4. Raises ``SolverError`` when DAQP fails too."""
         x, flag = None, "off"
         if self.exact_fallback:
             x, _, flag, _ = daqp.solve(H, g, C, hi, lo, np.zeros(len(lo), dtype=np.int32))
