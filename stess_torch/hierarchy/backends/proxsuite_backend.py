@@ -33,9 +33,26 @@ Batches: one ``BatchQP`` per level, one slot per element, solved with
 ``solve_in_parallel``; a slot is only ever appended (never past the reserved
 capacity, so the QP references stay valid) and the level's batch is rebuilt
 when an element's problem changes shape.
+
+Factorization: ProxSuite factorizes a QP either the primal way (PrimalLDLT:
+H + rho·I + C_AᵀC_A/mu_in over the active rows) or the primal-dual way
+(PrimalDualLDLT: the whole KKT matrix). ``BatchQP.init_qp_in_place`` always takes
+ProxSuite's automatic choice, the primal one from about 3 rows per variable on. On
+the Panda's stacks with the self-clearance level (7 variables, 39-41 rows) its
+semi-smooth Newton stalled there: the linear solves' residual stayed at ~1e-8,
+above the inner loop's target (eps_abs) but below the 1e-6 at which ProxSuite
+refactorizes, and the inner residual stalled with it, so every outer iteration ran
+to max_iter_in (1,500): one QP took 725,852 inner iterations (7 s), DAQP solves it
+in a few. Such shapes get a primal-dual QP of their own instead (``_new_qp``; not in
+the batch, so solved one by one also where the batch goes to ``solve_in_parallel``):
+the 86 recorded QPs of that stack then take at most 8 iterations each
+(docs/scale.md, "Why ProxQP was slow there"). Shapes that ProxSuite factorizes
+primal-dual anyway (fewer rows: the YuMi's levels) stay in the batch, as before.
 """
 
 from __future__ import annotations
+
+from functools import lru_cache
 
 import daqp
 import numpy as np
@@ -51,6 +68,14 @@ _dense = proxsuite.proxqp.dense
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
 _WARM = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
 _COLD = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
+_PRIMAL_DUAL = _dense.DenseBackend.PrimalDualLDLT
+# A warm start keeps the last solve's penalties. One whose mu_in was driven down to this
+# (ProxQP's own "small mu_in" in its cold-restart rule; its floor mu_min_in is 1e-8) starts
+# from the defaults instead: inherited by the next control step's changed QP, mu_in = 1e-8 made
+# warm starts of the movement level take 469 inner iterations on average on the Panda stack
+# with self-clearance (up to 8,855) and 82 on YuMi Exp 2 (up to 2,583), against 4-5 for the
+# others (docs/scale.md).
+_MU_IN_SMALL = 1e-5
 
 DEFAULT_SETTINGS = {
     "eps_abs": 1e-11,
@@ -64,6 +89,13 @@ DEFAULT_SETTINGS = {
 }
 
 
+@lru_cache(maxsize=None)
+def batch_factorizes_primal_dual(n: int, n_in: int) -> bool:
+    """Whether ProxSuite's automatic choice, which ``BatchQP.init_qp_in_place`` takes, factorizes
+    a QP of n variables and n_in rows the primal-dual way (asked of a QP of that shape, once)."""
+    return _dense.QP(n, 0, n_in).which_dense_backend() == _PRIMAL_DUAL
+
+
 class _LevelBatch:
     """The QP objects of one level: a BatchQP with a slot per batch element."""
 
@@ -72,6 +104,7 @@ class _LevelBatch:
         self.slot = [None] * batch_size           # element -> QP reference
         self.sig = [None] * batch_size            # element -> problem signature
         self.solved_at = [-1] * batch_size        # element -> backend.solves when its QP last ran
+        self.alone = [False] * batch_size         # element -> its QP is its own, outside the batch
 
 
 class ProxsuiteBackend(CascadeBackend):
@@ -98,10 +131,14 @@ class ProxsuiteBackend(CascadeBackend):
         self.exact_fallback = bool(exact_fallback)   # False: no DAQP, a ProxQP failure raises SolverError
         self.num_threads = int(num_threads)
         self.parallel_min = max(2, int(parallel_min))
-        bad = [k for k in settings if not hasattr(_dense.QP(1, 0, 0).settings, k)]
+        defaults = _dense.QP(1, 0, 0).settings
+        bad = [k for k in settings if not hasattr(defaults, k)]
         if bad:
             raise InputError(f"proxsuite backend: unknown settings {bad}")
         self.settings = {**DEFAULT_SETTINGS, **settings}
+        # the penalties a warm start from a small mu_in begins with (ProxQP's defaults unless overridden)
+        self._mu_defaults = tuple(float(self.settings.get(k, getattr(defaults, k)))
+                                  for k in ("default_mu_eq", "default_mu_in"))
         self._levels: dict[int, _LevelBatch] = {}
         self._buffers: dict[tuple, tuple] = {}   # packing buffers per (level, k, sizes)
 
@@ -154,6 +191,16 @@ class ProxsuiteBackend(CascadeBackend):
             return H, g, C, los, his
         keep = np.concatenate([np.ones(f, bool), ineq])
         return H, g, C, los[:, keep], his[:, keep]
+
+    @staticmethod
+    def _new_qp(lb: _LevelBatch, b: int, n: int, n_in: int):
+        """Element b's QP: a slot of the level's batch where ProxSuite factorizes its shape the
+        primal-dual way, else a primal-dual QP of its own (the primal factorization stalls on
+        the many-row levels: module doc, "Factorization")."""
+        lb.alone[b] = not batch_factorizes_primal_dual(n, n_in)
+        if lb.alone[b]:
+            return _dense.QP(n, 0, n_in, False, _dense.HessianType.Dense, _PRIMAL_DUAL)
+        return lb.batch.init_qp_in_place(n, 0, n_in)
 
     def _init(self, qp, H, g, C, l, u, warm: bool, eps: float | None = None):
         s = qp.settings
@@ -210,6 +257,7 @@ class ProxsuiteBackend(CascadeBackend):
                     lb = self._levels[prob.level] = _LevelBatch(batch_size)
                     break
             plan.append((sel, eq, ineq, sig, idx))
+        mu_eq, mu_in = self._mu_defaults
         work = []   # (index in prob, element, QP, its C, l, u) of the elements to solve
         cold = []   # QPs re-initialised without a warm start this call
         # One group (always at B=1): its packing buffers stay as they are until this call returns.
@@ -222,13 +270,17 @@ class ProxsuiteBackend(CascadeBackend):
                 Hj = None if H is None else H[j]
                 qp = lb.slot[b]
                 if qp is None:
-                    qp = lb.batch.init_qp_in_place(g.shape[1], 0, C.shape[1])
+                    qp = self._new_qp(lb, b, g.shape[1], C.shape[1])
                     # A new QP has no previous result to start from: cold (warm from the next call).
                     self._init(qp, self._full_H(Hj, r, g.shape[1]), g[j], C[j], l[j], u[j], False)
                     cold.append(qp)
                     lb.slot[b], lb.sig[b] = qp, sig
                 elif self.warm_start and lb.solved_at[b] == self.solves - 1:
-                    qp.update(H=Hj, g=g[j], C=C[j], l=l[j], u=u[j])
+                    if qp.results.info.mu_in <= _MU_IN_SMALL:
+                        # x, y, z start warm, the penalties from their defaults (see _MU_IN_SMALL)
+                        qp.update(H=Hj, g=g[j], C=C[j], l=l[j], u=u[j], mu_eq=mu_eq, mu_in=mu_in)
+                    else:
+                        qp.update(H=Hj, g=g[j], C=C[j], l=l[j], u=u[j])
                 else:
                     # Warm starts only from the previous control step's answer: an older one (the
                     # level was skipped or guessed since) is a poor guess. On a recorded Exp 2 sequence
@@ -247,6 +299,9 @@ class ProxsuiteBackend(CascadeBackend):
         if (self.num_threads > 1 and len(work) >= self.parallel_min
                 and 2 * len(work) >= lb.batch.size()):
             _dense.solve_in_parallel(lb.batch, self.num_threads)
+            for _, b, qp, *_ in work:   # the QPs outside the batch
+                if lb.alone[b]:
+                    qp.solve()
         else:
             for _, _, qp, *_ in work:
                 qp.solve()
@@ -337,11 +392,10 @@ class ProxsuiteBackend(CascadeBackend):
         return xp
 
     def _exact(self, H, g, C, lo, hi, level: int, b: int, info):
-        """DAQP's answer where ProxQP gave none. On badly scaled levels ProxQP's augmented Lagrangian
-        can creep: a Panda Exp 3 movement level under the self-clearance rows, one binding row of
-        norm 0.014 and curvature 1e-4 along other directions, took it 134,337 inner iterations
-        (1.2 s); DAQP, an active-set method, lands on that vertex in 4. Raises ``SolverError``
-        when DAQP fails too."""
+        """DAQP's answer where ProxQP gave none. A Panda Exp 3 movement level under the
+        self-clearance rows once took ProxQP 134,337 inner iterations (1.2 s; its primal
+        factorization, which such shapes no longer get: module doc, "Factorization"); DAQP, an
+        active-set method, lands on that vertex in 4. Raises ``SolverError`` when DAQP fails too."""
         x, flag = None, "off"
         if self.exact_fallback:
             x, _, flag, _ = daqp.solve(H, g, C, hi, lo, np.zeros(len(lo), dtype=np.int32))
