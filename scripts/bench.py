@@ -276,8 +276,8 @@ def workers_walls(sim: str, rounds: int) -> dict:
 def self_collision_rounds(steps: int, rounds: int, batches: tuple[int, ...] = (1, 64), solver: str = "daqp") -> dict:
     """Median µs of one Exp 2 control step on the Panda with the self-clearance level on and off.
 
-    DAQP, not ProxSuite: with the self level on, ProxSuite's answers on the move level fail its
-    complementarity check within the first second here (a SolverError), as in a wild iiwa run.
+    ``solver``: DAQP by default (the any-arm runs' backend); ProxSuite's many-row levels get
+    primal-dual QPs since 2026-12-17 (docs/scale.md, "Why ProxQP was slow there").
 
     Rounds interleave on/off at every B, so both sides of a ratio see the same load; each figure
     is the median over rounds of the per-round median. The move slot heads for the target at

@@ -353,6 +353,7 @@ def test_proxsuite_warm_start_from_a_small_mu_in_starts_from_the_default_penalti
         assert backend.retries == 0 and iters[0] <= 30, iters
         np.testing.assert_allclose(z[0], ref, rtol=0, atol=1e-12)
 
+
 def _rank_deficient_stacks():
     rng = np.random.default_rng(7)
     J = rng.standard_normal((3, N))
