@@ -1,7 +1,8 @@
-"""Table of stess-train-rl runs: python scripts/gather_rl.py [ROOT=outputs/rl]
+"""Table of stess-train-rl runs: python scripts/gather_rl.py [ROOT=outputs/rl] [--per-run]
 
 One row per (env, algo) over the seeds found under ROOT/<env>/<run>/summary.json
-(and the PyBullet audit.json of scripts/audit_rl.py where present), in Markdown.
+(and the PyBullet audit.json of scripts/audit_rl.py where present), in Markdown;
+``--per-run``: one row per run, with its episodes and its wall time split.
 """
 
 from __future__ import annotations
@@ -12,12 +13,21 @@ from collections import defaultdict
 from pathlib import Path
 
 
+def load_runs(root: Path) -> list[tuple[dict, dict | None]]:
+    """(summary, audit or None) of every run under ROOT/<env>/<run>/."""
+    out = []
+    for f in sorted(root.glob("*/*/summary.json")):
+        a = f.with_name("audit.json")
+        out.append((json.loads(f.read_text()), json.loads(a.read_text()) if a.is_file() else None))
+    if not out:
+        raise SystemExit(f"error: no */*/summary.json under {root}")
+    return out
+
+
 def rows(root: Path) -> list[str]:
     cells: dict[tuple, list[tuple[dict, dict | None]]] = defaultdict(list)
-    for f in sorted(root.glob("*/*/summary.json")):
-        s = json.loads(f.read_text())
-        a = f.with_name("audit.json")
-        cells[(s["env"], s["algo"], s["timesteps"])].append((s, json.loads(a.read_text()) if a.is_file() else None))
+    for s, a in load_runs(root):
+        cells[(s["env"], s["algo"], s["timesteps"])].append((s, a))
     out = ["| env | algo | steps/run | seeds | success at the end | final distance, mm (median per seed) | steps to first success (per seed) | "
            "training collisions (per seed) | PyBullet audit: contact steps | smallest clearance | wall s / 10k steps |",
            "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -40,6 +50,25 @@ def rows(root: Path) -> list[str]:
     return out
 
 
+def per_run_rows(root: Path) -> list[str]:
+    out = ["| env | algo | steps/run | seed | success at the end | final distance | first successful training episode "
+           "(step; episode) | successful training episodes | training collisions (episodes) | PyBullet audit: contact "
+           "steps | smallest clearance | wall s / 10k steps (env step / update / other) |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for s, a in sorted(load_runs(root), key=lambda r: (r[0]["env"], r[0]["algo"], r[0]["timesteps"], r[0]["seed"])):
+        rate = f"{s['success_rate']:.2f}" if s["random_target"] else f"{round(s['success_rate'])}/1"
+        first = ("–" if s["first_success_step"] is None
+                 else f"{s['first_success_step']}; {s['first_success_episode']}")
+        t = s["per_10k_steps_s"]
+        out.append(f"| {s['env']} | {s['algo'].upper()} | {s['timesteps']} | {s['seed']} | {rate} | "
+                   f"{s['eval']['median_final_distance'] * 1000:.0f} mm | {first} | "
+                   f"{s['successful_episodes']} of {s['episodes']} | {s['training_collisions']} | "
+                   f"{'not run' if a is None else a['bullet_contact_steps']} | {s['min_clearance'] * 1000:.1f} mm | "
+                   f"{t['train']:.0f} ({t['env_step']:.0f} / {t['agent_update']:.0f} / {t['agent_other']:.0f}) |")
+    return out
+
+
 if __name__ == "__main__":
-    root = Path(sys.argv[1] if len(sys.argv) > 1 else "outputs/rl")
-    print("\n".join(rows(root)))
+    args = [a for a in sys.argv[1:] if a != "--per-run"]
+    root = Path(args[0] if args else "outputs/rl")
+    print("\n".join(per_run_rows(root) if "--per-run" in sys.argv[1:] else rows(root)))

@@ -31,11 +31,11 @@ def test_ppo_and_sac_on_every_safe_env_write_outputs_and_never_collide(tmp_path)
     # One process, a sequential sweep: 8 short runs (200-256 steps each) stay under a minute.
     out = train_rl("-m", f"env={','.join(SAFE_ENVS)}", "algo=ppo,sac", "timesteps=200", "ppo.n_steps=128",
                    "sac.learning_starts=100", "eval.heldout=1", "qlog_every=128", "checkpoint_every=200",
-                   "progress=false", f"hydra.sweep.dir={tmp_path}", "hydra.sweep.subdir=${env}_${algo}")
+                   "progress=false", f"hydra.sweep.dir={tmp_path}", "hydra.sweep.subdir=${env}/${algo}")
     assert out.returncode == 0, out.stderr[-3000:]
     for env in SAFE_ENVS:
         for algo in ("ppo", "sac"):
-            d = tmp_path / f"{env}_{algo}"
+            d = tmp_path / env / algo
             s = json.loads((d / "summary.json").read_text())
             assert (s["env"], s["algo"], s["safe"]) == (env, algo, True)
             assert s["timesteps"] >= 200 and s["episodes"] >= 1
@@ -52,6 +52,16 @@ def test_ppo_and_sac_on_every_safe_env_write_outputs_and_never_collide(tmp_path)
             assert [int(z["first_step"]) for z in logged] == list(np.cumsum([0] + [len(z["q"]) for z in logged])[:-1])
             assert all(z["q"].dtype == np.float32 and z["q"].shape[1] == 7 for z in logged)
             assert not any(z["collided"].any() for z in logged)
+    # scripts/gather_rl.py tables the same runs: one row a run, one a cell (a single seed here)
+    for flag, cols in (("--per-run", 12), (None, 11)):
+        out = subprocess.run([sys.executable, str(ROOT / "scripts" / "gather_rl.py"), str(tmp_path)]
+                             + ([flag] if flag else []), capture_output=True, text=True, check=True)
+        table = [line.split("|")[1:-1] for line in out.stdout.splitlines()[2:]]
+        assert sorted((r[0].strip(), r[1].strip()) for r in table) == sorted(
+            (e, a.upper()) for e in SAFE_ENVS for a in ("ppo", "sac")), out.stdout
+        assert all(len(r) == cols for r in table)
+        collisions = [r[8 if flag else 7].strip() for r in table]
+        assert collisions == ["0"] * 8, out.stdout
 
 
 def test_audit_counts_the_baselines_collisions(tmp_path):
