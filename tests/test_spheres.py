@@ -224,3 +224,33 @@ def test_max_excess_bounds_how_far_spheres_reach_past_the_hull():
         FitOptions(max_excess=-0.01)
     with pytest.raises(InputError, match="panda_link5.*max_spheres=8"):
         fit_link_spheres(urdf, "panda_link5", FitOptions(max_excess=0.02, max_spheres=8), cache=False)
+
+
+def test_robot_config_max_excess_reaches_the_fit_and_bad_values_name_the_key(tmp_path):
+    """robot=urdf robot.max_excess=X fits the spheres to that tolerance (the same spheres as FitOptions(max_excess=X)
+    on the link itself); a bad value is a ConfigError naming the key."""
+    from types import SimpleNamespace
+
+    from hydra import compose, initialize_config_module
+
+    from stess_torch.errors import ConfigError
+    from stess_torch.experiments.runner import TrialRunner
+
+    urdf = primitive_urdf(tmp_path, '<box size="0.2 0.08 0.08"/>')
+
+    def load(*overrides):
+        with initialize_config_module("stess_torch.conf", version_base="1.3"):
+            cfg = compose("config", overrides=["robot=urdf", f"robot.urdf={urdf}", "robot.end_link=arm", *overrides])
+        return TrialRunner.load_robot(SimpleNamespace(cfg=cfg))
+
+    def spheres(robot):
+        return [(tuple(round(float(v), 12) for v in s.center), round(s.radius, 12)) for s in robot.collision_spheres]
+
+    want = fit_link_spheres(urdf, "arm", FitOptions(max_excess=0.02), cache=False)
+    got = spheres(load("robot.max_excess=0.02"))
+    assert got == [(tuple(round(float(v), 12) for v in c), round(float(r), 12)) for c, r in want]
+    assert len(got) != len(spheres(load()))   # the default: spheres_per_link=3
+    for bad, key in (("robot.max_excess=-0.01", "max_excess"), ("robot.spheres_per_link=0", "spheres_per_link"),
+                     ("robot.spheres_per_link=2.5", "spheres_per_link")):
+        with pytest.raises(ConfigError, match=rf"robot\.{key}"):
+            load(bad)

@@ -143,11 +143,16 @@ class TrialRunner:
         if rc.name == "urdf" and (rc.get("urdf") is None or (ee or rc.get("end_link")) is None):
             raise ConfigError("robot=urdf needs robot.urdf=PATH and robot.end_link=LINK")
         if rc.get("urdf") is not None:   # robot=urdf: any arm from its URDF (conf/robot/urdf.yaml)
+            k, tol = rc.get("spheres_per_link", 3), rc.get("max_excess")
+            with config_context(f"robot.spheres_per_link={k!r}, robot.max_excess={tol!r}"):
+                if isinstance(k, bool) or not isinstance(k, int):
+                    raise ConfigError(f"robot.spheres_per_link must be an integer, got {k!r}")
+                fit = FitOptions(spheres_per_link=k, max_excess=tol)
             with config_context(f"robot.urdf={rc.urdf!r}"):
                 return Robot.from_urdf(rc.urdf, str(ee or rc.end_link), rc.get("base_link"),
                                        tuple(rc.get("tcp_offset") or (0, 0, 0)), name=Path(str(rc.urdf)).stem,
                                        q_home=None if rc.get("q_home") is None else list(rc.q_home),
-                                       sphere_fit=FitOptions(spheres_per_link=int(rc.get("spheres_per_link", 3))))
+                                       sphere_fit=fit)
         if ee is None or rc.name not in KNOWN_ROBOTS:
             return Robot.load(rc.name)   # an unknown name raises, listing the known robots
         spec = KNOWN_ROBOTS[rc.name]

@@ -9,3 +9,5 @@ base_link: null
 tcp_offset: [0.0, 0.0, 0.0]
 q_home: null
 spheres_per_link: 3
+max_excess: null  # m: instead of spheres_per_link, as many spheres per link as keep each within this of
+                  # the link's convex hull (spheres.FitOptions; e.g. 0.005)
