@@ -61,8 +61,11 @@ class Robot:
                  tcp_offset: torch.Tensor, q_lower: torch.Tensor, q_upper: torch.Tensor,
                  qd_max: torch.Tensor, q_home: torch.Tensor, collision_spheres: list[CollisionSphere],
                  off_chain_joint_positions: Mapping[str, float] | None = None,
-                 static_spheres: list[CollisionSphere] | None = None):
+                 static_spheres: list[CollisionSphere] | None = None, sphere_fit: FitOptions | None = None):
         self.name = name
+        # The options the spheres were fitted with (None: given, not fitted): scene.json records them
+        # so that a replay of a robot built from any URDF fits the same spheres.
+        self.sphere_fit = sphere_fit
         # Joints off the chain (fingers) held at these values: where the collision spheres were placed,
         # and where a simulator holds them (scene.json records them for a replay).
         self.off_chain_joint_positions: dict[str, float] = {str(k): float(v) for k, v in
@@ -223,7 +226,7 @@ class Robot:
         return cls(name=name or ET.fromstring(text).get("name") or path.stem, urdf_path=path, chain=chain,
                    ee_link=end_link, tcp_offset=tcp, q_lower=lower, q_upper=upper, qd_max=qd_max,
                    q_home=q_home, collision_spheres=spheres, off_chain_joint_positions=off_chain_joint_positions,
-                   static_spheres=static)
+                   static_spheres=static, sphere_fit=sphere_fit or FitOptions())
 
     @classmethod
     def load(cls, name: str, dtype: torch.dtype = torch.float64, device=None) -> "Robot":
@@ -240,11 +243,12 @@ class Robot:
         """A copy of this robot with its chain and tensors on ``device`` / in ``dtype``."""
         chain = copy.deepcopy(self._chain).to(dtype=dtype or self.dtype,
                                               device=torch.device(device) if device is not None else self.device)
-        return Robot(name=self.name, urdf_path=self.urdf_path, chain=chain, ee_link=self.ee_link,
-                     tcp_offset=self.tcp_offset, q_lower=self.q_lower, q_upper=self.q_upper,
-                     qd_max=self.qd_max, q_home=self.q_home, collision_spheres=self.collision_spheres,
-                     off_chain_joint_positions=self.off_chain_joint_positions,
-                     static_spheres=self.static_spheres).use_kinematics(*self._kinematics_args())
+        copied = Robot(name=self.name, urdf_path=self.urdf_path, chain=chain, ee_link=self.ee_link,
+                       tcp_offset=self.tcp_offset, q_lower=self.q_lower, q_upper=self.q_upper,
+                       qd_max=self.qd_max, q_home=self.q_home, collision_spheres=self.collision_spheres,
+                       off_chain_joint_positions=self.off_chain_joint_positions,
+                       static_spheres=self.static_spheres, sphere_fit=self.sphere_fit)
+        return copied.use_kinematics(*self._kinematics_args())
 
     def _kinematics_args(self) -> tuple[str, int]:
         # "pinocchio" on a robot moved off the CPU/float64 raises there: the request cannot be met

@@ -145,6 +145,32 @@ def test_pybullet_data_robots_and_a_users_own_urdf(tmp_path):
     assert back.off_chain_joint_positions == {"gripper_r_joint": 0.02}
 
 
+def test_a_urdf_robot_with_its_own_home_and_sphere_fit_is_rebuilt_with_the_same_spheres(tmp_path):
+    """A robot from a user's URDF with a q_home and fit options of its own: scene.json records both, and the
+    replay's robot has the run's q_home and the same collision and static spheres (not the defaults)."""
+    from dataclasses import asdict
+
+    from stess_torch.spheres import FitOptions
+
+    urdf = Robot.load("panda").urdf_path
+    home = [0.1, -0.3, 0.0, -2.0, 0.0, 1.8, 0.7]
+    fit = FitOptions(max_excess=0.02)
+    mine = Robot.from_urdf(urdf, "panda_hand", name="my_panda", q_home=home, sphere_fit=fit)
+    default = Robot.from_urdf(urdf, "panda_hand", name="my_panda")
+    data = json.loads(json.dumps(Scene("my_panda").to_dict(mine)))   # through JSON, as scene.json
+    assert data["robot"]["q_home"] == home and data["robot"]["sphere_fit"] == asdict(fit)
+    back = Scene.from_dict(data).load_robot()
+
+    def spheres(r, attr):
+        return [(s.link, s.center.tolist(), s.radius) for s in getattr(r, attr)]
+
+    assert back.q_home.tolist() == home
+    for attr in ("collision_spheres", "static_spheres"):
+        assert spheres(back, attr) == spheres(mine, attr)
+    assert spheres(default, "collision_spheres") != spheres(mine, "collision_spheres")
+    assert "q_home" not in Scene("panda").to_dict(Robot.load("panda"))["robot"]   # a built-in robot brings its own
+
+
 def test_bad_scene_json_entries_name_the_key(tmp_path):
     base = {"robot": {"name": "yumi_right"}, "obstacles": []}
     with pytest.raises(InputError, match=r"robot\.urdf: package 'os' is not one of \['pybullet_data', 'stess_torch'\]"):

@@ -207,6 +207,23 @@ def _off_chain_of(robot) -> dict[str, float]:
     return {str(k): float(v) for k, v in pos.items()}
 
 
+def _rebuild_keys(robot) -> dict:
+    """What rebuilds a robot that is not built in exactly: its q_home and its sphere fit options
+    (a built-in robot brings its own)."""
+    from dataclasses import asdict
+
+    from stess_torch.robot import KNOWN_ROBOTS
+
+    if getattr(robot, "name", None) in KNOWN_ROBOTS:
+        return {}
+    out = {}
+    if getattr(robot, "q_home", None) is not None:
+        out["q_home"] = [float(v) for v in robot.q_home.tolist()]
+    if getattr(robot, "sphere_fit", None) is not None:
+        out["sphere_fit"] = asdict(robot.sphere_fit)
+    return out
+
+
 def yaw_quaternion(degrees: float) -> tuple:
     """(x, y, z, w) of a rotation by ``degrees`` about the world z axis."""
     h = math.radians(float(degrees)) / 2
@@ -228,10 +245,11 @@ class Scene:
         objects: name -> :class:`SceneObject`, dynamic bodies (not obstacles:
             they do not count in clearances); reset to their start pose with the robot.
         extra: free-form, JSON-serialisable experiment data written to scene.json.
-        urdf, joint_names, ee_link, tcp_offset, off_chain_joint_positions: what a
-            scene.json said about the robot; filled by :meth:`from_json` so that a
-            replay can rebuild it (:meth:`load_robot`) and check its column order.
-            None where an older scene.json has no such key.
+        urdf, joint_names, ee_link, tcp_offset, off_chain_joint_positions, q_home,
+            sphere_fit: what a scene.json said about the robot; filled by
+            :meth:`from_json` so that a replay can rebuild it (:meth:`load_robot`) and
+            check its column order. None where an older scene.json has no such key
+            (q_home and sphere_fit are recorded for robots that are not built in only).
     """
 
     robot_name: str
@@ -246,6 +264,8 @@ class Scene:
     ee_link: str | None = None
     tcp_offset: tuple | None = None
     off_chain_joint_positions: dict[str, float] | None = None
+    q_home: list[float] | None = None
+    sphere_fit: dict | None = None
 
     def __post_init__(self):
         if not isinstance(self.robot_name, str) or not self.robot_name:
@@ -319,6 +339,7 @@ class Scene:
                 "ee_link": robot.ee_link,
                 "tcp_offset": [float(c) for c in robot.tcp_offset.tolist()],
                 "off_chain_joint_positions": _off_chain_of(robot),
+                **_rebuild_keys(robot),
             },
             "obstacles": [primitive_to_dict(name, prim) for name, prim in self.obstacles.items()],
             "target": None if self.target is None else self.target.tolist(),
@@ -366,6 +387,8 @@ class Scene:
             ee_link=rob.get("ee_link"),
             tcp_offset=rob.get("tcp_offset"),
             off_chain_joint_positions=rob.get("off_chain_joint_positions"),
+            q_home=rob.get("q_home"),
+            sphere_fit=rob.get("sphere_fit"),
         )
 
     @classmethod
@@ -397,7 +420,13 @@ class Scene:
             if self.urdf is None or self.ee_link is None:
                 raise InputError(f"scene.json: robot {self.robot_name!r} is not built in "
                                  f"({sorted(KNOWN_ROBOTS)}) and needs robot.urdf and robot.ee_link to be rebuilt")
-            urdf, extra = resolve_urdf(self.urdf), {}
+            urdf, extra = resolve_urdf(self.urdf), {"q_home": self.q_home}
+            if self.sphere_fit is not None:
+                from stess_torch.spheres import FitOptions
+                try:
+                    extra["sphere_fit"] = FitOptions(**self.sphere_fit)
+                except TypeError as e:
+                    raise InputError(f"scene.json robot.sphere_fit {self.sphere_fit}: {e}") from None
         else:
             try:
                 urdf = resolve_urdf(self.urdf) if self.urdf is not None else spec["urdf"]()
