@@ -40,6 +40,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import numbers
 import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -76,15 +77,15 @@ class FitOptions:
     max_spheres: int = 64
 
     def __post_init__(self):
-        if int(self.spheres_per_link) < 1:
-            raise InputError(f"spheres_per_link must be >= 1, got {self.spheres_per_link}")
+        for key in ("spheres_per_link", "max_spheres"):   # counts: 2.5 must not become 2
+            k = getattr(self, key)
+            if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 1:
+                raise InputError(f"{key} must be an integer >= 1, got {k!r}")
         if not self.max_edge > 0:
             raise InputError(f"max_edge must be > 0, got {self.max_edge}")
         x = self.max_excess
         if x is not None and (isinstance(x, bool) or not isinstance(x, (int, float)) or not x > 0):
             raise InputError(f"max_excess must be a positive number of metres or None, got {x!r}")
-        if int(self.max_spheres) < 1:
-            raise InputError(f"max_spheres must be >= 1, got {self.max_spheres}")
 
 
 @dataclass

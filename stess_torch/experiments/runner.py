@@ -145,8 +145,6 @@ class TrialRunner:
         if rc.get("urdf") is not None:   # robot=urdf: any arm from its URDF (conf/robot/urdf.yaml)
             k, tol = rc.get("spheres_per_link", 3), rc.get("max_excess")
             with config_context(f"robot.spheres_per_link={k!r}, robot.max_excess={tol!r}"):
-                if isinstance(k, bool) or not isinstance(k, int):
-                    raise ConfigError(f"robot.spheres_per_link must be an integer, got {k!r}")
                 fit = FitOptions(spheres_per_link=k, max_excess=tol)
             with config_context(f"robot.urdf={rc.urdf!r}"):
                 return Robot.from_urdf(rc.urdf, str(ee or rc.end_link), rc.get("base_link"),

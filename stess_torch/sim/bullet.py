@@ -127,6 +127,9 @@ class BulletSim(Simulator):
             raise InputError(f"colors names unknown obstacles {unknown}; obstacles are {sorted(scene.obstacles)}")
         self.urdf_path = str(robot.urdf_path)
         self._worlds: list[dict] = []  # per batch element: client id, robot body id, obstacle body ids
+        # self-collision pairs touching at home, (link, static part or -1 for the robot, link), found in
+        # the first world and switched off in every world (_touching, _exclude)
+        self._home_pairs: list[tuple[int, int, int]] = []
         try:
             self._setup(robot, passive_positions)
         except BaseException:
@@ -149,7 +152,6 @@ class BulletSim(Simulator):
         self._worlds[0]["passive_target"] = list(self._passive_start)
         self._setup_objects(self._worlds[0])
         self.reset(torch.as_tensor(robot.q_home, dtype=torch.float64))
-        self._home_pairs: list[tuple[int, int, int]] = []
         if self.self_collision:
             self._home_pairs = self._touching(self._worlds[0])
             self._exclude(self._worlds[0])
@@ -528,7 +530,7 @@ class BulletSim(Simulator):
 
     def _exclude(self, w: dict) -> None:
         """Switch off, in world ``w``, the self-collision pairs that touch at home (``_touching``)."""
-        for a, part, lb in getattr(self, "_home_pairs", []):
+        for a, part, lb in self._home_pairs:
             other = w["robot"] if part < 0 else w["static_parts"][part]
             pb.setCollisionFilterPair(w["robot"], other, a, lb, 0, physicsClientId=w["cid"])
 

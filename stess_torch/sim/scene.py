@@ -30,6 +30,7 @@ from stess_torch.geometry import (
     primitive_to_dict,
     quaternion_to_matrix,
 )
+from stess_torch.spheres import FitOptions
 
 from ..errors import InputError
 
@@ -422,7 +423,6 @@ class Scene:
                                  f"({sorted(KNOWN_ROBOTS)}) and needs robot.urdf and robot.ee_link to be rebuilt")
             urdf, extra = resolve_urdf(self.urdf), {"q_home": self.q_home}
             if self.sphere_fit is not None:
-                from stess_torch.spheres import FitOptions
                 try:
                     extra["sphere_fit"] = FitOptions(**self.sphere_fit)
                 except TypeError as e:
