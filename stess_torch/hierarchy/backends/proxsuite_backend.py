@@ -77,6 +77,11 @@ _PRIMAL_DUAL = _dense.DenseBackend.PrimalDualLDLT
 # others (docs/scale.md).
 _MU_IN_SMALL = 1e-5
 
+# The ProxQP settings the compiled loop (_cascade.cpp) knows; passed with ProxQP's own defaults.
+_COMPILED_SETTINGS = ("eps_abs", "eps_rel", "check_duality_gap", "eps_duality_gap_abs", "eps_duality_gap_rel",
+                      "eps_primal_inf", "eps_dual_inf", "default_rho", "default_mu_eq", "default_mu_in",
+                      "max_iter", "max_iter_in")
+
 DEFAULT_SETTINGS = {
     "eps_abs": 1e-11,
     "eps_rel": 0.0,
@@ -118,8 +123,12 @@ class ProxsuiteBackend(CascadeBackend):
     def __init__(self, damping: float = 1e-4, skip_satisfied: bool = True, rank_tol: float = 1e-10,
                  guess_active_set: bool = True,
                  warm_start: bool = True, num_threads: int = 2, parallel_min: int = 256,
-                 polish: bool = True, exact_fallback: bool = True, **settings):
+                 polish: bool = True, exact_fallback: bool = True, compiled: bool = False, **settings):
         super().__init__(damping, skip_satisfied, rank_tol, guess_active_set)
+        # The same options without ``compiled``: the Python re-solve of what the C++ loop flags.
+        self._twin_options = dict(damping=damping, skip_satisfied=skip_satisfied, rank_tol=rank_tol,
+                                  guess_active_set=guess_active_set, warm_start=warm_start, num_threads=num_threads,
+                                  parallel_min=parallel_min, polish=polish, exact_fallback=exact_fallback, **settings)
         self.warm_start = bool(warm_start)
         # Exact KKT solve at the active set of every answer: repeatable bit for bit (see _polish).
         self.polish = bool(polish)
@@ -141,11 +150,33 @@ class ProxsuiteBackend(CascadeBackend):
                                   for k in ("default_mu_eq", "default_mu_in"))
         self._levels: dict[int, _LevelBatch] = {}
         self._buffers: dict[tuple, tuple] = {}   # packing buffers per (level, k, sizes)
+        # compiled=True: the level loop in C++ (compiled_cascade.py); ``fallbacks`` counts the
+        # elements it handed back to a Python re-solve.
+        self.compiled = bool(compiled)
+        self.fallbacks = 0
+        self._compiled = None
+        if self.compiled:
+            from .compiled_cascade import CompiledCascade
+            full = {k: getattr(defaults, k) for k in _COMPILED_SETTINGS}
+            self._compiled = CompiledCascade(self, {**full, **self.settings})
 
     def reset(self) -> None:
         super().reset()
         self._levels.clear()
         self._buffers.clear()
+        if self._compiled is not None:
+            self._compiled.reset()
+
+    def solve(self, As, los, ups):
+        if self._compiled is None:
+            return super().solve(As, los, ups)
+        self.solves += 1
+        return self._compiled.solve(self, As, los, ups)
+
+    def python_twin(self) -> "ProxsuiteBackend":
+        """A fresh (cold) Python backend with this one's options: what re-solves the elements
+        the compiled loop flags."""
+        return ProxsuiteBackend(**self._twin_options)
 
     # -- packing ---------------------------------------------------------------
     def _pack(self, prob: ReducedLevel, sel, eq: np.ndarray, ineq: np.ndarray):

@@ -1,0 +1,86 @@
+"""The cascade loop in C++ (``ProxsuiteBackend(compiled=True)``), and the Python re-solve of what it flags.
+
+``_cascade.cpp`` runs ``CascadeBackend.solve`` with ``ProxsuiteBackend.solve_reduced``'s QPs
+element by element: the same skip rule, widening, pinned-row null space, equality-level
+guesses, warm starts, complementarity check, cold retry and polish (its module comment says
+where it differs). At B = 1 the Python loop spends nearly all of its time in numpy calls
+around one small QP; in C++ that overhead goes (scripts/bench.py, ``cascade_proxsuite_compiled_us``).
+
+What the C++ cannot answer with a checked point (a QP still failing after its cold retry, a
+polish whose KKT checks fail, a non-finite answer) it flags instead of answering; those
+elements are solved again, whole, by a fresh cold Python ``ProxsuiteBackend`` with the same
+options, which has the certified/DAQP/``SolverError`` path. Its answers are repeatable too.
+
+Counters: ``retries`` and ``polish_misses`` add the C++ ones (a C++ polish miss is an element
+handed to Python, not a kept ProxSuite answer) to the Python re-solves'; ``fallbacks`` counts
+the elements re-solved in Python; ``certified`` and ``exact`` are the re-solves' alone.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...errors import InputError
+from .base import LevelInfo
+
+__all__ = ["build_hint", "load_extension", "CompiledCascade"]
+
+build_hint = ("build it with `pip install -e .` (its build requirements bring pybind11, cmeel-eigen and "
+              "proxsuite's headers) or, in a checkout with those installed, `python setup.py build_ext --inplace`")
+
+
+def load_extension():
+    """The ``_cascade`` module; ``InputError`` naming how to build it when it is not built."""
+    try:
+        from . import _cascade
+    except ImportError as e:
+        raise InputError(f"proxsuite backend: compiled=True needs the C++ extension "
+                         f"stess_torch.hierarchy.backends._cascade, which is not built ({e}); {build_hint}") from None
+    return _cascade
+
+
+class CompiledCascade:
+    """The C++ cascade of one ``ProxsuiteBackend`` (``backend``: its options, counters and fallback)."""
+
+    def __init__(self, backend, settings: dict):
+        ext = load_extension()
+        try:
+            self._cc = ext.Cascade(backend.damping, backend.skip_satisfied, backend.rank_tol, backend.guess_active_set,
+                                   backend.warm_start, backend.polish, backend.kkt_tol, backend.complementarity_tol,
+                                   dict(settings))
+        except (ValueError, TypeError) as e:
+            raise InputError(f"proxsuite backend, compiled=True: {e}") from None
+        self._seen = (0, 0)   # C++ counters already added to the backend's
+
+    def reset(self) -> None:
+        self._cc.reset()
+
+    def solve(self, backend, As, los, ups):
+        """(q̇ (B,n), slacks, infos) like ``CascadeBackend.solve``; fills ``backend.level_qdots`` when recording."""
+        record = backend.record_levels
+        try:
+            q, slacks, solved, iters, flagged, level_q = self._cc.solve(As, los, ups, record)
+        except ValueError as e:   # shapes, NaN: the C++ names the argument
+            raise InputError(str(e)) from None
+        cc = self._cc
+        backend.retries += cc.retries - self._seen[0]
+        backend.polish_misses += cc.polish_misses - self._seen[1]
+        self._seen = (cc.retries, cc.polish_misses)
+        if flagged.any():
+            elems = np.flatnonzero(flagged)
+            sub = backend.python_twin()
+            sub.record_levels = record
+            q_b, slacks_b, infos_b = sub.solve([A[elems] for A in As], [lo[elems] for lo in los],
+                                               [up[elems] for up in ups])
+            q[elems] = q_b
+            for p, (w, w_b, info_b) in enumerate(zip(slacks, slacks_b, infos_b)):
+                w[elems] = w_b
+                solved[p, elems] = info_b.solved
+                iters[p, elems] = info_b.iterations
+                if record:
+                    level_q[p, elems] = sub.level_qdots[p]
+            backend.fallbacks += len(elems)
+            for name in ("retries", "polish_misses", "certified", "exact"):
+                setattr(backend, name, getattr(backend, name) + getattr(sub, name))
+        backend.level_qdots = list(level_q) if record else []
+        return q, slacks, [LevelInfo(s, it) for s, it in zip(solved, iters)]
