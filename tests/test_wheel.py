@@ -31,7 +31,7 @@ def venv(tmp_path_factory):
     # Build from a copy of what the wheel is made of: setuptools writes build/ and *.egg-info beside it.
     src = tmp / "src"
     src.mkdir()
-    for name in ("pyproject.toml", "README.md"):
+    for name in ("pyproject.toml", "setup.py", "README.md"):   # setup.py: the optional C++ cascade
         shutil.copy(ROOT / name, src / name)
     shutil.copytree(ROOT / "stess_torch", src / "stess_torch", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     run([sys.executable, "-m", "pip", "wheel", src, "--no-deps", "--no-build-isolation", "-q", "-w", tmp / "dist"])

@@ -1,0 +1,262 @@
+"""The compiled cascade (ProxsuiteBackend(compiled=True), backends/_cascade.cpp) against the Python
+ProxSuite loop and against DAQP (an independent active-set solver), on the hierarchies the cascade
+tests use; its warm starts, repeatability, input checks and the Python re-solve of what it flags."""
+
+from __future__ import annotations
+
+import hashlib
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from stess_torch.errors import InputError
+from stess_torch.hierarchy import CascadeSolver, Level, solve_cascade
+from stess_torch.hierarchy.backends.proxsuite_backend import ProxsuiteBackend
+
+try:
+    from stess_torch.hierarchy.backends import _cascade  # noqa: F401
+except ImportError:   # CI builds it (pip install -e .): there this module runs
+    pytest.skip("the C++ extension stess_torch.hierarchy.backends._cascade is not built "
+                "(python setup.py build_ext --inplace)", allow_module_level=True)
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_cascade import (N, _rank_deficient_stacks, _slow_sequence, random_hierarchy,  # noqa: E402
+                          random_rows, reference, to_levels)
+
+TOL = 1e-9
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def compiled(**kw) -> CascadeSolver:
+    return CascadeSolver("proxsuite", compiled=True, **kw)
+
+
+def assert_close(a, b, tol=TOL, what=""):
+    np.testing.assert_allclose(a.qdot.numpy(), b.qdot.numpy(), atol=tol, rtol=0, err_msg=f"qdot {what}")
+    for p, (x, y) in enumerate(zip(a.slacks, b.slacks)):
+        np.testing.assert_allclose(x.numpy(), y.numpy(), atol=tol, rtol=0, err_msg=f"slack level {p} {what}")
+
+
+def max_diff(a, b) -> float:
+    return max(float((x - y).abs().max()) for x, y in zip([a.qdot, *a.slacks], [b.qdot, *b.slacks]))
+
+
+def check_against_peers(levels, cc=None, what=""):
+    """The compiled answer against the Python ProxSuite loop (TOL) and DAQP (each one cold).
+
+    DAQP's own answer is not always within TOL of eq. 5's: on one of the random infeasible
+    stacks (seed 10, problem 23) it is 1.3e-8 from both ProxSuite loops, which agree to 3e-14
+    and are 1.7e-9 from quadprog's reference (DAQP 1.4e-8). So against DAQP the compiled loop
+    must be within TOL, or no farther than the Python loop is."""
+    sol = (cc or compiled()).solve(levels)
+    assert_close(sol, solve_cascade(levels, solver="proxsuite"), what=f"{what} vs proxsuite")
+    daqp = solve_cascade(levels, solver="daqp")
+    py = solve_cascade(levels, solver="proxsuite")
+    assert max_diff(sol, daqp) <= max(TOL, max_diff(py, daqp) + 1e-12), what
+    return sol
+
+
+@pytest.mark.parametrize("feasible", [True, False])
+def test_random_stacks_match_python_and_daqp(feasible):
+    rng = np.random.default_rng(10 + feasible)
+    reused = compiled()   # warm starts across unrelated problems agree too
+    for t in range(40):
+        levels = [Level(*lvl) for lvl in random_hierarchy(rng, feasible)]
+        check_against_peers(levels, what=f"problem {t}")
+        check_against_peers(levels, reused, what=f"problem {t}, reused")
+
+
+def test_batched_stacks_with_different_patterns_per_element():
+    rng = np.random.default_rng(3)
+    B = 6
+    for trial in range(10):
+        P = int(rng.integers(1, 6))
+        sizes = rng.integers(1, 6, size=P)
+        problems = [[random_rows(rng, int(m), x=rng.standard_normal(N) if b % 2 else None) for m in sizes]
+                    for b in range(B)]
+        sol = check_against_peers(to_levels(problems), what=f"trial {trial}")
+        assert sol.qdot.shape == (B, N)
+
+
+@pytest.mark.parametrize("name", list(_rank_deficient_stacks()))
+def test_pinned_rank_deficient_equality_rows(name):
+    problem = _rank_deficient_stacks()[name]
+    sol = check_against_peers([Level(*lvl) for lvl in problem], what=name)
+    q_ref, _ = reference(problem)
+    np.testing.assert_allclose(sol.qdot.numpy(), q_ref, atol=1e-6, rtol=0)
+
+
+def test_pinned_rows_batched_with_mixed_patterns():
+    base = _rank_deficient_stacks()["same_rows_twice"]
+    other = [(A, np.where(lo == up, lo - 0.3, lo), np.where(lo == up, up + 0.3, up)) for A, lo, up in base]
+    check_against_peers(to_levels([base, other, base, other]))
+
+
+def test_infeasible_levels_need_slacks():
+    """Five infeasible levels: degenerate frozen vertices, slacks on every level."""
+    rng = np.random.default_rng(20)
+    for t in range(60):
+        problem = random_hierarchy(rng, feasible=False, n_levels=5)
+        sol = check_against_peers([Level(*lvl) for lvl in problem], what=f"problem {t}")
+        _, w_ref = reference(problem)
+        for w, r in zip(sol.slacks, w_ref):
+            np.testing.assert_allclose(w.numpy(), r, atol=1e-6, rtol=0)
+
+
+def test_closed_loop_sequence_warm_starts():
+    """A slowly varying sequence (B=2): the compiled solver warm-starts across steps and agrees with
+    the Python loop (warm too) and a cold DAQP at every step, with fewer iterations than cold solves."""
+    cc, py = compiled(), CascadeSolver("proxsuite")
+    iters_warm = iters_cold = 0
+    for t, levels in enumerate(_slow_sequence()):
+        sol = cc.solve(levels)
+        assert_close(sol, py.solve(levels), what=f"step {t} vs proxsuite")
+        assert_close(sol, solve_cascade(levels, solver="daqp"), what=f"step {t} vs daqp")
+        iters_warm += sum(int(i.iterations.sum()) for i in sol.info)
+        iters_cold += sum(int(i.iterations.sum()) for i in compiled().solve(levels).info)
+    assert iters_warm < 0.7 * iters_cold, (iters_warm, iters_cold)
+    assert cc.backend.fallbacks == 0
+
+
+def test_closed_loop_batch_with_feedback():
+    """B=8 elements integrating their own q̇ (rows depend on the state), two frozen inequality levels
+    under an equality level: different active sets per element and step."""
+    rng = np.random.default_rng(31)
+    B, T = 8, 40
+    A_ineq, A_eq = rng.standard_normal((B, 6, N)), rng.standard_normal((B, 3, N))
+    x, target = np.zeros((B, N)), rng.standard_normal((B, 3))
+    cc, py = compiled(), CascadeSolver("proxsuite")
+    for t in range(T):
+        bound = 0.2 - 0.05 * (A_ineq @ x[:, :, None])[:, :, 0]
+        err = target - (A_eq @ x[:, :, None])[:, :, 0]
+        levels = [Level(A_ineq, np.full((B, 6), -np.inf), bound), Level(A_eq, err, err)]
+        sol = cc.solve(levels)
+        assert_close(sol, py.solve(levels), what=f"step {t}")
+        x = x + 0.1 * sol.qdot.numpy()
+
+
+def _sequence_digest() -> str:
+    """SHA-256 of every q̇, slack and iteration count of a fresh compiled solver on a warm sequence."""
+    h = hashlib.sha256()
+    cc = compiled()
+    rng = np.random.default_rng(40)
+    for levels in _slow_sequence(T=60):
+        sol = cc.solve(levels)
+        for a in [sol.qdot, *sol.slacks]:
+            h.update(a.numpy().tobytes())
+        for info in sol.info:
+            h.update(info.iterations.tobytes())
+    for _ in range(20):
+        sol = cc.solve([Level(*lvl) for lvl in random_hierarchy(rng, feasible=False, n_levels=4)])
+        for a in [sol.qdot, *sol.slacks]:
+            h.update(a.numpy().tobytes())
+    return h.hexdigest()
+
+
+def test_bit_identical_between_solvers_and_processes():
+    here = _sequence_digest()
+    assert _sequence_digest() == here
+    code = ("import sys; sys.path.insert(0, 'tests'); "
+            "from test_cascade_compiled import _sequence_digest; print(_sequence_digest())")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == here
+
+
+def test_bad_input_names_the_argument():
+    be = ProxsuiteBackend(compiled=True)
+    A, lo, up = np.ones((2, 3, N)), np.zeros((2, 3)), np.ones((2, 3))
+    with pytest.raises(InputError, match=r"level 1: argument 'A'"):
+        be.solve([A, np.ones((2, 3, N + 1))], [lo, lo], [up, up])
+    with pytest.raises(InputError, match=r"level 0: argument 'lower'"):
+        be.solve([A], [np.zeros((2, 4))], [up])
+    with pytest.raises(InputError, match=r"level 0: argument 'upper'"):
+        be.solve([A], [lo], [np.ones(3)])
+    bad = A.copy()
+    bad[1, 2, 3] = np.nan
+    with pytest.raises(InputError, match=r"level 0: argument 'A' has a non-finite entry"):
+        be.solve([bad], [lo], [up])
+    lo_nan = lo.copy()
+    lo_nan[0, 1] = np.nan
+    with pytest.raises(InputError, match=r"level 0: argument 'lower' is NaN"):
+        be.solve([A], [lo_nan], [up])
+    with pytest.raises(InputError, match=r"argument 'As'"):
+        be.solve([], [], [])
+    # after all that, a good call answers (finite)
+    q, _, _ = be.solve([A], [lo], [up])
+    assert np.isfinite(q).all()
+    # Through CascadeSolver the Level checks name it first, as for the Python loop.
+    with pytest.raises(InputError, match=r"'A'.*non-finite"):
+        compiled().solve([Level(bad, lo, up)])
+
+
+def test_flagged_elements_are_answered_by_the_python_backend():
+    """ProxQP held to one iteration fails every QP: the C++ loop answers none of them and flags every
+    element; the Python re-solve (cold, then its DAQP fallback) answers, and matches the reference."""
+    rng = np.random.default_rng(1)
+    problem = [random_rows(rng, 6), (rng.standard_normal((5, N)), np.ones(5), np.full(5, np.inf)),
+               (rng.standard_normal((4, N)), np.ones(4), np.ones(4))]
+    cc = compiled(max_iter=1, guess_active_set=False, skip_satisfied=False)
+    sol = cc.solve([Level(*lvl) for lvl in problem])
+    be = cc.backend
+    assert be.fallbacks == 1 and be.exact > 0
+    q_ref, w_ref = reference(problem)
+    np.testing.assert_allclose(sol.qdot.numpy(), q_ref, atol=1e-6, rtol=0)
+    assert_close(sol, solve_cascade([Level(*lvl) for lvl in problem], solver="daqp"), tol=1e-8)
+    # Batched, only the elements the C++ flags go to Python: a failing element beside easy ones
+    # (an unconstrained least-squares level has no QP: the guess answers it, max_iter does not matter).
+    easy = [(rng.standard_normal((3, N)), np.zeros(3), np.zeros(3))]
+    hard = [(rng.standard_normal((3, N)), np.ones(3), np.full(3, np.inf))]
+    cc = compiled(max_iter=1)
+    sol = cc.solve(to_levels([easy, hard, easy]))
+    assert cc.backend.fallbacks == 1
+    assert_close(sol, solve_cascade(to_levels([easy, hard, easy]), solver="daqp"), tol=1e-8)
+
+
+def test_differentiable_replay_gets_every_level():
+    """record_levels: the compiled loop fills level_qdots, and the gradients equal the Python loop's."""
+    g = torch.Generator().manual_seed(2)
+    B = 3
+    A0, A1, A2 = (torch.randn(B, m, N, dtype=torch.float64, generator=g) for m in (3, 2, 4))
+    u0 = -0.2 - 0.5 * torch.rand(B, 3, dtype=torch.float64, generator=g)
+    t1, l2 = torch.randn(B, 2, dtype=torch.float64, generator=g), torch.randn(B, 4, dtype=torch.float64, generator=g)
+    grads = []
+    for solver in (compiled(), CascadeSolver("proxsuite")):
+        xs = [x.clone().requires_grad_(True) for x in (A0, u0, A1, t1, A2, l2)]
+        levels = [Level(xs[0], torch.full_like(u0, -np.inf), xs[1]), Level(xs[2], xs[3], xs[3]),
+                  Level(xs[4], xs[5], xs[5] + 0.3)]
+        sol = solver.solve(levels)
+        assert sol.replay_error < 1e-9
+        assert len(solver.backend.level_qdots) == 3
+        sol.qdot.square().sum().backward()
+        grads.append([x.grad.clone() for x in xs])
+    for a, b in zip(*grads):
+        torch.testing.assert_close(a, b, atol=1e-8, rtol=0)
+
+
+def test_missing_extension_is_an_input_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "stess_torch.hierarchy.backends._cascade", None)
+    with pytest.raises(InputError, match=r"compiled=True needs the C\+\+ extension.*build_ext --inplace"):
+        ProxsuiteBackend(compiled=True)
+
+
+def test_unsupported_setting_is_an_input_error():
+    with pytest.raises(InputError, match=r"compiled=True.*'verbose' is not supported"):
+        ProxsuiteBackend(compiled=True, verbose=False)
+
+
+def test_solver_config_reaches_the_backend():
+    """conf/solver/proxsuite.yaml keeps compiled: false; the key reaches ProxsuiteBackend through make_solver."""
+    from omegaconf import OmegaConf
+
+    from stess_torch.hierarchy.task_hierarchy import make_solver
+
+    cfg = OmegaConf.load(ROOT / "stess_torch" / "conf" / "solver" / "proxsuite.yaml")
+    assert cfg.compiled is False
+    spec = {k: v for k, v in cfg.items() if k != "damping"}
+    assert not make_solver(spec).backend.compiled
+    assert make_solver({**spec, "compiled": True}).backend.compiled
