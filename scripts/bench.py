@@ -60,7 +60,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_cascade import bench_cascade, time_solver
+from bench_cascade import bench_cascade, compiled_available, time_solver
 
 from stess_torch.geometry import Box, axis_rotation
 from stess_torch.hierarchy import CascadeSolver, Level
@@ -79,7 +79,7 @@ def bench_plate() -> Box:
     return Box([0.413, -0.256, 0.231], [0.07, 0.07, 0.004], axis_rotation("z", 50.0) @ axis_rotation("x", 23.0))
 
 
-def yumi_stack(robot, solver: str):
+def yumi_stack(robot, solver: str | dict):
     plate = bench_plate()
     return TaskHierarchy(robot, [
         *safety_tasks(robot, {"plate": plate}, clearance_rows=8, clearance_name="avoid_plate"),
@@ -360,10 +360,26 @@ def main(argv=None) -> dict:
             out["fk_jac_us_auto"] = median_us(fk_jac_auto, steps)
 
     levels = record_levels(robot, steps)
-    cas = bench_cascade(lambda t: levels[t], steps, naive_steps=min(steps, 100), rounds=1 if args.quick else 3)
+    # The compiled level loop (ProxsuiteBackend(compiled=True)) beside the Python one, same sequence and rounds.
+    compiled = compiled_available()
+    names = ("proxsuite", "proxsuite_compiled", "daqp", "naive") if compiled else ("proxsuite", "daqp", "naive")
+    cas = bench_cascade(lambda t: levels[t], steps, backends=names, naive_steps=min(steps, 100),
+                        rounds=1 if args.quick else 3)
     for key in ("cascade_proxsuite_us", "cascade_daqp_us", "cascade_naive_us", "hierarchy_daqp_us",
                 "agree_daqp", "agree_naive", "rows_per_level"):
         out[key] = cas[key]
+    if compiled:
+        out["cascade_proxsuite_compiled_us"] = cas["cascade_proxsuite_compiled_us"]
+        out["agree_proxsuite_compiled"] = cas["agree_proxsuite_compiled"]
+        # B = 16 (slightly spread copies of the same reach): Python loop against the compiled one.
+        levels16 = record_levels(robot, steps, B=16)
+        cas16 = bench_cascade(lambda t: levels16[t], steps, backends=("proxsuite", "proxsuite_compiled"),
+                              rounds=1 if args.quick else 3)
+        out["cascade_b16"] = {k: cas16[k] for k in ("cascade_proxsuite_us", "cascade_proxsuite_compiled_us",
+                                                     "agree_proxsuite_compiled", "qp_fraction_proxsuite",
+                                                     "qp_fraction_proxsuite_compiled")}
+    else:
+        out["cascade_proxsuite_compiled_us"] = "skipped: the C++ extension is not built (python setup.py build_ext --inplace)"
     out["cascade_detail"] = {k: v for k, v in cas.items() if k not in out}
     out["polish_us"] = polish_cost(levels, steps, 1 if args.quick else 5)
 
@@ -374,6 +390,14 @@ def main(argv=None) -> dict:
         state["q"] = state["q"] + DT * h(state["q"])
 
     out["step_us_b1"] = median_us(control_step, steps)
+    if compiled:   # the whole control step (kinematics, tasks, cascade) with the C++ level loop
+        h_c = yumi_stack(robot, {"backend": "proxsuite", "compiled": True})
+        state_c = {"q": robot.q_home.unsqueeze(0).clone()}
+
+        def control_step_compiled():
+            state_c["q"] = state_c["q"] + DT * h_c(state_c["q"])
+
+        out["step_us_b1_compiled"] = median_us(control_step_compiled, steps)
     if fast is not None:
         h_fast = yumi_stack(fast, "proxsuite")
         state_fast = {"q": fast.q_home.unsqueeze(0).clone()}
@@ -389,6 +413,8 @@ def main(argv=None) -> dict:
     best = max(out["steps_per_s"], key=lambda k: out["steps_per_s"][k][str(batches[-1])])
     out["ratios"] = {
         "naive_over_proxsuite": out["cascade_naive_us"] / out["cascade_proxsuite_us"],
+        **({"proxsuite_over_proxsuite_compiled": out["cascade_proxsuite_us"] / out["cascade_proxsuite_compiled_us"]}
+           if compiled else {}),
         "daqp_over_hierarchy_floor": out["cascade_daqp_us"] / out["hierarchy_daqp_us"],
         f"steps_per_s_B{batches[-1]}_over_B1_{best}": out["steps_per_s"][best][str(batches[-1])]
         / out["steps_per_s"][best]["1"],

@@ -139,6 +139,19 @@ def _max_diff(sols_a, sols_b) -> float:
     return d
 
 
+# Labels that name a backend with options: timed like a backend of their own.
+VARIANTS = {"proxsuite_compiled": ("proxsuite", {"compiled": True})}   # the C++ level loop (_cascade.cpp)
+
+
+def compiled_available() -> bool:
+    """Whether the C++ cascade (stess_torch.hierarchy.backends._cascade) is built."""
+    try:
+        from stess_torch.hierarchy.backends import _cascade  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 def bench_cascade(levels_fn, steps: int, backends=("proxsuite", "daqp", "naive"), damping: float = 1e-4,
                   naive_steps: int | None = None, solver_options: dict | None = None, rounds: int = 3) -> dict:
     """Time each backend on ``levels_fn(t)``, t < steps (one batch size).
@@ -161,7 +174,8 @@ def bench_cascade(levels_fn, steps: int, backends=("proxsuite", "daqp", "naive")
     for r in range(rounds):
         for name in backends:
             n_steps = min(steps, naive_steps) if (name == "naive" and naive_steps) else steps
-            solver = CascadeSolver(name, damping=damping, **(solver_options or {}).get(name, {}))
+            backend, variant = VARIANTS.get(name, (name, {}))
+            solver = CascadeSolver(backend, damping=damping, **variant, **(solver_options or {}).get(name, {}))
             t, s = time_solver(solver, levels_fn, n_steps)
             times[name].append(t)
             sols.setdefault(name, s)

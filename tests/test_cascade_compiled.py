@@ -249,14 +249,15 @@ def test_unsupported_setting_is_an_input_error():
         ProxsuiteBackend(compiled=True, verbose=False)
 
 
-def test_solver_config_reaches_the_backend():
-    """conf/solver/proxsuite.yaml keeps compiled: false; the key reaches ProxsuiteBackend through make_solver."""
-    from omegaconf import OmegaConf
+def test_solver_config_reaches_the_backend(tmp_path):
+    """+solver.compiled=true reaches ProxsuiteBackend through the runner's solver spec; off by default."""
+    from hydra import compose, initialize_config_module
 
     from stess_torch.hierarchy.task_hierarchy import make_solver
 
-    cfg = OmegaConf.load(ROOT / "stess_torch" / "conf" / "solver" / "proxsuite.yaml")
-    assert cfg.compiled is False
-    spec = {k: v for k, v in cfg.items() if k != "damping"}
-    assert not make_solver(spec).backend.compiled
-    assert make_solver({**spec, "compiled": True}).backend.compiled
+    with initialize_config_module("stess_torch.conf", version_base="1.3"):
+        plain = compose("config", overrides=["exp=reach3d_avoid"])
+        on = compose("config", overrides=["exp=reach3d_avoid", "+solver.compiled=true"])
+    for cfg, want in ((plain, False), (on, True)):
+        spec = {str(k): v for k, v in cfg.solver.items() if k != "damping"}
+        assert make_solver(spec, float(cfg.solver.damping)).backend.compiled is want
