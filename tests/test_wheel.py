@@ -69,6 +69,21 @@ def test_wheel_ships_the_configs_and_assets(venv):
                 assert rel in names, f"{rel} is not in the wheel"
 
 
+def test_wheel_carries_the_compiled_cascade_where_it_can_be_built(venv):
+    """setup.py compiles backends/_cascade.cpp when this environment has pybind11 (the test extra
+    brings it, and cmeel-eigen); the installed copy then solves with compiled=True."""
+    import zipfile
+
+    pytest.importorskip("pybind11", reason="no pybind11 here: the wheel is built without the C++ cascade")
+    names = zipfile.ZipFile(venv["wheel"]).namelist()
+    assert any(n.startswith("stess_torch/hierarchy/backends/_cascade") and n.endswith(".so") for n in names), names
+    code = ("from stess_torch.hierarchy import CascadeSolver, Level; import numpy as np; "
+            "s = CascadeSolver('proxsuite', compiled=True).solve([Level(np.eye(3, 7), np.zeros(3), np.ones(3) * 0)]); "
+            "print(float(s.qdot.abs().max()))")
+    res = run([venv["python"], "-c", code], cwd=venv["work"], env=venv["env"])
+    assert float(res.stdout.strip().splitlines()[-1]) == 0.0
+
+
 CHECK = """
 import json, sys
 import gymnasium as gym
