@@ -217,6 +217,18 @@ def test_flagged_elements_are_answered_by_the_python_backend():
     assert_close(sol, solve_cascade(to_levels([easy, hard, easy]), solver="daqp"), tol=1e-8)
 
 
+def test_a_failed_re_solve_names_the_element_of_the_whole_batch():
+    """No DAQP fallback: the Python re-solve raises SolverError, naming the element of the caller's batch."""
+    from stess_torch.hierarchy import SolverError
+
+    rng = np.random.default_rng(2)
+    easy = [(rng.standard_normal((3, N)), np.zeros(3), np.zeros(3))]
+    hard = [(rng.standard_normal((3, N)), np.ones(3), np.full(3, np.inf))]
+    with pytest.raises(SolverError) as err:
+        compiled(max_iter=1, exact_fallback=False).solve(to_levels([easy, easy, hard]))
+    assert err.value.batch_index == 2 and err.value.level == 0
+
+
 def test_differentiable_replay_gets_every_level():
     """record_levels: the compiled loop fills level_qdots, and the gradients equal the Python loop's."""
     g = torch.Generator().manual_seed(2)

@@ -23,7 +23,7 @@ import importlib
 import numpy as np
 
 from ...errors import InputError
-from .base import LevelInfo
+from .base import LevelInfo, SolverError
 
 __all__ = ["build_hint", "load_extension", "CompiledCascade"]
 
@@ -71,8 +71,12 @@ class CompiledCascade:
             elems = np.flatnonzero(flagged)
             sub = backend.python_twin()
             sub.record_levels = record
-            q_b, slacks_b, infos_b = sub.solve([A[elems] for A in As], [lo[elems] for lo in los],
-                                               [up[elems] for up in ups])
+            try:
+                q_b, slacks_b, infos_b = sub.solve([A[elems] for A in As], [lo[elems] for lo in los],
+                                                   [up[elems] for up in ups])
+            except SolverError as e:   # name the element of the whole batch, not of the re-solved ones
+                raise SolverError(e.level, int(elems[e.batch_index]), e.status, e.backend,
+                                  f"re-solved in Python after the compiled loop flagged it; {e}") from e
             q[elems] = q_b
             for p, (w, w_b, info_b) in enumerate(zip(slacks, slacks_b, infos_b)):
                 w[elems] = w_b
