@@ -116,7 +116,9 @@ class ProxsuiteBackend(CascadeBackend):
     """Eq. 5 level by level with ProxQP (dense). ``settings`` override
     ``DEFAULT_SETTINGS`` (any ``qp.settings`` attribute, e.g. ``max_iter``);
     ``num_threads`` is used by ``solve_in_parallel`` for levels with at least
-    ``parallel_min`` QPs to solve (smaller ones are solved one by one)."""
+    ``parallel_min`` QPs to solve (smaller ones are solved one by one).
+    ``compiled=True`` runs the level loop in C++ (compiled_cascade.py, _cascade.cpp; an
+    ``InputError`` when the extension is not built); ``num_threads`` does not apply there."""
 
     name = "proxsuite"
 
