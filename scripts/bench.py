@@ -19,6 +19,9 @@ Figures (µs per control step unless noted):
   step_us_b1            a whole control step at B=1: FK, tasks, cascade, integration
   fk_jac_us_auto, step_us_b1_auto   the same with robot.kinematics=auto (Pinocchio FK, when installed);
                         the peer rounds time it too ("ours_auto")
+  cascade_proxsuite_compiled_us, step_us_b1_compiled, cascade_b16   the same with the cascade's level
+                        loop in C++ (+solver.compiled=true, when built); the peer rounds time it as
+                        "ours_compiled" and, with Pinocchio, "ours_auto_compiled" (both), and at B=1024
   peers                 the same step by pink (+ DAQP) and mink on the same arm (scripts/bench_peers.py:
                         the task sets, what each lacks), in interleaved rounds with ours from the same
                         start: {"step_us": medians, "round_medians_us", "setup", "skipped": reasons};
@@ -143,8 +146,8 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
 
     fast = fast_robot(robot)
 
-    def ours(rob=robot):
-        h = yumi_stack(rob, "proxsuite")
+    def ours(rob=robot, solver="proxsuite"):
+        h = yumi_stack(rob, solver)
         state = {"q": rob.q_home.unsqueeze(0).clone()}
 
         def step():
@@ -155,10 +158,20 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
               "pink": lambda: bench_peers.setup_pink(robot, TARGET, DT),
               "mink": lambda: bench_peers.setup_mink(robot, TARGET, bench_plate(), DT)}
     out: dict = {"skipped": {}, "setup": {}, "versions": {}}
+    compiled = compiled_available()
+    c_solver = {"backend": "proxsuite", "compiled": True}
+    ours_variants = {"ours": ours}
+    if compiled:   # the cascade's level loop in C++ (+solver.compiled=true)
+        ours_variants["ours_compiled"] = lambda: ours(robot, c_solver)
+    else:
+        out["skipped"]["ours_compiled"] = "the C++ extension is not built (python setup.py build_ext --inplace)"
     if fast is not None:   # the same step with robot.kinematics=auto (Pinocchio FK at B=1)
-        makers = {"ours": ours, "ours_auto": lambda: ours(fast), **{k: v for k, v in makers.items() if k != "ours"}}
+        ours_variants["ours_auto"] = lambda: ours(fast)
+        if compiled:   # both: compiled FK and the compiled level loop
+            ours_variants["ours_auto_compiled"] = lambda: ours(fast, c_solver)
     else:
         out["skipped"]["ours_auto"] = "Pinocchio is not installed (pip install -e .[fast])"
+    makers = {**ours_variants, **{k: v for k, v in makers.items() if k != "ours"}}
     for name in ("pink", "mink"):
         try:
             _, info = makers[name]()
@@ -174,6 +187,8 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
     cpu: dict[str, list] = {name: [] for name in makers}
     if big:
         times[f"ours_B{big}_arm_steps_per_s"] = []
+        if compiled:
+            times[f"ours_compiled_B{big}_arm_steps_per_s"] = []
     with torch.inference_mode():
         for _ in range(rounds):
             for name, make in makers.items():
@@ -187,6 +202,8 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
                 # spoil the next round's B=1 figure. Serial and parallel are close at B=1024 here.
                 times[f"ours_B{big}_arm_steps_per_s"].append(
                     whole_step_rate(robot, {"backend": "proxsuite", "num_threads": 1}, big, 10))
+                if compiled:   # the C++ loop is serial anyway
+                    times[f"ours_compiled_B{big}_arm_steps_per_s"].append(whole_step_rate(robot, c_solver, big, 10))
     out["round_medians_us"] = times
     out["step_us"] = {k: float(np.median(v)) for k, v in times.items()}
     out["round_medians_cpu_us"] = cpu
@@ -423,13 +440,18 @@ def main(argv=None) -> dict:
         if name in peers["step_us"]:
             out["ratios"][f"step_us_b1_ours_over_{name}"] = peers["step_us"]["ours"] / peers["step_us"][name]
             out["ratios"][f"step_cpu_us_b1_ours_over_{name}"] = peers["step_cpu_us"]["ours"] / peers["step_cpu_us"][name]
-            if "ours_auto" in peers["step_us"]:
-                out["ratios"][f"step_us_b1_ours_auto_over_{name}"] = peers["step_us"]["ours_auto"] / peers["step_us"][name]
-                out["ratios"][f"step_cpu_us_b1_ours_auto_over_{name}"] = (peers["step_cpu_us"]["ours_auto"]
-                                                                         / peers["step_cpu_us"][name])
+            for ours_name in ("ours_auto", "ours_compiled", "ours_auto_compiled"):
+                if ours_name in peers["step_us"]:
+                    out["ratios"][f"step_us_b1_{ours_name}_over_{name}"] = (peers["step_us"][ours_name]
+                                                                           / peers["step_us"][name])
+                    out["ratios"][f"step_cpu_us_b1_{ours_name}_over_{name}"] = (peers["step_cpu_us"][ours_name]
+                                                                               / peers["step_cpu_us"][name])
             if big:
-                out["ratios"][f"arm_steps_per_s_B{big}_ours_over_{name}_B1"] = \
-                    peers["step_us"][f"ours_B{big}_arm_steps_per_s"] / (1e6 / peers["step_us"][name])
+                for ours_name in ("ours", "ours_compiled"):
+                    key = f"{ours_name}_B{big}_arm_steps_per_s"
+                    if key in peers["step_us"]:
+                        out["ratios"][f"arm_steps_per_s_B{big}_{ours_name}_over_{name}_B1"] = \
+                            peers["step_us"][key] / (1e6 / peers["step_us"][name])
     # The batching ratio from interleaved rounds (B=1, then B=max, repeated), so that both sides
     # of each ratio see the same load on a shared machine; the median over rounds.
     big = batches[-1]
@@ -469,6 +491,17 @@ def main(argv=None) -> dict:
     for sim, wall in out["table1_s"].items():
         if sim in limits:
             targets[f"table1_{sim}_s <= {limits[sim]}"] = wall <= limits[sim]
+    # The control step's targets (issue 14), each for the variants that were measured.
+    for key in ("cascade_proxsuite_us", "cascade_proxsuite_compiled_us"):
+        if isinstance(out.get(key), float):
+            targets[f"{key} <= 60"] = out[key] <= 60
+    targets["daqp_over_hierarchy_floor <= 3"] = out["ratios"]["daqp_over_hierarchy_floor"] <= 3
+    for name, us in peers["step_us"].items():
+        if name.startswith("ours") and "arm_steps" not in name:
+            targets[f"peers.step_us.{name} <= 250"] = us <= 250
+    for key, ratio in out["ratios"].items():
+        if key.startswith("arm_steps_per_s_B1024_") and key.endswith("_over_pink_B1"):
+            targets[f"{key} >= 10"] = ratio >= 10
     out["targets"] = targets
     text = json.dumps(out, indent=2)
     print(text)
