@@ -18,12 +18,17 @@ import torch
 
 from ..errors import InputError
 from ..geometry import Box, Cylinder, Line, Plane, Sphere
+from .._constants import constant
 from .rows import TaskRows
 
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
     from ..robot import Kinematics
 
 INF = math.inf
+
+
+def _version(t: torch.Tensor) -> int:
+    return 0 if t.is_inference() else t._version   # inference tensors keep no version counter
 
 
 class TaskDefinition:
@@ -36,9 +41,18 @@ class TaskDefinition:
 
 
 def _interval(like: torch.Tensor, lower: float, upper: float, m: int):
-    lo = torch.full((1, m), lower, dtype=like.dtype, device=like.device)
-    hi = torch.full((1, m), upper, dtype=like.dtype, device=like.device)
-    return lo, hi
+    """(lo (1,m), hi (1,m), both (2,1,m)): a task's target interval, ``TaskRows``' last three arguments.
+
+    Constant: built once per (bounds, m, dtype, device) and shared by every step (_constants.py).
+    """
+    def make(dtype, device):
+        both = torch.empty((2, 1, m), dtype=dtype, device=device)
+        both[0].fill_(lower)
+        both[1].fill_(upper)
+        return both[0], both[1], both
+
+    # float.hex keeps 0.0 and -0.0 apart (they are equal as keys)
+    return constant(("interval", float(lower).hex(), float(upper).hex(), m), like, make)
 
 
 class _PointTask(TaskDefinition):
@@ -224,8 +238,9 @@ class SphereClearance(TaskDefinition):
             idx = e.topk(self.n_closest, dim=1, largest=False, sorted=False).indices
             e = e.gather(1, idx)
             grads = grads.gather(1, idx.unsqueeze(-1).expand(-1, -1, 3))
-            # The Jacobians of the kept spheres only (8 of YuMi's 21 in Exp 2).
-            Jsel = kin.sphere_jacobians(idx % S)
+            # The Jacobians of the kept spheres only (8 of YuMi's 21 in Exp 2); with one obstacle the
+            # row is the sphere's number already (idx < S).
+            Jsel = kin.sphere_jacobians(idx if len(self.obstacles) == 1 else idx % S)
         else:
             Jc = kin.sphere_jacobians()   # (B,S,3,n)
             sphere = torch.arange(S, device=c.device).repeat(len(self.obstacles)).expand(c.shape[0], -1)
@@ -304,8 +319,23 @@ class JointPositions(TaskDefinition):
         B, n = q.shape
         if n != self.dim:
             raise InputError(f"JointPositions: limits for {self.dim} joints but q has {n}")
-        J = torch.eye(n, dtype=q.dtype, device=q.device).expand(B, n, n)
-        return TaskRows(q, J, self.q_lower.to(q), self.q_upper.to(q))
+        # The identity Jacobian (expanded to B) and the limits in q's dtype are constants: built once.
+        J = constant(("eye", n, B), q, lambda dtype, device: torch.eye(n, dtype=dtype, device=device).expand(B, n, n))
+        lo, hi, both = self._limits(q)
+        return TaskRows(q, J, lo, hi, both)
+
+    def _limits(self, like: torch.Tensor):
+        """(q_lower, q_upper, both stacked (2,1,n)) in like's dtype and device, built again only when
+        the limits are replaced or changed in place."""
+        lo, hi = self.q_lower, self.q_upper
+        key = (lo, hi, _version(lo), _version(hi), like.dtype, like.device)
+        cached = getattr(self, "_cached", None)
+        if cached is None or cached[0] is not lo or cached[1] is not hi or cached[2:6] != key[2:]:
+            with torch.inference_mode(False), torch.no_grad():
+                both = torch.stack([lo.to(like), hi.to(like)])
+            cached = (*key, both[0], both[1], both)
+            self._cached = cached
+        return cached[6:]
 
 
 class CylinderTangentCoordinates(_PointTask):

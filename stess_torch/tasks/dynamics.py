@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Callable
 
+import numpy as np
 import torch
 
 from ..errors import InputError
@@ -16,6 +17,13 @@ from .rows import TaskRows
 
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
     from ..robot import Kinematics
+
+
+def _all_finite(t: torch.Tensor) -> bool:
+    """Whether every entry of t is finite: in NumPy for a CPU tensor (one call instead of three torch ops)."""
+    if t.device.type == "cpu" and t.dtype in (torch.float64, torch.float32):
+        return bool(np.isfinite(t.detach().numpy()).all())
+    return bool(torch.isfinite(t).all())
 
 
 class TaskDynamics:
@@ -38,6 +46,12 @@ class FirstOrder(TaskDynamics):
         self.gain = float(gain)
 
     def __call__(self, rows: TaskRows, kin: Kinematics):
+        both = rows.interval
+        # Both bounds in one sub and one mul (elementwise: the same values). Not where autograd records:
+        # the backward would sum the two halves' gradients in one reduction instead of two adds.
+        if both is not None and not (rows.e.requires_grad and torch.is_grad_enabled()):
+            d = self.gain * (both - rows.e)
+            return d[0], d[1]
         return self.gain * (rows.e_lower - rows.e), self.gain * (rows.e_upper - rows.e)
 
 
@@ -53,6 +67,21 @@ class VelocityBounds(TaskDynamics):
         lim = self.limit.to(rows.e).expand_as(rows.e)
         return -lim, lim
 
+    def _bounds(self, like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, bool]:
+        """(−limit, limit, whether −limit < limit everywhere) in like's dtype and device, built again
+        only when ``limit`` is replaced or changed in place."""
+        lim = self.limit
+        version = 0 if lim.is_inference() else lim._version   # inference tensors keep no version
+        cached = getattr(self, "_cached", None)
+        if (cached is None or cached[0] is not lim or cached[1] != version or cached[2] != like.dtype
+                or cached[3] != like.device):
+            with torch.inference_mode(False), torch.no_grad():
+                pos = lim.to(like)
+                neg = -pos
+                cached = (lim, version, like.dtype, like.device, neg, pos, bool((neg < pos).all()))
+            self._cached = cached
+        return cached[4], cached[5], cached[6]
+
 
 class JointLimitDynamics(TaskDynamics):
     """Joint limits with velocity limits: λ(q_min − q) ≤ q̇ ≤ λ(q_max − q), intersected with ±q̇_max.
@@ -66,6 +95,17 @@ class JointLimitDynamics(TaskDynamics):
         self.velocity = VelocityBounds(velocity_limit)
 
     def __call__(self, rows: TaskRows, kin: Kinematics):
+        both = rows.interval
+        if (both is not None and type(self.position) is FirstOrder and type(self.velocity) is VelocityBounds
+                and not (rows.e.requires_grad and torch.is_grad_enabled())):
+            # One sub, one mul and one clamp for both bounds: clamp(p, vl, vu) = min(max(p, vl), vu) is
+            # the lower bound below, and for vl < vu (limit > 0) equals max(min(p, vu), vl), the upper
+            # one; min and max pick one of their inputs (NaN propagates in both), so the values are the
+            # same. Not under autograd: maximum's backward halves the gradient at a tie, clamp's does not.
+            vl, vu, ordered = self.velocity._bounds(rows.e)
+            if ordered:
+                b = torch.clamp(self.position.gain * (both - rows.e), vl, vu)
+                return b[0], b[1]
         pl, pu = self.position(rows, kin)
         vl, vu = self.velocity(rows, kin)
         lower = torch.minimum(torch.maximum(pl, vl), vu)
@@ -92,7 +132,7 @@ class PolicyDynamics(TaskDynamics):
         if out.shape != rows.e.shape:
             raise InputError(f"PolicyDynamics: policy output has shape {tuple(out.shape)}, "
                              f"the task expects {tuple(rows.e.shape)}")
-        if not torch.isfinite(out).all():
+        if not _all_finite(out):
             raise InputError("PolicyDynamics: the policy returned NaN/inf; refusing to command the arm with it")
         out = out.to(rows.e)
         return out, out
