@@ -12,6 +12,7 @@ from dataclasses import dataclass, fields, replace
 
 import torch
 
+from ._constants import constant
 from .errors import InputError
 
 _DTYPE = torch.float64
@@ -99,6 +100,8 @@ class _Primitive:
         return replace(self, **changes)
 
     def _like(self, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        if t.dtype is x.dtype and t.device == x.device:   # what .to() would return, without its dispatch
+            return t
         return t.to(device=x.device, dtype=x.dtype)
 
 
@@ -240,14 +243,25 @@ class Box(_Primitive):
         """Signed distance (...) and its unit gradient (..., 3) from one change of frame."""
         local = self._local(x)
         q = local.abs() - self._like(x, self.half_extents)
-        sign = torch.where(local >= 0, 1.0, -1.0).to(x.dtype)
+        # ±1 from where() on 0-dim tensors of x's dtype, and the face normals as rows of an identity
+        # (= one_hot(...).to(dtype)): the same values in fewer ops than where(.., 1.0, -1.0).to(dtype).
+        one, minus_one, eye = constant("box_signs", x, _box_signs)
+        sign = torch.where(local >= 0, one, minus_one)
         out = q.clamp_min(0) * sign
         out_norm = out.norm(dim=-1, keepdim=True)
         inside = q.max(dim=-1)
-        face = torch.nn.functional.one_hot(inside.indices, 3).to(x.dtype) * sign
-        g_local = torch.where(out_norm > 1e-12, out / out_norm.clamp_min(1e-12), face)
+        face = eye[inside.indices] * sign
+        # where() keeps out / out_norm only where out_norm > 1e-12, and there clamp_min(1e-12) is out_norm
+        # itself: the clamp only keeps the gradient of the discarded 0/0 finite, so it runs under autograd only.
+        unit = out / (out_norm.clamp_min(1e-12) if out_norm.requires_grad else out_norm)
+        g_local = torch.where(out_norm > 1e-12, unit, face)
         distance = out_norm.squeeze(-1) + inside.values.clamp_max(0)
         return distance, g_local @ self._like(x, self.rotation).T
+
+
+def _box_signs(dtype, device):
+    return (torch.tensor(1.0, dtype=dtype, device=device), torch.tensor(-1.0, dtype=dtype, device=device),
+            torch.eye(3, dtype=dtype, device=device))
 
 
 def primitive_to_dict(name: str, prim) -> dict:
