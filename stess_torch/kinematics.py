@@ -30,6 +30,8 @@ class Kinematics:
         self._batched = batched
         self._basis = None               # (B,4,3n) Jacobian basis, built on first Jacobian
         self._centers = None             # (B,S,4) homogeneous sphere centres, built on first use
+        self._ee = None                  # ee_position(), ee_jacobian(): built on first use (a step asks
+        self._ee_jac = None              # for the position twice: the movement task and the policy's state)
 
     # ---- helpers -------------------------------------------------------------------------
 
@@ -64,15 +66,25 @@ class Kinematics:
         """
         if self._basis is None:
             r = self.robot
-            T = r._select(self._frames, r._dof_frames, r._dof_run)   # (n,B,4,4) joint frames
-            B = T.shape[1]
-            if r._axis_column is not None:                     # every axis is +-e_k: a column of R
-                zT = T[..., :3, r._axis_column].permute(1, 2, 0)  # (B,3,n) world axes
+            F = self._frames
+            B = F.shape[1]
+            if r._dof_run is not None and r._axis_column is not None:
+                # The views below (frames[run][..., :3, k].permute(1, 2, 0)) as one as_strided each:
+                # the same elements with the same strides, two ops instead of seven.
+                (f0, f1), (sF, sB, sR, sC), off = r._dof_run, F.stride(), F.storage_offset() + r._dof_run[0] * F.stride(0)
+                zT = F.as_strided((B, 3, f1 - f0), (sB, sR, sF), off + r._axis_column * sC)   # (B,3,n) world axes
                 if r._axis_sign is not None:
                     zT = zT * r._axis_sign
+                oT = F.as_strided((B, 3, f1 - f0), (sB, sR, sF), off + 3 * sC)   # (B,3,n) world joint origins
             else:
-                zT = torch.einsum("nbij,nj->bin", T[..., :3, :3], r._dof_axes)
-            oT = T[..., :3, 3].permute(1, 2, 0)                 # (B,3,n) world joint origins
+                T = r._select(F, r._dof_frames, r._dof_run)   # (n,B,4,4) joint frames
+                if r._axis_column is not None:                     # every axis is +-e_k: a column of R
+                    zT = T[..., :3, r._axis_column].permute(1, 2, 0)  # (B,3,n) world axes
+                    if r._axis_sign is not None:
+                        zT = zT * r._axis_sign
+                else:
+                    zT = torch.einsum("nbij,nj->bin", T[..., :3, :3], r._dof_axes)
+                oT = T[..., :3, 3].permute(1, 2, 0)                 # (B,3,n) world joint origins
             zxe = zT.index_select(1, r._cross_index) * r._cross_sign   # (B,9,n): rows (l,i) of z_j x e_l
             w = torch.linalg.cross(oT, zT, dim=1)               # (B,3,n): o_j x z_j
             if not r._all_revolute:
@@ -148,7 +160,8 @@ class Kinematics:
         r = self.robot
         c = self._sphere_centers_h()                           # (B,S,4)
         B, S = c.shape[:2]
-        idx = torch.as_tensor(index, device=c.device)
+        idx = index if isinstance(index, torch.Tensor) and index.device == c.device else \
+            torch.as_tensor(index, device=c.device)
         if idx.dtype not in (torch.int64, torch.int32) or idx.ndim not in (1, 2):
             raise InputError(f"sphere_jacobians: index must be an integer tensor (B,K) or (K,), "
                              f"got {idx.dtype} of shape {tuple(idx.shape)}")
@@ -168,10 +181,22 @@ class Kinematics:
 
     def ee_position(self) -> torch.Tensor:
         """(B,3) world position of the end-effector point (``ee_link`` + ``tcp_offset``)."""
+        if self._ee is not None:
+            return self._ee
         r = self.robot
-        return self._out(self._apply(r._ee_frame, r._tcp_h)[..., :3])
+        p = self._out(self._apply(r._ee_frame, r._tcp_h)[..., :3])
+        # Kept for the next call unless it carries a graph: there two uses must stay two nodes, or
+        # backward would sum their gradients before the product instead of after it (other bits).
+        if not p.requires_grad:
+            self._ee = p
+        return p
 
     def ee_jacobian(self) -> torch.Tensor:
         """(B,3,n) point Jacobian of the end-effector point."""
+        if self._ee_jac is not None:
+            return self._ee_jac
         r = self.robot
-        return self._out(self._point_jacobian(r._ee_frame, r._tcp_h))
+        J = self._out(self._point_jacobian(r._ee_frame, r._tcp_h))
+        if not J.requires_grad:   # as in ee_position
+            self._ee_jac = J
+        return J

@@ -318,7 +318,8 @@ class Robot:
             raise InputError(f"q: expected shape ({self.n_dof},) or (B, {self.n_dof}) for the joints "
                              f"{self.joint_names}, got shape {tuple(q.shape)}")
         batched = q.ndim == 2
-        q = q.to(dtype=self.dtype, device=self.device)
+        if q.dtype is not self.dtype or q.device != self.device:   # .to() would return q itself
+            q = q.to(dtype=self.dtype, device=self.device)
         q2 = q if batched else q.unsqueeze(0)
         mode = self._kinematics_mode
         if mode != "torch":
