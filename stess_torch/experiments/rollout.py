@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numpy as np
 import torch
 
 from ..errors import InputError
@@ -58,9 +59,16 @@ class _Command:
         if active is not None:
             self.active.append(active)
         if self.bad is not None:
-            bad = ~torch.isfinite(y).all(dim=1)
+            if y.device.type == "cpu" and not y.requires_grad and y.dtype in (torch.float64, torch.float32):
+                # the same test in NumPy: one call instead of a handful of tiny torch ops a step
+                finite = np.isfinite(y.numpy()).all(axis=1)
+                bad = torch.from_numpy(~finite)
+                any_bad = not finite.all()
+            else:
+                bad = ~torch.isfinite(y).all(dim=1)
+                any_bad = bool(bad.any())
             self.bad.append(bad)
-            if bad.any():   # 0 keeps the cascade solvable; the roll-out stops the row
+            if any_bad:   # 0 keeps the cascade solvable; the roll-out stops the row
                 y = y.masked_fill(bad.unsqueeze(1), 0.0)
         return y
 

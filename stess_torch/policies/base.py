@@ -73,7 +73,11 @@ class Policy(nn.Module):
 
     # ----------------------------------------------------------- flat parameters
     def _first_tensor(self) -> torch.Tensor | None:
-        # Asked at every control step: the first tensor, without listing them all.
+        # Asked at every control step: the first tensor, without listing them all. A module's own
+        # parameters come first in parameters(): read them without its generator when there are any.
+        for t in self._parameters.values():
+            if t is not None:
+                return t
         for t in self.parameters():
             return t
         for t in self.buffers():

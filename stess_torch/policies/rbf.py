@@ -96,12 +96,23 @@ class RBFPolicy(Policy):
         return self.weights
 
     # ---------------------------------------------------------------- kernels
-    @staticmethod
-    def _logits(x: torch.Tensor, centers: torch.Tensor, log_sigma: torch.Tensor) -> torch.Tensor:
+    def _logits(self, x: torch.Tensor, centers: torch.Tensor, log_sigma: torch.Tensor) -> torch.Tensor:
         """−‖x − c‖²/(2σ²): x (B, d); centers (N, d) or (B, N, d); log_sigma (N,) or (B, N)."""
         # Direct differences, not ‖x‖² − 2x·c + ‖c‖²: that expansion cancels badly far away.
         sq = (x.unsqueeze(-2) - centers).pow(2).sum(-1)
-        return -0.5 * sq * torch.exp(-2.0 * log_sigma)
+        return -0.5 * sq * self._inv_two_sigma_sq(log_sigma)
+
+    def _inv_two_sigma_sq(self, log_sigma: torch.Tensor) -> torch.Tensor:
+        """exp(−2 log σ): for the fixed widths (the buffer) computed once, not at every step (the same
+        op on the same tensor: the same values), again whenever the buffer is replaced or changed in place."""
+        if log_sigma is not self._buffers.get("log_sigma") or log_sigma.requires_grad or log_sigma.is_inference():
+            return torch.exp(-2.0 * log_sigma)
+        cached = self.__dict__.get("_inv_cache")
+        if cached is None or cached[0] is not log_sigma or cached[1] != log_sigma._version:
+            with torch.inference_mode(False), torch.no_grad():
+                cached = (log_sigma, log_sigma._version, torch.exp(-2.0 * log_sigma))
+            self.__dict__["_inv_cache"] = cached
+        return cached[2]
 
     def activations(self, x) -> torch.Tensor:
         """φ(x): (B, N) normalized kernel activations (rows sum to 1), or (N,)."""
@@ -164,19 +175,43 @@ class RBFPolicy(Policy):
         logits = self._logits(xb, self.centers, self.log_sigma)
         active = torch.argmax(logits, dim=-1)
         if noise is not None:
-            on = torch.nn.functional.one_hot(active, N).to(w.dtype).unsqueeze(-1)
+            # one_hot(active, N).to(dtype).unsqueeze(-1) as rows of an identity: the same values, one op
+            on = self._eye_rows(N, w)[active]
             w = w + on * self._weight_rows(noise, B, W)
         y = torch.bmm(torch.softmax(logits, dim=-1).unsqueeze(1), w).squeeze(1)
         return y, active
 
+    def _eye_rows(self, N: int, like: torch.Tensor) -> torch.Tensor:
+        """(N, N, 1) identity in like's dtype and device, built once."""
+        cached = self.__dict__.get("_eye_cache")
+        if cached is None or cached.shape[0] != N or cached.dtype != like.dtype or cached.device != like.device:
+            with torch.inference_mode(False), torch.no_grad():
+                cached = torch.eye(N, dtype=like.dtype, device=like.device).unsqueeze(-1)
+            self.__dict__["_eye_cache"] = cached
+        return cached
+
     def _weight_rows(self, theta, B: int, W: torch.Tensor) -> torch.Tensor:
-        """theta (B, P) or (P,) as (B, N, D) weight rows (P = N·D: only the weights are parameters)."""
+        """theta (B, P) or (P,) as (B, N, D) weight rows (P = N·D: only the weights are parameters).
+
+        A roll-out hands the same base and noise tensors to every step: their (B, N, D) views are
+        kept (the last two) and made again only for another tensor, B, or an in-place change.
+        """
+        cache = self.__dict__.setdefault("_rows_cache", [])
+        tracked = isinstance(theta, torch.Tensor) and not theta.is_inference() and not theta.requires_grad
+        if tracked:
+            for entry in cache:
+                if entry[0] is theta and entry[1] == theta._version and entry[2] == B and entry[3] is W:
+                    return entry[4]
         if isinstance(theta, torch.Tensor) and theta.dtype == W.dtype and theta.device == W.device \
                 and theta.shape in ((B, W.numel()), (W.numel(),)):
             th = theta
         else:
             th = self._check_theta(theta, B)
-        return th.reshape(-1, *W.shape).expand(B, -1, -1)
+        rows = th.reshape(-1, *W.shape).expand(B, -1, -1)
+        if tracked:
+            cache.insert(0, (theta, theta._version, B, W, rows))
+            del cache[2:]
+        return rows
 
     def output_index(self) -> torch.Tensor:
         pieces = []
@@ -207,6 +242,13 @@ class RBFPolicy(Policy):
             else:
                 pieces.append(torch.full((p.numel(),), float(widths), dtype=self.dtype))
         return torch.cat(pieces)
+
+    def __getstate__(self) -> dict:
+        # the per-step caches (widths, identity, a roll-out's weight rows) stay behind when pickled
+        state = self.__dict__.copy()
+        for key in ("_inv_cache", "_eye_cache", "_rows_cache"):
+            state.pop(key, None)
+        return state
 
     def extra_repr(self) -> str:
         learned = [n for n, _ in self.named_parameters() if n != "weights"]
