@@ -19,7 +19,8 @@ __all__ = ["Level"]
 
 def _to_numpy(x, what: str, name: str) -> np.ndarray:
     if isinstance(x, torch.Tensor):
-        x = x.detach()
+        if x.requires_grad:   # .numpy() refuses a tensor that requires grad; detach is a no-op otherwise
+            x = x.detach()
         if x.device.type != "cpu":
             x = x.cpu()
         x = x.numpy()
@@ -59,13 +60,18 @@ class Level:
     def __init__(self, A, lower, upper, name: str | None = None):
         self.name = name
         label = f"Level {name!r}" if name is not None else "Level"
-        ref = next((x for x in (A, lower, upper) if isinstance(x, torch.Tensor)), None)
+        T = torch.Tensor
+        # A level of the hierarchy's step (three tensors) is told apart without generator expressions.
+        tensors = isinstance(A, T) and isinstance(lower, T) and isinstance(upper, T)
+        ref = A if tensors else next((x for x in (A, lower, upper) if isinstance(x, T)), None)
         self.device = ref.device if ref is not None else torch.device("cpu")
         self.dtype = ref.dtype if ref is not None and ref.is_floating_point() else torch.float64
         # Inputs that carry an autograd graph are kept as given: the cascade then
         # replays its solution in torch to differentiate it (hierarchy/differentiable.py).
-        grad = torch.is_grad_enabled() and any(isinstance(x, torch.Tensor) and x.requires_grad
-                                               for x in (A, lower, upper))
+        if tensors:
+            grad = (A.requires_grad or lower.requires_grad or upper.requires_grad) and torch.is_grad_enabled()
+        else:
+            grad = torch.is_grad_enabled() and any(isinstance(x, T) and x.requires_grad for x in (A, lower, upper))
         self.torch_inputs = (A, lower, upper) if grad else None
 
         A_np = _to_numpy(A, "A", label)
