@@ -152,6 +152,24 @@ def test_rbf_explore_puts_noise_on_the_nearest_kernel_only_and_matches_the_gener
         pol.explore(x, base, noise[:, :7])
 
 
+def test_rbf_explore_with_many_kernels_skips_the_cached_identity_and_gives_the_same_values():
+    # Above _EYE_MAX kernels the noise row comes from one_hot, not from a kept (N, N, 1) identity
+    # (N² numbers); both paths must agree with each other and with the general explore.
+    pol = RBFPolicy(grid_centers([0, 0], [1, 1], [33, 33]), out_dim=3)   # 1,089 kernels
+    assert pol.n_kernels > RBFPolicy._EYE_MAX
+    g = torch.Generator().manual_seed(1)
+    x = torch.rand(4, 2, dtype=F64, generator=g)
+    base = torch.randn(4, pol.n_params, dtype=F64, generator=g)
+    noise = torch.randn(4, pol.n_params, dtype=F64, generator=g)
+    y, active = pol.explore(x, base, noise)
+    assert "_eye_cache" not in pol.__dict__
+    assert torch.equal(y, Policy.explore(pol, x, base, noise)[0])
+    pol._EYE_MAX = pol.n_kernels   # the identity path on the same policy
+    y_eye, active_eye = pol.explore(x, base, noise)
+    assert pol.__dict__["_eye_cache"].shape == (pol.n_kernels, pol.n_kernels, 1)
+    assert torch.equal(y, y_eye) and torch.equal(active, active_eye)
+
+
 def test_mlp_explore_perturbs_every_parameter():
     pol = MLPPolicy(2, 1, hidden=(4,))
     x = t([[0.1, 0.2], [0.3, -0.1]])

@@ -175,11 +175,16 @@ class RBFPolicy(Policy):
         logits = self._logits(xb, self.centers, self.log_sigma)
         active = torch.argmax(logits, dim=-1)
         if noise is not None:
-            # one_hot(active, N).to(dtype).unsqueeze(-1) as rows of an identity: the same values, one op
-            on = self._eye_rows(N, w)[active]
+            if N <= self._EYE_MAX:
+                # one_hot(active, N).to(dtype).unsqueeze(-1) as rows of an identity: the same values, one op
+                on = self._eye_rows(N, w)[active]
+            else:   # the identity would take N² numbers (8,000 kernels: 512 MB)
+                on = torch.nn.functional.one_hot(active, N).to(w.dtype).unsqueeze(-1)
             w = w + on * self._weight_rows(noise, B, W)
         y = torch.bmm(torch.softmax(logits, dim=-1).unsqueeze(1), w).squeeze(1)
         return y, active
+
+    _EYE_MAX = 1024   # kernels up to which _eye_rows keeps an (N, N, 1) identity (8 MB in float64)
 
     def _eye_rows(self, N: int, like: torch.Tensor) -> torch.Tensor:
         """(N, N, 1) identity in like's dtype and device, built once."""
