@@ -64,3 +64,29 @@ def test_two_runs_in_two_processes_are_identical(tmp_path):
                         f"hydra.run.dir={tmp_path / name}"], cwd=tmp_path, env=env, check=True,
                        stdout=subprocess.DEVNULL)
     assert_identical(tmp_path / "a", tmp_path / "b")
+
+
+def test_compiled_level_loop_runs_are_identical_in_one_and_in_two_processes(tmp_path):
+    """+solver.compiled=true (the C++ loop, backends/_cascade.cpp): a run in this process and two
+    in fresh processes give the same run directory. Its ProxSuite is compiled from the headers
+    with the compiler's default instruction set (SSE2 here), which does not depend on where the
+    workspace lies (these runs were identical even with +solver.polish=false); the polish is
+    what makes its answers exact."""
+    import pytest
+
+    from stess_torch.hierarchy.backends.compiled_cascade import load_extension
+    from stess_torch.errors import InputError
+
+    try:
+        load_extension()
+    except InputError as e:   # CI builds it (pip install -e .); a bare checkout may not have
+        pytest.skip(str(e))
+    overrides = [*OVERRIDES, "+solver.compiled=true"]
+    run_experiment(compose_config(overrides), tmp_path / "here")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    for name in ("a", "b"):
+        subprocess.run([sys.executable, str(ROOT / "scripts" / "train.py"), *overrides,
+                        f"hydra.run.dir={tmp_path / name}"], cwd=tmp_path, env=env, check=True,
+                       stdout=subprocess.DEVNULL)
+    assert_identical(tmp_path / "here", tmp_path / "a")
+    assert_identical(tmp_path / "a", tmp_path / "b")
