@@ -66,6 +66,9 @@ def test_solver_options_reach_the_backend_and_unknown_ones_are_named(tmp_path):
         ReachRunner(config(*SHORT, "+solver.eps_abz=1e-9"), tmp_path)
     with pytest.raises(ConfigError, match=r"solver='daqp' with options \['warm'\]: .*unknown settings \['warm'\]"):
         ReachRunner(config(*SHORT, "solver=daqp", "+solver.warm=false"), tmp_path)
+    with pytest.raises(ConfigError, match=r"solver='daqp' with options \['compiled'\]: .*'compiled' is an option of the "
+                                          r"proxsuite backend only"):
+        ReachRunner(config(*SHORT, "solver=daqp", "+solver.compiled=true"), tmp_path)
 
 
 def test_bad_robot_link_lists_the_valid_links(tmp_path):

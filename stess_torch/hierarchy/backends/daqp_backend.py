@@ -62,6 +62,9 @@ class DaqpBackend(CascadeBackend):
             raise InputError(f"daqp backend: formulation must be 'soft' or 'slack', got {formulation!r}")
         self.warm_start = bool(warm_start)
         self.formulation = formulation
+        if "compiled" in settings:   # +solver.compiled=true on a run whose solver is DAQP (the grasp experiments)
+            raise InputError("daqp backend: 'compiled' is an option of the proxsuite backend only (its level loop "
+                             "in C++); use solver=proxsuite with it, or leave it out")
         bad = sorted(set(settings) - set(daqp.Model().settings))
         if bad:
             raise InputError(f"daqp backend: unknown settings {bad}")
