@@ -17,13 +17,11 @@ from stess_torch.errors import InputError
 from stess_torch.hierarchy import CascadeSolver, Level, solve_cascade
 from stess_torch.hierarchy.backends.proxsuite_backend import ProxsuiteBackend
 
-try:
-    from stess_torch.hierarchy.backends import _cascade  # noqa: F401
-except ImportError:   # CI builds it (pip install -e .): there this module runs
-    pytest.skip("the C++ extension stess_torch.hierarchy.backends._cascade is not built "
-                "(python setup.py build_ext --inplace)", allow_module_level=True)
-
 sys.path.insert(0, str(Path(__file__).parent))
+from conftest import require_compiled_cascade  # noqa: E402
+
+require_compiled_cascade()   # CI builds it (pip install -e .): there this module runs, or fails
+
 from test_cascade import (N, _rank_deficient_stacks, _slow_sequence, random_hierarchy,  # noqa: E402
                           random_rows, reference, to_levels)
 

@@ -72,15 +72,9 @@ def test_compiled_level_loop_runs_are_identical_in_one_and_in_two_processes(tmp_
     with the compiler's default instruction set (SSE2 here), which does not depend on where the
     workspace lies (these runs were identical even with +solver.polish=false); the polish is
     what makes its answers exact."""
-    import pytest
+    from conftest import require_compiled_cascade
 
-    from stess_torch.hierarchy.backends.compiled_cascade import load_extension
-    from stess_torch.errors import InputError
-
-    try:
-        load_extension()
-    except InputError as e:   # CI builds it (pip install -e .); a bare checkout may not have
-        pytest.skip(str(e))
+    require_compiled_cascade()
     overrides = [*OVERRIDES, "+solver.compiled=true"]
     run_experiment(compose_config(overrides), tmp_path / "here")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
