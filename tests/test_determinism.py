@@ -57,12 +57,17 @@ def test_two_runs_in_one_process_are_identical(tmp_path):
     assert_identical(tmp_path / "a", tmp_path / "b")
 
 
-def test_two_runs_in_two_processes_are_identical(tmp_path):
+def run_in_processes(overrides: list[str], tmp_path: Path, names=("a", "b")) -> None:
+    """train.py with ``overrides`` in a fresh process per name, into tmp_path/<name>."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    for name in ("a", "b"):
-        subprocess.run([sys.executable, str(ROOT / "scripts" / "train.py"), *OVERRIDES,
+    for name in names:
+        subprocess.run([sys.executable, str(ROOT / "scripts" / "train.py"), *overrides,
                         f"hydra.run.dir={tmp_path / name}"], cwd=tmp_path, env=env, check=True,
                        stdout=subprocess.DEVNULL)
+
+
+def test_two_runs_in_two_processes_are_identical(tmp_path):
+    run_in_processes(OVERRIDES, tmp_path)
     assert_identical(tmp_path / "a", tmp_path / "b")
 
 
@@ -77,10 +82,6 @@ def test_compiled_level_loop_runs_are_identical_in_one_and_in_two_processes(tmp_
     require_compiled_cascade()
     overrides = [*OVERRIDES, "+solver.compiled=true"]
     run_experiment(compose_config(overrides), tmp_path / "here")
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    for name in ("a", "b"):
-        subprocess.run([sys.executable, str(ROOT / "scripts" / "train.py"), *overrides,
-                        f"hydra.run.dir={tmp_path / name}"], cwd=tmp_path, env=env, check=True,
-                       stdout=subprocess.DEVNULL)
+    run_in_processes(overrides, tmp_path)
     assert_identical(tmp_path / "here", tmp_path / "a")
     assert_identical(tmp_path / "a", tmp_path / "b")
