@@ -21,6 +21,7 @@ import math
 import torch
 from torch import nn
 
+from .._constants import derived
 from ..errors import InputError
 from .base import DEFAULT_DTYPE, Policy
 
@@ -107,12 +108,7 @@ class RBFPolicy(Policy):
         op on the same tensor: the same values), again whenever the buffer is replaced or changed in place."""
         if log_sigma is not self._buffers.get("log_sigma") or log_sigma.requires_grad or log_sigma.is_inference():
             return torch.exp(-2.0 * log_sigma)
-        cached = self.__dict__.get("_inv_cache")
-        if cached is None or cached[0] is not log_sigma or cached[1] != log_sigma._version:
-            with torch.inference_mode(False), torch.no_grad():
-                cached = (log_sigma, log_sigma._version, torch.exp(-2.0 * log_sigma))
-            self.__dict__["_inv_cache"] = cached
-        return cached[2]
+        return derived(self, "_inv_cache", (log_sigma,), log_sigma, lambda: torch.exp(-2.0 * log_sigma))
 
     def activations(self, x) -> torch.Tensor:
         """φ(x): (B, N) normalized kernel activations (rows sum to 1), or (N,)."""

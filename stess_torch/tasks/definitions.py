@@ -18,17 +18,13 @@ import torch
 
 from ..errors import InputError
 from ..geometry import Box, Cylinder, Line, Plane, Sphere
-from .._constants import constant
+from .._constants import constant, derived
 from .rows import TaskRows
 
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
     from ..robot import Kinematics
 
 INF = math.inf
-
-
-def _version(t: torch.Tensor) -> int:
-    return 0 if t.is_inference() else t._version   # inference tensors keep no version counter
 
 
 class TaskDefinition:
@@ -327,15 +323,11 @@ class JointPositions(TaskDefinition):
     def _limits(self, like: torch.Tensor):
         """(q_lower, q_upper, both stacked (2,1,n)) in like's dtype and device, built again only when
         the limits are replaced or changed in place."""
-        lo, hi = self.q_lower, self.q_upper
-        key = (lo, hi, _version(lo), _version(hi), like.dtype, like.device)
-        cached = getattr(self, "_cached", None)
-        if cached is None or cached[0] is not lo or cached[1] is not hi or cached[2:6] != key[2:]:
-            with torch.inference_mode(False), torch.no_grad():
-                both = torch.stack([lo.to(like), hi.to(like)])
-            cached = (*key, both[0], both[1], both)
-            self._cached = cached
-        return cached[6:]
+        def make():
+            both = torch.stack([self.q_lower.to(like), self.q_upper.to(like)])
+            return both[0], both[1], both
+
+        return derived(self, "_limits_cache", (self.q_lower, self.q_upper), like, make)
 
 
 class CylinderTangentCoordinates(_PointTask):

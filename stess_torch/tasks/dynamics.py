@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 import torch
 
+from .._constants import derived
 from ..errors import InputError
 from .rows import TaskRows
 
@@ -70,17 +71,12 @@ class VelocityBounds(TaskDynamics):
     def _bounds(self, like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, bool]:
         """(−limit, limit, whether −limit < limit everywhere) in like's dtype and device, built again
         only when ``limit`` is replaced or changed in place."""
-        lim = self.limit
-        version = 0 if lim.is_inference() else lim._version   # inference tensors keep no version
-        cached = getattr(self, "_cached", None)
-        if (cached is None or cached[0] is not lim or cached[1] != version or cached[2] != like.dtype
-                or cached[3] != like.device):
-            with torch.inference_mode(False), torch.no_grad():
-                pos = lim.to(like)
-                neg = -pos
-                cached = (lim, version, like.dtype, like.device, neg, pos, bool((neg < pos).all()))
-            self._cached = cached
-        return cached[4], cached[5], cached[6]
+        def make():
+            pos = self.limit.to(like)
+            neg = -pos
+            return neg, pos, bool((neg < pos).all())
+
+        return derived(self, "_bounds_cache", (self.limit,), like, make)
 
 
 class JointLimitDynamics(TaskDynamics):
