@@ -86,6 +86,13 @@ struct Slot {
   std::vector<char> at_lo, at_hi;  // frozen rows (level's frozen index) at a bound in the last answer
 };
 
+// What the per-element code counts. Each thread adds to its own copy (no shared writes),
+// summed after the join: the totals do not depend on the thread count. alignas: one cache
+// line each, so threads do not slow each other down writing theirs.
+struct alignas(64) Counters {
+  long retries = 0, polish_misses = 0, flagged = 0, qp_solves = 0, guessed = 0;
+};
+
 // One level for one element in the reduced variable z (dim r), q = q_prev + N z.
 struct Reduced {
   int r = 0;
@@ -222,10 +229,17 @@ class Cascade {
     double* lq = record ? level_q.mutable_data() : nullptr;
     {
       py::gil_scoped_release nogil;
-      for (int b = 0; b < B; ++b) {
-        fl[b] = !element(b, a, l, u, q + static_cast<size_t>(b) * n, w, sv, it, lq);
-        if (fl[b]) ++flagged_;
+      Counters cnt;
+      try {
+        for (int b = 0; b < B; ++b) {
+          fl[b] = !element(b, a, l, u, q + static_cast<size_t>(b) * n, w, sv, it, lq, cnt);
+          if (fl[b]) ++cnt.flagged;
+        }
+      } catch (...) {   // what was counted before it stays counted
+        add(cnt);
+        throw;
       }
+      add(cnt);
     }
     py::list slacks;
     for (auto& x : w_out) slacks.append(x);
@@ -239,10 +253,18 @@ class Cascade {
   long guessed = 0;        // QPs saved by a checked guess
 
  private:
+  void add(const Counters& c) {
+    retries += c.retries;
+    polish_misses += c.polish_misses;
+    flagged_ += c.flagged;
+    qp_solves += c.qp_solves;
+    guessed += c.guessed;
+  }
+
   // The cascade of element b; false when a level could not be answered with a checked point.
   bool element(int b, const std::vector<const double*>& a, const std::vector<const double*>& l,
                const std::vector<const double*>& u, double* q_out, const std::vector<double*>& w_out,
-               bool* solved, long long* iters, double* level_q) {
+               bool* solved, long long* iters, double* level_q, Counters& cnt) {
     const int P = P_, n = n_, R = offs_.back();
     Mat C(R, n);
     Vec LO(R), UP(R);
@@ -267,7 +289,7 @@ class Cascade {
         need |= skip_ ? w[i] != 0.0 : (LO[o + i] > -kInf || UP[o + i] < kInf);
       long long its = 0;
       if (need) {
-        if (!level(b, p, C, LO, UP, FLO, FHI, q, its)) {
+        if (!level(b, p, C, LO, UP, FLO, FHI, q, its, cnt)) {
           slots_[pb].qp.reset();   // the next call builds this QP anew
           return false;
         }
@@ -288,7 +310,7 @@ class Cascade {
 
   // Level p: q <- its answer; false when none could be checked.
   bool level(int b, int p, const Mat& C, const Vec& LO, const Vec& UP, const Vec& FLO, const Vec& FHI,
-             Vec& q, long long& its) {
+             Vec& q, long long& its, Counters& cnt) {
     const int o = offs_[p], m = offs_[p + 1] - o, n = n_;
     Vec v = C.topRows(o + m) * q;
     // z = q - q_prev: bounds shifted by the current row values; frozen ones widened to contain them.
@@ -337,14 +359,14 @@ class Cascade {
       red.act[i] = LO[o + i] > -kInf || UP[o + i] < kInf;
     }
     Vec z;
-    if (!reduced(slots_[static_cast<size_t>(p) * B_ + b], o, red, z, its)) return false;
+    if (!reduced(slots_[static_cast<size_t>(p) * B_ + b], o, red, z, its, cnt)) return false;
     if (!z.allFinite()) return false;
     q += pinned.empty() ? z : Vec(N * z);
     return true;
   }
 
   // The reduced level: a checked guess where one holds, else the QP.
-  bool reduced(Slot& slot, int o, const Reduced& red, Vec& z, long long& its) {
+  bool reduced(Slot& slot, int o, const Reduced& red, Vec& z, long long& its, Counters& cnt) {
     const int r = red.r, f = static_cast<int>(red.F.rows()), m = static_cast<int>(red.M.rows());
     // Equality rows go into the cost: H = damping I + Me'Me, g = c - Me'be.
     Mat H = damping_ * Mat::Identity(r, r);
@@ -362,8 +384,8 @@ class Cascade {
     bool done = false;
     if (guess_ && ineq.empty()) done = guess(slot, red, H, g, z);
     if (done) {
-      ++guessed;
-    } else if (!qp(slot, red, H, g, ineq, z, its)) {
+      ++cnt.guessed;
+    } else if (!qp(slot, red, H, g, ineq, z, its, cnt)) {
       return false;
     }
     // The next call's guess: the frozen rows at a bound in this answer.
@@ -399,7 +421,7 @@ class Cascade {
   // The level's ProxQP in x = (z, w_I): min 1/2 x'diag(H, I)x + (g, 0)'x,
   // [fl; ml_I] <= [[F, 0], [M_I, -I]] x <= [fh; mh_I].
   bool qp(Slot& slot, const Reduced& red, const Mat& Hz, const Vec& gz, const std::vector<int>& ineq,
-          Vec& z, long long& its) {
+          Vec& z, long long& its, Counters& cnt) {
     const int r = red.r, f = static_cast<int>(red.F.rows()), mi = static_cast<int>(ineq.size());
     const int nv = r + mi, nc = f + mi;
     Mat H = Mat::Identity(nv, nv);
@@ -441,14 +463,14 @@ class Cascade {
     slot.solved_at = solves_;
     QP& qp = *slot.qp;
     qp.solve();
-    ++qp_solves;
+    ++cnt.qp_solves;
     bool ok = answered(qp, Cq, cl, cu);
     if (!ok) {
-      ++retries;
+      ++cnt.retries;
       if (!cold) {   // a warm start failed: once more from cold
         init_cold(qp, H, g, Cq, cl, cu);
         qp.solve();
-        ++qp_solves;
+        ++cnt.qp_solves;
         ok = answered(qp, Cq, cl, cu);
       }
     }
@@ -461,7 +483,7 @@ class Cascade {
     }
     Vec x;
     if (!polish(H, g, Cq, cl, cu, qp.results.x, qp.results.z, x)) {
-      ++polish_misses;
+      ++cnt.polish_misses;
       return false;
     }
     z = x.head(r);
