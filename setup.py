@@ -64,7 +64,9 @@ ext_modules = [] if includes is None else [
         include_dirs=includes,
         language="c++",
         # -g0: no debug info (a 10x smaller .so); Eigen's own maybe-uninitialized warnings are noise
-        extra_compile_args=["-O2", "-g0", "-std=c++17", "-fvisibility=hidden", "-Wno-maybe-uninitialized"],
+        # -pthread: the loop splits large batches over std::threads
+        extra_compile_args=["-O2", "-g0", "-std=c++17", "-fvisibility=hidden", "-Wno-maybe-uninitialized", "-pthread"],
+        extra_link_args=["-pthread"],
         optional=True,   # a failed compile leaves the package without it, never breaks the install
     )
 ]

@@ -29,10 +29,13 @@
 
 #include <algorithm>
 #include <cmath>
+#include <exception>
 #include <limits>
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <system_error>
+#include <thread>
 #include <vector>
 
 namespace py = pybind11;
@@ -141,9 +144,14 @@ bool held_set_optimum(const Mat& H, const Vec& g, const Mat& C, const Vec& lo, c
 class Cascade {
  public:
   Cascade(double damping, bool skip_satisfied, double rank_tol, bool guess_active_set, bool warm_start,
-          bool polish, double kkt_tol, double complementarity_tol, const py::dict& settings)
+          bool polish, double kkt_tol, double complementarity_tol, const py::dict& settings, int num_threads,
+          int parallel_min)
       : damping_(damping), skip_(skip_satisfied), rank_tol_(rank_tol), guess_(guess_active_set),
-        warm_(warm_start), polish_(polish), kkt_tol_(kkt_tol), comp_tol_(complementarity_tol) {
+        warm_(warm_start), polish_(polish), kkt_tol_(kkt_tol), comp_tol_(complementarity_tol),
+        threads_(num_threads), parallel_min_(parallel_min) {
+    if (num_threads < 1) throw std::invalid_argument("num_threads must be >= 1, got " + std::to_string(num_threads));
+    if (parallel_min < 1)
+      throw std::invalid_argument("parallel_min must be >= 1, got " + std::to_string(parallel_min));
     for (auto item : settings) {
       std::string k = py::str(item.first);
       py::handle v = item.second;
@@ -227,20 +235,49 @@ class Cascade {
     long long* it = iters.mutable_data();
     bool* fl = flagged.mutable_data();
     double* lq = record ? level_q.mutable_data() : nullptr;
+    // Elements are independent: each reads its own rows and writes its own outputs and slots
+    // (slots_[p*B+b]: QP, warm start, guess). From parallel_min elements on, T threads take
+    // fixed contiguous chunks; each element runs the same code on the same state whatever T
+    // is, so the answers (and the counters' totals) do not depend on the thread count.
+    const int T = B >= parallel_min_ ? std::min(threads_, B) : 1;
+    std::vector<Counters> cnt(T);
+    std::vector<std::exception_ptr> err(T);
+    auto chunk = [&](int t) {
+      const int b0 = static_cast<int>(static_cast<long long>(B) * t / T);
+      const int b1 = static_cast<int>(static_cast<long long>(B) * (t + 1) / T);
+      try {
+        for (int b = b0; b < b1; ++b) {
+          fl[b] = !element(b, a, l, u, q + static_cast<size_t>(b) * n, w, sv, it, lq, cnt[t]);
+          if (fl[b]) ++cnt[t].flagged;
+        }
+      } catch (...) {   // leaving a thread it would std::terminate: rethrown below, after the join
+        err[t] = std::current_exception();
+      }
+    };
     {
       py::gil_scoped_release nogil;
-      Counters cnt;
-      try {
-        for (int b = 0; b < B; ++b) {
-          fl[b] = !element(b, a, l, u, q + static_cast<size_t>(b) * n, w, sv, it, lq, cnt);
-          if (fl[b]) ++cnt.flagged;
+      if (T == 1) {
+        chunk(0);   // below parallel_min: no thread at all
+      } else {
+        std::vector<std::thread> pool;
+        pool.reserve(T - 1);
+        std::vector<int> here{0};   // this thread takes chunk 0, and any whose thread would not start
+        for (int t = 1; t < T; ++t) {
+          try {
+            pool.emplace_back(chunk, t);
+          } catch (const std::system_error&) {
+            here.push_back(t);
+          }
         }
-      } catch (...) {   // what was counted before it stays counted
-        add(cnt);
-        throw;
+        for (int t : here) chunk(t);
+        for (auto& th : pool) th.join();
       }
-      add(cnt);
     }
+    for (const auto& c : cnt) add(c);   // what was counted before an exception stays counted
+    // The lowest chunk's exception is that of the first failing element, the one the
+    // sequential loop stops at.
+    for (const auto& e : err)
+      if (e) std::rethrow_exception(e);
     py::list slacks;
     for (auto& x : w_out) slacks.append(x);
     return py::make_tuple(q_out, slacks, solved, iters, flagged, record ? py::object(level_q) : py::none());
@@ -530,6 +567,7 @@ class Cascade {
   double rank_tol_;
   bool guess_, warm_, polish_;
   double kkt_tol_, comp_tol_;
+  int threads_, parallel_min_;   // T = min(threads_, B) from B >= parallel_min_ on, else 1
   Settings set_;
   int B_ = -1, P_ = -1, n_ = -1;
   std::vector<int> offs_;
@@ -542,10 +580,10 @@ class Cascade {
 PYBIND11_MODULE(_cascade, m) {
   m.doc() = "The eq. 5 cascade with ProxQP, element by element in C++ (see _cascade.cpp)";
   py::class_<Cascade>(m, "Cascade")
-      .def(py::init<double, bool, double, bool, bool, bool, double, double, const py::dict&>(),
+      .def(py::init<double, bool, double, bool, bool, bool, double, double, const py::dict&, int, int>(),
            py::arg("damping"), py::arg("skip_satisfied"), py::arg("rank_tol"), py::arg("guess_active_set"),
            py::arg("warm_start"), py::arg("polish"), py::arg("kkt_tol"), py::arg("complementarity_tol"),
-           py::arg("settings"))
+           py::arg("settings"), py::arg("num_threads"), py::arg("parallel_min"))
       .def("solve", &Cascade::solve, py::arg("As"), py::arg("los"), py::arg("ups"), py::arg("record") = false)
       .def("reset", &Cascade::reset)
       .def_readonly("retries", &Cascade::retries)

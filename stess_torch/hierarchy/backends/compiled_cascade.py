@@ -48,7 +48,7 @@ class CompiledCascade:
         try:
             self._cc = ext.Cascade(backend.damping, backend.skip_satisfied, backend.rank_tol, backend.guess_active_set,
                                    backend.warm_start, backend.polish, backend.kkt_tol, backend.complementarity_tol,
-                                   dict(settings))
+                                   dict(settings), backend.num_threads, backend.parallel_min)
         except (ValueError, TypeError) as e:
             raise InputError(f"proxsuite backend, compiled=True: {e}") from None
         self._seen = (0, 0)   # C++ counters already added to the backend's
