@@ -45,10 +45,11 @@ class CompiledCascade:
 
     def __init__(self, backend, settings: dict):
         ext = load_extension()
+        big = 2**31 - 1   # C++ ints; counts beyond that mean the same (no batch is that large)
         try:
             self._cc = ext.Cascade(backend.damping, backend.skip_satisfied, backend.rank_tol, backend.guess_active_set,
                                    backend.warm_start, backend.polish, backend.kkt_tol, backend.complementarity_tol,
-                                   dict(settings), backend.num_threads, backend.parallel_min)
+                                   dict(settings), min(backend.num_threads, big), min(backend.parallel_min, big))
         except (ValueError, TypeError) as e:
             raise InputError(f"proxsuite backend, compiled=True: {e}") from None
         self._seen = (0, 0)   # C++ counters already added to the backend's

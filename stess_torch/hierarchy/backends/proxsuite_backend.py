@@ -52,6 +52,7 @@ primal-dual anyway (fewer rows: the YuMi's levels) stay in the batch, as before.
 
 from __future__ import annotations
 
+import numbers
 from functools import lru_cache
 
 import daqp
@@ -101,6 +102,14 @@ def batch_factorizes_primal_dual(n: int, n_in: int) -> bool:
     return _dense.QP(n, 0, n_in).which_dense_backend() == _PRIMAL_DUAL
 
 
+def _count_option(name: str, value) -> int:
+    """``num_threads``/``parallel_min``: an integer >= 1, else an ``InputError`` naming the option
+    (both loops; int() used to take 0, negative counts and floats silently)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise InputError(f"proxsuite backend: {name} must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
 class _LevelBatch:
     """The QP objects of one level: a BatchQP with a slot per batch element."""
 
@@ -127,6 +136,8 @@ class ProxsuiteBackend(CascadeBackend):
                  warm_start: bool = True, num_threads: int = 2, parallel_min: int = 256,
                  polish: bool = True, exact_fallback: bool = True, compiled: bool = False, **settings):
         super().__init__(damping, skip_satisfied, rank_tol, guess_active_set)
+        num_threads = _count_option("num_threads", num_threads)
+        parallel_min = _count_option("parallel_min", parallel_min)
         # The same options without ``compiled``: the Python re-solve of what the C++ loop flags.
         self._twin_options = dict(damping=damping, skip_satisfied=skip_satisfied, rank_tol=rank_tol,
                                   guess_active_set=guess_active_set, warm_start=warm_start, num_threads=num_threads,
@@ -140,8 +151,8 @@ class ProxsuiteBackend(CascadeBackend):
         self.certified = 0                # of those, kept because their active set passed the KKT checks
         self.exact = 0                    # of those, solved by DAQP instead
         self.exact_fallback = bool(exact_fallback)   # False: no DAQP, a ProxQP failure raises SolverError
-        self.num_threads = int(num_threads)
-        self.parallel_min = max(2, int(parallel_min))
+        self.num_threads = num_threads
+        self.parallel_min = max(2, parallel_min)   # solve_in_parallel for one QP: never worth it
         defaults = _dense.QP(1, 0, 0).settings
         bad = [k for k in settings if not hasattr(defaults, k)]
         if bad:
