@@ -271,3 +271,170 @@ def test_solver_config_reaches_the_backend(tmp_path):
     for cfg, want in ((plain, False), (on, True)):
         spec = {str(k): v for k, v in cfg.solver.items() if k != "damping"}
         assert make_solver(spec, float(cfg.solver.damping)).backend.compiled is want
+
+
+# ------------------------------------------------------------------ threads
+# From parallel_min elements on the C++ loop splits the batch over min(num_threads, B) threads in
+# fixed contiguous chunks. Each element's answer must not depend on that: compared bit for bit.
+THREADS = (2, 3, 7)
+
+
+def assert_identical(a, b, what=""):
+    """q̇, slacks, solved flags and iteration counts equal bit for bit (np.array_equal, no tolerance)."""
+    assert np.array_equal(a.qdot.numpy(), b.qdot.numpy()), f"qdot {what}"
+    for p, (x, y) in enumerate(zip(a.slacks, b.slacks)):
+        assert np.array_equal(x.numpy(), y.numpy()), f"slack level {p} {what}"
+    for p, (x, y) in enumerate(zip(a.info, b.info)):
+        assert np.array_equal(x.solved, y.solved), f"solved level {p} {what}"
+        assert np.array_equal(x.iterations, y.iterations), f"iterations level {p} {what}"
+
+
+def counters(solver) -> dict:
+    """The backend's counters and the C++ loop's own (retries, polish misses, flagged, QP solves, guesses)."""
+    be = solver.backend
+    cc = be._compiled._cc
+    return {**{k: getattr(be, k) for k in ("retries", "polish_misses", "fallbacks", "certified", "exact")},
+            **{f"cc.{k}": getattr(cc, k) for k in ("retries", "polish_misses", "flagged", "qp_solves", "guessed")}}
+
+
+def _mixed_batch(rng, B=64):
+    """B elements with the same level sizes, random row kinds per element (feasible and not)."""
+    sizes = rng.integers(1, 6, size=int(rng.integers(2, 6)))
+    return to_levels([[random_rows(rng, int(m), x=rng.standard_normal(N) if b % 2 else None) for m in sizes]
+                      for b in range(B)])
+
+
+def raw_solve(solver, levels):
+    """The C++ loop's own outputs before the Python re-solve: flagged (B,), then q̇, slacks, solved and
+    iterations of the elements it answered (a flagged element's are left unwritten)."""
+    A, lo, up = ([getattr(lvl, k).numpy() for lvl in levels] for k in ("A", "lower", "upper"))
+    q, slacks, solved, iters, flagged, _ = solver.backend._compiled._cc.solve(A, lo, up, False)
+    ok = ~flagged
+    return [flagged, q[ok], *(w[ok] for w in slacks), solved[:, ok], iters[:, ok]]
+
+
+@pytest.mark.parametrize("parallel_min", [1, 8])
+def test_threads_give_bit_identical_answers_on_a_random_batch(parallel_min):
+    """B=64 random stacks, row kinds per element, some infeasible. The C++ loop's outputs are the same bit
+    for bit at every thread count, over two calls (the second warm-started), and so are the answers of the
+    elements it answered. The ones it flags (polish misses here) are re-solved by the Python loop, which
+    keeps ProxQP's own x where its polish misses too: last bits that vary with where ProxQP's workspace
+    lies, one thread or several (proxsuite_backend._polish); those are compared to TOL."""
+    rng = np.random.default_rng(50 + parallel_min)
+    flagged_any = False
+    for trial in range(3):
+        levels = _mixed_batch(rng)
+        solvers = {t: compiled(num_threads=t, parallel_min=parallel_min) for t in (1, *THREADS)}
+        for call in range(2):
+            out = {t: raw_solve(s, levels) for t, s in solvers.items()}
+            for t in THREADS:
+                for k, (x, y) in enumerate(zip(out[1], out[t])):
+                    assert np.array_equal(x, y), f"trial {trial}, call {call}, output {k}, {t} threads vs 1"
+        flagged = out[1][0]
+        flagged_any |= bool(flagged.any())
+        sols = {t: s.solve(levels) for t, s in solvers.items()}
+        python = solve_cascade(levels, solver="proxsuite")
+        for t in THREADS:
+            assert np.array_equal(sols[1].qdot.numpy()[~flagged], sols[t].qdot.numpy()[~flagged]), (trial, t)
+            for x, y in zip(sols[1].slacks, sols[t].slacks):
+                assert np.array_equal(x.numpy()[~flagged], y.numpy()[~flagged]), (trial, t)
+            assert_close(sols[t], python, what=f"trial {trial}, {t} threads vs python")
+            cc = {k: v for k, v in counters(solvers[t]).items() if k.startswith("cc.") or k == "fallbacks"}
+            assert cc == {k: counters(solvers[1])[k] for k in cc}, (trial, t)
+    assert flagged_any   # the batches do include elements handed to Python
+
+
+def test_threads_keep_warm_starts_per_element_in_a_closed_loop():
+    """B=40 elements integrating their own q̇ for 20 steps (as test_closed_loop_batch_with_feedback, and
+    some elements with a row left unbounded: mixed patterns), one solver per thread count: every step's
+    answer and iteration count is the same bit for bit, so every element warm-starts from its own answer."""
+    rng = np.random.default_rng(32)
+    B, T = 40, 20
+    A_ineq, A_eq = rng.standard_normal((B, 6, N)), rng.standard_normal((B, 3, N))
+    target = rng.standard_normal((B, 3))
+    inactive = np.arange(B) % 3 == 0
+    solvers = {t: compiled(num_threads=t, parallel_min=8) for t in (1, *THREADS)}
+    python = CascadeSolver("proxsuite")
+    x = {t: np.zeros((B, N)) for t in solvers}
+    iters_warm = iters_cold = 0
+    for step in range(T):
+        sols = {}
+        for t, solver in solvers.items():
+            bound = 0.2 - 0.05 * (A_ineq @ x[t][:, :, None])[:, :, 0]
+            bound[inactive, 5] = np.inf
+            err = target - (A_eq @ x[t][:, :, None])[:, :, 0]
+            levels = [Level(A_ineq, np.full((B, 6), -np.inf), bound), Level(A_eq, err, err)]
+            sols[t] = solver.solve(levels)
+            x[t] = x[t] + 0.1 * sols[t].qdot.numpy()
+            if t == 2:
+                assert_close(sols[t], python.solve(levels), what=f"step {step}, 2 threads vs python")
+                if step:
+                    iters_warm += sum(int(i.iterations.sum()) for i in sols[t].info)
+                    iters_cold += sum(int(i.iterations.sum()) for i in compiled().solve(levels).info)
+        for t in THREADS:
+            assert_identical(sols[1], sols[t], what=f"step {step}, {t} threads vs 1")
+    assert iters_warm < 0.8 * iters_cold, (iters_warm, iters_cold)   # the steps did warm-start
+    for t in THREADS:
+        assert counters(solvers[t]) == counters(solvers[1]), t
+    assert solvers[1].backend.fallbacks == 0
+
+
+def test_threads_flag_the_same_elements():
+    """Failing elements (ProxQP held to one iteration) among easy ones: threaded and sequential flag the
+    same elements, hand them to the same Python re-solve, and give the same answers and counters."""
+    rng = np.random.default_rng(3)
+    B = 48
+    hard = np.arange(B) % 5 == 2
+    problems = [[(rng.standard_normal((3, N)), np.ones(3), np.full(3, np.inf)) if h else
+                 (rng.standard_normal((3, N)), np.zeros(3), np.zeros(3))] for h in hard]
+    levels = to_levels(problems)
+    solvers = {t: compiled(max_iter=1, num_threads=t, parallel_min=1) for t in (1, *THREADS)}
+    sols = {t: s.solve(levels) for t, s in solvers.items()}
+    assert solvers[1].backend.fallbacks == hard.sum() and solvers[1].backend.retries >= hard.sum()
+    for t in THREADS:
+        assert_identical(sols[1], sols[t], what=f"{t} threads vs 1")
+        assert counters(solvers[t]) == counters(solvers[1]), t
+    assert_close(sols[3], solve_cascade(levels, solver="daqp"), tol=1e-8)
+
+
+@pytest.mark.parametrize("compiled_loop", [True, False])
+@pytest.mark.parametrize("name, value", [("num_threads", 0), ("num_threads", -2), ("num_threads", 1.5),
+                                         ("num_threads", True), ("parallel_min", 0), ("parallel_min", "8")])
+def test_bad_thread_options_are_input_errors(name, value, compiled_loop):
+    with pytest.raises(InputError, match=rf"proxsuite backend: {name} must be an integer >= 1, got {value!r}"):
+        ProxsuiteBackend(compiled=compiled_loop, **{name: value})
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="counts threads in /proc/self/task (Linux)")
+def test_threads_start_only_from_parallel_min():
+    """Threads listed while the C++ loop runs (a Python thread polls; the loop releases the GIL): none
+    besides the caller and the poller below parallel_min, num_threads - 1 more from it on. Also guards the
+    bit-identity tests above against passing because no thread ever ran."""
+    import os
+    import threading
+
+    rng = np.random.default_rng(60)
+    levels = _mixed_batch(rng, B=32)
+
+    def most_threads(solver, calls=300, enough=None):
+        seen, stop = [], threading.Event()
+
+        def poll():
+            while not stop.is_set():
+                seen.append(len(os.listdir("/proc/self/task")))
+
+        poller = threading.Thread(target=poll)
+        poller.start()
+        try:
+            for _ in range(calls):
+                raw_solve(solver, levels)
+                if enough is not None and seen and max(seen) >= enough:
+                    break
+        finally:
+            stop.set()
+            poller.join()
+        return max(seen)
+
+    base = len(os.listdir("/proc/self/task")) + 1   # this thread's others, and the poller
+    assert most_threads(compiled(num_threads=3, parallel_min=33), calls=50) == base   # B=32 < parallel_min
+    assert most_threads(compiled(num_threads=3, parallel_min=32), enough=base + 2) == base + 2
