@@ -10,8 +10,10 @@
 // identified active set, checked). The slack of a level is w = A q - clip(A q, l, u).
 //
 // Where it differs from the Python loop:
-// * a plain sequential loop per element (no packing of elements with equal patterns, no
-//   BatchQP; every QP is its own primal-dual one);
+// * a loop over elements (no packing of elements with equal patterns, no BatchQP; every QP
+//   is its own primal-dual one); from parallel_min elements on it is split over
+//   T = min(num_threads, B) std::threads, thread t taking elements [t*B/T, (t+1)*B/T);
+//   below parallel_min it runs on the calling thread alone;
 // * frozen rows with two infinite bounds (pinned rows, inactive rows) are left out of the
 //   QP instead of being passed with +-inf bounds;
 // * the guesses run at any batch size (Python: from guess_min_batch elements on);
@@ -20,6 +22,13 @@
 //   retry, a polish whose checks fail, a non-finite answer) is *not* answered: the element
 //   is flagged and the Python backend re-solves the whole element (certify, DAQP,
 //   SolverError live there).
+//
+// Threads and determinism: an element only reads its own rows and the state of its own
+// slots (slots_[p*B+b]: QP, warm start, last active set), and writes its own outputs and
+// slots; counters go to a per-thread Counters summed after the join. So each element runs
+// the same operations on the same data whatever thread runs it, and the answers, iteration
+// counts and counters do not depend on the thread count (tests/test_cascade_compiled.py
+// compares them bit for bit). An exception in a thread is rethrown after the join.
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
@@ -578,7 +587,7 @@ class Cascade {
 }  // namespace
 
 PYBIND11_MODULE(_cascade, m) {
-  m.doc() = "The eq. 5 cascade with ProxQP, element by element in C++ (see _cascade.cpp)";
+  m.doc() = "The eq. 5 cascade with ProxQP, element by element in C++, large batches over threads (see _cascade.cpp)";
   py::class_<Cascade>(m, "Cascade")
       .def(py::init<double, bool, double, bool, bool, bool, double, double, const py::dict&, int, int>(),
            py::arg("damping"), py::arg("skip_satisfied"), py::arg("rank_tol"), py::arg("guess_active_set"),

@@ -6,6 +6,15 @@ guesses, warm starts, complementarity check, cold retry and polish (its module c
 where it differs). At B = 1 the Python loop spends nearly all of its time in numpy calls
 around one small QP; in C++ that overhead goes (scripts/bench.py, ``cascade_proxsuite_compiled_us``).
 
+Threads: a batch of ``parallel_min`` elements or more is split over ``min(num_threads, B)``
+threads, each taking a fixed contiguous run of elements; smaller ones run on the calling
+thread, no thread started. Elements are independent (each has its own QPs and warm-start
+state, and counts into its thread's counters, summed after the join), so an element's answer
+is computed the same way whatever the thread count: the C++ answers, iteration counts and
+counters are identical bit for bit for any ``num_threads``. (The elements it flags go to the
+Python re-solve below, where a polish miss keeps ProxQP's own x: last bits that vary with where
+ProxQP's workspace lies, one thread or several; seen on random infeasible test stacks.)
+
 What the C++ cannot answer with a checked point (a QP still failing after its cold retry, a
 polish whose KKT checks fail, a non-finite answer) it flags instead of answering; those
 elements are solved again, whole, by a fresh cold Python ``ProxsuiteBackend`` with the same

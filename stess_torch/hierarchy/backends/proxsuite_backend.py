@@ -127,7 +127,10 @@ class ProxsuiteBackend(CascadeBackend):
     ``num_threads`` is used by ``solve_in_parallel`` for levels with at least
     ``parallel_min`` QPs to solve (smaller ones are solved one by one).
     ``compiled=True`` runs the level loop in C++ (compiled_cascade.py, _cascade.cpp; an
-    ``InputError`` when the extension is not built); ``num_threads`` does not apply there."""
+    ``InputError`` when the extension is not built); there a batch of at least ``parallel_min``
+    elements is split over ``min(num_threads, B)`` threads in fixed contiguous chunks, and its
+    answers are the same bit for bit whatever ``num_threads`` is (each element's QPs and warm
+    starts are its own; compiled_cascade.py). Both must be integers >= 1 (``InputError`` otherwise)."""
 
     name = "proxsuite"
 
