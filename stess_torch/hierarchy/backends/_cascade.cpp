@@ -10,8 +10,10 @@
 // identified active set, checked). The slack of a level is w = A q - clip(A q, l, u).
 //
 // Where it differs from the Python loop:
-// * a plain sequential loop per element (no packing of elements with equal patterns, no
-//   BatchQP; every QP is its own primal-dual one);
+// * a loop over elements (no packing of elements with equal patterns, no BatchQP; every QP
+//   is its own primal-dual one); from parallel_min elements on it is split over
+//   T = min(num_threads, B) std::threads, thread t taking elements [t*B/T, (t+1)*B/T);
+//   below parallel_min it runs on the calling thread alone;
 // * frozen rows with two infinite bounds (pinned rows, inactive rows) are left out of the
 //   QP instead of being passed with +-inf bounds;
 // * the guesses run at any batch size (Python: from guess_min_batch elements on);
@@ -20,6 +22,13 @@
 //   retry, a polish whose checks fail, a non-finite answer) is *not* answered: the element
 //   is flagged and the Python backend re-solves the whole element (certify, DAQP,
 //   SolverError live there).
+//
+// Threads and determinism: an element only reads its own rows and the state of its own
+// slots (slots_[p*B+b]: QP, warm start, last active set), and writes its own outputs and
+// slots; counters go to a per-thread Counters summed after the join. So each element runs
+// the same operations on the same data whatever thread runs it, and the answers, iteration
+// counts and counters do not depend on the thread count (tests/test_cascade_compiled.py
+// compares them bit for bit). An exception in a thread is rethrown after the join.
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
@@ -29,10 +38,13 @@
 
 #include <algorithm>
 #include <cmath>
+#include <exception>
 #include <limits>
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <system_error>
+#include <thread>
 #include <vector>
 
 namespace py = pybind11;
@@ -86,6 +98,13 @@ struct Slot {
   std::vector<char> at_lo, at_hi;  // frozen rows (level's frozen index) at a bound in the last answer
 };
 
+// What the per-element code counts. Each thread adds to its own copy (no shared writes),
+// summed after the join: the totals do not depend on the thread count. alignas: one cache
+// line each, so threads do not slow each other down writing theirs.
+struct alignas(64) Counters {
+  long retries = 0, polish_misses = 0, flagged = 0, qp_solves = 0, guessed = 0;
+};
+
 // One level for one element in the reduced variable z (dim r), q = q_prev + N z.
 struct Reduced {
   int r = 0;
@@ -134,9 +153,14 @@ bool held_set_optimum(const Mat& H, const Vec& g, const Mat& C, const Vec& lo, c
 class Cascade {
  public:
   Cascade(double damping, bool skip_satisfied, double rank_tol, bool guess_active_set, bool warm_start,
-          bool polish, double kkt_tol, double complementarity_tol, const py::dict& settings)
+          bool polish, double kkt_tol, double complementarity_tol, const py::dict& settings, int num_threads,
+          int parallel_min)
       : damping_(damping), skip_(skip_satisfied), rank_tol_(rank_tol), guess_(guess_active_set),
-        warm_(warm_start), polish_(polish), kkt_tol_(kkt_tol), comp_tol_(complementarity_tol) {
+        warm_(warm_start), polish_(polish), kkt_tol_(kkt_tol), comp_tol_(complementarity_tol),
+        threads_(num_threads), parallel_min_(parallel_min) {
+    if (num_threads < 1) throw std::invalid_argument("num_threads must be >= 1, got " + std::to_string(num_threads));
+    if (parallel_min < 1)
+      throw std::invalid_argument("parallel_min must be >= 1, got " + std::to_string(parallel_min));
     for (auto item : settings) {
       std::string k = py::str(item.first);
       py::handle v = item.second;
@@ -220,13 +244,49 @@ class Cascade {
     long long* it = iters.mutable_data();
     bool* fl = flagged.mutable_data();
     double* lq = record ? level_q.mutable_data() : nullptr;
+    // Elements are independent: each reads its own rows and writes its own outputs and slots
+    // (slots_[p*B+b]: QP, warm start, guess). From parallel_min elements on, T threads take
+    // fixed contiguous chunks; each element runs the same code on the same state whatever T
+    // is, so the answers (and the counters' totals) do not depend on the thread count.
+    const int T = B >= parallel_min_ ? std::min(threads_, B) : 1;
+    std::vector<Counters> cnt(T);
+    std::vector<std::exception_ptr> err(T);
+    auto chunk = [&](int t) {
+      const int b0 = static_cast<int>(static_cast<long long>(B) * t / T);
+      const int b1 = static_cast<int>(static_cast<long long>(B) * (t + 1) / T);
+      try {
+        for (int b = b0; b < b1; ++b) {
+          fl[b] = !element(b, a, l, u, q + static_cast<size_t>(b) * n, w, sv, it, lq, cnt[t]);
+          if (fl[b]) ++cnt[t].flagged;
+        }
+      } catch (...) {   // leaving a thread it would std::terminate: rethrown below, after the join
+        err[t] = std::current_exception();
+      }
+    };
     {
       py::gil_scoped_release nogil;
-      for (int b = 0; b < B; ++b) {
-        fl[b] = !element(b, a, l, u, q + static_cast<size_t>(b) * n, w, sv, it, lq);
-        if (fl[b]) ++flagged_;
+      if (T == 1) {
+        chunk(0);   // below parallel_min: no thread at all
+      } else {
+        std::vector<std::thread> pool;
+        pool.reserve(T - 1);
+        std::vector<int> here{0};   // this thread takes chunk 0, and any whose thread would not start
+        for (int t = 1; t < T; ++t) {
+          try {
+            pool.emplace_back(chunk, t);
+          } catch (const std::system_error&) {
+            here.push_back(t);
+          }
+        }
+        for (int t : here) chunk(t);
+        for (auto& th : pool) th.join();
       }
     }
+    for (const auto& c : cnt) add(c);   // what was counted before an exception stays counted
+    // The lowest chunk's exception is that of the first failing element, the one the
+    // sequential loop stops at.
+    for (const auto& e : err)
+      if (e) std::rethrow_exception(e);
     py::list slacks;
     for (auto& x : w_out) slacks.append(x);
     return py::make_tuple(q_out, slacks, solved, iters, flagged, record ? py::object(level_q) : py::none());
@@ -239,10 +299,18 @@ class Cascade {
   long guessed = 0;        // QPs saved by a checked guess
 
  private:
+  void add(const Counters& c) {
+    retries += c.retries;
+    polish_misses += c.polish_misses;
+    flagged_ += c.flagged;
+    qp_solves += c.qp_solves;
+    guessed += c.guessed;
+  }
+
   // The cascade of element b; false when a level could not be answered with a checked point.
   bool element(int b, const std::vector<const double*>& a, const std::vector<const double*>& l,
                const std::vector<const double*>& u, double* q_out, const std::vector<double*>& w_out,
-               bool* solved, long long* iters, double* level_q) {
+               bool* solved, long long* iters, double* level_q, Counters& cnt) {
     const int P = P_, n = n_, R = offs_.back();
     Mat C(R, n);
     Vec LO(R), UP(R);
@@ -267,7 +335,7 @@ class Cascade {
         need |= skip_ ? w[i] != 0.0 : (LO[o + i] > -kInf || UP[o + i] < kInf);
       long long its = 0;
       if (need) {
-        if (!level(b, p, C, LO, UP, FLO, FHI, q, its)) {
+        if (!level(b, p, C, LO, UP, FLO, FHI, q, its, cnt)) {
           slots_[pb].qp.reset();   // the next call builds this QP anew
           return false;
         }
@@ -288,7 +356,7 @@ class Cascade {
 
   // Level p: q <- its answer; false when none could be checked.
   bool level(int b, int p, const Mat& C, const Vec& LO, const Vec& UP, const Vec& FLO, const Vec& FHI,
-             Vec& q, long long& its) {
+             Vec& q, long long& its, Counters& cnt) {
     const int o = offs_[p], m = offs_[p + 1] - o, n = n_;
     Vec v = C.topRows(o + m) * q;
     // z = q - q_prev: bounds shifted by the current row values; frozen ones widened to contain them.
@@ -337,14 +405,14 @@ class Cascade {
       red.act[i] = LO[o + i] > -kInf || UP[o + i] < kInf;
     }
     Vec z;
-    if (!reduced(slots_[static_cast<size_t>(p) * B_ + b], o, red, z, its)) return false;
+    if (!reduced(slots_[static_cast<size_t>(p) * B_ + b], o, red, z, its, cnt)) return false;
     if (!z.allFinite()) return false;
     q += pinned.empty() ? z : Vec(N * z);
     return true;
   }
 
   // The reduced level: a checked guess where one holds, else the QP.
-  bool reduced(Slot& slot, int o, const Reduced& red, Vec& z, long long& its) {
+  bool reduced(Slot& slot, int o, const Reduced& red, Vec& z, long long& its, Counters& cnt) {
     const int r = red.r, f = static_cast<int>(red.F.rows()), m = static_cast<int>(red.M.rows());
     // Equality rows go into the cost: H = damping I + Me'Me, g = c - Me'be.
     Mat H = damping_ * Mat::Identity(r, r);
@@ -362,8 +430,8 @@ class Cascade {
     bool done = false;
     if (guess_ && ineq.empty()) done = guess(slot, red, H, g, z);
     if (done) {
-      ++guessed;
-    } else if (!qp(slot, red, H, g, ineq, z, its)) {
+      ++cnt.guessed;
+    } else if (!qp(slot, red, H, g, ineq, z, its, cnt)) {
       return false;
     }
     // The next call's guess: the frozen rows at a bound in this answer.
@@ -399,7 +467,7 @@ class Cascade {
   // The level's ProxQP in x = (z, w_I): min 1/2 x'diag(H, I)x + (g, 0)'x,
   // [fl; ml_I] <= [[F, 0], [M_I, -I]] x <= [fh; mh_I].
   bool qp(Slot& slot, const Reduced& red, const Mat& Hz, const Vec& gz, const std::vector<int>& ineq,
-          Vec& z, long long& its) {
+          Vec& z, long long& its, Counters& cnt) {
     const int r = red.r, f = static_cast<int>(red.F.rows()), mi = static_cast<int>(ineq.size());
     const int nv = r + mi, nc = f + mi;
     Mat H = Mat::Identity(nv, nv);
@@ -441,14 +509,14 @@ class Cascade {
     slot.solved_at = solves_;
     QP& qp = *slot.qp;
     qp.solve();
-    ++qp_solves;
+    ++cnt.qp_solves;
     bool ok = answered(qp, Cq, cl, cu);
     if (!ok) {
-      ++retries;
+      ++cnt.retries;
       if (!cold) {   // a warm start failed: once more from cold
         init_cold(qp, H, g, Cq, cl, cu);
         qp.solve();
-        ++qp_solves;
+        ++cnt.qp_solves;
         ok = answered(qp, Cq, cl, cu);
       }
     }
@@ -461,7 +529,7 @@ class Cascade {
     }
     Vec x;
     if (!polish(H, g, Cq, cl, cu, qp.results.x, qp.results.z, x)) {
-      ++polish_misses;
+      ++cnt.polish_misses;
       return false;
     }
     z = x.head(r);
@@ -508,6 +576,7 @@ class Cascade {
   double rank_tol_;
   bool guess_, warm_, polish_;
   double kkt_tol_, comp_tol_;
+  int threads_, parallel_min_;   // T = min(threads_, B) from B >= parallel_min_ on, else 1
   Settings set_;
   int B_ = -1, P_ = -1, n_ = -1;
   std::vector<int> offs_;
@@ -518,12 +587,12 @@ class Cascade {
 }  // namespace
 
 PYBIND11_MODULE(_cascade, m) {
-  m.doc() = "The eq. 5 cascade with ProxQP, element by element in C++ (see _cascade.cpp)";
+  m.doc() = "The eq. 5 cascade with ProxQP, element by element in C++, large batches over threads (see _cascade.cpp)";
   py::class_<Cascade>(m, "Cascade")
-      .def(py::init<double, bool, double, bool, bool, bool, double, double, const py::dict&>(),
+      .def(py::init<double, bool, double, bool, bool, bool, double, double, const py::dict&, int, int>(),
            py::arg("damping"), py::arg("skip_satisfied"), py::arg("rank_tol"), py::arg("guess_active_set"),
            py::arg("warm_start"), py::arg("polish"), py::arg("kkt_tol"), py::arg("complementarity_tol"),
-           py::arg("settings"))
+           py::arg("settings"), py::arg("num_threads"), py::arg("parallel_min"))
       .def("solve", &Cascade::solve, py::arg("As"), py::arg("los"), py::arg("ups"), py::arg("record") = false)
       .def("reset", &Cascade::reset)
       .def_readonly("retries", &Cascade::retries)
