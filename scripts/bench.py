@@ -185,10 +185,15 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
         out["versions"][name] = {d: md.version(d) for d in dists}
     times: dict[str, list] = {name: [] for name in makers}
     cpu: dict[str, list] = {name: [] for name in makers}
+    # At B=big: one thread (the C++ loop serial), and both cores of this machine (torch's threads and
+    # the C++ loop's, which splits the batch in fixed chunks: the same answers, ProxsuiteBackend).
+    cores = os.cpu_count() or 1
     if big:
         times[f"ours_B{big}_arm_steps_per_s"] = []
         if compiled:
             times[f"ours_compiled_B{big}_arm_steps_per_s"] = []
+            if cores > 1:
+                times[f"ours_compiled_{cores}threads_B{big}_arm_steps_per_s"] = []
     with torch.inference_mode():
         for _ in range(rounds):
             for name, make in makers.items():
@@ -202,8 +207,12 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
                 # spoil the next round's B=1 figure. Serial and parallel are close at B=1024 here.
                 times[f"ours_B{big}_arm_steps_per_s"].append(
                     whole_step_rate(robot, {"backend": "proxsuite", "num_threads": 1}, big, 10))
-                if compiled:   # the C++ loop is serial anyway
-                    times[f"ours_compiled_B{big}_arm_steps_per_s"].append(whole_step_rate(robot, c_solver, big, 10))
+                if compiled:
+                    times[f"ours_compiled_B{big}_arm_steps_per_s"].append(
+                        whole_step_rate(robot, {**c_solver, "num_threads": 1}, big, 10))
+                    if cores > 1:
+                        times[f"ours_compiled_{cores}threads_B{big}_arm_steps_per_s"].append(
+                            whole_step_rate(robot, {**c_solver, "num_threads": cores}, big, 10, threads=cores))
     out["round_medians_us"] = times
     out["step_us"] = {k: float(np.median(v)) for k, v in times.items()}
     out["round_medians_cpu_us"] = cpu
@@ -218,8 +227,11 @@ def fast_robot(robot):
     return robot.to().use_kinematics("auto") if pinocchio_available() else None
 
 
-def whole_step_rate(robot, solver: str, B: int, steps: int) -> float:
-    """Arm control steps per second: B arms through FK, tasks, cascade and integration."""
+def whole_step_rate(robot, solver: str | dict, B: int, steps: int, threads: int = 1) -> float:
+    """Arm control steps per second: B arms through FK, tasks, cascade and integration.
+
+    ``threads``: torch's intra-op threads for this measurement (the rest of the bench uses one).
+    """
     h = yumi_stack(robot, solver)
     gen = torch.Generator().manual_seed(1)
     q0 = robot.q_home + 0.02 * torch.randn(B, robot.n_dof, generator=gen, dtype=torch.float64)
@@ -228,7 +240,12 @@ def whole_step_rate(robot, solver: str, B: int, steps: int) -> float:
     def step():
         state["q"] = state["q"] + DT * h(state["q"])
 
-    us = median_us(step, steps)
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        us = median_us(step, steps)
+    finally:
+        torch.set_num_threads(before)
     return B / us * 1e6
 
 
@@ -447,7 +464,7 @@ def main(argv=None) -> dict:
                     out["ratios"][f"step_cpu_us_b1_{ours_name}_over_{name}"] = (peers["step_cpu_us"][ours_name]
                                                                                / peers["step_cpu_us"][name])
             if big:
-                for ours_name in ("ours", "ours_compiled"):
+                for ours_name in ("ours", "ours_compiled", f"ours_compiled_{os.cpu_count() or 1}threads"):
                     key = f"{ours_name}_B{big}_arm_steps_per_s"
                     if key in peers["step_us"]:
                         out["ratios"][f"arm_steps_per_s_B{big}_{ours_name}_over_{name}_B1"] = \
