@@ -23,6 +23,8 @@ class Kinematics:
     may share memory with cached intermediates: do not modify them in place.
     """
 
+    compiled_rows = False   # CompiledKinematics: whether tasks with C++ rows use them (Robot.use_kinematics)
+
     def __init__(self, robot: "Robot", q: torch.Tensor, frames: torch.Tensor, batched: bool):
         self.robot = robot
         self.q = q if batched else q[0]

@@ -151,6 +151,7 @@ class Robot:
         self._kinematics_mode = "torch"
         self._pinocchio = None            # the PinocchioChain, built on first use (False: not installed)
         self.pinocchio_max_batch = 8      # "auto": B <= 8 on Pinocchio (bench: the break-even is ~12-16)
+        self.compiled_rows = False        # with Pinocchio's frames, tasks that have C++ rows use them
 
     # ---- construction --------------------------------------------------------------------
 
@@ -250,9 +251,9 @@ class Robot:
                        static_spheres=self.static_spheres, sphere_fit=self.sphere_fit)
         return copied.use_kinematics(*self._kinematics_args())
 
-    def _kinematics_args(self) -> tuple[str, int]:
+    def _kinematics_args(self) -> tuple[str, int, bool]:
         # "pinocchio" on a robot moved off the CPU/float64 raises there: the request cannot be met
-        return self._kinematics_mode, self.pinocchio_max_batch
+        return self._kinematics_mode, self.pinocchio_max_batch, self.compiled_rows
 
     # ---- kinematics ----------------------------------------------------------------------
 
@@ -286,7 +287,7 @@ class Robot:
         """"torch", "auto" or "pinocchio" (``use_kinematics``)."""
         return self._kinematics_mode
 
-    def use_kinematics(self, mode: str = "auto", max_batch: int = 8) -> "Robot":
+    def use_kinematics(self, mode: str = "auto", max_batch: int = 8, compiled_rows: bool = False) -> "Robot":
         """Which FK ``kinematics(q)`` runs (returns self).
 
         "torch" (the default): pytorch-kinematics always (batched, differentiable, any device).
@@ -295,11 +296,17 @@ class Robot:
         the two agree to ~1e-15. "pinocchio": Pinocchio for every call, any batch size; raises
         ``InputError`` here when it cannot be had (not installed, not CPU float64) and in
         ``kinematics`` for a q that requires grad.
+
+        ``compiled_rows``: where Pinocchio's frames are used, the tasks that have a C++ version of
+        their rows (``SphereClearance``) compute them from those frames in C++, equal to the torch
+        rows to rounding (not bit for bit); elsewhere (pytorch-kinematics, gradients) it has no effect.
         """
         if mode not in self.KINEMATICS_MODES:
             raise InputError(f"kinematics: unknown mode {mode!r}; expected one of {list(self.KINEMATICS_MODES)}")
         if isinstance(max_batch, bool) or not isinstance(max_batch, int) or max_batch < 1:
             raise InputError(f"kinematics: max_batch must be an integer >= 1, got {max_batch!r}")
+        if not isinstance(compiled_rows, bool):
+            raise InputError(f"kinematics: compiled_rows must be true or false, got {compiled_rows!r}")
         chain = None
         if mode == "pinocchio":
             if not self._plain:
@@ -309,6 +316,7 @@ class Robot:
         self._kinematics_mode = mode
         self._pinocchio = chain
         self.pinocchio_max_batch = max_batch   # read in "auto" mode only
+        self.compiled_rows = compiled_rows     # read by CompiledKinematics' tasks only
         return self
 
     def kinematics(self, q) -> Kinematics:

@@ -33,7 +33,7 @@ from PIL import Image
 
 from stess_torch.errors import InputError, StessError
 from stess_torch.experiments.checkpoint import load_run_file
-from stess_torch.experiments.factories import make_policy
+from stess_torch.experiments.factories import make_policy, use_config_kinematics
 from stess_torch.experiments.reach import build_reach
 from stess_torch.experiments.rollout import ExploringCommand
 from stess_torch.robot import Robot
@@ -66,13 +66,12 @@ def recorded_scene(trial: Path) -> Scene | None:
 
 def replay_robot(cfg, scene: Scene | None) -> Robot:
     """The run's robot: rebuilt from scene.json when there is one, else ``Robot.load(robot.name)``;
-    with the run's ``robot.kinematics`` (the FK it ran on, to rounding the same, not bit for bit)."""
-    mode = str(cfg.robot.get("kinematics", "torch"))
+    with the run's ``robot.kinematics`` options (the FK it ran on, to rounding the same, not bit for bit)."""
     if scene is None:
-        return Robot.load(cfg.robot.name).use_kinematics(mode)
+        return use_config_kinematics(Robot.load(cfg.robot.name), cfg.robot)
     if scene.robot_name != cfg.robot.name:
         raise InputError(f"scene.json is for robot {scene.robot_name!r}, the run's config for {cfg.robot.name!r}")
-    return scene.load_robot().use_kinematics(mode)
+    return use_config_kinematics(scene.load_robot(), cfg.robot)
 
 
 def _solver_spec(cfg, grasp: bool = False) -> dict:

@@ -29,6 +29,8 @@ robot:
   kinematics: torch # FK: torch (pytorch-kinematics), auto (Pinocchio for batches of <= 8 arms on the CPU without
                     # gradients, if installed: ~15x faster FK at B=1, equal to 1e-15, not bit for bit), or
                     # pinocchio (always; an error where it cannot be had). pip install -e '.[fast]'
+  max_batch: 8      # auto: the largest batch that runs on Pinocchio
+  compiled_rows: false  # with Pinocchio's frames, the clearance rows in C++ too (equal to 1e-12, not bit for bit)
 
 hydra:
   run:

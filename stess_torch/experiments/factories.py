@@ -1,4 +1,5 @@
-"""Policies and learners by name, from their config groups (``policy``, ``learner``).
+"""Policies and learners by name, from their config groups (``policy``, ``learner``), and the
+robot's kinematics options (``robot.kinematics``, ``robot.max_batch``, ``robot.compiled_rows``).
 
 A learner is a plug-in: write a :class:`~stess_torch.learners.Learner`, a builder
 ``(cfg_learner, exp, policy, seed, cfg_policy) -> Learner`` and register it::
@@ -16,11 +17,20 @@ from collections.abc import Callable
 
 import torch
 
-from ..errors import InputError
+from ..errors import InputError, config_context
 from ..learners import CEM, GradientLearner, Learner, PoWER
 from ..policies import MLPPolicy, RBFPolicy
 
-__all__ = ["make_policy", "make_learner", "register_learner", "LEARNERS"]
+__all__ = ["make_policy", "make_learner", "register_learner", "LEARNERS", "use_config_kinematics"]
+
+
+def use_config_kinematics(robot, cfg_robot):
+    """``robot.use_kinematics`` with the config's options (defaults: pytorch-kinematics); returns robot.
+
+    A bad value is a ConfigError naming the keys."""
+    opts = {k: cfg_robot.get(k, d) for k, d in (("kinematics", "torch"), ("max_batch", 8), ("compiled_rows", False))}
+    with config_context(", ".join(f"robot.{k}={v!r}" for k, v in opts.items())):
+        return robot.use_kinematics(str(opts["kinematics"]), opts["max_batch"], opts["compiled_rows"])
 
 
 def make_policy(cfg_policy, setup, seed: int = 0):

@@ -42,7 +42,7 @@ from ..sim import KinematicSim, make_sim
 from ..spheres import FitOptions
 from .checkpoint import Checkpointer
 from .devices import resolve_device, tensors_to
-from .factories import make_learner, make_policy
+from .factories import make_learner, make_policy, use_config_kinematics
 from .outputs import check_same_config, container, summarize, trial_entry, write_summary, write_trial
 from .reach import build_reach
 from .reward import reach_rewards, returns
@@ -74,8 +74,7 @@ class TrialRunner:
         self._check_counts()
         with config_context(f"robot.name={cfg.robot.name!r}"):
             self.robot = self.load_robot()
-        with config_context(f"robot.kinematics={cfg.robot.get('kinematics', 'torch')!r}"):
-            self.robot.use_kinematics(str(cfg.robot.get("kinematics", "torch")))
+        use_config_kinematics(self.robot, cfg.robot)
         self.check_solver()
         with config_context(f"exp={self.exp.name!r}"):
             self.setup = self.build_setup()
