@@ -96,3 +96,25 @@ def test_pinocchio_missing_raises_for_an_explicit_request(monkeypatch):
         robot.use_kinematics("pinocchio")
     robot.use_kinematics("auto")
     assert type(robot.kinematics(robot.q_home)) is Kinematics             # auto falls back
+
+
+def test_config_kinematics_options_reach_the_robot_and_bad_ones_name_the_key():
+    from stess_torch.errors import ConfigError
+    from stess_torch.experiments.config import compose_config
+    from stess_torch.experiments.factories import use_config_kinematics
+
+    cfg = compose_config(["exp=reach3d_avoid", "robot.kinematics=auto", "robot.max_batch=16",
+                          "robot.compiled_rows=true"])
+    robot = use_config_kinematics(Robot.load("yumi_right"), cfg.robot)
+    q = random_q(robot, 16, seed=5)
+    kin = robot.kinematics(q)                                            # 16 arms: within max_batch 16
+    assert type(kin) is CompiledKinematics and kin.compiled_rows is True
+    assert type(robot.kinematics(random_q(robot, 17, seed=5))) is Kinematics
+    assert pickle.loads(pickle.dumps(robot)).compiled_rows is True       # worker processes keep it
+    assert robot.to()._kinematics_args() == ("auto", 16, True)
+    default = use_config_kinematics(Robot.load("yumi_right"), compose_config(["exp=reach3d_avoid"]).robot)
+    assert default._kinematics_args() == ("torch", 8, False)
+    for override, key in (("robot.max_batch=0", "max_batch"), ("robot.compiled_rows=3", "compiled_rows"),
+                          ("robot.kinematics=fast", "unknown mode")):
+        with pytest.raises(ConfigError, match=rf"robot.kinematics=.*{key}"):
+            use_config_kinematics(Robot.load("iiwa"), compose_config(["exp=reach3d_avoid", override]).robot)
