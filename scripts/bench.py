@@ -21,7 +21,8 @@ Figures (µs per control step unless noted):
                         the peer rounds time it too ("ours_auto")
   cascade_proxsuite_compiled_us, step_us_b1_compiled, cascade_b16   the same with the cascade's level
                         loop in C++ (+solver.compiled=true, when built); the peer rounds time it as
-                        "ours_compiled" and, with Pinocchio, "ours_auto_compiled" (both), and at B=1024
+                        "ours_compiled" and, with Pinocchio, "ours_auto_compiled" (both; with the C++
+                        clearance rows too, robot.compiled_rows=true: "ours_auto_compiled_rows"), and at B=1024
   peers                 the same step by pink (+ DAQP) and mink on the same arm (scripts/bench_peers.py:
                         the task sets, what each lacks), in interleaved rounds with ours from the same
                         start: {"step_us": medians, "round_medians_us", "setup", "skipped": reasons};
@@ -169,6 +170,12 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
         ours_variants["ours_auto"] = lambda: ours(fast)
         if compiled:   # both: compiled FK and the compiled level loop
             ours_variants["ours_auto_compiled"] = lambda: ours(fast, c_solver)
+            if rows_compiled_available():   # and the clearance rows in C++ on Pinocchio's frames
+                fastest = robot.to().use_kinematics("auto", compiled_rows=True)
+                ours_variants["ours_auto_compiled_rows"] = lambda: ours(fastest, c_solver)
+            else:
+                out["skipped"]["ours_auto_compiled_rows"] = ("the C++ clearance rows are not built "
+                                                             "(python setup.py build_ext --inplace)")
     else:
         out["skipped"]["ours_auto"] = "Pinocchio is not installed (pip install -e .[fast])"
     makers = {**ours_variants, **{k: v for k, v in makers.items() if k != "ours"}}
@@ -218,6 +225,15 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
     out["round_medians_cpu_us"] = cpu
     out["step_cpu_us"] = {k: float(np.median(v)) for k, v in cpu.items()}
     return out
+
+
+def rows_compiled_available() -> bool:
+    """Whether the C++ clearance rows (stess_torch.tasks._clearance) are built."""
+    try:
+        from stess_torch.tasks import _clearance  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def fast_robot(robot):
@@ -457,7 +473,7 @@ def main(argv=None) -> dict:
         if name in peers["step_us"]:
             out["ratios"][f"step_us_b1_ours_over_{name}"] = peers["step_us"]["ours"] / peers["step_us"][name]
             out["ratios"][f"step_cpu_us_b1_ours_over_{name}"] = peers["step_cpu_us"]["ours"] / peers["step_cpu_us"][name]
-            for ours_name in ("ours_auto", "ours_compiled", "ours_auto_compiled"):
+            for ours_name in ("ours_auto", "ours_compiled", "ours_auto_compiled", "ours_auto_compiled_rows"):
                 if ours_name in peers["step_us"]:
                     out["ratios"][f"step_us_b1_{ours_name}_over_{name}"] = (peers["step_us"][ours_name]
                                                                            / peers["step_us"][name])

@@ -1,6 +1,6 @@
 """Where the microseconds of one control step go, at B=1 (docs/scale.md, "Performance").
 
-    python scripts/profile_step.py [--steps 400] [--rounds 5] [--kinematics auto] [--compiled]
+    python scripts/profile_step.py [--steps 400] [--rounds 5] [--kinematics auto] [--compiled] [--compiled-rows]
 
 The step of an Exp 2 roll-out (kinematic sim): FK and Jacobians, the task rows of each
 level (joint limits, plate clearance, the RBF policy's reach), the cascade (ProxSuite),
@@ -43,12 +43,14 @@ def main(argv=None):
     ap.add_argument("--json", type=Path)
     ap.add_argument("--kinematics", default="torch", choices=["torch", "auto", "pinocchio"],
                     help="Robot.use_kinematics: pytorch-kinematics (default) or the compiled FK")
+    ap.add_argument("--compiled-rows", action="store_true",
+                    help="with Pinocchio's frames, the clearance rows in C++ (robot.compiled_rows=true)")
     ap.add_argument("--compiled", action="store_true",
                     help="the cascade's level loop in C++ (ProxsuiteBackend(compiled=True), +solver.compiled=true)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     cfg = compose_config(["exp=reach3d_avoid", "sim=kinematic"])
-    robot = Robot.load("yumi_right").use_kinematics(args.kinematics)
+    robot = Robot.load("yumi_right").use_kinematics(args.kinematics, compiled_rows=args.compiled_rows)
     setup = build_reach(cfg.exp, robot, solver={"backend": "proxsuite", "compiled": args.compiled})
     h = setup.hierarchy
     policy = RBFPolicy(setup.kernel_centers.to(torch.float64), setup.out_dim)
@@ -111,7 +113,7 @@ def main(argv=None):
     med["level build"] *= len(h.levels)   # per step, not per level
     med["sum of top-level parts"] = sum(v for k, v in med.items() if k == "fk" or k.startswith("task ")
                                         or k in ("level build", "cascade", "integrate"))
-    out = {"B": 1, "kinematics": args.kinematics, "compiled": args.compiled, "steps": args.steps, "rounds": args.rounds, "clock": "wall" if args.wall else "cpu",
+    out = {"B": 1, "kinematics": args.kinematics, "compiled": args.compiled, "compiled_rows": args.compiled_rows, "steps": args.steps, "rounds": args.rounds, "clock": "wall" if args.wall else "cpu",
            "median_us": med, "calls_per_step": calls_per_step,
            "tasks": task_names, "levels_rows": [sum(t.compute(robot.kinematics(setup.q0[None]))[0].m for t in lvl)
                                                 for lvl in h.levels]}
