@@ -1,10 +1,13 @@
-"""Builds the optional C++ cascade, stess_torch/hierarchy/backends/_cascade.cpp (metadata: pyproject.toml).
+"""Builds the optional C++ extensions (metadata: pyproject.toml).
 
-The extension needs pybind11, ProxSuite's headers (shipped in the proxsuite wheel under
-site-packages/cmeel.prefix/include) and Eigen's (the cmeel-eigen wheel, cmeel.prefix/include/eigen3):
+* stess_torch/hierarchy/backends/_cascade.cpp, the compiled cascade: needs pybind11, ProxSuite's
+  headers (shipped in the proxsuite wheel under site-packages/cmeel.prefix/include) and Eigen's
+  (the cmeel-eigen wheel, cmeel.prefix/include/eigen3);
+* stess_torch/tasks/_clearance.cpp, SphereClearance's rows on Pinocchio's frames: needs pybind11 only.
+
 pyproject's build requirements bring all three into an isolated build. Without them, or when
-the compile fails, the package installs without the extension (``optional=True``) and
-``ProxsuiteBackend(compiled=True)`` says how to build it.
+a compile fails, the package installs without that extension (``optional=True``) and
+``ProxsuiteBackend(compiled=True)`` / ``compiled_rows=True`` say how to build it.
 """
 
 from __future__ import annotations
@@ -33,13 +36,18 @@ def _roots() -> list[Path]:
     return out
 
 
-def _include_dirs() -> list[str] | None:
-    """[pybind11, ProxSuite, Eigen] include directories, or None when one is missing."""
+def _pybind11_include() -> str | None:
     try:
         import pybind11
     except ImportError:
-        print("stess_torch: pybind11 not found; building without the compiled cascade", file=sys.stderr)
+        print("stess_torch: pybind11 not found; building without the compiled cascade "
+              "and the compiled clearance rows", file=sys.stderr)
         return None
+    return pybind11.get_include()
+
+
+def _cascade_include_dirs(pybind11_include: str) -> list[str] | None:
+    """[pybind11, ProxSuite, Eigen] include directories, or None when a header is missing."""
     proxsuite = eigen = None
     for root in _roots():
         inc = root / "cmeel.prefix" / "include"
@@ -53,22 +61,33 @@ def _include_dirs() -> list[str] | None:
         print(f"stess_torch: headers not found (proxsuite: {proxsuite}, eigen: {eigen}); "
               "building without the compiled cascade", file=sys.stderr)
         return None
-    return [pybind11.get_include(), str(proxsuite), str(eigen)]
+    return [pybind11_include, str(proxsuite), str(eigen)]
 
 
-includes = _include_dirs()
-ext_modules = [] if includes is None else [
-    Extension(
+# -g0: no debug info (a 10x smaller .so)
+_FLAGS = ["-O2", "-g0", "-std=c++17", "-fvisibility=hidden"]
+ext_modules = []
+pybind11_include = _pybind11_include()
+cascade_includes = None if pybind11_include is None else _cascade_include_dirs(pybind11_include)
+if cascade_includes is not None:
+    ext_modules.append(Extension(
         "stess_torch.hierarchy.backends._cascade",
         ["stess_torch/hierarchy/backends/_cascade.cpp"],
-        include_dirs=includes,
+        include_dirs=cascade_includes,
         language="c++",
-        # -g0: no debug info (a 10x smaller .so); Eigen's own maybe-uninitialized warnings are noise
-        # -pthread: the loop splits large batches over std::threads
-        extra_compile_args=["-O2", "-g0", "-std=c++17", "-fvisibility=hidden", "-Wno-maybe-uninitialized", "-pthread"],
+        # Eigen's own maybe-uninitialized warnings are noise; -pthread: the loop splits large batches over std::threads
+        extra_compile_args=_FLAGS + ["-Wno-maybe-uninitialized", "-pthread"],
         extra_link_args=["-pthread"],
         optional=True,   # a failed compile leaves the package without it, never breaks the install
-    )
-]
+    ))
+if pybind11_include is not None:   # no Eigen or ProxSuite: it builds wherever pybind11 is
+    ext_modules.append(Extension(
+        "stess_torch.tasks._clearance",
+        ["stess_torch/tasks/_clearance.cpp"],
+        include_dirs=[pybind11_include],
+        language="c++",
+        extra_compile_args=_FLAGS,
+        optional=True,
+    ))
 
 setup(ext_modules=ext_modules)
