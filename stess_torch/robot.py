@@ -146,6 +146,9 @@ class Robot:
         self._dof_revolute_np = self._dof_revolute.cpu().numpy()
         self._sphere_frames_np = self._sphere_frames.cpu().numpy()
         self._sphere_local_np = self._sphere_local_h.cpu().numpy()
+        # and for tasks' C++ rows (tasks/_clearance.cpp): the centres (S,3), which joints move each frame
+        self._sphere_local3_np = local.cpu().numpy()
+        self._ancestors_np = (anc > 0).cpu().numpy()
         # "torch" by default: Pinocchio's FK differs from it at 1e-16, which a chaotic Exp 2 roll-out
         # grows to 0.1 rad within a trial (docs/scale.md); "auto" is the fast path, opted into
         self._kinematics_mode = "torch"

@@ -11,14 +11,17 @@ end-effector point (``ee_link`` + ``tcp_offset``).
 
 from __future__ import annotations
 
+import importlib
 import math
+import sys
 from typing import TYPE_CHECKING
 
+import numpy as np
 import torch
 
 from ..errors import InputError
 from ..geometry import Box, Cylinder, Line, Plane, Sphere
-from .._constants import constant, derived
+from .._constants import _version, constant, derived
 from .rows import TaskRows
 
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
@@ -182,12 +185,49 @@ class PointOutsideSphere(_PointTask):
         return TaskRows(e, J, *_interval(e, self.margin, INF, 1))
 
 
+_CLEARANCE = f"{__package__}._clearance"
+
+
+def _clearance_extension():
+    """The ``_clearance`` module (SphereClearance's C++ rows); ``InputError`` saying how to build it."""
+    ext = sys.modules.get(_CLEARANCE)   # a dict look-up a step; a test hides the module there (None)
+    if ext is None:
+        try:
+            ext = importlib.import_module(_CLEARANCE)
+        except ImportError as e:
+            raise InputError(f"SphereClearance: compiled_rows=True needs the C++ extension {_CLEARANCE}, which "
+                             f"is not built ({e}); build it with `pip install -e .` (pybind11 is a build "
+                             "requirement) or, in a checkout with pybind11 installed, "
+                             "`python setup.py build_ext --inplace`") from None
+    return ext
+
+
+def _obstacle_parameters(o) -> tuple[int, list]:
+    """(kind, values) of an obstacle for _clearance.cpp: its kind code and the values its parameter row
+    holds, in order (box: centre, rotation, half extents; sphere: centre, radius; plane: normal, offset;
+    cylinder: point, axis, radius)."""
+    if isinstance(o, Box):
+        return 0, [o.center, o.rotation, o.half_extents]
+    if isinstance(o, Sphere):
+        return 1, [o.center, o.radius]
+    if isinstance(o, Plane):
+        return 2, [o.normal, o.offset]
+    return 3, [o.point, o.axis, o.radius]   # Cylinder: __init__ admits these four only
+
+
 class SphereClearance(TaskDefinition):
     """Clearance of the robot's collision spheres from obstacles (avoidance with a margin).
 
     One row per (sphere, obstacle) pair: e = sd_o(c_s) − r_s ≥ margin, with
     J = ∇sd_o(c_s)ᵀ J_s. ``n_closest`` keeps only the k closest pairs per batch
     element: a fixed-size level whose QP objects can be reused across steps.
+
+    On a robot with ``use_kinematics(..., compiled_rows=True)``, wherever its frames come
+    from Pinocchio (a ``CompiledKinematics``), the rows are computed from those frames in
+    C++ (``tasks/_clearance.cpp``, ~10x fewer µs at B = 1): equal to the torch rows to
+    ~1e-12, not bit for bit, and with ``n_closest`` the kept rows come sorted by e (ties by
+    row number), where the torch path's order is topk's. Without the built extension such a
+    step raises ``InputError``.
     """
 
     def __init__(self, obstacles, radii, margin: float = 0.0, n_closest: int | None = None):
@@ -217,6 +257,8 @@ class SphereClearance(TaskDefinition):
         return torch.cat([o.signed_distance(centers) - r for o in self.obstacles], dim=1)
 
     def compute(self, kin: Kinematics) -> TaskRows:
+        if kin.compiled_rows:
+            return self._compiled_rows(kin)
         c = kin.sphere_centers()  # (B,S,3)
         S = self.radii.numel()
         if c.shape[1] != S:
@@ -243,6 +285,41 @@ class SphereClearance(TaskDefinition):
             Jsel = Jc.gather(1, sphere[..., None, None].expand(-1, -1, 3, Jc.shape[-1]))
         J = (grads.unsqueeze(2) @ Jsel).squeeze(2)  # (B,rows,n)
         return TaskRows(e, J, *_interval(e, self.margin, INF, self.dim))
+
+    def _compiled_rows(self, kin) -> TaskRows:
+        """The rows in C++ from a CompiledKinematics' frames (an unbatched one gives B = 1 rows)."""
+        r = kin.robot
+        r._require_spheres()
+        kinds, params, radii = self._obstacle_arrays()
+        try:
+            e, J = _clearance_extension().rows(
+                kin._frames_np, r._sphere_frames_np, r._sphere_local3_np, radii, kinds, params, self.n_closest,
+                r._dof_frames_np, r._dof_axes_np, r._dof_revolute_np, r._ancestors_np)
+        except ValueError as err:   # shapes, counts: the C++ names the argument
+            raise InputError(f"SphereClearance, compiled_rows=True: {err}") from None
+        e = torch.from_numpy(e)
+        return TaskRows(e, torch.from_numpy(J), *_interval(e, self.margin, INF, self.dim))
+
+    def _obstacle_arrays(self):
+        """(kinds (O,), params (O,15), radii (S,)) for the C++ rows: built again only when an obstacle or
+        the radii are replaced or one of their tensors changed in place (the viewer's demo moves its
+        plate with center.add_)."""
+        objects = (self.radii, *self.obstacles)
+        kept = self.__dict__.get("_obstacle_cache")
+        if (kept is not None and len(kept[0]) == len(objects) and all(a is b for a, b in zip(kept[0], objects))
+                and kept[2] == tuple(_version(t) for t in kept[1])):
+            return kept[3]
+        tensors, kinds, params = [self.radii], [], np.zeros((len(self.obstacles), 15))
+        for i, o in enumerate(self.obstacles):
+            kind, values = _obstacle_parameters(o)
+            tensors += [v for v in values if isinstance(v, torch.Tensor)]
+            row = np.concatenate([torch.as_tensor(v, dtype=torch.float64).detach().cpu().numpy().reshape(-1)
+                                  for v in values])
+            kinds.append(kind)
+            params[i, :row.size] = row
+        arrays = (np.array(kinds, dtype=np.int64), params, np.ascontiguousarray(self.radii.detach().cpu().numpy(), dtype=np.float64))
+        self.__dict__["_obstacle_cache"] = (objects, tensors, tuple(_version(t) for t in tensors), arrays)
+        return arrays
 
 
 class AxisAlignment(TaskDefinition):
