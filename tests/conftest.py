@@ -24,3 +24,21 @@ def require_compiled_cascade() -> None:
         if importlib.util.find_spec("pybind11") is not None:
             pytest.fail(f"pybind11 is installed but the compiled cascade is not built: {e}")
         pytest.skip(str(e), allow_module_level=True)
+
+
+def require_compiled_clearance() -> None:
+    """As ``require_compiled_cascade``, for SphereClearance's C++ rows (tasks/_clearance.cpp): skip where
+    pybind11 is not installed, fail where it is (``pip install`` then builds it; it needs no other headers)."""
+    import importlib.util
+
+    import pytest
+
+    from stess_torch.errors import InputError
+    from stess_torch.tasks.definitions import _clearance_extension
+
+    try:
+        _clearance_extension()
+    except InputError as e:
+        if importlib.util.find_spec("pybind11") is not None:
+            pytest.fail(f"pybind11 is installed but the compiled clearance rows are not built: {e}")
+        pytest.skip(str(e), allow_module_level=True)
