@@ -31,7 +31,7 @@ def venv(tmp_path_factory):
     # Build from a copy of what the wheel is made of: setuptools writes build/ and *.egg-info beside it.
     src = tmp / "src"
     src.mkdir()
-    for name in ("pyproject.toml", "setup.py", "README.md"):   # setup.py: the optional C++ cascade
+    for name in ("pyproject.toml", "setup.py", "README.md"):   # setup.py: the optional C++ extensions
         shutil.copy(ROOT / name, src / name)
     shutil.copytree(ROOT / "stess_torch", src / "stess_torch", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     run([sys.executable, "-m", "pip", "wheel", src, "--no-deps", "--no-build-isolation", "-q", "-w", tmp / "dist"])
@@ -82,6 +82,27 @@ def test_wheel_carries_the_compiled_cascade_where_it_can_be_built(venv):
             "print(float(s.qdot.abs().max()))")
     res = run([venv["python"], "-c", code], cwd=venv["work"], env=venv["env"])
     assert float(res.stdout.strip().splitlines()[-1]) == 0.0
+
+
+def test_wheel_carries_the_compiled_clearance_rows_where_they_can_be_built(venv):
+    """setup.py compiles tasks/_clearance.cpp wherever pybind11 is (it needs no other headers); the
+    installed copy's module then computes SphereClearance's rows on Pinocchio's frames."""
+    import zipfile
+
+    pytest.importorskip("pybind11", reason="no pybind11 here: the wheel is built without the C++ clearance rows")
+    names = zipfile.ZipFile(venv["wheel"]).namelist()
+    assert any(n.startswith("stess_torch/tasks/_clearance") and n.endswith(".so") for n in names), names
+    pytest.importorskip("pinocchio", reason="compiled_rows needs Pinocchio's frames (the 'fast' extra)")
+    code = ("import stess_torch.tasks._clearance as ext; from stess_torch.robot import Robot; "
+            "from stess_torch.geometry import Box; from stess_torch.tasks.definitions import SphereClearance; "
+            "r = Robot.load('yumi_right').use_kinematics('pinocchio', compiled_rows=True); "
+            "rows = SphereClearance.for_robot(r, [Box([0.4, -0.2, 0.2], [0.1, 0.1, 0.1])], n_closest=4)"
+            ".compute(r.kinematics(r.q_home[None])); "
+            "print(ext.__file__); print(list(rows.J.shape), bool((rows.e[0, 1:] >= rows.e[0, :-1]).all()))")
+    res = run([venv["python"], "-c", code], cwd=venv["work"], env=venv["env"])
+    where, shape_sorted = res.stdout.strip().splitlines()[-2:]
+    assert where.startswith(str(venv["site"].resolve())), where
+    assert shape_sorted == "[1, 4, 7] True", shape_sorted
 
 
 CHECK = """
