@@ -59,7 +59,8 @@ void index_range(const long long* idx, py::ssize_t count, py::ssize_t bound, con
   for (py::ssize_t i = 0; i < count; ++i)
     if (idx[i] < 0 || idx[i] >= bound)
       throw std::invalid_argument(std::string("argument '") + name + "': entry " + std::to_string(i) + " = " +
-                                  std::to_string(idx[i]) + " is not a " + what + " in [0, " + std::to_string(bound) + ")");
+                                  std::to_string(idx[i]) + " is not a " + what + " in [0, " +
+                                  std::to_string(bound) + ")");
 }
 
 inline double dot3(const double* a, const double* b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }

@@ -224,7 +224,7 @@ class SphereClearance(TaskDefinition):
 
     On a robot with ``use_kinematics(..., compiled_rows=True)``, wherever its frames come
     from Pinocchio (a ``CompiledKinematics``), the rows are computed from those frames in
-    C++ (``tasks/_clearance.cpp``, ~10x fewer µs at B = 1): equal to the torch rows to
+    C++ (``tasks/_clearance.cpp``; ~15x fewer µs at B = 1): equal to the torch rows to
     ~1e-12, not bit for bit, and with ``n_closest`` the kept rows come sorted by e (ties by
     row number), where the torch path's order is topk's. Without the built extension such a
     step raises ``InputError``.
@@ -317,7 +317,8 @@ class SphereClearance(TaskDefinition):
                                   for v in values])
             kinds.append(kind)
             params[i, :row.size] = row
-        arrays = (np.array(kinds, dtype=np.int64), params, np.ascontiguousarray(self.radii.detach().cpu().numpy(), dtype=np.float64))
+        radii = np.ascontiguousarray(self.radii.detach().cpu().numpy(), dtype=np.float64)
+        arrays = (np.array(kinds, dtype=np.int64), params, radii)
         self.__dict__["_obstacle_cache"] = (objects, tensors, tuple(_version(t) for t in tensors), arrays)
         return arrays
 
