@@ -21,7 +21,7 @@ import torch
 
 from ..errors import InputError
 from ..geometry import Box, Cylinder, Line, Plane, Sphere
-from .._constants import _version, constant, derived
+from .._constants import constant, derived
 from .rows import TaskRows
 
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
@@ -301,26 +301,22 @@ class SphereClearance(TaskDefinition):
         return TaskRows(e, torch.from_numpy(J), *_interval(e, self.margin, INF, self.dim))
 
     def _obstacle_arrays(self):
-        """(kinds (O,), params (O,15), radii (S,)) for the C++ rows: built again only when an obstacle or
-        the radii are replaced or one of their tensors changed in place (the viewer's demo moves its
-        plate with center.add_)."""
-        objects = (self.radii, *self.obstacles)
-        kept = self.__dict__.get("_obstacle_cache")
-        if (kept is not None and len(kept[0]) == len(objects) and all(a is b for a, b in zip(kept[0], objects))
-                and kept[2] == tuple(_version(t) for t in kept[1])):
-            return kept[3]
-        tensors, kinds, params = [self.radii], [], np.zeros((len(self.obstacles), 15))
-        for i, o in enumerate(self.obstacles):
-            kind, values = _obstacle_parameters(o)
-            tensors += [v for v in values if isinstance(v, torch.Tensor)]
-            row = np.concatenate([torch.as_tensor(v, dtype=torch.float64).detach().cpu().numpy().reshape(-1)
-                                  for v in values])
-            kinds.append(kind)
-            params[i, :row.size] = row
-        radii = np.ascontiguousarray(self.radii.detach().cpu().numpy(), dtype=np.float64)
-        arrays = (np.array(kinds, dtype=np.int64), params, radii)
-        self.__dict__["_obstacle_cache"] = (objects, tensors, tuple(_version(t) for t in tensors), arrays)
-        return arrays
+        """(kinds (O,), params (O,15), radii (S,)) for the C++ rows: built again only when the radii or an
+        obstacle are replaced or one of their tensors changed in place (the viewer's demo moves its plate
+        with center.add_); a replaced obstacle brings new tensors (frozen dataclasses)."""
+        described = [_obstacle_parameters(o) for o in self.obstacles]
+        sources = (self.radii, *(v for _, values in described for v in values if isinstance(v, torch.Tensor)))
+
+        def make():
+            params = np.zeros((len(described), 15))
+            for i, (_, values) in enumerate(described):
+                row = np.concatenate([torch.as_tensor(v, dtype=torch.float64).detach().cpu().numpy().reshape(-1)
+                                      for v in values])
+                params[i, :row.size] = row
+            kinds = np.array([kind for kind, _ in described], dtype=np.int64)
+            return kinds, params, np.ascontiguousarray(self.radii.detach().cpu().numpy(), dtype=np.float64)
+
+        return derived(self, "_obstacle_cache", sources, self.radii, make)
 
 
 class AxisAlignment(TaskDefinition):
