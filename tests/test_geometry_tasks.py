@@ -166,6 +166,9 @@ def test_sphere_clearance_errors(robot):
         SphereClearance([Plane([0, 0, 1], 0.0)], [])
     with pytest.raises(ValueError, match="n_closest"):
         SphereClearance.for_robot(robot, [Plane([0, 0, 1], 0.0)], n_closest=10_000)
+    # an unbatched kinematics: said so, not misread as 3 spheres of 21
+    with pytest.raises(ValueError, match=r"needs a batched kinematics.*\(B, 7\); got sphere centres of shape"):
+        SphereClearance.for_robot(robot, [Plane([0, 0, 1], 0.0)]).compute(robot.kinematics(robot.q_home))
 
 
 # --- dynamics ----------------------------------------------------------------------------------

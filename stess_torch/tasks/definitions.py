@@ -261,6 +261,9 @@ class SphereClearance(TaskDefinition):
             return self._compiled_rows(kin)
         c = kin.sphere_centers()  # (B,S,3)
         S = self.radii.numel()
+        if c.ndim != 3:   # an unbatched kinematics would misread (S,3) as (B,S)
+            raise InputError("SphereClearance: needs a batched kinematics, robot.kinematics(q) with q of shape "
+                             f"(B, {kin.robot.n_dof}); got sphere centres of shape {tuple(c.shape)}")
         if c.shape[1] != S:
             raise InputError(f"SphereClearance: {S} radii but the kinematics has {c.shape[1]} spheres")
         r = self.radii.to(c)
