@@ -310,6 +310,9 @@ class Robot:
             raise InputError(f"kinematics: max_batch must be an integer >= 1, got {max_batch!r}")
         if not isinstance(compiled_rows, bool):
             raise InputError(f"kinematics: compiled_rows must be true or false, got {compiled_rows!r}")
+        if compiled_rows and mode == "torch":   # it acts on Pinocchio's frames only: here it would do nothing
+            raise InputError("kinematics: compiled_rows=True works on Pinocchio's frames, which mode 'torch' never "
+                             "uses: use mode 'auto' or 'pinocchio'")
         chain = None
         if mode == "pinocchio":
             if not self._plain:

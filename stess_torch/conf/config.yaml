@@ -30,7 +30,7 @@ robot:
                     # gradients, if installed: ~15x faster FK at B=1, equal to 1e-15, not bit for bit), or
                     # pinocchio (always; an error where it cannot be had). pip install -e '.[fast]'
   max_batch: 8      # auto: the largest batch that runs on Pinocchio
-  compiled_rows: false  # with Pinocchio's frames, the clearance rows in C++ too (equal to 1e-12, not bit for bit)
+  compiled_rows: false  # with Pinocchio's frames (kinematics auto/pinocchio), the clearance rows in C++ too (equal to 1e-12, not bit for bit)
 
 hydra:
   run:
