@@ -170,6 +170,28 @@ def test_rbf_explore_with_many_kernels_skips_the_cached_identity_and_gives_the_s
     assert torch.equal(y, y_eye) and torch.equal(active, active_eye)
 
 
+@pytest.mark.parametrize("d", [1, 2, 3, 4])
+def test_rbf_logits_fast_layout_gives_the_autograd_path_bits(d):
+    """Without autograd the squared distances are summed over a (B, d, N) layout (fast); with it over
+    (B, N, d) as before. The results must be the same bits, at B = 1 and batched, and the cached
+    transpose must follow an in-place change of the centers."""
+    g = torch.Generator().manual_seed(d)
+    for B, N in [(1, 249), (10, 252), (1024, 37), (3, 1)]:
+        c = 0.3 * torch.randn(N, d, generator=g, dtype=torch.float64)
+        pol = RBFPolicy(c, 2, sigma=0.2)
+        x = 0.3 * torch.randn(B, d, generator=g, dtype=torch.float64)
+        with torch.inference_mode():
+            fast = pol._logits(x, pol.centers, pol.log_sigma)
+        slow = pol._logits(x.clone().requires_grad_(), pol.centers, pol.log_sigma).detach()
+        assert torch.equal(fast, slow), (B, N, d)
+        with torch.no_grad():
+            pol.centers.add_(0.01)
+        with torch.inference_mode():
+            moved = pol._logits(x, pol.centers, pol.log_sigma)
+        assert torch.equal(moved, pol._logits(x.clone().requires_grad_(), pol.centers, pol.log_sigma).detach())
+        assert not torch.equal(moved, fast)
+
+
 def test_mlp_explore_perturbs_every_parameter():
     pol = MLPPolicy(2, 1, hidden=(4,))
     x = t([[0.1, 0.2], [0.3, -0.1]])

@@ -100,8 +100,24 @@ class RBFPolicy(Policy):
     def _logits(self, x: torch.Tensor, centers: torch.Tensor, log_sigma: torch.Tensor) -> torch.Tensor:
         """−‖x − c‖²/(2σ²): x (B, d); centers (N, d) or (B, N, d); log_sigma (N,) or (B, N)."""
         # Direct differences, not ‖x‖² − 2x·c + ‖c‖²: that expansion cancels badly far away.
-        sq = (x.unsqueeze(-2) - centers).pow(2).sum(-1)
+        if centers.dim() == 2 and centers.shape[1] <= 4 \
+                and not (torch.is_grad_enabled() and (x.requires_grad or centers.requires_grad)):
+            # Laid out (B, d, N) and summed over d: for d <= 4 torch sums the last axis of (B, N, d) from
+            # left to right too, so the same bits (tests/test_policies.py), without its slow reduction
+            # over an inner axis of 2-4 elements (4x faster at B = 10, 5x at B = 1024); from 5 on it uses
+            # several accumulators. Not under autograd: the backward would reduce x's gradient over N
+            # in another order.
+            sq = (x.unsqueeze(-1) - self._centers_t(centers)).pow(2).sum(-2)
+        else:
+            sq = (x.unsqueeze(-2) - centers).pow(2).sum(-1)
         return -0.5 * sq * self._inv_two_sigma_sq(log_sigma)
+
+    def _centers_t(self, centers: torch.Tensor) -> torch.Tensor:
+        """(d, N) contiguous transpose of the (N, d) centers: for the buffer built once (again whenever it
+        is replaced or changed in place), for any other tensor at every call."""
+        if centers is not self._buffers.get("centers") or centers.is_inference():
+            return centers.T.contiguous()
+        return derived(self, "_centers_t_cache", (centers,), centers, lambda: centers.T.contiguous())
 
     def _inv_two_sigma_sq(self, log_sigma: torch.Tensor) -> torch.Tensor:
         """exp(−2 log σ): for the fixed widths (the buffer) computed once, not at every step (the same
