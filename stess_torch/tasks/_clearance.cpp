@@ -1,5 +1,8 @@
-// SphereClearance's rows (tasks/definitions.py) in C++, from the frames of a CompiledKinematics
-// (Pinocchio's FK, kinematics_pinocchio.py); used when Robot.use_kinematics(..., compiled_rows=True).
+// Task rows in C++ from a Kinematics' frames (F,B,4,4): SphereClearance's rows (tasks/definitions.py,
+// `rows`) and a link-fixed point's or direction's world vector and Jacobian (kinematics.py's
+// position/point_jacobian/axis/axis_jacobian/ee_*, `point`). Used when Robot.use_kinematics(...,
+// compiled_rows=True) and the frames are CPU float64 without a gradient to carry: Pinocchio's
+// (a CompiledKinematics, kinematics_pinocchio.py) or pytorch-kinematics' (a Kinematics).
 //
 // The torch path costs ~50 small tensor ops a step (~250 us at B = 1, nearly all per-op
 // overhead); here it is a few plain loops over the batch, the spheres and the obstacles.
@@ -7,7 +10,8 @@
 // tie rules, kinematics.py's sphere centres and Jacobian columns) written out per element, so
 // the rows equal the torch rows to rounding (~1e-15), not bit for bit: sums are taken in
 // another order. With n_closest the kept rows come sorted by e (ties: by row number), where
-// torch.topk leaves them in no documented order.
+// torch.topk leaves them in no documented order. Both functions build their Jacobian columns
+// with the same code (`Joints`).
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
@@ -65,6 +69,58 @@ void index_range(const long long* idx, py::ssize_t count, py::ssize_t bound, con
 
 inline double dot3(const double* a, const double* b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
 
+// The robot's joints as both functions take them: joint j acts in frame dof_frame[j] about (along) its
+// local axis dof_axis[j], revolute or prismatic; ancestor[f, j] says whether joint j moves frame f.
+struct Joints {
+  const long long* frame;
+  const double* axis;
+  const bool* revolute;
+  const bool* ancestor;
+  py::ssize_t n;
+
+  // Checked against F frames (the arguments' names are the Python ones).
+  Joints(const py::array& dof_frame_a, const py::array& dof_axis_a, const py::array& revolute_a,
+         const py::array& ancestor_a, py::ssize_t F) {
+    std::vector<py::ssize_t> sd{-1};
+    frame = checked<long long>(dof_frame_a, "dof_frame", 'i', sd, "(n,)");
+    n = sd[0];
+    std::vector<py::ssize_t> sa{n, 3}, sv{n}, sn{F, n};
+    axis = checked<double>(dof_axis_a, "dof_axis", 'f', sa, "(n,3) like 'dof_frame'");
+    revolute = checked<bool>(revolute_a, "revolute", 'b', sv, "(n,) like 'dof_frame'");
+    ancestor = checked<bool>(ancestor_a, "ancestor", 'b', sn, "(F,n): F of 'frames', n of 'dof_frame'");
+    index_range(frame, n, F, "dof_frame", "frame");
+  }
+
+  // World axes z (3n) and origins o (3n) of batch element b: z_j = R_j a_j, o_j = t_j.
+  void world(const double* frames, py::ssize_t B, py::ssize_t b, double* z, double* o) const {
+    for (py::ssize_t j = 0; j < n; ++j) {
+      const double *T = frames + (frame[j] * B + b) * 16, *a = axis + 3 * j;
+      for (int i = 0; i < 3; ++i) {
+        z[3 * j + i] = dot3(T + 4 * i, a);
+        o[3 * j + i] = T[4 * i + 3];
+      }
+    }
+  }
+
+  bool moves(py::ssize_t f, py::ssize_t j) const { return ancestor[f * n + j]; }
+
+  // Column j (3) of the Jacobian of the homogeneous world vector (x, w) fixed in a frame that joint j
+  // moves (`moves`; the column is 0 elsewhere): z_j x (x - w o_j) if revolute, w z_j if prismatic (a
+  // point: w = 1, a direction: w = 0), kinematics.py's _jacobian_basis and _columns per element.
+  void column(py::ssize_t j, const double* z, const double* o, const double* x, double w, double* col) const {
+    const double* zj = z + 3 * j;
+    if (revolute[j]) {
+      const double* oj = o + 3 * j;
+      double d[3] = {x[0] - w * oj[0], x[1] - w * oj[1], x[2] - w * oj[2]};
+      col[0] = zj[1] * d[2] - zj[2] * d[1];
+      col[1] = zj[2] * d[0] - zj[0] * d[2];
+      col[2] = zj[0] * d[1] - zj[1] * d[0];
+    } else {
+      for (int i = 0; i < 3; ++i) col[i] = w * zj[i];
+    }
+  }
+};
+
 // Signed distance of x from obstacle (kind, p) and its unit gradient g, as geometry.py computes them.
 double distance(long long kind, const double* p, const double* x, double* g) {
   switch (kind) {
@@ -118,8 +174,7 @@ py::tuple rows(const py::array& frames_a, const py::array& sphere_frame_a, const
                const py::array& radii_a, const py::array& kinds_a, const py::array& params_a,
                std::optional<long long> n_closest, const py::array& dof_frame_a, const py::array& dof_axis_a,
                const py::array& revolute_a, const py::array& ancestor_a) {
-  std::vector<py::ssize_t> sf{-1, -1, 4, 4}, ss{-1}, sl{-1, 3}, sr{-1}, sk{-1}, sp{-1, kParams}, sd{-1}, sa{-1, 3},
-      sv{-1}, sn{-1, -1};
+  std::vector<py::ssize_t> sf{-1, -1, 4, 4}, ss{-1}, sl{-1, 3}, sr{-1}, sk{-1}, sp{-1, kParams};
   const double* frames = checked<double>(frames_a, "frames", 'f', sf, "(F,B,4,4)");
   const long long* sphere_frame = checked<long long>(sphere_frame_a, "sphere_frame", 'i', ss, "(S,)");
   const py::ssize_t F = sf[0], B = sf[1], S = ss[0];
@@ -133,19 +188,11 @@ py::tuple rows(const py::array& frames_a, const py::array& sphere_frame_a, const
   const py::ssize_t O = sk[0];
   sp[0] = O;
   const double* params = checked<double>(params_a, "params", 'f', sp, "(O,15) like 'kinds'");
-  const long long* dof_frame = checked<long long>(dof_frame_a, "dof_frame", 'i', sd, "(n,)");
-  const py::ssize_t n = sd[0];
-  sa[0] = n;
-  sv[0] = n;
-  sn[0] = F;
-  sn[1] = n;
-  const double* dof_axis = checked<double>(dof_axis_a, "dof_axis", 'f', sa, "(n,3) like 'dof_frame'");
-  const bool* revolute = checked<bool>(revolute_a, "revolute", 'b', sv, "(n,) like 'dof_frame'");
-  const bool* ancestor = checked<bool>(ancestor_a, "ancestor", 'b', sn, "(F,n): F of 'frames', n of 'dof_frame'");
+  const Joints joints(dof_frame_a, dof_axis_a, revolute_a, ancestor_a, F);
+  const py::ssize_t n = joints.n;
   if (S == 0) throw std::invalid_argument("argument 'sphere_frame': the robot has no collision spheres");
   if (O == 0) throw std::invalid_argument("argument 'kinds': no obstacles");
   index_range(sphere_frame, S, F, "sphere_frame", "frame");
-  index_range(dof_frame, n, F, "dof_frame", "frame");
   for (py::ssize_t o = 0; o < O; ++o) {
     if (kinds[o] < kBox || kinds[o] > kCylinder)
       throw std::invalid_argument("argument 'kinds': entry " + std::to_string(o) + " = " + std::to_string(kinds[o]) +
@@ -174,13 +221,7 @@ py::tuple rows(const py::array& frames_a, const py::array& sphere_frame_a, const
         const double *T = frame(sphere_frame[s]), *l = sphere_local + 3 * s;
         for (int i = 0; i < 3; ++i) c[3 * s + i] = dot3(T + 4 * i, l) + T[4 * i + 3];
       }
-      for (py::ssize_t j = 0; j < n; ++j) {   // world joint axis z_j = R a_j and origin o_j
-        const double *T = frame(dof_frame[j]), *a = dof_axis + 3 * j;
-        for (int i = 0; i < 3; ++i) {
-          z[3 * j + i] = dot3(T + 4 * i, a);
-          org[3 * j + i] = T[4 * i + 3];
-        }
-      }
+      joints.world(frames, B, b, z.data(), org.data());   // world joint axes z_j and origins o_j
       for (py::ssize_t o = 0; o < O; ++o)
         for (py::ssize_t s = 0; s < S; ++s) {
           py::ssize_t r = o * S + s;
@@ -194,23 +235,19 @@ py::tuple rows(const py::array& frames_a, const py::array& sphere_frame_a, const
           return u < v || (!(v < u) && x < y);   // NaN pairs: neither is less, so by row
         });
       }
-      for (py::ssize_t k = 0; k < K; ++k) {   // J row = g^T J_s, column j: g.(z_j x (c_s - o_j)), g.z_j or 0
+      for (py::ssize_t k = 0; k < K; ++k) {   // J row = g^T J_s, J_s's columns the sphere centre's
         py::ssize_t r = order[k], s = r % S;
         const double *gr = &g[3 * r], *cs = &c[3 * s];
-        const bool* anc = ancestor + sphere_frame[s] * n;
         double* Jr = J + (b * K + k) * n;
         e[b * K + k] = ev[r];
         for (py::ssize_t j = 0; j < n; ++j) {
-          const double* zj = &z[3 * j];
-          if (!anc[j]) {
+          double col[3];
+          if (!joints.moves(sphere_frame[s], j)) {
             Jr[j] = 0.0;
-          } else if (revolute[j]) {
-            double d[3] = {cs[0] - org[3 * j], cs[1] - org[3 * j + 1], cs[2] - org[3 * j + 2]};
-            double zxd[3] = {zj[1] * d[2] - zj[2] * d[1], zj[2] * d[0] - zj[0] * d[2], zj[0] * d[1] - zj[1] * d[0]};
-            Jr[j] = dot3(gr, zxd);
-          } else {
-            Jr[j] = dot3(gr, zj);
+            continue;
           }
+          joints.column(j, z.data(), org.data(), cs, 1.0, col);
+          Jr[j] = dot3(gr, col);
         }
       }
     }
@@ -218,13 +255,64 @@ py::tuple rows(const py::array& frames_a, const py::array& sphere_frame_a, const
   return py::make_tuple(e_out, J_out);
 }
 
+// The world vector x (B,3) of a point (w = 1) or direction (w = 0) fixed in frame `frame`, given there as
+// `local` (P,3) with P = 1 (one for the whole batch) or B, and with `jacobian` its Jacobian (B,3,n).
+py::tuple point(const py::array& frames_a, long long frame, const py::array& local_a, double w, bool jacobian,
+                const py::array& dof_frame_a, const py::array& dof_axis_a, const py::array& revolute_a,
+                const py::array& ancestor_a) {
+  std::vector<py::ssize_t> sf{-1, -1, 4, 4}, sl{-1, 3};
+  const double* frames = checked<double>(frames_a, "frames", 'f', sf, "(F,B,4,4)");
+  const py::ssize_t F = sf[0], B = sf[1];
+  const double* local = checked<double>(local_a, "local", 'f', sl, "(1,3) or (B,3)");
+  const py::ssize_t P = sl[0];
+  if (P != 1 && P != B)
+    throw std::invalid_argument("argument 'local': expected (1, 3) or (" + std::to_string(B) + ", 3) for B = " +
+                                std::to_string(B) + ", got (" + std::to_string(P) + ", 3)");
+  if (frame < 0 || frame >= F)
+    throw std::invalid_argument("argument 'frame': " + std::to_string(frame) + " is not a frame in [0, " +
+                                std::to_string(F) + ")");
+  if (w != 0.0 && w != 1.0)
+    throw std::invalid_argument("argument 'w': 1 (a point) or 0 (a direction), got " + std::to_string(w));
+  const Joints joints(dof_frame_a, dof_axis_a, revolute_a, ancestor_a, F);
+  const py::ssize_t n = joints.n;
+
+  py::array_t<double> x_out({B, py::ssize_t{3}});
+  py::array_t<double> J_out(jacobian ? std::vector<py::ssize_t>{B, 3, n} : std::vector<py::ssize_t>{0});
+  double* x = x_out.mutable_data();
+  double* J = jacobian ? J_out.mutable_data() : nullptr;
+  {
+    py::gil_scoped_release nogil;
+    std::vector<double> z(3 * n), org(3 * n);
+    for (py::ssize_t b = 0; b < B; ++b) {
+      const double *T = frames + (frame * B + b) * 16, *l = local + 3 * (P == 1 ? 0 : b);
+      double* xb = x + 3 * b;
+      for (int i = 0; i < 3; ++i) xb[i] = dot3(T + 4 * i, l) + (w == 1.0 ? T[4 * i + 3] : 0.0);   // T @ [l; w]
+      if (!jacobian) continue;
+      joints.world(frames, B, b, z.data(), org.data());
+      double* Jb = J + b * 3 * n;   // (3,n) row-major
+      for (py::ssize_t j = 0; j < n; ++j) {
+        double col[3] = {0.0, 0.0, 0.0};
+        if (joints.moves(frame, j)) joints.column(j, z.data(), org.data(), xb, w, col);
+        for (int i = 0; i < 3; ++i) Jb[i * n + j] = col[i];
+      }
+    }
+  }
+  if (!jacobian) return py::make_tuple(x_out, py::none());
+  return py::make_tuple(x_out, J_out);
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_clearance, m) {
-  m.doc() = "SphereClearance's rows from a CompiledKinematics' frames, in C++ (see _clearance.cpp)";
+  m.doc() = "Task rows from a Kinematics' CPU float64 frames, in C++ (see _clearance.cpp): SphereClearance's "
+            "rows and a link-fixed point's or direction's world vector and Jacobian";
   m.def("rows", &rows, py::arg("frames"), py::arg("sphere_frame"), py::arg("sphere_local"), py::arg("radii"),
         py::arg("kinds"), py::arg("params"), py::arg("n_closest"), py::arg("dof_frame"), py::arg("dof_axis"),
         py::arg("revolute"), py::arg("ancestor"),
         "(e (B,K), J (B,K,n)): e = sd_o(c_s) - r_s per (obstacle o, sphere s), row o*S + s, or with n_closest = k "
         "the k smallest per batch element in ascending order (ties by row), and J = grad sd_o(c_s)^T J_s");
+  m.def("point", &point, py::arg("frames"), py::arg("frame"), py::arg("local"), py::arg("w"), py::arg("jacobian"),
+        py::arg("dof_frame"), py::arg("dof_axis"), py::arg("revolute"), py::arg("ancestor"),
+        "(x (B,3), J (B,3,n) or None): x = frames[frame] @ [local; w] for a point (w = 1) or direction (w = 0) "
+        "given in that frame, local (1,3) or (B,3), and with jacobian=True dx/dq");
 }
