@@ -44,7 +44,7 @@ def main(argv=None):
     ap.add_argument("--kinematics", default="torch", choices=["torch", "auto", "pinocchio"],
                     help="Robot.use_kinematics: pytorch-kinematics (default) or the compiled FK")
     ap.add_argument("--compiled-rows", action="store_true",
-                    help="with Pinocchio's frames, the clearance rows in C++ (robot.compiled_rows=true)")
+                    help="the end-effector and clearance rows in C++ on the frames (robot.compiled_rows=true)")
     ap.add_argument("--compiled", action="store_true",
                     help="the cascade's level loop in C++ (ProxsuiteBackend(compiled=True), +solver.compiled=true)")
     args = ap.parse_args(argv)

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import sys
+from functools import cached_property
 from typing import TYPE_CHECKING
 
+import numpy as np
 import torch
 
 from .errors import InputError
@@ -13,6 +16,17 @@ if TYPE_CHECKING:   # annotations only: robot.py imports this module
 
 __all__ = ["Kinematics"]
 
+_ROWS_EXTENSION = f"{__package__}.tasks._clearance"   # the C++ rows (tasks/_clearance.cpp)
+
+
+def _rows_extension(who: str):
+    """The C++ rows' module; ``InputError`` naming ``who`` and saying how to build it where it is not built."""
+    ext = sys.modules.get(_ROWS_EXTENSION)   # a dict look-up a call; a test hides the module there (None)
+    if ext is None:
+        from .tasks.definitions import _clearance_extension   # imports it, or raises the InputError
+        ext = _clearance_extension(who)
+    return ext
+
 
 class Kinematics:
     """All link frames of one batched FK pass at ``q``, and Jacobians assembled from them.
@@ -21,15 +35,22 @@ class Kinematics:
     unbatched ``q`` (n,), every output is unbatched too. Points and axes are given
     in the link's own frame; results are in the world (chain root) frame. Results
     may share memory with cached intermediates: do not modify them in place.
-    """
 
-    compiled_rows = False   # CompiledKinematics: whether tasks with C++ rows use them (Robot.use_kinematics)
+    ``compiled_rows``: whether the points, axes and their Jacobians here, and the tasks
+    that have C++ rows (``SphereClearance``), are computed in C++ (tasks/_clearance.cpp)
+    from the frames: where the robot asks for it (``Robot.use_kinematics(...,
+    compiled_rows=True)``) and the frames are CPU float64 with no gradient to carry
+    (they do not require grad, or grad mode is off). Equal to the torch results to
+    rounding, not bit for bit, and without an autograd graph; otherwise the torch path.
+    """
 
     def __init__(self, robot: "Robot", q: torch.Tensor, frames: torch.Tensor, batched: bool):
         self.robot = robot
         self.q = q if batched else q[0]
         self._frames = frames            # (F,B,4,4), pytorch-kinematics frame order
         self._batched = batched
+        self.compiled_rows = robot.compiled_rows and frames.dtype is torch.float64 and \
+            frames.device.type == "cpu" and not (frames.requires_grad and torch.is_grad_enabled())
         self._basis = None               # (B,4,3n) Jacobian basis, built on first Jacobian
         self._centers = None             # (B,S,4) homogeneous sphere centres, built on first use
         self._ee = None                  # ee_position(), ee_jacobian(): built on first use (a step asks
@@ -40,19 +61,54 @@ class Kinematics:
     def _out(self, t: torch.Tensor) -> torch.Tensor:
         return t if self._batched else t[0]
 
-    def _homogeneous(self, value, name: str, w: float) -> torch.Tensor:
-        """A link-frame point (w=1) or direction (w=0) as (4,) or (B,4) in the robot's dtype/device."""
+    def _local(self, value, name: str, w: float) -> torch.Tensor | None:
+        """A link-frame point (w=1) or direction (w=0) as (3,), (1,3) or (B,3) in the robot's dtype/device,
+        its shape checked; None for the default point (the link's origin)."""
         r = self.robot
         if value is None:
             if w == 1.0:
-                return r._origin_h
+                return None
             raise InputError(f"{name} is required")
         v = torch.as_tensor(value, dtype=r.dtype, device=r.device)
         B = self._frames.shape[1]
         if not (v.shape == (3,) or (v.ndim == 2 and v.shape[-1] == 3 and v.shape[0] in (1, B))):
             expected = f"(3,) or ({B}, 3)" if self._batched else "(3,)"
             raise InputError(f"{name}: expected shape {expected}, got shape {tuple(v.shape)}")
+        return v
+
+    def _homogeneous(self, value, name: str, w: float) -> torch.Tensor:
+        """A link-frame point (w=1) or direction (w=0) as (4,) or (B,4) in the robot's dtype/device."""
+        v = self._local(value, name, w)
+        if v is None:
+            return self.robot._origin_h
         return torch.cat([v, v.new_full(v.shape[:-1] + (1,), w)], dim=-1)
+
+    # ---- the C++ path (compiled_rows) ------------------------------------------------------
+
+    @cached_property
+    def _frames_np(self) -> np.ndarray:
+        """(F,B,4,4) the frames as a C-contiguous float64 array: a view of them (CompiledKinematics sets it)."""
+        return np.ascontiguousarray(self._frames.detach().numpy())
+
+    def _compiled_local(self, value, name: str, w: float) -> np.ndarray | None:
+        """``value`` checked as ``_homogeneous`` checks it, as (1,3) or (B,3) for the C++ call; None where a
+        gradient must reach it (it requires grad, grad mode on): then the torch path takes the call."""
+        v = self._local(value, name, w)
+        if v is None:
+            return self.robot._origin_np
+        if v.requires_grad and torch.is_grad_enabled():
+            return None
+        return np.ascontiguousarray(v.detach().numpy()).reshape(-1, 3)
+
+    def _compiled_point(self, who: str, f: int, local: np.ndarray, w: float, jacobian: bool):
+        """(x (B,3), J (B,3,n) or None) of the vector [local; w] fixed in frame f, from tasks/_clearance.cpp."""
+        r = self.robot
+        try:
+            x, J = _rows_extension(who).point(self._frames_np, f, local, w, jacobian, r._dof_frames_np,
+                                              r._dof_axes_np, r._dof_revolute_np, r._ancestors_np)
+        except ValueError as err:   # the robot's arrays: the C++ names the argument
+            raise InputError(f"{who}, compiled_rows=True: {err}") from None
+        return self._out(torch.from_numpy(x)), None if J is None else self._out(torch.from_numpy(J))
 
     def _apply(self, f: int, v_h: torch.Tensor) -> torch.Tensor:
         """(B,4) frame f applied to a homogeneous (4,) or (B,4) vector."""
@@ -111,12 +167,17 @@ class Kinematics:
 
     def position(self, link: str, point=None) -> torch.Tensor:
         """(B,3) world position of ``point`` (3,) or (B,3), given in ``link``'s frame (default: its origin)."""
-        p = self._apply(self.robot._frame(link), self._homogeneous(point, "point", 1.0))
+        f = self.robot._frame(link)
+        if self.compiled_rows and (local := self._compiled_local(point, "point", 1.0)) is not None:
+            return self._compiled_point("position", f, local, 1.0, False)[0]
+        p = self._apply(f, self._homogeneous(point, "point", 1.0))
         return self._out(p[..., :3])
 
     def point_jacobian(self, link: str, point=None) -> torch.Tensor:
         """(B,3,n) d p_world / dq of ``point`` fixed in ``link``'s frame (default: its origin)."""
         f = self.robot._frame(link)
+        if self.compiled_rows and (local := self._compiled_local(point, "point", 1.0)) is not None:
+            return self._compiled_point("point_jacobian", f, local, 1.0, True)[1]
         return self._out(self._point_jacobian(f, self._homogeneous(point, "point", 1.0)))
 
     def _point_jacobian(self, f: int, point_h: torch.Tensor) -> torch.Tensor:
@@ -125,12 +186,17 @@ class Kinematics:
 
     def axis(self, link: str, axis_local) -> torch.Tensor:
         """(B,3) world direction of the link-fixed vector ``axis_local`` (3,) or (B,3)."""
-        a = self._apply(self.robot._frame(link), self._homogeneous(axis_local, "axis_local", 0.0))
+        f = self.robot._frame(link)
+        if self.compiled_rows and (local := self._compiled_local(axis_local, "axis_local", 0.0)) is not None:
+            return self._compiled_point("axis", f, local, 0.0, False)[0]
+        a = self._apply(f, self._homogeneous(axis_local, "axis_local", 0.0))
         return self._out(a[..., :3])
 
     def axis_jacobian(self, link: str, axis_local) -> torch.Tensor:
         """(B,3,n) d axis_world / dq: column j is ``z_j x a_world`` for revolute ancestors j, else 0."""
         f = self.robot._frame(link)
+        if self.compiled_rows and (local := self._compiled_local(axis_local, "axis_local", 0.0)) is not None:
+            return self._compiled_point("axis_jacobian", f, local, 0.0, True)[1]
         a = self._apply(f, self._homogeneous(axis_local, "axis_local", 0.0))   # (B,4), last entry 0
         return self._out(self._columns(a.unsqueeze(1), self.robot._ancestors_flat[f])[:, 0])
 
@@ -185,6 +251,8 @@ class Kinematics:
         """(B,3) world position of the end-effector point (``ee_link`` + ``tcp_offset``)."""
         if self._ee is not None:
             return self._ee
+        if self.compiled_rows:
+            return self._compiled_ee()[0]
         r = self.robot
         p = self._out(self._apply(r._ee_frame, r._tcp_h)[..., :3])
         # Kept for the next call unless it carries a graph: there two uses must stay two nodes, or
@@ -197,8 +265,16 @@ class Kinematics:
         """(B,3,n) point Jacobian of the end-effector point."""
         if self._ee_jac is not None:
             return self._ee_jac
+        if self.compiled_rows:
+            return self._compiled_ee()[1]
         r = self.robot
         J = self._out(self._point_jacobian(r._ee_frame, r._tcp_h))
         if not J.requires_grad:   # as in ee_position
             self._ee_jac = J
         return J
+
+    def _compiled_ee(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """ee_position and ee_jacobian from one C++ call, both kept for the step's next asks."""
+        r = self.robot
+        self._ee, self._ee_jac = self._compiled_point("ee_position", r._ee_frame, r._tcp_np, 1.0, True)
+        return self._ee, self._ee_jac

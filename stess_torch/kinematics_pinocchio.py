@@ -138,9 +138,7 @@ class CompiledKinematics(Kinematics):
 
     def __init__(self, robot: "Robot", q: torch.Tensor, batched: bool):
         frames = robot._pinocchio.frames(q.detach().numpy())
-        self._frames_np = frames
-        # Tasks with C++ rows (SphereClearance) use them on these frames when the robot asks for it.
-        self.compiled_rows = robot.compiled_rows
+        self._frames_np = frames   # the C++ rows read these (Kinematics.compiled_rows)
         super().__init__(robot, q, torch.from_numpy(frames), batched)
 
     def _jacobian_basis(self) -> torch.Tensor:

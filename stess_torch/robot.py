@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
 
+import numpy as np
 import pytorch_kinematics as pk
 import torch
 
@@ -146,15 +147,18 @@ class Robot:
         self._dof_revolute_np = self._dof_revolute.cpu().numpy()
         self._sphere_frames_np = self._sphere_frames.cpu().numpy()
         self._sphere_local_np = self._sphere_local_h.cpu().numpy()
-        # and for tasks' C++ rows (tasks/_clearance.cpp): the centres (S,3), which joints move each frame
+        # and for the C++ rows (tasks/_clearance.cpp): the centres (S,3), which joints move each frame, the
+        # end-effector point and a link's origin (1,3)
         self._sphere_local3_np = local.cpu().numpy()
         self._ancestors_np = (anc > 0).cpu().numpy()
+        self._tcp_np = self.tcp_offset.detach().cpu().to(torch.float64).numpy().reshape(1, 3)
+        self._origin_np = np.zeros((1, 3))
         # "torch" by default: Pinocchio's FK differs from it at 1e-16, which a chaotic Exp 2 roll-out
         # grows to 0.1 rad within a trial (docs/scale.md); "auto" is the fast path, opted into
         self._kinematics_mode = "torch"
         self._pinocchio = None            # the PinocchioChain, built on first use (False: not installed)
         self.pinocchio_max_batch = 8      # "auto": B <= 8 on Pinocchio (bench: the break-even is ~12-16)
-        self.compiled_rows = False        # with Pinocchio's frames, tasks that have C++ rows use them
+        self.compiled_rows = False        # on CPU float64 frames without gradients, the C++ rows (Kinematics)
 
     # ---- construction --------------------------------------------------------------------
 
@@ -300,9 +304,12 @@ class Robot:
         ``InputError`` here when it cannot be had (not installed, not CPU float64) and in
         ``kinematics`` for a q that requires grad.
 
-        ``compiled_rows``: where Pinocchio's frames are used, the tasks that have a C++ version of
-        their rows (``SphereClearance``) compute them from those frames in C++, equal to the torch
-        rows to rounding (not bit for bit); elsewhere (pytorch-kinematics, gradients) it has no effect.
+        ``compiled_rows``: wherever the frames are CPU float64 and carry no gradient (Pinocchio's
+        always; pytorch-kinematics' in any mode when q needs no gradient, ``Kinematics.compiled_rows``),
+        the end-effector, point and axis vectors and Jacobians and the tasks that have a C++ version
+        of their rows (``SphereClearance``) are computed from those frames in C++
+        (tasks/_clearance.cpp), equal to the torch results to rounding (not bit for bit); a step that
+        needs gradients, or runs on a GPU or in float32, gets the torch path unchanged.
         """
         if mode not in self.KINEMATICS_MODES:
             raise InputError(f"kinematics: unknown mode {mode!r}; expected one of {list(self.KINEMATICS_MODES)}")
@@ -310,9 +317,6 @@ class Robot:
             raise InputError(f"kinematics: max_batch must be an integer >= 1, got {max_batch!r}")
         if not isinstance(compiled_rows, bool):
             raise InputError(f"kinematics: compiled_rows must be true or false, got {compiled_rows!r}")
-        if compiled_rows and mode == "torch":   # it acts on Pinocchio's frames only: here it would do nothing
-            raise InputError("kinematics: compiled_rows=True works on Pinocchio's frames, which mode 'torch' never "
-                             "uses: use mode 'auto' or 'pinocchio'")
         chain = None
         if mode == "pinocchio":
             if not self._plain:
@@ -322,7 +326,7 @@ class Robot:
         self._kinematics_mode = mode
         self._pinocchio = chain
         self.pinocchio_max_batch = max_batch   # read in "auto" mode only
-        self.compiled_rows = compiled_rows     # read by CompiledKinematics' tasks only
+        self.compiled_rows = compiled_rows     # read by Kinematics.__init__
         return self
 
     def kinematics(self, q) -> Kinematics:

@@ -302,10 +302,15 @@ def test_missing_extension_is_an_input_error(robots, monkeypatch):
     assert task.compute(plain.kinematics(ref_robot.q_home[None])).e.shape == (1, 8)
 
 
-def test_compiled_rows_only_on_pinocchio_frames(robots):
-    """"auto" above max_batch runs pytorch-kinematics: no compiled rows there (topk's rows, unsorted)."""
+def test_compiled_rows_follow_the_frames(robots):
+    """"auto" above max_batch runs pytorch-kinematics: compiled rows there too (CPU float64, no grad);
+    a q that needs gradients gets pytorch-kinematics and the torch rows at any batch size."""
     robot = Robot.load("iiwa").use_kinematics("auto", max_batch=2, compiled_rows=True)
     q = random_q(robot, 4, seed=5)
-    assert robot.kinematics(q[:2]).compiled_rows and not robot.kinematics(q).compiled_rows
+    small, big = robot.kinematics(q[:2]), robot.kinematics(q)
+    assert type(small) is CompiledKinematics and small.compiled_rows
+    assert type(big) is not CompiledKinematics and big.compiled_rows
     q.requires_grad_(True)
-    assert not robot.kinematics(q[:1]).compiled_rows   # gradients: pytorch-kinematics, torch rows
+    assert not robot.kinematics(q[:1]).compiled_rows and not robot.kinematics(q).compiled_rows
+    with torch.no_grad():   # grad mode off: no gradient to carry
+        assert robot.kinematics(q).compiled_rows

@@ -115,7 +115,12 @@ def test_config_kinematics_options_reach_the_robot_and_bad_ones_name_the_key():
     default = use_config_kinematics(Robot.load("yumi_right"), compose_config(["exp=reach3d_avoid"]).robot)
     assert default._kinematics_args() == ("torch", 8, False)
     for override, key in (("robot.max_batch=0", "max_batch"), ("robot.compiled_rows=3", "compiled_rows"),
-                          ("robot.kinematics=fast", "unknown mode"),
-                          ("robot.compiled_rows=true", "compiled_rows=True works on Pinocchio's frames")):
+                          ("robot.kinematics=fast", "unknown mode")):
         with pytest.raises(ConfigError, match=rf"robot.kinematics=.*{key}"):
             use_config_kinematics(Robot.load("iiwa"), compose_config(["exp=reach3d_avoid", override]).robot)
+    # compiled_rows with the default kinematics: the C++ rows on pytorch-kinematics' frames
+    torch_rows = use_config_kinematics(Robot.load("iiwa"), compose_config(["exp=reach3d_avoid",
+                                                                           "robot.compiled_rows=true"]).robot)
+    assert torch_rows._kinematics_args() == ("torch", 8, True)
+    kin = torch_rows.kinematics(random_q(torch_rows, 2, seed=5))
+    assert type(kin) is Kinematics and kin.compiled_rows is True

@@ -30,7 +30,8 @@ robot:
                     # gradients, if installed: ~15x faster FK at B=1, equal to 1e-15, not bit for bit), or
                     # pinocchio (always; an error where it cannot be had). pip install -e '.[fast]'
   max_batch: 8      # auto: the largest batch that runs on Pinocchio
-  compiled_rows: false  # with Pinocchio's frames (kinematics auto/pinocchio), the clearance rows in C++ too (equal to 1e-12, not bit for bit)
+  compiled_rows: false  # the end-effector/point and clearance rows in C++ on CPU float64 frames without gradients, in any
+                        # kinematics mode (equal to 1e-12, not bit for bit; GPU, float32, gradients: the torch rows)
 
 hydra:
   run:

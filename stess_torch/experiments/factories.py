@@ -25,9 +25,9 @@ __all__ = ["make_policy", "make_learner", "register_learner", "LEARNERS", "use_c
 
 
 def use_config_kinematics(robot, cfg_robot):
-    """``robot.use_kinematics`` with the config's options (defaults: pytorch-kinematics); returns robot.
-
-    A bad value is a ConfigError naming the keys."""
+    """``robot.use_kinematics`` with the config's options (defaults: pytorch-kinematics, torch rows); returns
+    robot. ``robot.compiled_rows=true`` goes with any ``robot.kinematics`` (the C++ rows act wherever the
+    frames are CPU float64 without gradients). A bad value is a ConfigError naming the keys."""
     opts = {k: cfg_robot.get(k, d) for k, d in (("kinematics", "torch"), ("max_batch", 8), ("compiled_rows", False))}
     with config_context(", ".join(f"robot.{k}={v!r}" for k, v in opts.items())):
         return robot.use_kinematics(str(opts["kinematics"]), opts["max_batch"], opts["compiled_rows"])

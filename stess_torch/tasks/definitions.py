@@ -188,14 +188,15 @@ class PointOutsideSphere(_PointTask):
 _CLEARANCE = f"{__package__}._clearance"
 
 
-def _clearance_extension():
-    """The ``_clearance`` module (SphereClearance's C++ rows); ``InputError`` saying how to build it."""
+def _clearance_extension(who: str = "SphereClearance"):
+    """The ``_clearance`` module (the C++ rows: SphereClearance's, and Kinematics' points when
+    compiled_rows); ``InputError`` naming ``who`` and saying how to build it."""
     ext = sys.modules.get(_CLEARANCE)   # a dict look-up a step; a test hides the module there (None)
     if ext is None:
         try:
             ext = importlib.import_module(_CLEARANCE)
         except ImportError as e:
-            raise InputError(f"SphereClearance: compiled_rows=True needs the C++ extension {_CLEARANCE}, which "
+            raise InputError(f"{who}: compiled_rows=True needs the C++ extension {_CLEARANCE}, which "
                              f"is not built ({e}); build it with `pip install -e .` (pybind11 is a build "
                              "requirement) or, in a checkout with pybind11 installed, "
                              "`python setup.py build_ext --inplace`") from None
@@ -222,12 +223,15 @@ class SphereClearance(TaskDefinition):
     J = ∇sd_o(c_s)ᵀ J_s. ``n_closest`` keeps only the k closest pairs per batch
     element: a fixed-size level whose QP objects can be reused across steps.
 
-    On a robot with ``use_kinematics(..., compiled_rows=True)``, wherever its frames come
-    from Pinocchio (a ``CompiledKinematics``), the rows are computed from those frames in
-    C++ (``tasks/_clearance.cpp``; ~15x fewer µs at B = 1): equal to the torch rows to
-    ~1e-12, not bit for bit, and with ``n_closest`` the kept rows come sorted by e (ties by
-    row number), where the torch path's order is topk's. Without the built extension such a
-    step raises ``InputError``.
+    On a robot with ``use_kinematics(..., compiled_rows=True)``, wherever its frames are CPU
+    float64 with no gradient to carry (``kin.compiled_rows``: Pinocchio's, a
+    ``CompiledKinematics``, and pytorch-kinematics' when q needs no gradient, in any mode),
+    the rows are computed from those frames in C++ (``tasks/_clearance.cpp``; ~15x fewer
+    µs at B = 1): equal to the torch rows to ~1e-12, not bit for bit, and with
+    ``n_closest`` the kept rows come sorted by e (ties by row number), where the torch
+    path's order is topk's. A step that needs gradients, or runs on a GPU
+    or in float32, gets the torch rows. Without the built extension such a step raises
+    ``InputError``.
     """
 
     def __init__(self, obstacles, radii, margin: float = 0.0, n_closest: int | None = None):
@@ -290,7 +294,7 @@ class SphereClearance(TaskDefinition):
         return TaskRows(e, J, *_interval(e, self.margin, INF, self.dim))
 
     def _compiled_rows(self, kin) -> TaskRows:
-        """The rows in C++ from a CompiledKinematics' frames (an unbatched one gives B = 1 rows)."""
+        """The rows in C++ from the kinematics' frames (kin._frames_np; an unbatched one gives B = 1 rows)."""
         r = kin.robot
         r._require_spheres()
         kinds, params, radii = self._obstacle_arrays()
