@@ -1,6 +1,6 @@
 """Benchmarks of a control step on the YuMi stack, as medians, with the machine noted.
 
-    python scripts/bench.py [--json FILE] [--steps 300] [--quick]
+    python scripts/bench.py [--json FILE] [--steps 300] [--quick] [--peers-only]
 
 The stack (docs/scale.md, "Performance"): level 1 joint limits (+ velocity
 limits), level 2 clearance of the arm's spheres from a plate, level 3 a 3-row
@@ -22,7 +22,8 @@ Figures (µs per control step unless noted):
   cascade_proxsuite_compiled_us, step_us_b1_compiled, cascade_b16   the same with the cascade's level
                         loop in C++ (+solver.compiled=true, when built); the peer rounds time it as
                         "ours_compiled" and, with Pinocchio, "ours_auto_compiled" (both; with the C++
-                        clearance rows too, robot.compiled_rows=true: "ours_auto_compiled_rows"), and at B=1024
+                        clearance and end-effector rows too, robot.compiled_rows=true: "ours_auto_compiled_rows"),
+                        and at B=1024 (with the C++ rows on pytorch-kinematics' frames: "ours_compiled_rows_B1024")
   peers                 the same step by pink (+ DAQP) and mink on the same arm (scripts/bench_peers.py:
                         the task sets, what each lacks), in interleaved rounds with ours from the same
                         start: {"step_us": medians, "round_medians_us", "setup", "skipped": reasons};
@@ -66,6 +67,7 @@ import torch  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_cascade import bench_cascade, compiled_available, time_solver
 
+from stess_torch.errors import InputError
 from stess_torch.geometry import Box, axis_rotation
 from stess_torch.hierarchy import CascadeSolver, Level
 from stess_torch.hierarchy.task_hierarchy import TaskHierarchy
@@ -195,12 +197,26 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
     # At B=big: one thread (the C++ loop serial), and both cores of this machine (torch's threads and
     # the C++ loop's, which splits the batch in fixed chunks: the same answers, ProxsuiteBackend).
     cores = os.cpu_count() or 1
+    # and with the C++ clearance/end-effector rows on pytorch-kinematics' frames (robot.compiled_rows=true)
+    rows_robot = None
+    if compiled and rows_compiled_available():
+        try:
+            rows_robot = robot.to().use_kinematics("torch", compiled_rows=True)
+        except InputError as e:   # a checkout from before they acted on pytorch-kinematics' frames
+            out["skipped"][f"ours_compiled_rows_B{big}"] = str(e)
     if big:
         times[f"ours_B{big}_arm_steps_per_s"] = []
         if compiled:
             times[f"ours_compiled_B{big}_arm_steps_per_s"] = []
             if cores > 1:
                 times[f"ours_compiled_{cores}threads_B{big}_arm_steps_per_s"] = []
+            if rows_robot is not None:
+                times[f"ours_compiled_rows_B{big}_arm_steps_per_s"] = []
+                if cores > 1:
+                    times[f"ours_compiled_rows_{cores}threads_B{big}_arm_steps_per_s"] = []
+            else:
+                out["skipped"].setdefault(f"ours_compiled_rows_B{big}", "the C++ clearance rows are not built "
+                                          "(python setup.py build_ext --inplace)")
     with torch.inference_mode():
         for _ in range(rounds):
             for name, make in makers.items():
@@ -220,11 +236,53 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
                     if cores > 1:
                         times[f"ours_compiled_{cores}threads_B{big}_arm_steps_per_s"].append(
                             whole_step_rate(robot, {**c_solver, "num_threads": cores}, big, 10, threads=cores))
+                    if rows_robot is not None:
+                        times[f"ours_compiled_rows_B{big}_arm_steps_per_s"].append(
+                            whole_step_rate(rows_robot, {**c_solver, "num_threads": 1}, big, 10))
+                        if cores > 1:
+                            times[f"ours_compiled_rows_{cores}threads_B{big}_arm_steps_per_s"].append(
+                                whole_step_rate(rows_robot, {**c_solver, "num_threads": cores}, big, 10,
+                                                threads=cores))
     out["round_medians_us"] = times
     out["step_us"] = {k: float(np.median(v)) for k, v in times.items()}
     out["round_medians_cpu_us"] = cpu
     out["step_cpu_us"] = {k: float(np.median(v)) for k, v in cpu.items()}
     return out
+
+
+def peer_ratios(peers: dict, big: int | None) -> dict:
+    """Ours over pink's and mink's B=1 step (µs, wall and CPU), and our arm-steps/s at B=big over their
+    single-arm steps/s, each from the same interleaved rounds (peer_rounds)."""
+    ratios = {}
+    cores = os.cpu_count() or 1
+    for name in ("pink", "mink"):
+        if name not in peers["step_us"]:
+            continue
+        for ours_name in ("ours", "ours_auto", "ours_compiled", "ours_auto_compiled", "ours_auto_compiled_rows"):
+            if ours_name in peers["step_us"]:
+                ratios[f"step_us_b1_{ours_name}_over_{name}"] = peers["step_us"][ours_name] / peers["step_us"][name]
+                ratios[f"step_cpu_us_b1_{ours_name}_over_{name}"] = (peers["step_cpu_us"][ours_name]
+                                                                    / peers["step_cpu_us"][name])
+        if big:
+            for ours_name in ("ours", "ours_compiled", f"ours_compiled_{cores}threads", "ours_compiled_rows",
+                              f"ours_compiled_rows_{cores}threads"):
+                key = f"{ours_name}_B{big}_arm_steps_per_s"
+                if key in peers["step_us"]:
+                    ratios[f"arm_steps_per_s_B{big}_{ours_name}_over_{name}_B1"] = \
+                        peers["step_us"][key] / (1e6 / peers["step_us"][name])
+    return ratios
+
+
+def peer_targets(peers: dict, ratios: dict) -> dict:
+    """The control step's targets (issue 14) for the variants that were measured."""
+    targets = {}
+    for name, us in peers["step_us"].items():
+        if name.startswith("ours") and "arm_steps" not in name:
+            targets[f"peers.step_us.{name} <= 250"] = us <= 250
+    for key, ratio in ratios.items():
+        if key.startswith("arm_steps_per_s_B1024_") and key.endswith("_over_pink_B1"):
+            targets[f"{key} >= 10"] = ratio >= 10
+    return targets
 
 
 def rows_compiled_available() -> bool:
@@ -376,6 +434,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--json", type=Path, help="write the figures here")
     ap.add_argument("--steps", type=int, default=300, help="timed control steps per figure")
     ap.add_argument("--quick", action="store_true", help="fewer steps and B up to 64 (a smoke run)")
+    ap.add_argument("--peers-only", action="store_true",
+                    help="only the interleaved rounds of our B=1 variants against pink and mink, and (unless "
+                         "--quick) our B=1024 variants' arm-steps/s in the same rounds, with their ratios")
     ap.add_argument("--table1", default="", help="also time reproduce_reach.py for these sims, e.g. kinematic,bullet")
     ap.add_argument("--workers", default="", help="also time a short run with workers=1 and one per core (a sim)")
     ap.add_argument("--self-collision", action="store_true",
@@ -392,6 +453,12 @@ def main(argv=None) -> dict:
                              "python": platform.python_version(), "torch": torch.__version__,
                              "torch_threads": torch.get_num_threads(),
                              "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY")}}
+    if args.peers_only:
+        big = None if args.quick else 1024
+        peers = out["peers"] = peer_rounds(robot, steps, 1 if args.quick else 5, big)
+        out["ratios"] = peer_ratios(peers, big)
+        out["targets"] = peer_targets(peers, out["ratios"])
+        return _report(out, args.json)
     q = robot.q_home.unsqueeze(0)
 
     def fk_jac():
@@ -469,22 +536,7 @@ def main(argv=None) -> dict:
         f"steps_per_s_B{batches[-1]}_over_B1_{best}": out["steps_per_s"][best][str(batches[-1])]
         / out["steps_per_s"][best]["1"],
     }
-    for name in ("pink", "mink"):
-        if name in peers["step_us"]:
-            out["ratios"][f"step_us_b1_ours_over_{name}"] = peers["step_us"]["ours"] / peers["step_us"][name]
-            out["ratios"][f"step_cpu_us_b1_ours_over_{name}"] = peers["step_cpu_us"]["ours"] / peers["step_cpu_us"][name]
-            for ours_name in ("ours_auto", "ours_compiled", "ours_auto_compiled", "ours_auto_compiled_rows"):
-                if ours_name in peers["step_us"]:
-                    out["ratios"][f"step_us_b1_{ours_name}_over_{name}"] = (peers["step_us"][ours_name]
-                                                                           / peers["step_us"][name])
-                    out["ratios"][f"step_cpu_us_b1_{ours_name}_over_{name}"] = (peers["step_cpu_us"][ours_name]
-                                                                               / peers["step_cpu_us"][name])
-            if big:
-                for ours_name in ("ours", "ours_compiled", f"ours_compiled_{os.cpu_count() or 1}threads"):
-                    key = f"{ours_name}_B{big}_arm_steps_per_s"
-                    if key in peers["step_us"]:
-                        out["ratios"][f"arm_steps_per_s_B{big}_{ours_name}_over_{name}_B1"] = \
-                            peers["step_us"][key] / (1e6 / peers["step_us"][name])
+    out["ratios"].update(peer_ratios(peers, big))
     # The batching ratio from interleaved rounds (B=1, then B=max, repeated), so that both sides
     # of each ratio see the same load on a shared machine; the median over rounds.
     big = batches[-1]
@@ -529,17 +581,16 @@ def main(argv=None) -> dict:
         if isinstance(out.get(key), float):
             targets[f"{key} <= 60"] = out[key] <= 60
     targets["daqp_over_hierarchy_floor <= 3"] = out["ratios"]["daqp_over_hierarchy_floor"] <= 3
-    for name, us in peers["step_us"].items():
-        if name.startswith("ours") and "arm_steps" not in name:
-            targets[f"peers.step_us.{name} <= 250"] = us <= 250
-    for key, ratio in out["ratios"].items():
-        if key.startswith("arm_steps_per_s_B1024_") and key.endswith("_over_pink_B1"):
-            targets[f"{key} >= 10"] = ratio >= 10
+    targets.update(peer_targets(peers, out["ratios"]))
     out["targets"] = targets
+    return _report(out, args.json)
+
+
+def _report(out: dict, path: Path | None) -> dict:
     text = json.dumps(out, indent=2)
     print(text)
-    if args.json:
-        args.json.write_text(text)
+    if path:
+        path.write_text(text)
     return out
 
 
