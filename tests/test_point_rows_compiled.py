@@ -256,6 +256,33 @@ def test_float32_robot_takes_the_torch_rows(robots, spy):
     assert spy.calls == {"point": 0, "rows": 0}
 
 
+def test_differentiable_roll_out_mixes_the_paths_and_keeps_its_gradient(robots):
+    """A differentiable 3-step roll-out from a constant q0 towards a target that requires grad: at q0 the
+    frames carry no gradient (C++ rows, constants of the graph), from q1 on they do (torch rows). The
+    gradient of the final end-effector position with respect to the target equals the default robot's."""
+    from stess_torch.tasks import JointLimitDynamics, JointPositions
+
+    grads = {}
+    for label in ("ref", "torch"):
+        robot = robots["yumi_right"][label]
+        target = torch.tensor([0.45, -0.25, 0.2], dtype=torch.float64, requires_grad=True)
+        reach = Task("reach", PointPosition(target), FirstOrder(2.0))
+        limits = Task("limits", JointPositions.for_robot(robot, margin=0.05), JointLimitDynamics(5.0, robot.qd_max))
+        clearance = Task("avoid_plate", SphereClearance.for_robot(robot, [PLATE], margin=0.01, n_closest=8),
+                         FirstOrder(5.0))
+        h = TaskHierarchy(robot, [limits, clearance, reach], solver="daqp", differentiable=True)
+        q = robot.q_home.unsqueeze(0).repeat(2, 1)
+        q[1] += 0.03
+        kinds = []
+        for _ in range(3):
+            kinds.append(robot.kinematics(q).compiled_rows)
+            q = q + 0.05 * h(q)
+        (grads[label],) = torch.autograd.grad(robot.kinematics(q).ee_position().sum(), target)
+        assert kinds == ([False] * 3 if label == "ref" else [True, False, False])
+    assert grads["ref"].abs().max() > 0.01
+    np.testing.assert_allclose(grads["torch"].numpy(), grads["ref"].numpy(), atol=1e-10, rtol=0)
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
 def test_gpu_robot_takes_the_torch_rows(robots, spy):
     robot = load("panda").to(device="cuda").use_kinematics("torch", compiled_rows=True)
