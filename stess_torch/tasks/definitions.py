@@ -227,11 +227,11 @@ class SphereClearance(TaskDefinition):
     float64 with no gradient to carry (``kin.compiled_rows``: Pinocchio's, a
     ``CompiledKinematics``, and pytorch-kinematics' when q needs no gradient, in any mode),
     the rows are computed from those frames in C++ (``tasks/_clearance.cpp``; ~15x fewer
-    µs at B = 1): equal to the torch rows to ~1e-12, not bit for bit, and with
-    ``n_closest`` the kept rows come sorted by e (ties by row number), where the torch
-    path's order is topk's. A step that needs gradients, or runs on a GPU
-    or in float32, gets the torch rows. Without the built extension such a step raises
-    ``InputError``.
+    µs at B = 1, ~4.2 -> ~0.95 µs an arm at B = 1024): equal to the torch rows to ~1e-12,
+    not bit for bit, and with ``n_closest`` the kept rows come sorted by e (ties by row
+    number), where the torch path's order is topk's. A step that needs gradients, or runs
+    on a GPU or in float32, gets the torch rows. Without the built extension such a step
+    raises ``InputError``.
     """
 
     def __init__(self, obstacles, radii, margin: float = 0.0, n_closest: int | None = None):
