@@ -3,11 +3,15 @@
 * stess_torch/hierarchy/backends/_cascade.cpp, the compiled cascade: needs pybind11, ProxSuite's
   headers (shipped in the proxsuite wheel under site-packages/cmeel.prefix/include) and Eigen's
   (the cmeel-eigen wheel, cmeel.prefix/include/eigen3);
-* stess_torch/tasks/_clearance.cpp, SphereClearance's rows on Pinocchio's frames: needs pybind11 only.
+* stess_torch/tasks/_clearance.cpp, SphereClearance's rows on the compiled kinematics' frames: needs
+  pybind11 only;
+* stess_torch/_chain.cpp, the chain's forward kinematics for a batch of arms (``Robot.use_kinematics
+  ("compiled")``, compiled_chain.py): needs pybind11 only.
 
 pyproject's build requirements bring all three into an isolated build. Without them, or when
 a compile fails, the package installs without that extension (``optional=True``) and
-``ProxsuiteBackend(compiled=True)`` / ``compiled_rows=True`` say how to build it.
+``ProxsuiteBackend(compiled=True)`` / ``compiled_rows=True`` / ``use_kinematics("compiled")`` say how
+to build it.
 """
 
 from __future__ import annotations
@@ -40,8 +44,8 @@ def _pybind11_include() -> str | None:
     try:
         import pybind11
     except ImportError:
-        print("stess_torch: pybind11 not found; building without the compiled cascade "
-              "and the compiled clearance rows", file=sys.stderr)
+        print("stess_torch: pybind11 not found; building without the compiled cascade, "
+              "the compiled clearance rows and the compiled chain", file=sys.stderr)
         return None
     return pybind11.get_include()
 
@@ -84,6 +88,14 @@ if pybind11_include is not None:   # no Eigen or ProxSuite: it builds wherever p
     ext_modules.append(Extension(
         "stess_torch.tasks._clearance",
         ["stess_torch/tasks/_clearance.cpp"],
+        include_dirs=[pybind11_include],
+        language="c++",
+        extra_compile_args=_FLAGS,
+        optional=True,
+    ))
+    ext_modules.append(Extension(
+        "stess_torch._chain",
+        ["stess_torch/_chain.cpp"],
         include_dirs=[pybind11_include],
         language="c++",
         extra_compile_args=_FLAGS,
