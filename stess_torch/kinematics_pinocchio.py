@@ -6,11 +6,12 @@ Pinocchio model built from the robot's own pytorch-kinematics chain (same frames
 same float64 offsets, same joint axes), so the two agree to rounding (1e-15 here;
 tests/test_kinematics_pinocchio.py holds them to 1e-12 on every known robot).
 ``CompiledKinematics`` is a :class:`~stess_torch.kinematics.Kinematics` whose frames
-come from it and whose Jacobian basis and sphere centres are built in NumPy: every
-task sees the same interface and gets torch tensors.
+come from a chain object with ``frames(q)`` (this ``PinocchioChain``, or our C++
+``CompiledChain`` of compiled_chain.py) and whose Jacobian basis and sphere centres are
+built in NumPy: every task sees the same interface and gets torch tensors.
 
 It has no gradients, runs on the CPU and in float64 only; ``Robot.kinematics``
-decides when it is used (``Robot.use_kinematics``).
+decides when it is used, and with which chain (``Robot.use_kinematics``).
 """
 
 from __future__ import annotations
@@ -131,13 +132,15 @@ def _cross_cols(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 class CompiledKinematics(Kinematics):
-    """:class:`Kinematics` from Pinocchio's frames, its Jacobian basis and sphere centres in NumPy.
+    """:class:`Kinematics` from a compiled chain's frames, its Jacobian basis and sphere centres in NumPy.
 
-    Same outputs as the pytorch-kinematics path (to rounding), no autograd graph.
+    ``chain``: a ``PinocchioChain`` or a ``CompiledChain``, anything whose ``frames(q)`` gives the
+    (F,B,4,4) world frames at q (B,n) in pytorch-kinematics' frame order. Same outputs as the
+    pytorch-kinematics path (to rounding), no autograd graph.
     """
 
-    def __init__(self, robot: "Robot", q: torch.Tensor, batched: bool):
-        frames = robot._pinocchio.frames(q.detach().numpy())
+    def __init__(self, robot: "Robot", q: torch.Tensor, batched: bool, chain):
+        frames = chain.frames(q.detach().numpy())
         self._frames_np = frames
         # Tasks with C++ rows (SphereClearance) use them on these frames when the robot asks for it.
         self.compiled_rows = robot.compiled_rows

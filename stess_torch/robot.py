@@ -24,6 +24,7 @@ import pytorch_kinematics as pk
 import torch
 
 from .errors import InputError, UnknownLinkError
+from .compiled_chain import CompiledChain, load_extension as _chain_extension
 from .kinematics import Kinematics
 from .kinematics_pinocchio import CompiledKinematics, PinocchioChain, pinocchio_available
 from .robots import KNOWN_ROBOTS
@@ -153,8 +154,10 @@ class Robot:
         # grows to 0.1 rad within a trial (docs/scale.md); "auto" is the fast path, opted into
         self._kinematics_mode = "torch"
         self._pinocchio = None            # the PinocchioChain, built on first use (False: not installed)
-        self.pinocchio_max_batch = 8      # "auto": B <= 8 on Pinocchio (bench: the break-even is ~12-16)
-        self.compiled_rows = False        # with Pinocchio's frames, tasks that have C++ rows use them
+        self._compiled_chain = None       # "compiled": the CompiledChain (C++ FK), built on first use
+        self.pinocchio_max_batch = 8      # "auto"/"compiled": B <= 8 on the compiled chain (the break-even
+                                          # with pytorch-kinematics is ~12-16 on Pinocchio)
+        self.compiled_rows = False        # with a compiled chain's frames, tasks that have C++ rows use them
 
     # ---- construction --------------------------------------------------------------------
 
@@ -283,11 +286,11 @@ class Robot:
     def static_radii(self) -> torch.Tensor:
         return torch.tensor([s.radius for s in self.static_spheres], dtype=self.dtype, device=self.device)
 
-    KINEMATICS_MODES = ("auto", "torch", "pinocchio")
+    KINEMATICS_MODES = ("auto", "torch", "pinocchio", "compiled")
 
     @property
     def kinematics_mode(self) -> str:
-        """"torch", "auto" or "pinocchio" (``use_kinematics``)."""
+        """"torch", "auto", "pinocchio" or "compiled" (``use_kinematics``)."""
         return self._kinematics_mode
 
     def use_kinematics(self, mode: str = "auto", max_batch: int = 8, compiled_rows: bool = False) -> "Robot":
@@ -298,11 +301,15 @@ class Robot:
         CPU in float64 when q needs no gradient and Pinocchio is installed, else pytorch-kinematics;
         the two agree to ~1e-15. "pinocchio": Pinocchio for every call, any batch size; raises
         ``InputError`` here when it cannot be had (not installed, not CPU float64) and in
-        ``kinematics`` for a q that requires grad.
+        ``kinematics`` for a q that requires grad. "compiled": as "auto", with our C++ chain
+        (compiled_chain.py, ``_chain.cpp``: the frames of the whole batch in one call) in place
+        of Pinocchio; it needs that extension built and raises ``InputError`` here, saying how to
+        build it, when it is not (no silent fallback); the two agree to ~1e-16.
 
-        ``compiled_rows``: where Pinocchio's frames are used, the tasks that have a C++ version of
-        their rows (``SphereClearance``) compute them from those frames in C++, equal to the torch
-        rows to rounding (not bit for bit); elsewhere (pytorch-kinematics, gradients) it has no effect.
+        ``compiled_rows``: where a compiled chain's frames are used (Pinocchio's or ours), the tasks
+        that have a C++ version of their rows (``SphereClearance``) compute them from those frames in
+        C++, equal to the torch rows to rounding (not bit for bit); elsewhere (pytorch-kinematics,
+        gradients) it has no effect.
         """
         if mode not in self.KINEMATICS_MODES:
             raise InputError(f"kinematics: unknown mode {mode!r}; expected one of {list(self.KINEMATICS_MODES)}")
@@ -310,18 +317,21 @@ class Robot:
             raise InputError(f"kinematics: max_batch must be an integer >= 1, got {max_batch!r}")
         if not isinstance(compiled_rows, bool):
             raise InputError(f"kinematics: compiled_rows must be true or false, got {compiled_rows!r}")
-        if compiled_rows and mode == "torch":   # it acts on Pinocchio's frames only: here it would do nothing
-            raise InputError("kinematics: compiled_rows=True works on Pinocchio's frames, which mode 'torch' never "
-                             "uses: use mode 'auto' or 'pinocchio'")
+        if compiled_rows and mode == "torch":   # it acts on a compiled chain's frames only: here it would do nothing
+            raise InputError("kinematics: compiled_rows=True works on a compiled chain's frames (Pinocchio's or "
+                             "the C++ chain's), which mode 'torch' never uses: use mode 'auto', 'pinocchio' "
+                             "or 'compiled'")
         chain = None
         if mode == "pinocchio":
             if not self._plain:
                 raise InputError(f"kinematics='pinocchio' runs on the CPU in float64; robot {self.name!r} is "
                                  f"{self.dtype} on {self.device}: use 'auto' or 'torch'")
             chain = PinocchioChain(self)      # raises InputError when Pinocchio is not installed
+        elif mode == "compiled":
+            _chain_extension()                # fail fast: InputError saying how to build it
         self._kinematics_mode = mode
         self._pinocchio = chain
-        self.pinocchio_max_batch = max_batch   # read in "auto" mode only
+        self.pinocchio_max_batch = max_batch   # read in "auto" and "compiled" modes only
         self.compiled_rows = compiled_rows     # read by CompiledKinematics' tasks only
         return self
 
@@ -344,9 +354,15 @@ class Robot:
                                      "use 'auto' (pytorch-kinematics where gradients are needed) or 'torch'")
                 if not self._pinocchio:   # unpickled: build it again (it was there when asked for)
                     self._pinocchio = PinocchioChain(self)
-                return CompiledKinematics(self, q2, batched)
-            if not grad and q2.shape[0] <= self.pinocchio_max_batch and self._auto_chain():
-                return CompiledKinematics(self, q2, batched)
+                return CompiledKinematics(self, q2, batched, self._pinocchio)
+            if not grad and q2.shape[0] <= self.pinocchio_max_batch:
+                if mode == "compiled":
+                    if self._plain:
+                        if self._compiled_chain is None:   # first use, or unpickled
+                            self._compiled_chain = CompiledChain(self)
+                        return CompiledKinematics(self, q2, batched, self._compiled_chain)
+                elif self._auto_chain():
+                    return CompiledKinematics(self, q2, batched, self._pinocchio)
         return Kinematics(self, q2, self._chain.forward_kinematics_tensor(q2), batched)
 
     @property
@@ -361,9 +377,10 @@ class Robot:
         return self._pinocchio is not False
 
     def __getstate__(self) -> dict:
-        # Pinocchio's model is rebuilt where the robot is unpickled (worker processes)
+        # Pinocchio's model and the C++ chain are rebuilt where the robot is unpickled (worker processes)
         state = self.__dict__.copy()
         state["_pinocchio"] = None
+        state["_compiled_chain"] = None
         return state
 
     @staticmethod

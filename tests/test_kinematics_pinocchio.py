@@ -116,6 +116,6 @@ def test_config_kinematics_options_reach_the_robot_and_bad_ones_name_the_key():
     assert default._kinematics_args() == ("torch", 8, False)
     for override, key in (("robot.max_batch=0", "max_batch"), ("robot.compiled_rows=3", "compiled_rows"),
                           ("robot.kinematics=fast", "unknown mode"),
-                          ("robot.compiled_rows=true", "compiled_rows=True works on Pinocchio's frames")):
+                          ("robot.compiled_rows=true", "compiled_rows=True works on a compiled chain's frames")):
         with pytest.raises(ConfigError, match=rf"robot.kinematics=.*{key}"):
             use_config_kinematics(Robot.load("iiwa"), compose_config(["exp=reach3d_avoid", override]).robot)
