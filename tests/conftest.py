@@ -37,3 +37,10 @@ def require_compiled_clearance() -> None:
     from stess_torch.tasks.definitions import _clearance_extension
 
     _require_extension(_clearance_extension, "the compiled clearance rows")
+
+
+def require_compiled_chain() -> None:
+    """The C++ chain (stess_torch/_chain.cpp, kinematics mode "compiled"; pybind11's headers only)."""
+    from stess_torch.compiled_chain import load_extension
+
+    _require_extension(load_extension, "the compiled chain")
