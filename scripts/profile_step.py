@@ -1,6 +1,6 @@
 """Where the microseconds of one control step go, at B=1 (docs/scale.md, "Performance").
 
-    python scripts/profile_step.py [--steps 400] [--rounds 5] [--kinematics auto] [--compiled] [--compiled-rows]
+    python scripts/profile_step.py [--steps 400] [--rounds 5] [--kinematics auto|compiled] [--compiled] [--compiled-rows]
 
 The step of an Exp 2 roll-out (kinematic sim): FK and Jacobians, the task rows of each
 level (joint limits, plate clearance, the RBF policy's reach), the cascade (ProxSuite),
@@ -41,10 +41,11 @@ def main(argv=None):
     ap.add_argument("--wall", action="store_true", help="wall time (default: this process's CPU time, "
                     "which other users of a shared machine do not inflate)")
     ap.add_argument("--json", type=Path)
-    ap.add_argument("--kinematics", default="torch", choices=["torch", "auto", "pinocchio"],
-                    help="Robot.use_kinematics: pytorch-kinematics (default) or the compiled FK")
+    ap.add_argument("--kinematics", default="torch", choices=["torch", "auto", "pinocchio", "compiled"],
+                    help="Robot.use_kinematics: pytorch-kinematics (default) or the compiled FK (auto, "
+                         "pinocchio: Pinocchio's; compiled: the C++ chain, _chain.cpp)")
     ap.add_argument("--compiled-rows", action="store_true",
-                    help="with Pinocchio's frames, the clearance rows in C++ (robot.compiled_rows=true)")
+                    help="with a compiled chain's frames, the clearance rows in C++ (robot.compiled_rows=true)")
     ap.add_argument("--compiled", action="store_true",
                     help="the cascade's level loop in C++ (ProxsuiteBackend(compiled=True), +solver.compiled=true)")
     args = ap.parse_args(argv)
