@@ -27,10 +27,12 @@ view_port: 8080     # the live view's port on 127.0.0.1
 robot:
   ee_link: null     # another end-effector link of the robot's URDF (null: the robot's own)
   kinematics: torch # FK: torch (pytorch-kinematics), auto (Pinocchio for batches of <= 8 arms on the CPU without
-                    # gradients, if installed: ~15x faster FK at B=1, equal to 1e-15, not bit for bit), or
-                    # pinocchio (always; an error where it cannot be had). pip install -e '.[fast]'
-  max_batch: 8      # auto: the largest batch that runs on Pinocchio
-  compiled_rows: false  # with Pinocchio's frames (kinematics auto/pinocchio), the clearance rows in C++ too (equal to 1e-12, not bit for bit)
+                    # gradients, if installed: ~15x faster FK at B=1, equal to 1e-15, not bit for bit),
+                    # pinocchio (always; an error where it cannot be had; pip install -e '.[fast]'), or
+                    # compiled (as auto, with our C++ chain, stess_torch/_chain.cpp, in place of Pinocchio: the
+                    # batch's frames in one call, ~3 us for 10 arms; equal to 1e-16; an error if not built)
+  max_batch: 8      # auto/compiled: the largest batch that runs on the compiled chain
+  compiled_rows: false  # with a compiled chain's frames (kinematics auto/pinocchio/compiled), the clearance rows in C++ too (equal to 1e-12, not bit for bit)
 
 hydra:
   run:

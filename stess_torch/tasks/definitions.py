@@ -223,8 +223,9 @@ class SphereClearance(TaskDefinition):
     element: a fixed-size level whose QP objects can be reused across steps.
 
     On a robot with ``use_kinematics(..., compiled_rows=True)``, wherever its frames come
-    from Pinocchio (a ``CompiledKinematics``), the rows are computed from those frames in
-    C++ (``tasks/_clearance.cpp``; ~15x fewer µs at B = 1): equal to the torch rows to
+    from a compiled chain (Pinocchio's or the C++ one: a ``CompiledKinematics``), the rows
+    are computed from those frames in C++ (``tasks/_clearance.cpp``; ~15x fewer µs at
+    B = 1): equal to the torch rows to
     ~1e-12, not bit for bit, and with ``n_closest`` the kept rows come sorted by e (ties by
     row number), where the torch path's order is topk's. Without the built extension such a
     step raises ``InputError``.
