@@ -26,7 +26,8 @@ from test_robot import ROBOTS, YUMI_URDF, BulletArm, fd_jacobian, load, random_q
 require_compiled_chain()   # CI builds it (pip install -e .): there this module runs, or fails
 
 TOL = 1e-12
-needs_pinocchio = pytest.mark.skipif(not pinocchio_available(), reason="the 'fast' extra (package pin) is not installed")
+needs_pinocchio = pytest.mark.skipif(not pinocchio_available(),
+                                     reason="the 'fast' extra (package pin) is not installed")
 
 
 @pytest.fixture(scope="module")
@@ -323,8 +324,9 @@ def test_bad_chain_arrays_are_errors_naming_the_argument():
     shifted[2, 3, 0] = 0.5
     nan = np.tile(np.eye(4), (3, 1, 1))
     nan[0, 0, 3] = np.nan
-    cases = [("offsets", np.zeros((3, 3, 4)), r"\(F,4,4\)"), ("offsets", np.tile(np.eye(4), (3, 1, 1)).astype(np.float32),
-              "float32"), ("offsets", np.asfortranarray(np.tile(np.eye(4), (3, 1, 1))), "not C-contiguous"),
+    cases = [("offsets", np.zeros((3, 3, 4)), r"\(F,4,4\)"),
+             ("offsets", np.tile(np.eye(4), (3, 1, 1)).astype(np.float32), "float32"),
+             ("offsets", np.asfortranarray(np.tile(np.eye(4), (3, 1, 1))), "not C-contiguous"),
              ("offsets", turned, "frame 1: the rotation block is not orthonormal"),
              ("offsets", shifted, "frame 2: the bottom row"), ("offsets", nan, "frame 0 has a non-finite entry"),
              ("parents", np.array([-1, 1, 1]), "frame 1 has parent 1"),
@@ -361,5 +363,6 @@ def test_missing_extension_is_an_input_error_saying_how_to_build_it(monkeypatch)
     with pytest.raises(InputError, match="build_ext"):   # a worker that unpickles it without the build
         pickle.loads(pickle.dumps(robot)).kinematics(robot.q_home)
     with pytest.raises(ConfigError, match=r"robot.kinematics='compiled'.*needs the C\+\+ extension"):
-        use_config_kinematics(Robot.load("iiwa"), compose_config(["exp=reach3d_avoid", "robot.kinematics=compiled"]).robot)
+        use_config_kinematics(Robot.load("iiwa"),
+                              compose_config(["exp=reach3d_avoid", "robot.kinematics=compiled"]).robot)
     assert type(Robot.load("iiwa").use_kinematics("auto").kinematics(robot.q_home)) in (Kinematics, CompiledKinematics)
