@@ -1,6 +1,6 @@
 """Where the microseconds of one control step go, at B=1 (docs/scale.md, "Performance").
 
-    python scripts/profile_step.py [--steps 400] [--rounds 5] [--kinematics auto] [--compiled] [--compiled-rows]
+    python scripts/profile_step.py [--steps 400] [--rounds 5] [--kinematics auto|compiled] [--compiled] [--compiled-rows]
 
 The step of an Exp 2 roll-out (kinematic sim): FK and Jacobians, the task rows of each
 level (joint limits, plate clearance, the RBF policy's reach), the cascade (ProxSuite),
@@ -41,8 +41,9 @@ def main(argv=None):
     ap.add_argument("--wall", action="store_true", help="wall time (default: this process's CPU time, "
                     "which other users of a shared machine do not inflate)")
     ap.add_argument("--json", type=Path)
-    ap.add_argument("--kinematics", default="torch", choices=["torch", "auto", "pinocchio"],
-                    help="Robot.use_kinematics: pytorch-kinematics (default) or the compiled FK")
+    ap.add_argument("--kinematics", default="torch", choices=["torch", "auto", "pinocchio", "compiled"],
+                    help="Robot.use_kinematics: pytorch-kinematics (default) or the compiled FK (auto, "
+                         "pinocchio: Pinocchio's; compiled: the C++ chain, _chain.cpp)")
     ap.add_argument("--compiled-rows", action="store_true",
                     help="the end-effector and clearance rows in C++ on the frames (robot.compiled_rows=true)")
     ap.add_argument("--compiled", action="store_true",

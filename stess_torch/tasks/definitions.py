@@ -224,9 +224,8 @@ class SphereClearance(TaskDefinition):
     element: a fixed-size level whose QP objects can be reused across steps.
 
     On a robot with ``use_kinematics(..., compiled_rows=True)``, wherever its frames are CPU
-    float64 with no gradient to carry (``kin.compiled_rows``: Pinocchio's, a
-    ``CompiledKinematics``, and pytorch-kinematics' when q needs no gradient, in any mode),
-    the rows are computed from those frames in C++ (``tasks/_clearance.cpp``; ~15x fewer
+    float64 with no gradient to carry (``kin.compiled_rows``: a compiled chain's, Pinocchio's
+    or the C++ one's, and pytorch-kinematics' when q needs no gradient, in any mode), the rows are computed from those frames in C++ (``tasks/_clearance.cpp``; ~15x fewer
     µs at B = 1, ~4.2 -> ~0.95 µs an arm at B = 1024): equal to the torch rows to ~1e-12,
     not bit for bit, and with ``n_closest`` the kept rows come sorted by e (ties by row
     number), where the torch path's order is topk's. A step that needs gradients, or runs
