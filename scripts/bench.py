@@ -23,7 +23,9 @@ Figures (µs per control step unless noted):
                         loop in C++ (+solver.compiled=true, when built); the peer rounds time it as
                         "ours_compiled" and, with Pinocchio, "ours_auto_compiled" (both; with the C++
                         clearance and end-effector rows too, robot.compiled_rows=true: "ours_auto_compiled_rows"),
-                        and at B=1024 (with the C++ rows on pytorch-kinematics' frames: "ours_compiled_rows_B1024")
+                        and at B=1024 (with the C++ rows on pytorch-kinematics' frames: "ours_compiled_rows_B1024");
+                        with the C++ chain's FK too (robot.kinematics=compiled): "ours_chain_compiled_rows", at
+                        B=1024 with robot.max_batch=1024 (pytorch-kinematics stays the default there)
   peers                 the same step by pink (+ DAQP) and mink on the same arm (scripts/bench_peers.py:
                         the task sets, what each lacks), in interleaved rounds with ours from the same
                         start: {"step_us": medians, "round_medians_us", "setup", "skipped": reasons};
@@ -180,6 +182,15 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
                                                              "(python setup.py build_ext --inplace)")
     else:
         out["skipped"]["ours_auto"] = "Pinocchio is not installed (pip install -e .[fast])"
+    # the C++ chain in place of Pinocchio (robot.kinematics=compiled), with the C++ rows and level loop
+    chain_robot = None
+    if compiled and rows_compiled_available():
+        try:
+            chain_robot = robot.to().use_kinematics("compiled", compiled_rows=True)
+        except InputError as e:   # _chain not built, or a checkout from before it
+            out["skipped"]["ours_chain_compiled_rows"] = str(e)
+    if chain_robot is not None:
+        ours_variants["ours_chain_compiled_rows"] = lambda: ours(chain_robot, c_solver)
     makers = {**ours_variants, **{k: v for k, v in makers.items() if k != "ours"}}
     for name in ("pink", "mink"):
         try:
@@ -217,6 +228,9 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
             else:
                 out["skipped"].setdefault(f"ours_compiled_rows_B{big}", "the C++ clearance rows are not built "
                                           "(python setup.py build_ext --inplace)")
+            if chain_robot is not None:   # the C++ chain's FK at B=big too (robot.max_batch=big); not the default
+                big_chain_robot = robot.to().use_kinematics("compiled", max_batch=big, compiled_rows=True)
+                times[f"ours_chain_compiled_rows_B{big}_arm_steps_per_s"] = []
     with torch.inference_mode():
         for _ in range(rounds):
             for name, make in makers.items():
@@ -243,6 +257,9 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
                             times[f"ours_compiled_rows_{cores}threads_B{big}_arm_steps_per_s"].append(
                                 whole_step_rate(rows_robot, {**c_solver, "num_threads": cores}, big, 10,
                                                 threads=cores))
+                    if chain_robot is not None:
+                        times[f"ours_chain_compiled_rows_B{big}_arm_steps_per_s"].append(
+                            whole_step_rate(big_chain_robot, {**c_solver, "num_threads": 1}, big, 10))
     out["round_medians_us"] = times
     out["step_us"] = {k: float(np.median(v)) for k, v in times.items()}
     out["round_medians_cpu_us"] = cpu
@@ -258,14 +275,15 @@ def peer_ratios(peers: dict, big: int | None) -> dict:
     for name in ("pink", "mink"):
         if name not in peers["step_us"]:
             continue
-        for ours_name in ("ours", "ours_auto", "ours_compiled", "ours_auto_compiled", "ours_auto_compiled_rows"):
+        for ours_name in ("ours", "ours_auto", "ours_compiled", "ours_auto_compiled", "ours_auto_compiled_rows",
+                          "ours_chain_compiled_rows"):
             if ours_name in peers["step_us"]:
                 ratios[f"step_us_b1_{ours_name}_over_{name}"] = peers["step_us"][ours_name] / peers["step_us"][name]
                 ratios[f"step_cpu_us_b1_{ours_name}_over_{name}"] = (peers["step_cpu_us"][ours_name]
                                                                     / peers["step_cpu_us"][name])
         if big:
             for ours_name in ("ours", "ours_compiled", f"ours_compiled_{cores}threads", "ours_compiled_rows",
-                              f"ours_compiled_rows_{cores}threads"):
+                              f"ours_compiled_rows_{cores}threads", "ours_chain_compiled_rows"):
                 key = f"{ours_name}_B{big}_arm_steps_per_s"
                 if key in peers["step_us"]:
                     ratios[f"arm_steps_per_s_B{big}_{ours_name}_over_{name}_B1"] = \
