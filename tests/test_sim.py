@@ -100,6 +100,33 @@ def test_bullet_tracks_a_constant_velocity(yumi):
         assert (sim.q - q1).abs().max() < 1e-4
 
 
+def _per_step_tracking_errors(sim, robot, steps=60):
+    """Per-step max |q_{t+1} − (q_t + dt·q̇_t)| under a changing command in free space."""
+    sim.reset(robot.q_home)
+    q, errs = sim.q[0].clone(), []
+    for k in range(steps):
+        qdot = torch.as_tensor(0.8 * np.sin(0.2 * k + np.arange(robot.n_dof)))
+        sim.step(qdot)
+        errs.append(float((sim.q[0] - (q + sim.dt * qdot)).abs().max()))
+        q = sim.q[0].clone()
+    return np.array(errs)
+
+
+def test_bullet_dantzig_solver_tracks_the_command_to_rounding(yumi, capfd):
+    """constraint_solver="dantzig" switches Bullet to its direct LCP solver: the commanded q̇ is met to
+    rounding at most steps, where the default iterative solver stops ~1e-8 short. The switch's own
+    printout does not reach stdout."""
+    with BulletSim(yumi, free_space(), dt=0.01) as si:
+        default = _per_step_tracking_errors(si, yumi)
+    with BulletSim(yumi, free_space(), dt=0.01, constraint_solver="dantzig") as dz:
+        direct = _per_step_tracking_errors(dz, yumi)
+    assert np.median(direct) < 1e-12 < 1e-10 < np.median(default), (np.median(direct), np.median(default))
+    assert direct.max() < 1e-6
+    assert "Dantzig" not in capfd.readouterr().out
+    with pytest.raises(ValueError, match=r"constraint_solver must be one of \['dantzig', 'si'\], got 'pgs'"):
+        BulletSim(yumi, free_space(), constraint_solver="pgs")
+
+
 def test_bullet_batch_runs_independent_worlds(yumi):
     Q = random_trajectories(yumi, B=3, T=1, seed=3)
     qdot = torch.full((3, 7), 0.1, dtype=torch.float64)

@@ -8,7 +8,10 @@ simulator's own view of contact, as docs/protocol.md#the-run-directory asks for 
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -32,6 +35,23 @@ _PALETTE = [
 ]
 
 DEFAULT_CAMERA = {"target": (0.3, -0.15, 0.3), "distance": 1.3, "yaw": 50.0, "pitch": -20.0, "fov": 60.0}
+
+
+@contextlib.contextmanager
+def _c_stdout_silenced():
+    """Send the process's C-level stdout to /dev/null for a moment: Bullet prints two lines a physics
+    client when its constraint solver is switched, which would break into the progress bar."""
+    fd = 1   # C's stdout, whatever Python's sys.stdout is now
+    with contextlib.suppress(AttributeError, OSError, ValueError):
+        sys.stdout.flush()   # Python's pending output goes out first, not into /dev/null
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), fd)
+            yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
 
 
 def _z_to(axis) -> list[float]:
@@ -72,7 +92,14 @@ class BulletSim(Simulator):
             tight residual is what makes velocity tracking accurate, and the
             iteration cap must let it get there: with 50 iterations a loaded,
             changing command lags by ~1e-3 rad per step and the arm stalls; the
-            solver stops at the residual long before 1000 in free motion.
+            solver stops at the residual long before 1000 in free motion, but on the
+            reaching runs' fast motions it often needs hundreds (``constraint_solver``).
+        constraint_solver: "si" (Bullet's default sequential-impulse solver, a projected
+            Gauss-Seidel iterated towards ``solver_residual``) or "dantzig" (Bullet's direct LCP
+            solver). On the reaching experiments Dantzig tracks the commanded q̇ to rounding
+            (median per-step error 8e-16 rad against 5e-8) in a quarter of the time, as the
+            iterative solver often runs hundreds of its iterations there (docs/scale.md).
+            Opt-in: it changes the physics, and the recorded results are the default's.
         query_distance: how far (m) ``getClosestPoints`` looks; clearances beyond it are +inf.
         extent: half size (m) of the finite bodies that stand in for infinite
             primitives (a Cylinder's length is 2·extent; a Plane is exact in
@@ -99,13 +126,14 @@ class BulletSim(Simulator):
     """
 
     name = "bullet"
+    CONSTRAINT_SOLVERS = {"si": pb.CONSTRAINT_SOLVER_LCP_SI, "dantzig": pb.CONSTRAINT_SOLVER_LCP_DANTZIG}
 
     def __init__(self, robot, scene: Scene, dt: float = 0.01, gui: bool = False, substeps: int = 1,
                  max_force: float = 1000.0, query_distance: float = 2.0, extent: float = 2.0,
                  solver_residual: float = 1e-12, solver_iterations: int = 1000, obstacle_margin: float = 0.0,
                  colors: dict | None = None, passive_positions: dict | None = None,
                  on_limit: str = "record", limit_tolerance: float = 1e-6, finger_friction: float = 1.0,
-                 self_collision: bool = False):
+                 self_collision: bool = False, constraint_solver: str = "si"):
         super().__init__(robot, scene, dt=dt, on_limit=on_limit, limit_tolerance=limit_tolerance)
         if int(substeps) < 1:
             raise InputError(f"substeps must be a positive integer, got {substeps}")
@@ -117,6 +145,10 @@ class BulletSim(Simulator):
         self.obstacle_margin = float(obstacle_margin)
         self.solver_residual = float(solver_residual)
         self.solver_iterations = int(solver_iterations)
+        if constraint_solver not in self.CONSTRAINT_SOLVERS:
+            raise InputError(f"constraint_solver must be one of {sorted(self.CONSTRAINT_SOLVERS)}, "
+                             f"got {constraint_solver!r}")
+        self.constraint_solver = constraint_solver
         self.finger_friction = float(finger_friction)
         # PyBullet's self-collision (a link against its parent excluded): off by default, as it
         # adds contact forces between links that the other runs never had
@@ -168,6 +200,9 @@ class BulletSim(Simulator):
         # 1e-3 rad per second off the commanded q̇; at 1e-12 the drift is a few 1e-6 rad per second.
         pb.setPhysicsEngineParameter(solverResidualThreshold=self.solver_residual,
                                      numSolverIterations=self.solver_iterations, **kw)
+        if self.constraint_solver != "si":   # the default left untouched: the recorded runs never set it
+            with _c_stdout_silenced():
+                pb.setPhysicsEngineParameter(constraintSolverType=self.CONSTRAINT_SOLVERS[self.constraint_solver], **kw)
         flags = pb.URDF_USE_SELF_COLLISION | pb.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT if self.self_collision else 0
         rid = pb.loadURDF(self.urdf_path, basePosition=self.scene.base_position,
                           baseOrientation=self.scene.base_orientation, useFixedBase=True, flags=flags, **kw)
