@@ -265,6 +265,10 @@ def test_errors_name_the_problem(yumi, name):
         sim.close()
     with pytest.raises(ValueError, match="unknown simulator 'mujoco'.*bullet.*kinematic"):
         make_sim("mujoco", yumi, plate_and_ball())
+    # an unknown option (+sim.KEY=VALUE) is named, with the simulator's own options
+    with pytest.raises(ValueError, match=rf"simulator '{name}': unknown option\(s\) \['solver_iters'\]; its options are "
+                                         r"\['dt', .*'on_limit'"):
+        make_sim(name, yumi, plate_and_ball(), solver_iters=10)
     with pytest.raises(ValueError, match="scene is for robot 'panda'"):
         make_sim(name, yumi, Scene("panda"))
 

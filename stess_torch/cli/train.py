@@ -116,7 +116,7 @@ def unknown_key(argv: list[str]) -> str | None:
         if name in groups:
             values = list(o.sweep_string_iterator()) if o.is_sweep_override() else [o.value()]
             choices.append([f"{name}={v}" for v in values])
-        elif not ((o.is_add() or o.is_force_add()) and name.startswith("solver.")):   # backend options
+        elif not ((o.is_add() or o.is_force_add()) and name.startswith(("solver.", "sim."))):   # backend options
             keys.append(o)
     if not keys:
         return None
@@ -134,7 +134,7 @@ def unknown_key(argv: list[str]) -> str | None:
                         return f"{o.input_line}: {o.key_or_group!r} is already in the config{where}; drop the +"
                     if not present:
                         return (f"{o.input_line}: unknown key {o.key_or_group!r}{where} (not in the composed "
-                                f"config; + adds only solver backend options, +solver.KEY=VALUE)")
+                                f"config; + adds only solver and simulator options, +solver.KEY=VALUE, +sim.KEY=VALUE)")
     except Exception:
         return None
     return None

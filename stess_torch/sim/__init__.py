@@ -17,6 +17,8 @@ raised (:class:`JointLimitError`), never hidden.
 
 from __future__ import annotations
 
+import inspect
+
 from abc import ABC, abstractmethod
 
 import torch
@@ -139,6 +141,12 @@ def make_sim(name: str, robot, scene: Scene, **kwargs) -> Simulator:
     sims = {"bullet": BulletSim, "kinematic": KinematicSim}
     if name not in sims:
         raise InputError(f"unknown simulator {name!r}; choose one of {sorted(sims)}")
+    # An unknown option (a typo in +sim.KEY=VALUE) is named here, not left to a TypeError.
+    params = inspect.signature(sims[name].__init__).parameters
+    options = [p for p in params if p not in ("self", "robot", "scene")]
+    unknown = sorted(set(kwargs) - set(options))
+    if unknown:
+        raise InputError(f"simulator {name!r}: unknown option(s) {unknown}; its options are {options}")
     return sims[name](robot, scene, **kwargs)
 
 
