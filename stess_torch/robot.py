@@ -27,7 +27,8 @@ import torch
 from .errors import InputError, UnknownLinkError
 from .compiled_chain import CompiledChain, load_extension as _chain_extension
 from .kinematics import Kinematics
-from .kinematics_pinocchio import CompiledKinematics, PinocchioChain, pinocchio_available
+from .kinematics_compiled import CompiledKinematics
+from .kinematics_pinocchio import PinocchioChain, pinocchio_available
 from .robots import KNOWN_ROBOTS
 from .spheres import FitOptions, fit_link, has_fittable_geometry
 from .urdf import UrdfJoint, build_chain_quietly, joint_transform, parse_urdf, use_exact_offsets
@@ -139,7 +140,7 @@ class Robot:
         self._sphere_mask_flat = self._ancestors_flat[self._sphere_frames].reshape(-1)   # (S*3n,)
         self._sphere_mask = self._ancestors_flat[self._sphere_frames]   # (S,3n)
 
-        # NumPy copies of the constants for the compiled path (kinematics_pinocchio.py)
+        # NumPy copies of the constants for the compiled path (kinematics_compiled.py)
         self._dof_frames_np = self._dof_frames.cpu().numpy()
         self._dof_axes_np = self._dof_axes.cpu().numpy()
         self._axis_sign_np = None if self._axis_sign is None else self._axis_sign.cpu().numpy()

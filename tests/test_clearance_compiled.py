@@ -17,7 +17,7 @@ pytest.importorskip("pinocchio", reason="the 'fast' extra (package pin) is not i
 from stess_torch.errors import InputError  # noqa: E402
 from stess_torch.geometry import Box, Cylinder, Plane, Sphere, axis_rotation  # noqa: E402
 from stess_torch.hierarchy.task_hierarchy import TaskHierarchy  # noqa: E402
-from stess_torch.kinematics_pinocchio import CompiledKinematics  # noqa: E402
+from stess_torch.kinematics_compiled import CompiledKinematics  # noqa: E402
 from stess_torch.robot import Robot  # noqa: E402
 from stess_torch.tasks import FirstOrder, PointPosition, Task, safety_tasks  # noqa: E402
 from stess_torch.tasks.definitions import SphereClearance, _clearance_extension  # noqa: E402

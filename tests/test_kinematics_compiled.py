@@ -15,7 +15,8 @@ import torch
 from stess_torch.compiled_chain import CompiledChain, load_extension
 from stess_torch.errors import ConfigError, InputError
 from stess_torch.kinematics import Kinematics
-from stess_torch.kinematics_pinocchio import CompiledKinematics, PinocchioChain, pinocchio_available
+from stess_torch.kinematics_compiled import CompiledKinematics
+from stess_torch.kinematics_pinocchio import PinocchioChain, pinocchio_available
 from stess_torch.robot import Robot
 from stess_torch.urdf import build_chain_quietly
 

@@ -9,7 +9,7 @@ pytest.importorskip("pinocchio", reason="the 'fast' extra (package pin) is not i
 
 from stess_torch.errors import InputError  # noqa: E402
 from stess_torch.kinematics import Kinematics  # noqa: E402
-from stess_torch.kinematics_pinocchio import CompiledKinematics  # noqa: E402
+from stess_torch.kinematics_compiled import CompiledKinematics  # noqa: E402
 from stess_torch.robot import KNOWN_ROBOTS, Robot  # noqa: E402
 
 

@@ -1,0 +1,76 @@
+"""Kinematics from a compiled chain's frames: the Jacobian basis and sphere centres in NumPy.
+
+``CompiledKinematics`` is a :class:`~stess_torch.kinematics.Kinematics` whose (F,B,4,4)
+frames come from a chain object with ``frames(q)`` (a ``PinocchioChain`` of
+kinematics_pinocchio.py, or our C++ ``CompiledChain`` of compiled_chain.py) and whose
+Jacobian basis and sphere centres are built in NumPy, without torch's per-op overhead:
+every task sees the same interface and gets torch tensors. It has no gradients, runs on
+the CPU and in float64 only; ``Robot.kinematics`` decides when it is used, and with which
+chain (``Robot.use_kinematics``).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+
+from .kinematics import Kinematics
+
+if TYPE_CHECKING:
+    from .robot import Robot
+
+__all__ = ["CompiledKinematics"]
+
+
+def _cross_cols(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products along axis 1 of (B,3,n) arrays (np.cross's wrapper costs more than this)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=1)
+
+
+class CompiledKinematics(Kinematics):
+    """:class:`Kinematics` from a compiled chain's frames, its Jacobian basis and sphere centres in NumPy.
+
+    ``chain``: a ``PinocchioChain`` or a ``CompiledChain``, anything whose ``frames(q)`` gives the
+    (F,B,4,4) world frames at q (B,n) in pytorch-kinematics' frame order. Same outputs as the
+    pytorch-kinematics path (to rounding), no autograd graph.
+    """
+
+    def __init__(self, robot: "Robot", q: torch.Tensor, batched: bool, chain):
+        frames = chain.frames(q.detach().numpy())
+        self._frames_np = frames   # the C++ rows read these (Kinematics.compiled_rows)
+        super().__init__(robot, q, torch.from_numpy(frames), batched)
+
+    def _jacobian_basis(self) -> torch.Tensor:
+        if self._basis is None:
+            r = self.robot
+            T = self._frames_np[r._dof_frames_np]                   # (n,B,4,4) joint frames
+            B = T.shape[1]
+            if r._axis_column is not None:
+                zT = T[..., :3, r._axis_column].transpose(1, 2, 0)   # (B,3,n) world axes
+                if r._axis_sign is not None:
+                    zT = zT * r._axis_sign_np
+            else:
+                zT = np.einsum("nbij,nj->bin", T[..., :3, :3], r._dof_axes_np)
+            oT = T[..., :3, 3].transpose(1, 2, 0)                    # (B,3,n) world joint origins
+            zxe = zT[:, r._cross_index_np] * r._cross_sign_np       # (B,9,n): rows (l,i) of z_j x e_l
+            w = _cross_cols(oT, zT)                                  # o_j x z_j
+            if not r._all_revolute:
+                rev = r._dof_revolute_np
+                zxe = zxe * rev
+                w = np.where(rev, w, zT)
+            self._basis = torch.from_numpy(np.concatenate([zxe, w], axis=1).reshape(B, 4, -1))
+        return self._basis
+
+    def _sphere_centers_h(self) -> torch.Tensor:
+        if self._centers is None:
+            r = self.robot
+            r._require_spheres()
+            T = self._frames_np[r._sphere_frames_np]                 # (S,B,4,4)
+            # (S,B,4,4) @ (S,1,4,1): each sphere's centre in every batch element
+            c = np.matmul(T, r._sphere_local_np[:, None])[..., 0]    # (S,B,4)
+            self._centers = torch.from_numpy(c.transpose(1, 0, 2))
+        return self._centers
