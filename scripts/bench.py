@@ -225,6 +225,8 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
                 times[f"ours_compiled_rows_B{big}_arm_steps_per_s"] = []
                 if cores > 1:
                     times[f"ours_compiled_rows_{cores}threads_B{big}_arm_steps_per_s"] = []
+                    # torch on one thread, the C++ loop on every core: torch's threads did not pay at B=1024 here
+                    times[f"ours_compiled_rows_loop{cores}threads_B{big}_arm_steps_per_s"] = []
             else:
                 out["skipped"].setdefault(f"ours_compiled_rows_B{big}", "the C++ clearance rows are not built "
                                           "(python setup.py build_ext --inplace)")
@@ -257,6 +259,8 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
                             times[f"ours_compiled_rows_{cores}threads_B{big}_arm_steps_per_s"].append(
                                 whole_step_rate(rows_robot, {**c_solver, "num_threads": cores}, big, 10,
                                                 threads=cores))
+                            times[f"ours_compiled_rows_loop{cores}threads_B{big}_arm_steps_per_s"].append(
+                                whole_step_rate(rows_robot, {**c_solver, "num_threads": cores}, big, 10))
                     if chain_robot is not None:
                         times[f"ours_chain_compiled_rows_B{big}_arm_steps_per_s"].append(
                             whole_step_rate(big_chain_robot, {**c_solver, "num_threads": 1}, big, 10))
@@ -283,7 +287,8 @@ def peer_ratios(peers: dict, big: int | None) -> dict:
                                                                     / peers["step_cpu_us"][name])
         if big:
             for ours_name in ("ours", "ours_compiled", f"ours_compiled_{cores}threads", "ours_compiled_rows",
-                              f"ours_compiled_rows_{cores}threads", "ours_chain_compiled_rows"):
+                              f"ours_compiled_rows_{cores}threads", f"ours_compiled_rows_loop{cores}threads",
+                              "ours_chain_compiled_rows"):
                 key = f"{ours_name}_B{big}_arm_steps_per_s"
                 if key in peers["step_us"]:
                     ratios[f"arm_steps_per_s_B{big}_{ours_name}_over_{name}_B1"] = \
