@@ -225,8 +225,9 @@ class SphereClearance(TaskDefinition):
 
     On a robot with ``use_kinematics(..., compiled_rows=True)``, wherever its frames are CPU
     float64 with no gradient to carry (``kin.compiled_rows``: a compiled chain's, Pinocchio's
-    or the C++ one's, and pytorch-kinematics' when q needs no gradient, in any mode), the rows are computed from those frames in C++ (``tasks/_clearance.cpp``; ~15x fewer
-    µs at B = 1, ~4.2 -> ~0.95 µs an arm at B = 1024): equal to the torch rows to ~1e-12,
+    or the C++ one's, and pytorch-kinematics' when q needs no gradient, in any mode), the
+    rows are computed from those frames in C++ (``tasks/_clearance.cpp``; ~15x fewer µs at
+    B = 1, ~4.2 -> ~0.95 µs an arm at B = 1024): equal to the torch rows to ~1e-12,
     not bit for bit, and with ``n_closest`` the kept rows come sorted by e (ties by row
     number), where the torch path's order is topk's. A step that needs gradients, or runs
     on a GPU or in float32, gets the torch rows. Without the built extension such a step
