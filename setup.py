@@ -88,6 +88,7 @@ if pybind11_include is not None:   # no Eigen or ProxSuite: it builds wherever p
     ext_modules.append(Extension(
         "stess_torch.tasks._clearance",
         ["stess_torch/tasks/_clearance.cpp"],
+        depends=["stess_torch/_checked_array.h"],   # the argument checks both pybind11-only extensions share
         include_dirs=[pybind11_include],
         language="c++",
         extra_compile_args=_FLAGS,
@@ -96,6 +97,7 @@ if pybind11_include is not None:   # no Eigen or ProxSuite: it builds wherever p
     ext_modules.append(Extension(
         "stess_torch._chain",
         ["stess_torch/_chain.cpp"],
+        depends=["stess_torch/_checked_array.h"],
         include_dirs=[pybind11_include],
         language="c++",
         extra_compile_args=_FLAGS,

@@ -18,6 +18,8 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include "_checked_array.h"
+
 #include <cmath>
 #include <cstdio>
 #include <stdexcept>
@@ -28,34 +30,12 @@ namespace py = pybind11;
 
 namespace {
 
-std::string shape_of(const py::array& a) {
-  std::string s = "(";
-  for (py::ssize_t i = 0; i < a.ndim(); ++i) s += (i ? ", " : "") + std::to_string(a.shape(i));
-  return s + (a.ndim() == 1 ? ",)" : ")");
-}
+using stess::checked;
 
 std::string num(double v) {
   char buf[32];
   std::snprintf(buf, sizeof buf, "%.17g", v);
   return buf;
-}
-
-// The data of argument `name` after checking its dtype (kind 'f' float64 or 'i' int64), C order and
-// shape (-1: any size; the sizes found are written back).
-template <class T>
-const T* checked(const py::array& a, const char* name, char kind, std::vector<py::ssize_t>& shape,
-                 const char* expected) {
-  bool ok = a.dtype().kind() == kind && a.itemsize() == static_cast<py::ssize_t>(sizeof(T)) &&
-            (a.flags() & py::array::c_style) && a.ndim() == static_cast<py::ssize_t>(shape.size());
-  for (size_t i = 0; ok && i < shape.size(); ++i) ok = shape[i] < 0 || shape[i] == a.shape(i);
-  if (!ok) {
-    const char* type = kind == 'f' ? "float64" : "int64";
-    throw std::invalid_argument(std::string("argument '") + name + "': expected a C-contiguous " + type + " array " +
-                                expected + ", got " + std::string(py::str(a.dtype())) + " of shape " + shape_of(a) +
-                                ((a.flags() & py::array::c_style) ? "" : " (not C-contiguous)"));
-  }
-  for (size_t i = 0; i < shape.size(); ++i) shape[i] = a.shape(i);
-  return static_cast<const T*>(a.data());
 }
 
 [[noreturn]] void bad(const char* name, const std::string& what) {

@@ -16,6 +16,8 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include "../_checked_array.h"
+
 #include <algorithm>
 #include <cmath>
 #include <numeric>
@@ -36,28 +38,7 @@ namespace {
 enum Kind : long long { kBox = 0, kSphere = 1, kPlane = 2, kCylinder = 3 };
 constexpr py::ssize_t kParams = 15;
 
-std::string shape_of(const py::array& a) {
-  std::string s = "(";
-  for (py::ssize_t i = 0; i < a.ndim(); ++i) s += (i ? ", " : "") + std::to_string(a.shape(i));
-  return s + (a.ndim() == 1 ? ",)" : ")");
-}
-
-// The data of argument `name` after checking its dtype (kind 'f', 'i' or 'b' and item size),
-// C order and shape (-1: any size; the sizes found are written back).
-template <class T>
-const T* checked(const py::array& a, const char* name, char kind, std::vector<py::ssize_t>& shape,
-                 const char* expected) {
-  bool ok = a.dtype().kind() == kind && a.itemsize() == static_cast<py::ssize_t>(sizeof(T)) &&
-            (a.flags() & py::array::c_style) && a.ndim() == static_cast<py::ssize_t>(shape.size());
-  for (size_t i = 0; ok && i < shape.size(); ++i) ok = shape[i] < 0 || shape[i] == a.shape(i);
-  if (!ok) {
-    const char* type = kind == 'f' ? "float64" : kind == 'i' ? "int64" : "bool";
-    throw std::invalid_argument(std::string("argument '") + name + "': expected a C-contiguous " + type + " array " +
-                                expected + ", got " + std::string(py::str(a.dtype())) + " of shape " + shape_of(a));
-  }
-  for (size_t i = 0; i < shape.size(); ++i) shape[i] = a.shape(i);
-  return static_cast<const T*>(a.data());
-}
+using stess::checked;
 
 void index_range(const long long* idx, py::ssize_t count, py::ssize_t bound, const char* name, const char* what) {
   for (py::ssize_t i = 0; i < count; ++i)
