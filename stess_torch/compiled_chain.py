@@ -16,12 +16,12 @@ to build it, never falls back silently.
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
+from ._extensions import PYBIND11_HINT, load_extension as _load
 from .errors import InputError
 
 if TYPE_CHECKING:
@@ -30,17 +30,12 @@ if TYPE_CHECKING:
 __all__ = ["CompiledChain", "load_extension", "build_hint"]
 
 _CHAIN = f"{__package__}._chain"
-build_hint = ("build it with `pip install -e .` (pybind11 is a build requirement) or, in a checkout with "
-              "pybind11 installed, `python setup.py build_ext --inplace`")
+build_hint = PYBIND11_HINT
 
 
 def load_extension():
     """The ``_chain`` module; ``InputError`` saying how to build it when it is not built."""
-    try:   # through sys.modules (not the package's attribute): a test can hide it there
-        return importlib.import_module(_CHAIN)
-    except ImportError as e:
-        raise InputError(f"kinematics='compiled' needs the C++ extension {_CHAIN}, which is not built ({e}); "
-                         f"{build_hint}") from None
+    return _load(_CHAIN, "kinematics='compiled'")
 
 
 def _np(t: torch.Tensor, dtype) -> np.ndarray:

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import sys
 from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
+from ._extensions import load_extension
 from .errors import InputError
 
 if TYPE_CHECKING:   # annotations only: robot.py imports this module
@@ -17,15 +17,6 @@ if TYPE_CHECKING:   # annotations only: robot.py imports this module
 __all__ = ["Kinematics"]
 
 _ROWS_EXTENSION = f"{__package__}.tasks._clearance"   # the C++ rows (tasks/_clearance.cpp)
-
-
-def _rows_extension(who: str):
-    """The C++ rows' module; ``InputError`` naming ``who`` and saying how to build it where it is not built."""
-    ext = sys.modules.get(_ROWS_EXTENSION)   # a dict look-up a call; a test hides the module there (None)
-    if ext is None:
-        from .tasks.definitions import _clearance_extension   # imports it, or raises the InputError
-        ext = _clearance_extension(who)
-    return ext
 
 
 class Kinematics:
@@ -104,7 +95,7 @@ class Kinematics:
         """(x (B,3), J (B,3,n) or None) of the vector [local; w] fixed in frame f, from tasks/_clearance.cpp."""
         r = self.robot
         try:
-            x, J = _rows_extension(who).point(self._frames_np, f, local, w, jacobian, r._dof_frames_np,
+            x, J = load_extension(_ROWS_EXTENSION, f"{who}: compiled_rows=True").point(self._frames_np, f, local, w, jacobian, r._dof_frames_np,
                                               r._dof_axes_np, r._dof_revolute_np, r._ancestors_np)
         except ValueError as err:   # the robot's arrays: the C++ names the argument
             raise InputError(f"{who}, compiled_rows=True: {err}") from None

@@ -11,9 +11,7 @@ end-effector point (``ee_link`` + ``tcp_offset``).
 
 from __future__ import annotations
 
-import importlib
 import math
-import sys
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -22,6 +20,7 @@ import torch
 from ..errors import InputError
 from ..geometry import Box, Cylinder, Line, Plane, Sphere
 from .._constants import constant, derived
+from .._extensions import load_extension
 from .rows import TaskRows
 
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
@@ -191,16 +190,7 @@ _CLEARANCE = f"{__package__}._clearance"
 def _clearance_extension(who: str = "SphereClearance"):
     """The ``_clearance`` module (the C++ rows: SphereClearance's, and Kinematics' points when
     compiled_rows); ``InputError`` naming ``who`` and saying how to build it."""
-    ext = sys.modules.get(_CLEARANCE)   # a dict look-up a step; a test hides the module there (None)
-    if ext is None:
-        try:
-            ext = importlib.import_module(_CLEARANCE)
-        except ImportError as e:
-            raise InputError(f"{who}: compiled_rows=True needs the C++ extension {_CLEARANCE}, which "
-                             f"is not built ({e}); build it with `pip install -e .` (pybind11 is a build "
-                             "requirement) or, in a checkout with pybind11 installed, "
-                             "`python setup.py build_ext --inplace`") from None
-    return ext
+    return load_extension(_CLEARANCE, f"{who}: compiled_rows=True")
 
 
 def _obstacle_parameters(o) -> tuple[int, list]:

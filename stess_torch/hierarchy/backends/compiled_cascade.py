@@ -27,10 +27,9 @@ the elements re-solved in Python; ``certified`` and ``exact`` are the re-solves'
 
 from __future__ import annotations
 
-import importlib
-
 import numpy as np
 
+from ..._extensions import load_extension as _load
 from ...errors import InputError
 from .base import LevelInfo, SolverError
 
@@ -42,11 +41,7 @@ build_hint = ("build it with `pip install -e .` (its build requirements bring py
 
 def load_extension():
     """The ``_cascade`` module; ``InputError`` naming how to build it when it is not built."""
-    try:   # through sys.modules (not the package's attribute): a test can hide it there
-        return importlib.import_module(f"{__package__}._cascade")
-    except ImportError as e:
-        raise InputError(f"proxsuite backend: compiled=True needs the C++ extension "
-                         f"stess_torch.hierarchy.backends._cascade, which is not built ({e}); {build_hint}") from None
+    return _load(f"{__package__}._cascade", "proxsuite backend: compiled=True", build_hint)
 
 
 class CompiledCascade:
