@@ -359,25 +359,29 @@ class Robot:
                     self._pinocchio = PinocchioChain(self)
                 return CompiledKinematics(self, q2, batched, self._pinocchio)
             if not grad and q2.shape[0] <= self.pinocchio_max_batch:
-                if mode == "compiled":
-                    if self._plain:
-                        if self._compiled_chain is None:   # first use, or unpickled
-                            self._compiled_chain = CompiledChain(self)
-                        return CompiledKinematics(self, q2, batched, self._compiled_chain)
-                elif self._auto_chain():
-                    return CompiledKinematics(self, q2, batched, self._pinocchio)
+                chain = self._small_batch_chain(mode)
+                if chain:
+                    return CompiledKinematics(self, q2, batched, chain)
         return Kinematics(self, q2, self._chain.forward_kinematics_tensor(q2), batched)
 
     @property
     def _plain(self) -> bool:
         return self.device.type == "cpu" and self.dtype == torch.float64
 
-    def _auto_chain(self) -> bool:
-        """Whether "auto" can use Pinocchio: built on first use, so a robot that never runs small
-        batches never imports it (False, once, when it is not installed: logged at debug level)."""
+    def _small_batch_chain(self, mode: str):
+        """The compiled chain "auto" / "compiled" use for a small batch, or None where there is none (not
+        CPU float64; "auto" without Pinocchio). Built on first use (and after unpickling), so a robot
+        that never runs small batches never imports Pinocchio ("auto": False, once, when it is not
+        installed, logged at debug level)."""
+        if not self._plain:
+            return None
+        if mode == "compiled":
+            if self._compiled_chain is None:
+                self._compiled_chain = CompiledChain(self)
+            return self._compiled_chain
         if self._pinocchio is None:
-            self._pinocchio = PinocchioChain(self) if self._plain and pinocchio_available() else False
-        return self._pinocchio is not False
+            self._pinocchio = PinocchioChain(self) if pinocchio_available() else False
+        return self._pinocchio or None
 
     def __getstate__(self) -> dict:
         # Pinocchio's model and the C++ chain are rebuilt where the robot is unpickled (worker processes)
