@@ -205,7 +205,7 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
         out["versions"][name] = {d: md.version(d) for d in dists}
     times: dict[str, list] = {name: [] for name in makers}
     cpu: dict[str, list] = {name: [] for name in makers}
-    # At B=big: one thread (the C++ loop serial), and both cores of this machine (torch's threads and
+    # At B=big: one thread (the C++ loop serial), and both cores of this machine (torch's threads and/or
     # the C++ loop's, which splits the batch in fixed chunks: the same answers, ProxsuiteBackend).
     cores = os.cpu_count() or 1
     # and with the C++ clearance/end-effector rows on pytorch-kinematics' frames (robot.compiled_rows=true)
@@ -215,24 +215,33 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
             rows_robot = robot.to().use_kinematics("torch", compiled_rows=True)
         except InputError as e:   # a checkout from before they acted on pytorch-kinematics' frames
             out["skipped"][f"ours_compiled_rows_B{big}"] = str(e)
+    # (name, robot, solver, torch threads) of each B=big figure, timed in this order every round.
+    # Serial ProxSuite in the Python loop: after a solve_in_parallel, B=1 steps in this process took 3x
+    # the wall time (its OpenMP threads; 800 -> 260 steps/s, CPU time unchanged), which would spoil the
+    # next round's B=1 figure. Serial and parallel are close at B=1024 here.
+    big_variants = []
     if big:
-        times[f"ours_B{big}_arm_steps_per_s"] = []
+        big_variants.append(("ours", robot, {"backend": "proxsuite", "num_threads": 1}, 1))
         if compiled:
-            times[f"ours_compiled_B{big}_arm_steps_per_s"] = []
+            serial, parallel = {**c_solver, "num_threads": 1}, {**c_solver, "num_threads": cores}
+            big_variants.append(("ours_compiled", robot, serial, 1))
             if cores > 1:
-                times[f"ours_compiled_{cores}threads_B{big}_arm_steps_per_s"] = []
+                big_variants.append((f"ours_compiled_{cores}threads", robot, parallel, cores))
             if rows_robot is not None:
-                times[f"ours_compiled_rows_B{big}_arm_steps_per_s"] = []
+                big_variants.append(("ours_compiled_rows", rows_robot, serial, 1))
                 if cores > 1:
-                    times[f"ours_compiled_rows_{cores}threads_B{big}_arm_steps_per_s"] = []
+                    big_variants.append((f"ours_compiled_rows_{cores}threads", rows_robot, parallel, cores))
                     # torch on one thread, the C++ loop on every core: torch's threads did not pay at B=1024 here
-                    times[f"ours_compiled_rows_loop{cores}threads_B{big}_arm_steps_per_s"] = []
+                    big_variants.append((f"ours_compiled_rows_loop{cores}threads", rows_robot, parallel, 1))
             else:
                 out["skipped"].setdefault(f"ours_compiled_rows_B{big}", "the C++ clearance rows are not built "
                                           "(python setup.py build_ext --inplace)")
             if chain_robot is not None:   # the C++ chain's FK at B=big too (robot.max_batch=big); not the default
-                big_chain_robot = robot.to().use_kinematics("compiled", max_batch=big, compiled_rows=True)
-                times[f"ours_chain_compiled_rows_B{big}_arm_steps_per_s"] = []
+                big_variants.append(("ours_chain_compiled_rows",
+                                     robot.to().use_kinematics("compiled", max_batch=big, compiled_rows=True),
+                                     serial, 1))
+    for name, *_ in big_variants:
+        times[f"{name}_B{big}_arm_steps_per_s"] = []
     with torch.inference_mode():
         for _ in range(rounds):
             for name, make in makers.items():
@@ -240,30 +249,8 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
                 times[name].append(median_us(step, steps))
                 step, _ = make()
                 cpu[name].append(median_us(step, steps, cpu=True))
-            if big:
-                # Serial ProxSuite: after a solve_in_parallel, B=1 steps in this process took 3x the
-                # wall time (its OpenMP threads; 800 -> 260 steps/s, CPU time unchanged), which would
-                # spoil the next round's B=1 figure. Serial and parallel are close at B=1024 here.
-                times[f"ours_B{big}_arm_steps_per_s"].append(
-                    whole_step_rate(robot, {"backend": "proxsuite", "num_threads": 1}, big, 10))
-                if compiled:
-                    times[f"ours_compiled_B{big}_arm_steps_per_s"].append(
-                        whole_step_rate(robot, {**c_solver, "num_threads": 1}, big, 10))
-                    if cores > 1:
-                        times[f"ours_compiled_{cores}threads_B{big}_arm_steps_per_s"].append(
-                            whole_step_rate(robot, {**c_solver, "num_threads": cores}, big, 10, threads=cores))
-                    if rows_robot is not None:
-                        times[f"ours_compiled_rows_B{big}_arm_steps_per_s"].append(
-                            whole_step_rate(rows_robot, {**c_solver, "num_threads": 1}, big, 10))
-                        if cores > 1:
-                            times[f"ours_compiled_rows_{cores}threads_B{big}_arm_steps_per_s"].append(
-                                whole_step_rate(rows_robot, {**c_solver, "num_threads": cores}, big, 10,
-                                                threads=cores))
-                            times[f"ours_compiled_rows_loop{cores}threads_B{big}_arm_steps_per_s"].append(
-                                whole_step_rate(rows_robot, {**c_solver, "num_threads": cores}, big, 10))
-                    if chain_robot is not None:
-                        times[f"ours_chain_compiled_rows_B{big}_arm_steps_per_s"].append(
-                            whole_step_rate(big_chain_robot, {**c_solver, "num_threads": 1}, big, 10))
+            for name, rob, solver, threads in big_variants:
+                times[f"{name}_B{big}_arm_steps_per_s"].append(whole_step_rate(rob, solver, big, 10, threads=threads))
     out["round_medians_us"] = times
     out["step_us"] = {k: float(np.median(v)) for k, v in times.items()}
     out["round_medians_cpu_us"] = cpu
