@@ -44,3 +44,33 @@ def require_compiled_chain() -> None:
     from stess_torch.compiled_chain import load_extension
 
     _require_extension(load_extension, "the compiled chain")
+
+
+def assert_plate_reach_matches_torch(ref_robot, fast_robot, plate) -> None:
+    """60 closed-loop steps of scripts/bench.py's Exp 2 stack (joint limits, 8 clearance rows from ``plate``,
+    the reach; DAQP) past the plate, whose clearance rows bind: at B = 5, 1 and an unbatched q, the step of
+    ``fast_robot`` (its C++ rows) within 1e-9 of ``ref_robot``'s torch step."""
+    import numpy as np
+
+    from stess_torch.hierarchy.task_hierarchy import TaskHierarchy
+    from stess_torch.tasks import FirstOrder, PointPosition, Task, safety_tasks
+
+    def stack(robot):
+        return TaskHierarchy(robot, [*safety_tasks(robot, {"plate": plate}, clearance_rows=8,
+                                                   clearance_name="avoid_plate"),
+                                     Task("reach", PointPosition([0.46, -0.20, 0.12]), FirstOrder(2.0))],
+                             solver="daqp")
+
+    ref_h, fast_h = stack(ref_robot), stack(fast_robot)
+    gen = torch.Generator().manual_seed(0)
+    q = ref_robot.q_home + 0.02 * torch.randn(5, ref_robot.n_dof, generator=gen, dtype=torch.float64)
+    q[0] = ref_robot.q_home
+    lowest = np.inf
+    for _ in range(60):
+        for qq in (q, q[:1], q[0]):
+            ref, fast = ref_h.step(qq), fast_h.step(qq)
+            assert fast.qdot.shape == ref.qdot.shape
+            np.testing.assert_allclose(fast.qdot.numpy(), ref.qdot.numpy(), atol=1e-9, rtol=0)
+        lowest = min(lowest, float(ref.rows["avoid_plate"].e.min()))
+        q = q + 0.01 * ref_h.step(q).qdot
+    assert lowest < 0.02   # the plate's rows came near their 0.01 margin

@@ -16,14 +16,12 @@ pytest.importorskip("pinocchio", reason="the 'fast' extra (package pin) is not i
 
 from stess_torch.errors import InputError  # noqa: E402
 from stess_torch.geometry import Box, Cylinder, Plane, Sphere, axis_rotation  # noqa: E402
-from stess_torch.hierarchy.task_hierarchy import TaskHierarchy  # noqa: E402
 from stess_torch.kinematics_compiled import CompiledKinematics  # noqa: E402
 from stess_torch.robot import Robot  # noqa: E402
-from stess_torch.tasks import FirstOrder, PointPosition, Task, safety_tasks  # noqa: E402
 from stess_torch.tasks.definitions import SphereClearance, _clearance_extension  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
-from conftest import require_compiled_clearance  # noqa: E402
+from conftest import assert_plate_reach_matches_torch, require_compiled_clearance  # noqa: E402
 
 require_compiled_clearance()   # CI builds it (pip install -e .): there this module runs, or fails
 
@@ -218,32 +216,13 @@ def test_moved_obstacle_is_seen(robots):
 
 
 # ------------------------------------------------------------------ a hierarchy step
-TARGET = [0.46, -0.20, 0.12]
 PLATE = Box([0.413, -0.256, 0.231], [0.07, 0.07, 0.004], axis_rotation("z", 50.0) @ axis_rotation("x", 23.0))
-
-
-def yumi_stack(robot):
-    """scripts/bench.py's Exp 2 stack: joint limits, 8 clearance rows from the plate, the reach."""
-    return TaskHierarchy(robot, [*safety_tasks(robot, {"plate": PLATE}, clearance_rows=8, clearance_name="avoid_plate"),
-                                 Task("reach", PointPosition(TARGET), FirstOrder(2.0))], solver="daqp")
 
 
 def test_compiled_rows_hierarchy_step_equals_torch_step(robots):
     """Along a closed-loop reach past the plate (the clearance rows bind), B = 1, 5 and an unbatched q."""
     ref_robot, fast_robot = robots["yumi_right"]
-    ref_h, fast_h = yumi_stack(ref_robot), yumi_stack(fast_robot)
-    gen = torch.Generator().manual_seed(0)
-    q = ref_robot.q_home + 0.02 * torch.randn(5, ref_robot.n_dof, generator=gen, dtype=torch.float64)
-    q[0] = ref_robot.q_home
-    lowest = np.inf
-    for _ in range(60):
-        for qq in (q, q[:1], q[0]):
-            ref, fast = ref_h.step(qq), fast_h.step(qq)
-            assert fast.qdot.shape == ref.qdot.shape
-            np.testing.assert_allclose(fast.qdot.numpy(), ref.qdot.numpy(), atol=1e-9, rtol=0)
-        lowest = min(lowest, float(ref.rows["avoid_plate"].e.min()))
-        q = q + 0.01 * ref_h.step(q).qdot
-    assert lowest < 0.02   # the plate's rows came near their 0.01 margin
+    assert_plate_reach_matches_torch(ref_robot, fast_robot, PLATE)
 
 
 # ------------------------------------------------------------------ inputs

@@ -21,11 +21,11 @@ from stess_torch.hierarchy.task_hierarchy import TaskHierarchy  # noqa: E402
 from stess_torch.kinematics import Kinematics  # noqa: E402
 from stess_torch.kinematics_compiled import CompiledKinematics  # noqa: E402
 from stess_torch.robot import Robot  # noqa: E402
-from stess_torch.tasks import FirstOrder, PointPosition, Task, safety_tasks  # noqa: E402
+from stess_torch.tasks import FirstOrder, PointPosition, Task  # noqa: E402
 from stess_torch.tasks.definitions import SphereClearance, _clearance_extension  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
-from conftest import require_compiled_clearance  # noqa: E402
+from conftest import assert_plate_reach_matches_torch, require_compiled_clearance  # noqa: E402
 
 require_compiled_clearance()   # CI builds it (pip install -e .): there this module runs, or fails
 
@@ -305,14 +305,7 @@ def test_default_robot_never_asks_for_the_extension(robots, monkeypatch):
 
 
 # ------------------------------------------------------------------ a closed loop
-TARGET = [0.46, -0.20, 0.12]
 PLATE = Box([0.413, -0.256, 0.231], [0.07, 0.07, 0.004], axis_rotation("z", 50.0) @ axis_rotation("x", 23.0))
-
-
-def yumi_stack(robot):
-    """scripts/bench.py's Exp 2 stack: joint limits, 8 clearance rows from the plate, the reach."""
-    return TaskHierarchy(robot, [*safety_tasks(robot, {"plate": PLATE}, clearance_rows=8, clearance_name="avoid_plate"),
-                                 Task("reach", PointPosition(TARGET), FirstOrder(2.0))], solver="daqp")
 
 
 @pytest.mark.parametrize("source", SOURCES)
@@ -320,19 +313,7 @@ def test_closed_loop_steps_equal_torch_steps(robots, spy, source):
     """60 steps of a reach past the plate (its clearance rows bind), B = 5, 1 and an unbatched q: the step
     with the C++ rows (clearance and end effector) within 1e-9 of the torch step."""
     ref_robot, fast_robot = robots["yumi_right"]["ref"], robots["yumi_right"][source]
-    ref_h, fast_h = yumi_stack(ref_robot), yumi_stack(fast_robot)
-    gen = torch.Generator().manual_seed(0)
-    q = ref_robot.q_home + 0.02 * torch.randn(5, ref_robot.n_dof, generator=gen, dtype=torch.float64)
-    q[0] = ref_robot.q_home
-    lowest = np.inf
-    for _ in range(60):
-        for qq in (q, q[:1], q[0]):
-            ref, fast = ref_h.step(qq), fast_h.step(qq)
-            assert fast.qdot.shape == ref.qdot.shape
-            np.testing.assert_allclose(fast.qdot.numpy(), ref.qdot.numpy(), atol=1e-9, rtol=0)
-        lowest = min(lowest, float(ref.rows["avoid_plate"].e.min()))
-        q = q + 0.01 * ref_h.step(q).qdot
-    assert lowest < 0.02   # the plate's rows came near their 0.01 margin
+    assert_plate_reach_matches_torch(ref_robot, fast_robot, PLATE)
     assert spy.calls["point"] == spy.calls["rows"] == 180   # every step's reach and clearance in C++
 
 
