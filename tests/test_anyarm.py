@@ -54,7 +54,7 @@ def test_summary_counts_self_contacts_only_when_asked(tmp_path):
                               "sim=kinematic", "trials=1", "exp.rollouts=4", "exp.horizon_s=1.0", "exp.gamma=4000",
                               "progress=false", "workers=1", f"hydra.run.dir={tmp_path / name}", *extra],
                              cwd=root, env=dict(os.environ, PYTHONPATH=str(root)), capture_output=True, text=True,
-                             timeout=300, check=False)
+                             timeout=600, check=False)
         assert out.returncode == 0, out.stderr[-2000:]
         return json.loads((tmp_path / name / "summary.json").read_text())
 

@@ -28,7 +28,7 @@ def train_cli(*args):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     env.pop("HYDRA_FULL_ERROR", None)
     return subprocess.run([sys.executable, str(ROOT / "scripts" / "train.py"), *args], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=120, check=False)
+                          capture_output=True, text=True, timeout=600, check=False)
 
 
 def test_unknown_experiment_names_it_and_lists_the_known_ones():

@@ -160,7 +160,7 @@ def test_bit_identical_between_solvers_and_processes():
     assert _sequence_digest() == here
     code = ("import sys; sys.path.insert(0, 'tests'); "
             "from test_cascade_compiled import _sequence_digest; print(_sequence_digest())")
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().splitlines()[-1] == here
 

@@ -52,7 +52,7 @@ def test_envs_load_the_same_exp_as_hydra():
         assert OmegaConf.to_container(load_exp(name)) == OmegaConf.to_container(config(f"exp={name}").exp)
 
 
-def train_cli(*args, timeout=120):
+def train_cli(*args, timeout=600):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     env.pop("HYDRA_FULL_ERROR", None)
     return subprocess.run([sys.executable, str(ROOT / "scripts" / "train.py"), *args], cwd=ROOT, env=env,

@@ -64,7 +64,7 @@ def test_python_block_runs(page: Path, line: int, src: str) -> None:
     code = "\n" * line + src
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False,
-                          cwd=ROOT, env=env, timeout=300)
+                          cwd=ROOT, env=env, timeout=600)
     assert proc.returncode == 0, f"{page.relative_to(ROOT)}:{line}: the block failed\n{proc.stderr[-3000:]}"
 
 

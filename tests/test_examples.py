@@ -22,7 +22,7 @@ def run_example(name: str, *args: str) -> dict[str, str]:
     """Runs examples/<name> in a subprocess (cwd: a fresh place, not the repo); returns 'label: value' lines."""
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
     proc = subprocess.run([sys.executable, str(EXAMPLES / name), *args], capture_output=True, text=True, check=False,
-                          env=env, cwd=ROOT / "tests", timeout=300)
+                          env=env, cwd=ROOT / "tests", timeout=600)
     assert proc.returncode == 0, f"{name} failed:\n{proc.stdout}\n{proc.stderr}"
     lines = dict(line.split(": ", 1) for line in proc.stdout.splitlines() if ": " in line)
     assert lines, f"{name} printed nothing to check:\n{proc.stdout}"

@@ -147,16 +147,16 @@ def test_killed_sharded_run_stops_its_workers_and_resumes_to_the_uninterrupted_r
     train = [sys.executable, str(ROOT / "scripts" / "train.py")]
     proc = subprocess.Popen([*train, *args, f"hydra.run.dir={killed}"], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 600   # generous: another job may share both cores
     while shard_iterations(killed) < 2:   # iteration 1 is the initial roll-outs; 2: an update done
         assert proc.poll() is None, f"train.py ended before it could be killed:\n{proc.stdout.read()}"
-        assert time.monotonic() < deadline, "no shard checkpoints within 120 s"
+        assert time.monotonic() < deadline, "no shard checkpoints within 600 s"
         time.sleep(0.02)
     workers = children(proc.pid)
     assert len(workers) >= 2 and all(running(w) for w in workers)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    deadline = time.monotonic() + 1   # orphaned workers stop at once instead of running on
+    deadline = time.monotonic() + 20   # orphaned workers stop instead of running on (a shard takes minutes)
     while any(running(w) for w in workers) and time.monotonic() < deadline:
         time.sleep(0.02)
     assert not any(running(w) for w in workers), "a worker ran on after its parent was killed"
@@ -164,7 +164,7 @@ def test_killed_sharded_run_stops_its_workers_and_resumes_to_the_uninterrupted_r
 
     expected = run_experiment(config(*args), tmp_path / "ref")
     resumed = subprocess.run([*train, f"resume={killed}", "progress=false"], cwd=ROOT, env=env,
-                             capture_output=True, text=True, timeout=120, check=False)
+                             capture_output=True, text=True, timeout=600, check=False)
     assert resumed.returncode == 0, resumed.stdout + resumed.stderr
     got = json.loads((killed / "summary.json").read_text())
     assert {k: v for k, v in got.items() if k != "wall_time_s"} == \

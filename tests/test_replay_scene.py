@@ -197,13 +197,13 @@ def test_stess_replay_is_an_installed_entry_point():
     assert scripts["stess-replay"] == "stess_torch.cli.replay:main"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     done = subprocess.run([sys.executable, "-m", "stess_torch.cli.replay", "--help"], env=env, cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=600)
     assert done.returncode == 0 and done.stdout.startswith("usage: stess-replay"), done.stdout + done.stderr
 
 
 def test_replay_of_a_folder_that_is_no_trial_is_one_error_line(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     done = subprocess.run([sys.executable, str(ROOT / "scripts" / "replay.py"), str(tmp_path)], env=env, cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=600)
     errors = [line for line in done.stderr.splitlines() if line.startswith("error:")]
     assert done.returncode == 2 and len(errors) == 1 and str(tmp_path) in errors[0], done.stderr

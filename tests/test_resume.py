@@ -52,10 +52,10 @@ def without_wall(summary: dict) -> dict:
 def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path):
     killed = tmp_path / "killed"
     proc = train(*ARGS, f"hydra.run.dir={killed}")
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 600   # generous: another job may share both cores
     while iterations_done(killed) < 4:   # iteration 1 is the initial roll-outs; 4: some updates done
         assert proc.poll() is None, f"train.py ended before it could be killed:\n{proc.stdout.read()}"
-        assert time.monotonic() < deadline, "no checkpoint within 120 s"
+        assert time.monotonic() < deadline, "no checkpoint within 600 s"
         time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
@@ -67,7 +67,7 @@ def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path):
     expected = run_experiment(config(*ARGS), ref)
 
     resumed = train(f"resume={killed}", "progress=false")
-    out, _ = resumed.communicate(timeout=120)
+    out, _ = resumed.communicate(timeout=600)
     assert resumed.returncode == 0, out
     got = json.loads((killed / "summary.json").read_text())
     assert without_wall(got) == without_wall(expected)

@@ -248,7 +248,9 @@ def test_batched_and_unbatched_agree(robots):
 
 @pytest.mark.parametrize("name", ROBOTS)
 def test_sphere_jacobians_of_chosen_spheres_equal_those_of_all(robots, name):
-    # The clearance task asks for its kept spheres only: the same numbers, bit for bit.
+    # The clearance task asks for its kept spheres only: the same numbers. Selecting before or after the
+    # products is a different order of operations, so on another SIMD width the last bit can differ
+    # (5.6e-17 seen on an AVX2 CPU): compared to 1e-14, not bit for bit.
     from stess_torch.errors import InputError
     robot = robots[name]
     S = len(robot.collision_spheres)
@@ -256,8 +258,9 @@ def test_sphere_jacobians_of_chosen_spheres_equal_those_of_all(robots, name):
     kin = robot.kinematics(q)
     idx = torch.randint(0, S, (4, 5), generator=torch.Generator().manual_seed(3))
     every = kin.sphere_jacobians()
-    assert torch.equal(kin.sphere_jacobians(idx), every.gather(1, idx[..., None, None].expand(-1, -1, 3, robot.n_dof)))
-    assert torch.equal(robot.kinematics(q[1]).sphere_jacobians(idx[1]), every[1, idx[1]])
+    chosen = every.gather(1, idx[..., None, None].expand(-1, -1, 3, robot.n_dof))
+    torch.testing.assert_close(kin.sphere_jacobians(idx), chosen, rtol=0.0, atol=1e-14)
+    torch.testing.assert_close(robot.kinematics(q[1]).sphere_jacobians(idx[1]), every[1, idx[1]], rtol=0.0, atol=1e-14)
     with pytest.raises(InputError, match="out of range"):
         kin.sphere_jacobians(torch.full((4, 2), S))
     with pytest.raises(InputError, match="integer"):

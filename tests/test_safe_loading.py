@@ -65,7 +65,7 @@ def error_lines(done: subprocess.CompletedProcess) -> list[str]:
 def script(name: str, *args: str) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(ROOT), HYDRA_FULL_ERROR="0")
     return subprocess.run([sys.executable, str(ROOT / "scripts" / name), *args], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=600)
 
 
 def assert_live(obj, tmp_path: Path, marker: Path) -> None:

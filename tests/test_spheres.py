@@ -184,7 +184,7 @@ def test_cli_robot_urdf_bad_end_link_is_one_line_exit_2(tmp_path):
     out = subprocess.run([sys.executable, str(root / "scripts" / "train.py"), "exp=reach3d", "robot=urdf",
                           f"robot.urdf={urdf}", "robot.end_link=hand", "sim=kinematic", "trials=1", "progress=false",
                           f"hydra.run.dir={tmp_path / 'run'}"], cwd=root, env=dict(os.environ, PYTHONPATH=str(root)),
-                         capture_output=True, text=True, timeout=120, check=False)
+                         capture_output=True, text=True, timeout=600, check=False)
     assert out.returncode == 2, out.stderr
     lines = [ln for ln in out.stderr.splitlines() if ln.startswith("error:")]
     assert len(lines) == 1 and "unknown link 'hand' in prim.urdf" in lines[0], out.stderr

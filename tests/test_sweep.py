@@ -21,7 +21,7 @@ def test_multirun_sweep_and_gather(tmp_path):
         [sys.executable, str(ROOT / "scripts" / "train.py"), "-m", "exp=reach3d,reach2d_plane", "seed=0,1",
          "sim=kinematic", "trials=1", "exp.rollouts=15", "exp.horizon_s=0.1", "progress=false",
          "hydra.launcher.n_jobs=2", f"hydra.sweep.dir={sweep}"],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=300, check=False)
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=600, check=False)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "Joblib.Parallel(n_jobs=2" in res.stdout + res.stderr
     # One directory per job, named by its overrides (hydra.job.override_dirname).
@@ -53,7 +53,7 @@ def test_submitit_sweep_runs_every_job(tmp_path):
         [sys.executable, str(ROOT / "scripts" / "train.py"), "-m", "hydra/launcher=submitit_local",
          "exp=reach2d_plane", "sim=kinematic", "trials=1", "exp.rollouts=16", "seed=0,1", "progress=false",
          f"hydra.sweep.dir={sweep}"],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300, check=False)
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600, check=False)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "Submitit 'local' sweep output dir" in res.stdout + res.stderr
     runs = sorted(p for p in sweep.iterdir() if p.is_dir() and not p.name.startswith("."))

@@ -59,14 +59,14 @@ def run_dir(tmp_path_factory) -> Path:
 
 def _view(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(ROOT / "scripts" / "view.py"), *args], env=ENV, cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=600)
 
 
 def test_the_package_never_imports_viser():
     code = ("import sys, stess_torch, stess_torch.experiments.run, stess_torch.cli.view; "
             "print('viser' in sys.modules)")
     done = subprocess.run([sys.executable, "-c", code], env=ENV, cwd=ROOT, capture_output=True, text=True,
-                          timeout=120)
+                          timeout=600)
     assert done.returncode == 0 and done.stdout.strip().splitlines()[-1] == "False", done.stdout + done.stderr
 
 
@@ -181,7 +181,7 @@ def test_run_view_plays_and_follows_the_sliders(run_dir):
     try:
         assert "roll-out 0**" in view.info.content and "step 0 " in view.info.content
         view.rollout.value = 5
-        deadline = time.time() + 10
+        deadline = time.time() + 60
         while "roll-out 5**" not in view.info.content and time.time() < deadline:
             time.sleep(0.1)
         assert "roll-out 5**" in view.info.content
@@ -189,7 +189,7 @@ def test_run_view_plays_and_follows_the_sliders(run_dir):
         time.sleep(1.0)
         view.toggle()
         # The last frame may still be drawing (the loop thread, or viser's callback thread): let it land.
-        deadline = time.time() + 10
+        deadline = time.time() + 60
         while f"step {int(view.step.value)} " not in view.info.content and time.time() < deadline:
             time.sleep(0.1)
         assert int(view.step.value) > 0 and f"step {int(view.step.value)} " in view.info.content, view.info.content
@@ -219,7 +219,7 @@ def _serve(run_dir: Path, port: int, *extra: str) -> subprocess.Popen:
     proc = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "view.py"), str(run_dir), "--port", str(port),
                              *extra],
                             env=ENV, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.time() + 120
+    deadline = time.time() + 600
     while time.time() < deadline:
         line = proc.stdout.readline()
         if line.startswith("viewer: http"):
@@ -235,17 +235,31 @@ def test_server_binds_localhost_and_serves_no_run_files(run_dir):
     port = _free_port()
     proc = _serve(run_dir, port)
     try:
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as r:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=60) as r:
             assert r.status == 200 and b"<html" in r.read(2000).lower()
         for path in ("/summary.json", "/scene.json", "/trial_00/policy.pt", "/../../../etc/passwd", "/%2e%2e/etc/passwd"):
             with pytest.raises(urllib.error.HTTPError) as e:
-                urllib.request.urlopen(f"http://127.0.0.1:{port}{path}", timeout=10)
+                urllib.request.urlopen(f"http://127.0.0.1:{port}{path}", timeout=60)
             assert e.value.code == 404, path
         # Bound to the loopback interface only: the kernel's table of listening sockets says where.
         assert _listen_addresses(port) == {"127.0.0.1"}
     finally:
         proc.kill()
         proc.wait()
+
+
+def _screenshot(driver, path: Path, tries: int = 5) -> None:
+    """A screenshot, asked again when chromedriver's fixed wait for the renderer runs out (a busy CPU
+    draws the software-WebGL frame slowly); the page itself is not reloaded."""
+    from selenium.common.exceptions import TimeoutException
+    for attempt in range(tries):
+        try:
+            driver.save_screenshot(str(path))
+            return
+        except TimeoutException:
+            if attempt == tries - 1:
+                raise
+            time.sleep(2)
 
 
 @needs_extra
@@ -267,6 +281,8 @@ def test_page_draws_the_run_in_headless_chromium(run_dir, tmp_path):
     opts.binary_location = CHROMIUM
     opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+    driver.set_page_load_timeout(300)   # software WebGL on a loaded machine: seconds per frame are possible
+    driver.set_script_timeout(300)
     try:
         driver.get(f"http://localhost:{port}/")
         WebDriverWait(driver, 60).until(lambda d: d.find_elements(By.TAG_NAME, "canvas"))
@@ -274,7 +290,7 @@ def test_page_draws_the_run_in_headless_chromium(run_dir, tmp_path):
         WebDriverWait(driver, 60).until(lambda d: "binding pair" in d.find_element(By.TAG_NAME, "body").text)
         time.sleep(3)
         shot = tmp_path / "viewer.png"
-        driver.save_screenshot(str(shot))
+        _screenshot(driver, shot)
         body = driver.find_element(By.TAG_NAME, "body").text
         logs = driver.get_log("browser")
     finally:

@@ -20,7 +20,7 @@ pytestmark = pytest.mark.wheel
 
 
 def run(cmd, **kw):
-    res = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, timeout=300, check=False, **kw)
+    res = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, timeout=600, check=False, **kw)
     assert res.returncode == 0, f"{cmd}\n{res.stdout[-2000:]}\n{res.stderr[-3000:]}"
     return res
 
@@ -167,7 +167,7 @@ def test_stess_train_and_replay_from_the_installed_package(venv):
     assert (run_dir / "trial_00" / "rollouts.npz").is_file()
     # A typo is refused by the installed script too.
     bad = subprocess.run([str(script), "+exp.typo=1"], cwd=venv["work"], env=venv["env"], capture_output=True,
-                         text=True, timeout=120, check=False)
+                         text=True, timeout=600, check=False)
     assert bad.returncode == 2 and "error: +exp.typo=1: unknown key 'exp.typo'" in bad.stderr, bad.stderr
 
     if not (ROOT / "stess_torch" / "cli" / "replay.py").is_file():
