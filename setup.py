@@ -1,4 +1,10 @@
-"""Builds the optional C++ extensions (metadata: pyproject.toml).
+"""The package list, conf/ mapped into the package, and the optional C++ extensions (metadata: pyproject.toml).
+
+The Hydra configs live at the top level of the repository (conf/), and the package reads them as
+``stess_torch.conf`` (``pkg://stess_torch.conf``): ``package_dir`` maps the one folder onto that name,
+so a wheel, ``pip install .`` and ``pip install -e .`` all carry it and no second copy exists.
+
+The extensions:
 
 * stess_torch/hierarchy/backends/_cascade.cpp, the compiled cascade: needs pybind11, ProxSuite's
   headers (shipped in the proxsuite wheel under site-packages/cmeel.prefix/include) and Eigen's
@@ -16,12 +22,13 @@ to build it.
 
 from __future__ import annotations
 
+import os
 import site
 import sys
 import sysconfig
 from pathlib import Path
 
-from setuptools import Extension, setup
+from setuptools import Extension, find_namespace_packages, setup
 
 
 def _roots() -> list[Path]:
@@ -104,4 +111,11 @@ if pybind11_include is not None:   # no Eigen or ProxSuite: it builds wherever p
         optional=True,
     ))
 
-setup(ext_modules=ext_modules)
+# STESS_TORCH_BUILD_EXTENSIONS=0: a pure-Python build (no compile), e.g. where a compiler is missing.
+if os.environ.get("STESS_TORCH_BUILD_EXTENSIONS", "1") == "0":
+    ext_modules = []
+
+# namespace packages too (folders without __init__.py), as pyproject's packages.find did
+packages = find_namespace_packages(include=["stess_torch", "stess_torch.*"], exclude=["*.__pycache__"])
+packages.append("stess_torch.conf")
+setup(packages=packages, package_dir={"stess_torch.conf": "conf"}, ext_modules=ext_modules)

@@ -15,6 +15,7 @@ Everything a user needs is here at top level::
     qdot = h(robot.q_home)
 """
 
+from . import _checkout_conf  # noqa: F401  (first: a checkout's own conf/ becomes stess_torch.conf)
 from .errors import (
     CheckpointError,
     ConfigError,

@@ -110,5 +110,5 @@ def test_bad_values_are_named(override, message):
 
 
 def test_unknown_key_is_named():
-    assert unknown_key(["tiemsteps=5"]) == "tiemsteps=5: unknown key 'tiemsteps' (not in stess_torch/conf/rl.yaml)"
+    assert unknown_key(["tiemsteps=5"]) == "tiemsteps=5: unknown key 'tiemsteps' (not in conf/rl.yaml)"
     assert unknown_key(["sac.batch_size=64", "eval.heldout=3", "hydra.run.dir=x", "-m"]) is None

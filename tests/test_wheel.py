@@ -25,24 +25,19 @@ def run(cmd, **kw):
     return res
 
 
-@pytest.fixture(scope="module")
-def venv(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("wheel")
-    # Build from a copy of what the wheel is made of: setuptools writes build/ and *.egg-info beside it.
-    src = tmp / "src"
-    src.mkdir()
-    for name in ("pyproject.toml", "setup.py", "README.md"):   # setup.py: the optional C++ extensions
+def copy_sources(src: Path) -> None:
+    """What a wheel is built from: the metadata, setup.py (the optional C++ extensions), the package and
+    the top-level conf/ that setup.py maps into it as stess_torch.conf."""
+    for name in ("pyproject.toml", "setup.py", "README.md"):
         shutil.copy(ROOT / name, src / name)
-    shutil.copytree(ROOT / "stess_torch", src / "stess_torch", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-    run([sys.executable, "-m", "pip", "wheel", src, "--no-deps", "--no-build-isolation", "-q", "-w", tmp / "dist"])
-    (wheel,) = (tmp / "dist").glob("stess_torch-*.whl")
+    skip = shutil.ignore_patterns("__pycache__", "*.pyc", "*.so")
+    for tree in ("stess_torch", "conf"):
+        shutil.copytree(ROOT / tree, src / tree, ignore=skip)
 
-    env_dir = tmp / "venv"
-    run([sys.executable, "-m", "venv", "--without-pip", env_dir])
-    python = env_dir / "bin" / "python"
-    # Installed while the fresh venv sees nothing else, so pip cannot touch this environment's stess_torch.
-    run([sys.executable, "-m", "pip", "--python", python, "install", "--no-deps", "--no-index", "-q", wheel])
-    site = Path(run([python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]).stdout.strip())
+
+def parent_site(python: Path, site: Path, tmp: Path) -> dict:
+    """Let the fresh venv see this environment's heavy dependencies (torch, pybullet, hydra); returns the
+    environment to run it with (no PYTHONPATH, the venv's bin first on PATH)."""
     # This environment's own path entries (site-packages, and what its .pth files add there: proxsuite's
     # cmeel prefix), as plain lines: a plain line runs none of that directory's .pth files, so the
     # editable stess_torch's finder stays off.
@@ -52,21 +47,67 @@ def venv(tmp_path_factory):
     prefix, paths = json.loads(probe.stdout)
     parent = [p for p in paths if p.startswith(prefix) and Path(p).is_dir() and not Path(p).samefile(ROOT)]
     (site / "_parent_site.pth").write_text("".join(f"{p}\n" for p in parent))
+    env["PATH"] = f"{python.parent}{os.pathsep}{env['PATH']}"
+    return env
+
+
+@pytest.fixture(scope="module")
+def venv(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("wheel")
+    # Build from a copy of what the wheel is made of: setuptools writes build/ and *.egg-info beside it.
+    src = tmp / "src"
+    src.mkdir()
+    for name in ("pyproject.toml", "setup.py", "README.md"):   # setup.py: the optional C++ extensions
+        shutil.copy(ROOT / name, src / name)
+    copy_sources(src)
+    run([sys.executable, "-m", "pip", "wheel", src, "--no-deps", "--no-build-isolation", "-q", "-w", tmp / "dist"])
+    (wheel,) = (tmp / "dist").glob("stess_torch-*.whl")
+
+    env_dir = tmp / "venv"
+    run([sys.executable, "-m", "venv", "--without-pip", env_dir])
+    python = env_dir / "bin" / "python"
+    # Installed while the fresh venv sees nothing else, so pip cannot touch this environment's stess_torch.
+    run([sys.executable, "-m", "pip", "--python", python, "install", "--no-deps", "--no-index", "-q", wheel])
+    site = Path(run([python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]).stdout.strip())
+    env = parent_site(python, site, tmp)
     work = tmp / "elsewhere"   # cwd away from the checkout
     work.mkdir()
-    env["PATH"] = f"{env_dir / 'bin'}{os.pathsep}{env['PATH']}"
     return {"dir": env_dir, "python": python, "site": site, "work": work, "env": env, "wheel": wheel}
+
+
+@pytest.fixture(scope="module")
+def editable(tmp_path_factory):
+    """``pip install -e`` of a copy of the checkout into a fresh venv (pure Python: the compile is the wheel
+    fixture's business), used from a folder outside it."""
+    tmp = tmp_path_factory.mktemp("editable")
+    src = tmp / "src"
+    src.mkdir()
+    copy_sources(src)
+    env_dir = tmp / "venv"
+    run([sys.executable, "-m", "venv", "--without-pip", env_dir])
+    python = env_dir / "bin" / "python"
+    site = Path(run([python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]).stdout.strip())
+    env = parent_site(python, site, tmp)   # first: the build runs in the fresh venv and needs setuptools
+    build_env = dict(env, STESS_TORCH_BUILD_EXTENSIONS="0")
+    run([sys.executable, "-m", "pip", "--python", python, "install", "--no-deps", "--no-index",
+         "--no-build-isolation", "-q", "-e", src], cwd=tmp, env=build_env)
+    work = tmp / "elsewhere"
+    work.mkdir()
+    return {"dir": env_dir, "python": python, "site": site, "work": work, "env": env, "src": src}
 
 
 def test_wheel_ships_the_configs_and_assets(venv):
     import zipfile
 
     names = set(zipfile.ZipFile(venv["wheel"]).namelist())
-    for tree in ("conf", "assets"):
-        for f in (ROOT / "stess_torch" / tree).rglob("*"):
-            rel = f.relative_to(ROOT).as_posix()
-            if f.is_file() and "__pycache__" not in rel:
-                assert rel in names, f"{rel} is not in the wheel"
+    # the top-level conf/ lands inside the package, as stess_torch/conf/
+    trees = {ROOT / "conf": "stess_torch/conf", ROOT / "stess_torch" / "assets": "stess_torch/assets"}
+    for tree, inside in trees.items():
+        files = [f for f in tree.rglob("*") if f.is_file() and "__pycache__" not in f.parts]
+        assert files, tree
+        for f in files:
+            rel = f"{inside}/{f.relative_to(tree).as_posix()}"
+            assert rel in names, f"{rel} is not in the wheel"
 
 
 def test_wheel_carries_the_compiled_cascade_where_it_can_be_built(venv):
@@ -141,6 +182,61 @@ out["yumi"] = str(env.unwrapped.robot.urdf_path)
 out["panda"] = str(Robot.load("panda").urdf_path)   # pybullet_data, from the pybullet package
 print(json.dumps(out))
 """
+
+
+COMPOSE = """
+import json
+from importlib.resources import files
+from hydra import compose, initialize_config_module
+from omegaconf import OmegaConf
+import stess_torch
+conf = files("stess_torch.conf")
+groups = {g: sorted(p.name[:-5] for p in (conf / g).iterdir() if p.name.endswith(".yaml"))
+          for g in ("exp", "robot", "policy", "learner", "sim", "solver")}
+composed = 0
+with initialize_config_module("stess_torch.conf", version_base="1.3"):
+    for group, options in groups.items():
+        for option in options:
+            extra = ["robot.urdf=x.urdf", "robot.end_link=tool"] if (group, option) == ("robot", "urdf") else []
+            cfg = compose("config", overrides=[f"{group}={option}", *extra])
+            OmegaConf.to_container(cfg, resolve=False)
+            composed += 1
+rl = OmegaConf.create((conf / "rl.yaml").read_text())
+print(json.dumps({"package": stess_torch.__file__, "conf": str(conf / "config.yaml"), "groups": groups,
+                  "composed": composed, "rl": sorted(rl.keys())}))
+"""
+
+
+def check_every_group_composes(env: dict, where: str) -> None:
+    res = run([env["python"], "-c", COMPOSE], cwd=env["work"], env=env["env"])
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["package"].startswith(where) and out["conf"].startswith(where), (out, where)
+    want = {g: sorted(p.stem for p in (ROOT / "conf" / g).glob("*.yaml")) for g in out["groups"]}
+    assert out["groups"] == want and out["composed"] == sum(map(len, want.values())) > 6, out
+    assert out["rl"], "rl.yaml composed to nothing"
+
+
+def test_every_config_group_composes_from_the_wheel(venv):
+    check_every_group_composes(venv, str(venv["site"].resolve()))
+
+
+def test_every_config_group_composes_from_an_editable_install(editable):
+    # the editable install maps the copy's conf/ (not this checkout's) onto stess_torch.conf
+    check_every_group_composes(editable, str(editable["src"].resolve()))
+
+
+def test_editable_install_runs_an_env_and_stess_train_away_from_the_checkout(editable):
+    res = run([editable["python"], "-c", CHECK], cwd=editable["work"], env=editable["env"])
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    for key in ("package", "conf", "yumi"):
+        assert out[key].startswith(str(editable["src"].resolve())), (key, out[key])
+    for sim in ("kinematic", "bullet"):
+        finite, moved, _ = out[sim]
+        assert finite and moved > 0, (sim, out[sim])
+    run_dir = editable["work"] / "run"
+    run([editable["dir"] / "bin" / "stess-train", "exp=reach2d_plane", "sim=kinematic", "trials=1", "exp.rollouts=16",
+         "workers=1", "progress=false", f"hydra.run.dir={run_dir}"], cwd=editable["work"], env=editable["env"])
+    assert json.loads((run_dir / "summary.json").read_text())["trials"][0]["rollouts"] == 16
 
 
 def test_installed_package_runs_an_env_away_from_the_checkout(venv):

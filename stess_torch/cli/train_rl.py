@@ -1,7 +1,7 @@
 """Deep RL in the safe space: stess-train-rl algo=sac env=ReachAvoid seed=0 timesteps=20000
 
 (``python scripts/train_rl.py ...`` is the same command from a checkout; needs the ``rl`` extra,
-``pip install -e ".[rl]"``.) Config: ``stess_torch/conf/rl.yaml``.
+``pip install -e ".[rl]"``.) Config: ``conf/rl.yaml``.
 
 Trains a stable-baselines3 PPO or SAC agent on ``stess_torch/<env>-v0`` and writes into the
 Hydra run directory:
@@ -263,7 +263,7 @@ def unknown_key(argv: list[str]) -> str | None:
         if key.startswith("hydra"):
             continue
         if OmegaConf.select(cfg, key, default=missing) is missing:
-            return f"{item}: unknown key {key!r} (not in stess_torch/conf/rl.yaml)"
+            return f"{item}: unknown key {key!r} (not in conf/rl.yaml)"
     return None
 
 

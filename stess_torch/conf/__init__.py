@@ -1,1 +1,0 @@
-"""The Hydra configs (config.yaml and its groups), shipped inside the package."""
