@@ -20,7 +20,6 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 # (label, overrides): the gradient learner's learning rates were picked on 1-3 trial
 # probes of Exp 2/3; gradient + RBF starts θ at N(0, 0.05²) per seed (learner.init_std),

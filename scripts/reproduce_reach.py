@@ -31,7 +31,6 @@ from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 EXPERIMENTS = ["reach3d", "reach3d_avoid", "reach2d_plane"]
 LONGEST_FIRST = ["reach3d_avoid", "reach2d_plane", "reach3d"]   # so that the short one fills a gap
 

@@ -47,7 +47,7 @@ def require_compiled_chain() -> None:
 
 
 def assert_plate_reach_matches_torch(ref_robot, fast_robot, plate) -> None:
-    """60 closed-loop steps of scripts/bench.py's Exp 2 stack (joint limits, 8 clearance rows from ``plate``,
+    """60 closed-loop steps of benchmarks/bench.py's Exp 2 stack (joint limits, 8 clearance rows from ``plate``,
     the reach; DAQP) past the plate, whose clearance rows bind: at B = 5, 1 and an unbatched q, the step of
     ``fast_robot`` (its C++ rows) within 1e-9 of ``ref_robot``'s torch step."""
     import numpy as np

@@ -4,7 +4,7 @@
 element by element: the same skip rule, widening, pinned-row null space, equality-level
 guesses, warm starts, complementarity check, cold retry and polish (its module comment says
 where it differs). At B = 1 the Python loop spends nearly all of its time in numpy calls
-around one small QP; in C++ that overhead goes (scripts/bench.py, ``cascade_proxsuite_compiled_us``).
+around one small QP; in C++ that overhead goes (benchmarks/bench.py, ``cascade_proxsuite_compiled_us``).
 
 Threads: a batch of ``parallel_min`` elements or more is split over ``min(num_threads, B)``
 threads, each taking a fixed contiguous run of elements; smaller ones run on the calling

@@ -13,7 +13,7 @@ Warm start: ``Model.update`` keeps the previous step's active set.
 DAQP's own hierarchical mode (``break_points``) is *not* eq. 5: it minimizes
 the slacks lexicographically and regularizes q̇ only at the end, the damping -> 0
 limit (differences of order damping, whatever H or rho_soft); it is the speed
-floor in scripts/bench_cascade.py, not a backend.
+floor in benchmarks/bench_cascade.py, not a backend.
 """
 
 from __future__ import annotations

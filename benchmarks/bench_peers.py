@@ -1,4 +1,4 @@
-"""Peers for scripts/bench.py: pink (Pinocchio, DAQP through qpsolvers) and mink (MuJoCo) on our arm.
+"""Peers for benchmarks/bench.py: pink (Pinocchio, DAQP through qpsolvers) and mink (MuJoCo) on our arm.
 
 Both solve the differential-IK step of a control loop on stess_torch/assets/yumi/yumi_right.urdf
 with the nearest task set each library has to our bench stack (bench.yumi_stack):

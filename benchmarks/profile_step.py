@@ -1,6 +1,6 @@
 """Where the microseconds of one control step go, at B=1 (docs/scale.md, "Performance").
 
-    python scripts/profile_step.py [--steps 400] [--rounds 5] [--kinematics auto|compiled] [--compiled] [--compiled-rows]
+    python benchmarks/profile_step.py [--steps 400] [--rounds 5] [--kinematics auto|compiled] [--compiled] [--compiled-rows]
 
 The step of an Exp 2 roll-out (kinematic sim): FK and Jacobians, the task rows of each
 level (joint limits, plate clearance, the RBF policy's reach), the cascade (ProxSuite),
@@ -16,12 +16,10 @@ import cProfile
 import json
 import os
 import pstats
-import sys
 import time
 from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402

@@ -1,11 +1,11 @@
 """Benchmark of the eq. 5 cascade (stess_torch.hierarchy) per control step.
 
-Functions for scripts/bench.py:
+Functions for benchmarks/bench.py:
 
     levels_seq = yumi_levels(T, B)                      # synthetic YuMi-sized stack
     res = bench_cascade(lambda t: levels_seq[t], T)     # -> dict of medians (µs) etc.
 
-``python scripts/bench_cascade.py [--steps 300] [--batch 1 64 1024]`` runs it
+``python benchmarks/bench_cascade.py [--steps 300] [--batch 1 64 1024]`` runs it
 on the synthetic problem and prints JSON. Times are per control step (all
 levels), medians over a slowly varying sequence so warm starts count;
 QP objects are built in an untimed warm-up pass over the first steps.
@@ -15,14 +15,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
-
-if __package__ in (None, ""):
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from stess_torch.hierarchy import CascadeSolver, Level  # noqa: E402
 

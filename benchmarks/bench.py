@@ -1,6 +1,6 @@
 """Benchmarks of a control step on the YuMi stack, as medians, with the machine noted.
 
-    python scripts/bench.py [--json FILE] [--steps 300] [--quick] [--peers-only]
+    python benchmarks/bench.py [--json FILE] [--steps 300] [--quick] [--peers-only]
 
 The stack (docs/scale.md, "Performance"): level 1 joint limits (+ velocity
 limits), level 2 clearance of the arm's spheres from a plate, level 3 a 3-row
@@ -26,7 +26,7 @@ Figures (µs per control step unless noted):
                         and at B=1024 (with the C++ rows on pytorch-kinematics' frames: "ours_compiled_rows_B1024");
                         with the C++ chain's FK too (robot.kinematics=compiled): "ours_chain_compiled_rows", at
                         B=1024 with robot.max_batch=1024 (pytorch-kinematics stays the default there)
-  peers                 the same step by pink (+ DAQP) and mink on the same arm (scripts/bench_peers.py:
+  peers                 the same step by pink (+ DAQP) and mink on the same arm (benchmarks/bench_peers.py:
                         the task sets, what each lacks), in interleaved rounds with ours from the same
                         start: {"step_us": medians, "round_medians_us", "setup", "skipped": reasons};
                         ratios step_us_b1_ours_over_<peer> and arm_steps_per_s_B<max>_ours_over_<peer>_B1
@@ -66,7 +66,6 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_cascade import bench_cascade, compiled_available, time_solver
 
 from stess_torch.errors import InputError
@@ -83,7 +82,7 @@ DT = 0.01
 
 
 def bench_plate() -> Box:
-    # The demo's plate: tilted so that the reach slides along it (scripts/demo_hierarchy.py).
+    # The demo's plate: tilted so that the reach slides along it (examples/01_safe_hierarchy.py).
     return Box([0.413, -0.256, 0.231], [0.07, 0.07, 0.004], axis_rotation("z", 50.0) @ axis_rotation("x", 23.0))
 
 

@@ -1,7 +1,7 @@
 """The chain's frames: PinocchioChain vs the C++ chain (CompiledChain), and robot.kinematics(q) in modes
 auto vs compiled (docs/scale.md, "Performance").
 
-    python scripts/bench_chain.py [--robot yumi_right] [--rounds 31] [--json out.json]
+    python benchmarks/bench_chain.py [--robot yumi_right] [--rounds 31] [--json out.json]
 
 Each variant is timed ``rounds`` times, the variants interleaved within a round (their order
 rotating) so that a load spike on a shared machine falls on all of them; each time is the
@@ -15,12 +15,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
