@@ -1,6 +1,7 @@
 """A safe hierarchy on YuMi, stepped in a simulator.
 
     python examples/01_safe_hierarchy.py [--steps 400] [--sim kinematic|bullet]
+    python examples/01_safe_hierarchy.py --view [--port 8080] [--host 127.0.0.1] [--seconds S]
 
 Level 1 keeps the joints inside their limits, level 2 keeps every collision
 sphere of the arm 1 cm clear of a tilted plate, level 3 pulls the hand straight
@@ -8,6 +9,13 @@ at a target behind the plate. The straight line crosses the plate, so the reach
 is met only in the null space the avoidance leaves: the arm slides round the
 plate's edge. Prints the smallest clearance over the run and each level's
 largest slack (a safety level's slack stays ~0; the reach's is what it gave up).
+
+``--view`` serves the same hierarchy in the browser instead (the ``viewer``
+extra), stepped in real time in KinematicSim: drag the target and the plate with
+their gizmos and the arm follows through the cascade; the page and the terminal
+show the smallest clearance so far. The plate follows its gizmo at most 0.1 m/s:
+the avoidance task takes it as static at each step, so it keeps the arm clear of
+an obstacle that moves no faster than the arm can give way.
 """
 
 from __future__ import annotations
@@ -21,6 +29,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=400, help="control steps of 10 ms")
     ap.add_argument("--sim", default="kinematic", choices=["kinematic", "bullet"])
+    ap.add_argument("--view", action="store_true", help="serve it in the browser with draggable target and plate")
+    ap.add_argument("--port", type=int, default=8080, help="--view: the page's port")
+    ap.add_argument("--host", default="127.0.0.1", help="--view: interface to bind (default: this computer only)")
+    ap.add_argument("--seconds", type=float, default=None, help="--view: stop after this long (default: Ctrl-C)")
     args = ap.parse_args()
 
     robot = st.Robot.load("yumi_right")
@@ -31,6 +43,16 @@ def main() -> None:
     levels = [*st.safety_tasks(robot, scene.obstacles, joint_margin=0.05, clearance_margin=0.01),
               st.Task("reach", st.PointPosition(target), st.FirstOrder(2.0))]
     hierarchy = st.TaskHierarchy(robot, levels)
+    if args.view:
+        from stess_torch.viewer import DemoLoop, serve_demo
+
+        # The reach task holds the target and the clearance task the plate: the gizmos move them in place.
+        # 20 ms steps leave time for one step and its drawing in real time.
+        loop = DemoLoop(robot, scene, hierarchy, hierarchy.task("reach").definition.target, plate,
+                        st.KinematicSim(robot, scene, dt=0.02))
+        lowest = serve_demo(loop, args.host, args.port, args.seconds)
+        print(f"smallest clearance arm-plate: {lowest:.4f} m over {loop.steps} steps (margin asked 0.0100 m)")
+        return
     sim = st.make_sim(args.sim, robot, scene, dt=0.01)
 
     q = sim.reset(robot.q_home.unsqueeze(0))

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -52,6 +54,18 @@ def test_01_safe_hierarchy() -> None:
     assert number(out["largest slack of level joint_limits"]) < 1e-3
     assert number(out["largest slack of level clearance"]) < 1e-3
     assert number(out["largest slack of level reach"]) > 0.0   # the plate blocks the straight reach
+
+
+@pytest.mark.skipif(importlib.util.find_spec("viser") is None,
+                    reason='needs the viewer extra: pip install -e ".[viewer]"')
+def test_01_safe_hierarchy_view_serves_the_demo_and_stays_clear() -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = run_example("01_safe_hierarchy.py", "--view", "--seconds", "3", "--port", str(port))
+    assert out["viewer"].startswith(f"http://localhost:{port}")
+    assert number(out["smallest clearance arm-plate"]) > CLEAR
+    assert int(re.search(r"over (\d+) steps", out["smallest clearance arm-plate"]).group(1)) > 0
 
 
 @pytest.mark.parametrize("name", ["02_power_rbf_custom_task.py", "03_mlp_policy.py"])

@@ -132,7 +132,7 @@ def test_binding_pair_is_the_smallest_clearance(run_dir):
 
 @needs_extra
 def test_demo_loop_follows_a_moved_target_and_stays_clear_of_a_moved_plate():
-    """The loop behind demo_hierarchy.py --view, driven the way its gizmos drive it."""
+    """The loop behind examples/01_safe_hierarchy.py --view, driven the way its gizmos drive it."""
 
     from stess_torch.geometry import Box, axis_rotation
     from stess_torch.hierarchy.task_hierarchy import TaskHierarchy
