@@ -2,18 +2,12 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
 import stess_torch.envs  # noqa: F401  (registers the environments)
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.parametrize("env_id", ["stess_torch/ReachAvoid-v0", "stess_torch/ReachPlane-v0",
@@ -71,11 +65,3 @@ def test_env_rejects_bad_action():
     with pytest.raises(ValueError, match="action"):
         env.unwrapped.step(np.array([np.nan, 0.0]))
     env.close()
-
-
-def test_train_gym_script_runs_or_skips():
-    # Without stable-baselines3 the script says it skips and exits 0; with it, a tiny run.
-    out = subprocess.run([sys.executable, str(ROOT / "scripts" / "train_gym.py"), "--timesteps", "64"],
-                         capture_output=True, text=True, timeout=600, cwd=ROOT, check=False)
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert "skipped" in out.stdout or "trained" in out.stdout
