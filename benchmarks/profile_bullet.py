@@ -6,7 +6,7 @@
 Runs scripts/train.py in this process (so ``workers=1``: a pool's workers would not be timed)
 with two wrappers: every ``pybullet.stepSimulation`` call is timed, and every ``BulletSim.step``
 compares the joints it reaches with q + dt·q̇ (the per-step tracking error). Prints both
-distributions after the run (docs/scale.md, "PyBullet's constraint solver").
+distributions after the run (docs/scale.md, "Where a B = 1 step goes").
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Two identical runs with the default solver=proxsuite give identical run directories.
 
 ProxSuite's vectorized builds answer the same QP differently in the last bits
-depending on where its workspace lies in memory (scripts/proxsuite_repeatability.py);
+depending on where its workspace lies in memory (docs/scale.md, "Bit for bit");
 over an Exp 2 run such bits changed outcomes. The backend now polishes every
 answer at its active set (proxsuite_backend.py ``_polish``). Without the polish
 (``+solver.polish=false``) these runs differ (measured: q up to 1.7 rad apart,

@@ -124,7 +124,7 @@ def polish(H, g, C, lo, hi, x, y, tol: float, active_tol: float = 1e-6, y_min: f
     their bound on the Exp 2 levels; at 1e-9 one answer in ~200 missed a row). The answer is then a function of the problem
     and that set only, so it no longer depends on the solver's last bits (ProxSuite's
     AVX2/AVX-512 builds give answers 1e-13 apart depending on where their workspace lies
-    in memory: scripts/proxsuite_repeatability.py); the KKT checks are active_set_optimum's.
+    in memory: docs/scale.md, "Bit for bit"); the KKT checks are active_set_optimum's.
     """
     v = _bmv(C, x)
     at_hi = (y > y_min) & (hi - v <= active_tol * np.maximum(1.0, np.abs(hi)))

@@ -26,7 +26,7 @@ than the previous control step, starts cold.
 
 Repeatability: every answer is then polished, i.e. replaced by the exact KKT point
 at the active set it identifies (``_polish``), because ProxSuite's own last bits
-depend on where its workspace lies in memory (scripts/proxsuite_repeatability.py).
+depend on where its workspace lies in memory (docs/scale.md, "Bit for bit").
 ``polish=False`` turns that off (answers eps_abs-accurate, not repeatable).
 
 Batches: one ``BatchQP`` per level, one slot per element, solved with
@@ -396,7 +396,7 @@ class ProxsuiteBackend(CascadeBackend):
         ProxSuite's vectorized builds (AVX2, AVX-512; the package loads the best one) return
         answers that differ by up to 1e-13 with where the QP's workspace lies in memory: the
         same arrays, fresh QP objects, give two different answers; the SSE2 build does not
-        (scripts/proxsuite_repeatability.py). Along a roll-out such bits grow (the RBF's most
+        (docs/scale.md, "Bit for bit"). Along a roll-out such bits grow (the RBF's most
         active kernel flips), so identical runs gave different results. The active set does
         not move with those bits, and the KKT point at it is computed here by numpy alone:
         the same inputs give the same answer. It is also exact, not eps_abs-accurate. An
