@@ -28,7 +28,7 @@ def run(cmd, **kw):
 def copy_sources(src: Path) -> None:
     """What a wheel is built from: the metadata, setup.py (the optional C++ extensions), the package and
     the top-level conf/ that setup.py maps into it as stess_torch.conf."""
-    for name in ("pyproject.toml", "setup.py", "README.md"):
+    for name in ("pyproject.toml", "setup.py", "README.md", "LICENSE"):
         shutil.copy(ROOT / name, src / name)
     skip = shutil.ignore_patterns("__pycache__", "*.pyc", "*.so")
     for tree in ("stess_torch", "conf"):
