@@ -1,4 +1,4 @@
-"""The Python code blocks of README.md and docs/*.md run, and their links lead somewhere.
+"""The Python code blocks of the README, CONTRIBUTING, CHANGELOG and docs/*.md run, and their links lead somewhere.
 
 Every fenced block opened with ```python is executed in a fresh namespace, with
 the repository root as working directory (the blocks use repo-relative paths
@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+PAGES = [ROOT / "README.md", ROOT / "CONTRIBUTING.md", ROOT / "CHANGELOG.md", *sorted((ROOT / "docs").glob("*.md"))]
 FENCE = re.compile(r"^```(\S*)(.*)$")
 
 
@@ -142,3 +142,29 @@ def test_nothing_points_outside_the_repository() -> None:
                 if ROOT not in (f.parent / path).resolve().parents:
                     bad.append(f"{f.relative_to(ROOT)} points outside the repository: {path}")
     assert not bad, "\n".join(bad)
+
+
+def test_named_repository_files_exist() -> None:
+    """A script, benchmark, example or result file that docs, code or configs name is in the repository
+    (CHANGELOG.md names removed ones on purpose: it is history)."""
+    files = _repository_files()
+    tracked = {f.relative_to(ROOT).as_posix() for f in files}
+    named = re.compile(r"\b((?:scripts|benchmarks|examples|docs/results|tests/data)/[\w.-]+"
+                       r"\.(?:py|json|png|gif|md|npz))\b")
+    bad = []
+    for f in files:
+        if f.suffix not in (".md", ".py", ".yaml", ".toml") or f.name == "CHANGELOG.md" or not f.is_file():
+            continue
+        for path in sorted(set(named.findall(_prose_of(f))) - tracked):
+            bad.append(f"{f.relative_to(ROOT)} names {path}, which is not in the repository")
+    assert not bad, "\n".join(bad)
+
+
+def test_every_result_file_is_cited() -> None:
+    """docs/results/ holds what a page cites, nothing else: each file there is named by a page."""
+    text = "\n".join(p.read_text() for p in ROOT.glob("**/*.md") if ".venv" not in p.parts and "results" not in p.parts)
+    text += "\n".join(p.read_text() for p in (ROOT / "docs" / "results").glob("*.md"))
+    results = ROOT / "docs" / "results"
+    uncited = [p.name for p in sorted(results.iterdir()) if p.suffix != ".md" and p.name not in text]
+    uncited += [p.name for p in sorted(results.glob("*.md")) if p.name not in text.replace(p.read_text(), "")]
+    assert not uncited, f"docs/results files no page cites: {uncited}"
