@@ -44,7 +44,7 @@ Figures (µs per control step unless noted):
                         with and without the SelfClearance level (DAQP), at B=1 and B=64, in interleaved
                         rounds: {"step_us": {"B1": {"on", "off", "on_over_off"}, "B64": ...}, "round_medians_us"}
 Ratios against the baselines measured in the same run are reported beside them
-(``ratios``; ``targets`` says which issue targets are met).
+(``ratios``; ``targets`` says which of the control step's targets are met).
 """
 
 from __future__ import annotations
@@ -59,8 +59,8 @@ import time
 from pathlib import Path
 
 # Before any OpenMP runtime starts (ProxSuite's solve_in_parallel): with the default policy its
-# idle threads spin, and on this loaded 2-core machine a B=1 ProxSuite step measured after a
-# B=1024 one took 9x longer (770 -> 85 steps/s; passive: 813 -> 754). Override from outside.
+# idle threads spin, and on a loaded machine a B=1 ProxSuite step measured after a B=1024 one
+# takes several times longer (docs/scale.md, "Measuring"). Override from outside.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np  # noqa: E402
@@ -204,7 +204,7 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
         out["versions"][name] = {d: md.version(d) for d in dists}
     times: dict[str, list] = {name: [] for name in makers}
     cpu: dict[str, list] = {name: [] for name in makers}
-    # At B=big: one thread (the C++ loop serial), and both cores of this machine (torch's threads and/or
+    # At B=big: one thread (the C++ loop serial), and every core of the machine (torch's threads and/or
     # the C++ loop's, which splits the batch in fixed chunks: the same answers, ProxsuiteBackend).
     cores = os.cpu_count() or 1
     # and with the C++ clearance/end-effector rows on pytorch-kinematics' frames (robot.compiled_rows=true)
@@ -283,7 +283,7 @@ def peer_ratios(peers: dict, big: int | None) -> dict:
 
 
 def peer_targets(peers: dict, ratios: dict) -> dict:
-    """The control step's targets (issue 14) for the variants that were measured."""
+    """The control step's targets (B = 1 step, parity with pink and mink) for the variants that were measured."""
     targets = {}
     for name, us in peers["step_us"].items():
         if name.startswith("ours") and "arm_steps" not in name:
@@ -394,7 +394,7 @@ def self_collision_rounds(steps: int, rounds: int, batches: tuple[int, ...] = (1
     """Median µs of one Exp 2 control step on the Panda with the self-clearance level on and off.
 
     ``solver``: DAQP by default (the any-arm runs' backend); ProxSuite's many-row levels get
-    primal-dual QPs since 2026-12-17 (docs/scale.md, "Why ProxQP was slow there").
+    primal-dual QPs (docs/scale.md, "Why ProxQP was slow there").
 
     Rounds interleave on/off at every B, so both sides of a ratio see the same load; each figure
     is the median over rounds of the per-round median. The move slot heads for the target at
@@ -585,7 +585,7 @@ def main(argv=None) -> dict:
     for sim, wall in out["table1_s"].items():
         if sim in limits:
             targets[f"table1_{sim}_s <= {limits[sim]}"] = wall <= limits[sim]
-    # The control step's targets (issue 14), each for the variants that were measured.
+    # The control step's targets, each for the variants that were measured.
     for key in ("cascade_proxsuite_us", "cascade_proxsuite_compiled_us"):
         if isinstance(out.get(key), float):
             targets[f"{key} <= 60"] = out[key] <= 60

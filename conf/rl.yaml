@@ -1,4 +1,4 @@
-# Deep RL inside the safe space (issue 15): stess-train-rl algo=sac env=ReachAvoid seed=0 timesteps=20000
+# Deep RL inside the safe space: stess-train-rl algo=sac env=ReachAvoid seed=0 timesteps=20000
 # env: ReachAvoid (Exp 2), ReachPlane (Exp 3), ReachAvoidRandom / ReachPlaneRandom (a new target per
 # episode; judged on a fixed held-out set), ReachAvoidUnsafe / ReachPlaneUnsafe (the unconstrained
 # baseline: joint limits only, a collision ends the episode with −1). Ids: stess_torch/<env>-v0.
@@ -6,7 +6,7 @@ algo: sac            # sac or ppo; its stable-baselines3 keyword arguments are u
 env: ReachAvoid
 seed: 0
 timesteps: 20000     # environment steps (10 ms each; a 2 s roll-out is 200)
-torch_threads: 1     # small MLPs on a shared machine: extra intra-op threads only spin
+torch_threads: 1     # small MLPs: extra intra-op threads only spin, the more so when other jobs share the cores
 progress: true       # SB3's progress bar (tqdm + rich)
 checkpoint_every: 5000   # steps between saves of model.zip (and a final one)
 reward_scale: 100.0  # the agent sees reward × this (summary.json, TensorBoard and Monitor keep the env's own):
@@ -20,8 +20,8 @@ eval:
 sac:                 # SB3 defaults except where a comment says why
   learning_starts: 1000   # one random exploration phase of 5 roll-outs before updates
   buffer_size: 1000000
-  batch_size: 128    # SB3: 256 with [256, 256]; on this shared 2-core machine an update then takes
-                     # 24 ms against 9.5 ms at 128/[128, 128] (docs/results/rl.md, "Wall time")
+  batch_size: 128    # SB3: 256 with [256, 256]; an update then takes more than twice as long
+                     # as at 128/[128, 128] (docs/results/rl.md, "Wall time")
   gamma: 0.99
   learning_rate: 0.0003
   train_freq: 1

@@ -1,6 +1,6 @@
 """Gather the summary.json files of a sweep into one table.
 
-    python scripts/gather.py multirun/2026-12-14_10-00-00 [--csv table.csv] [--md table.md] [--ignore seed]
+    python scripts/gather.py multirun/<date>_<time> [--csv table.csv] [--md table.md] [--ignore seed]
 
 One row per run directory (its Hydra overrides, from .hydra/overrides.yaml),
 then the runs pooled over the ``--ignore`` keys (default: seed): trials,

@@ -66,9 +66,8 @@ def pooled_workers(cfg, jobs: int) -> int:
     sim=kinematic, whose experiments stay whole.
 
     A KinematicSim step costs mostly per batch, not per arm, so a shard pays the whole step cost
-    again; with three experiments to share the cores that is lost time (Table I, 2 cores:
-    166 s whole, 248 s split in two), while a lone experiment still gains (Exp 2: 134 s on two
-    workers, 160 s on one).
+    again; with three experiments to share the cores that is lost time, while a lone experiment
+    still gains from two workers (docs/scale.md, "Trials in parallel processes").
     """
     from stess_torch.experiments.parallel import resolve_workers
 

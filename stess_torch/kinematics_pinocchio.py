@@ -1,7 +1,7 @@
 """The chain's frames by Pinocchio for small batches (``robot.kinematics=auto|pinocchio``).
 
 At B = 1 a pytorch-kinematics FK pass is ~60 small tensor ops (~300 µs of per-op
-overhead on this machine); Pinocchio's is a few µs of C++. ``PinocchioChain`` is a
+overhead, docs/scale.md); Pinocchio's is a few µs of C++. ``PinocchioChain`` is a
 Pinocchio model built from the robot's own pytorch-kinematics chain (same frames,
 same float64 offsets, same joint axes), so the two agree to rounding (1e-15 here;
 tests/test_kinematics_pinocchio.py holds them to 1e-12 on every known robot). Its

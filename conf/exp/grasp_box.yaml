@@ -66,7 +66,7 @@ clearance_rows: 6
 gains: {joint_limits: 5.0, avoidance: 5.0, envelope: 4.0}
 max_batch: 64
 # The cascade backend for this experiment (the solver group's damping still applies): the same eq. 5
-# cascade, 100 control steps of 8 roll-outs took 0.7 s with DAQP and 4.9 s with ProxSuite here.
+# cascade; on these small batches DAQP is several times faster than ProxSuite.
 # null: use solver.backend.
 solver_backend: daqp
 paper: {converged_trials: 10, mean_rollouts_to_converge: 16.3}   # the paper reports no collision count for grasping

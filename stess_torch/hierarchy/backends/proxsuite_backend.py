@@ -341,7 +341,7 @@ class ProxsuiteBackend(CascadeBackend):
         # solve_in_parallel solves every QP of the batch, also those of elements that
         # skip this level (stale, cheap to re-solve): only worth it for most of them,
         # and only for big batches: a call can stall for a scheduler slice (~5 ms)
-        # when the other core is busy (B=64 on the shared 2-core machine: 8.0 ms
+        # when another core is busy (B=64 with the other core loaded: 8.0 ms
         # with 2 threads, 3.0 ms serial).
         if (self.num_threads > 1 and len(work) >= self.parallel_min
                 and 2 * len(work) >= lb.batch.size()):
