@@ -26,7 +26,7 @@ than the previous control step, starts cold.
 
 Repeatability: every answer is then polished, i.e. replaced by the exact KKT point
 at the active set it identifies (``_polish``), because ProxSuite's own last bits
-depend on where its workspace lies in memory (scripts/proxsuite_repeatability.py).
+depend on where its workspace lies in memory (docs/scale.md, "Bit for bit").
 ``polish=False`` turns that off (answers eps_abs-accurate, not repeatable).
 
 Batches: one ``BatchQP`` per level, one slot per element, solved with
@@ -341,7 +341,7 @@ class ProxsuiteBackend(CascadeBackend):
         # solve_in_parallel solves every QP of the batch, also those of elements that
         # skip this level (stale, cheap to re-solve): only worth it for most of them,
         # and only for big batches: a call can stall for a scheduler slice (~5 ms)
-        # when the other core is busy (B=64 on the shared 2-core machine: 8.0 ms
+        # when another core is busy (B=64 with the other core loaded: 8.0 ms
         # with 2 threads, 3.0 ms serial).
         if (self.num_threads > 1 and len(work) >= self.parallel_min
                 and 2 * len(work) >= lb.batch.size()):
@@ -396,7 +396,7 @@ class ProxsuiteBackend(CascadeBackend):
         ProxSuite's vectorized builds (AVX2, AVX-512; the package loads the best one) return
         answers that differ by up to 1e-13 with where the QP's workspace lies in memory: the
         same arrays, fresh QP objects, give two different answers; the SSE2 build does not
-        (scripts/proxsuite_repeatability.py). Along a roll-out such bits grow (the RBF's most
+        (docs/scale.md, "Bit for bit"). Along a roll-out such bits grow (the RBF's most
         active kernel flips), so identical runs gave different results. The active set does
         not move with those bits, and the KKT point at it is computed here by numpy alone:
         the same inputs give the same answer. It is also exact, not eps_abs-accurate. An
