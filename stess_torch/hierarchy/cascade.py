@@ -9,7 +9,9 @@ constant active set, ``differentiable.py``); otherwise no autograd work is done.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
@@ -20,6 +22,9 @@ from .backends.base import CascadeBackend, LevelInfo, SolverError
 from .level import Level
 
 __all__ = ["CascadeSolution", "CascadeSolver", "SolverError", "LevelInfo", "solve_cascade"]
+
+#: What a cascade takes for a level: a ``Level`` or its (A, lower, upper).
+LevelLike = Level | Sequence[Any]
 
 
 @dataclass
@@ -37,11 +42,12 @@ class CascadeSolution:
     replay_error: float | None = None
 
 
-def _as_level(lvl, index: int) -> Level:
+def _as_level(lvl: LevelLike, index: int) -> Level:
     if isinstance(lvl, Level):
         return lvl
     if isinstance(lvl, (tuple, list)) and len(lvl) == 3:
-        return Level(*lvl, name=str(index))
+        A, lower, upper = lvl
+        return Level(A, lower, upper, name=str(index))
     raise InputError(f"level {index}: expected a Level or an (A, lower, upper) tuple, got {type(lvl).__name__}")
 
 
@@ -57,10 +63,10 @@ class CascadeSolver:
     stay the same and are rebuilt when they change.
     """
 
-    def __init__(self, backend: str = "proxsuite", damping: float = 1e-4, **options):
+    def __init__(self, backend: str = "proxsuite", damping: float = 1e-4, **options: Any) -> None:
         self.backend_name = backend
         self._backend: CascadeBackend = make_backend(backend, damping=damping, **options)
-        self._sizes = None
+        self._sizes: tuple[int, int, tuple[int, ...]] | None = None
 
     @property
     def damping(self) -> float:
@@ -75,7 +81,7 @@ class CascadeSolver:
         self._backend.reset()
         self._sizes = None
 
-    def solve(self, levels) -> CascadeSolution:
+    def solve(self, levels: Iterable[LevelLike]) -> CascadeSolution:
         """Solve the cascade for ``levels`` (highest priority first)."""
         levels = [lvl if isinstance(lvl, Level) else _as_level(lvl, i) for i, lvl in enumerate(levels)]
         if not levels:
@@ -94,7 +100,9 @@ class CascadeSolver:
         As, los, ups = [], [], []
         for lvl in levels:
             if lvl.A_np.shape[0] == B:
-                As.append(lvl.A_np); los.append(lvl.lower_np); ups.append(lvl.upper_np)
+                As.append(lvl.A_np)
+                los.append(lvl.lower_np)
+                ups.append(lvl.upper_np)
             else:  # an unbatched level shared by every batch element
                 As.append(np.broadcast_to(lvl.A_np, (B,) + lvl.A_np.shape[1:]))
                 los.append(np.broadcast_to(lvl.lower_np, (B, lvl.m)))
@@ -112,13 +120,13 @@ class CascadeSolver:
             from .differentiable import replay_cascade
             qt, wt, err = replay_cascade(levels, B, q, slacks, info, self._backend.level_qdots, self.damping)
 
-            def tout(t):
+            def tout(t: torch.Tensor) -> torch.Tensor:
                 t = t if batched else t[0]
                 return t if plain else t.to(device=ref.device, dtype=ref.dtype)
 
             return CascadeSolution(tout(qt), [tout(w) for w in wt], info, replay_error=err)
 
-        def out(a):
+        def out(a: np.ndarray) -> torch.Tensor:
             t = torch.from_numpy(a if batched else a[0])
             return t if plain else t.to(device=ref.device, dtype=ref.dtype)
 
@@ -127,8 +135,8 @@ class CascadeSolver:
     __call__ = solve
 
 
-def solve_cascade(levels, damping: float | None = None, solver: str | CascadeSolver = "proxsuite",
-                  **options) -> CascadeSolution:
+def solve_cascade(levels: Iterable[LevelLike], damping: float | None = None, solver: str | CascadeSolver = "proxsuite",
+                  **options: Any) -> CascadeSolution:
     """Solve eq. 5 once: ``qdot`` is the last level's answer, ``slacks[p]`` level p's w_p.
 
     ``solver`` is a backend name ("proxsuite", "daqp", "naive") or a

@@ -36,8 +36,15 @@ which stay duplicates as q moves).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 import torch
+
+if TYPE_CHECKING:
+    from .backends.base import LevelInfo
+    from .level import Level
 
 __all__ = ["ACT_TOL", "replay_cascade"]
 
@@ -46,7 +53,7 @@ RANK_TOL = 1e-9    # a row whose part outside the span of the kept rows is below
 _F64 = torch.float64
 
 
-def _as_torch(x, B: int, tail: tuple[int, ...]) -> torch.Tensor:
+def _as_torch(x: Any, B: int, tail: tuple[int, ...]) -> torch.Tensor:
     """One Level input (torch with its graph, or NumPy) as a float64 CPU tensor (B, *tail)."""
     t = x.to(device="cpu", dtype=_F64) if isinstance(x, torch.Tensor) else torch.as_tensor(np.asarray(x), dtype=_F64)
     if t.dim() == len(tail):
@@ -54,14 +61,14 @@ def _as_torch(x, B: int, tail: tuple[int, ...]) -> torch.Tensor:
     return t.expand(B, *tail)
 
 
-def _level_tensors(lvl, B: int):
+def _level_tensors(lvl: Level, B: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(A (B,m,n), lower (B,m), upper (B,m)) in torch; constants for a level without grad."""
     m, n = lvl.m, lvl.n
     if lvl.torch_inputs is None:
         A = torch.from_numpy(lvl.A_np).expand(B, m, n)
         return A, torch.from_numpy(lvl.lower_np).expand(B, m), torch.from_numpy(lvl.upper_np).expand(B, m)
-    A, lo, up = lvl.torch_inputs
-    return _as_torch(A, B, (m, n)), _as_torch(lo, B, (m,)), _as_torch(up, B, (m,))
+    A_in, lo_in, up_in = lvl.torch_inputs
+    return _as_torch(A_in, B, (m, n)), _as_torch(lo_in, B, (m,)), _as_torch(up_in, B, (m,))
 
 
 def _independent(G: np.ndarray, active: np.ndarray) -> np.ndarray:
@@ -95,14 +102,17 @@ def _tol(b: np.ndarray, act_tol: float) -> np.ndarray:
     return act_tol * (1.0 + np.abs(np.where(np.isfinite(b), b, 0.0)))
 
 
-def _slack(v, lo, up, above, below, eq):
+def _slack(v: torch.Tensor, lo: torch.Tensor, up: torch.Tensor, above: torch.Tensor, below: torch.Tensor,
+           eq: torch.Tensor) -> torch.Tensor:
     """Torch slack of rows with values v at the identified active set (masks are constants)."""
     zero = torch.zeros_like(v)
     return (torch.where(above, v - up, zero) + torch.where(below | eq, v - lo, zero))
 
 
-def replay_cascade(levels, B: int, q_num: np.ndarray, slacks_num, infos, level_qdots, damping: float,
-                   act_tol: float = ACT_TOL, straight_through: bool = True):
+def replay_cascade(levels: Sequence[Level], B: int, q_num: np.ndarray, slacks_num: Sequence[np.ndarray],
+                   infos: Sequence[LevelInfo], level_qdots: Sequence[np.ndarray], damping: float,
+                   act_tol: float = ACT_TOL, straight_through: bool = True
+                   ) -> tuple[torch.Tensor, list[torch.Tensor], float]:
     """Replay eq. 5 in torch at the active sets of a numeric solve.
 
     levels: the ``Level`` list; B the batch size; q_num (B,n) and slacks_num
@@ -120,10 +130,16 @@ def replay_cascade(levels, B: int, q_num: np.ndarray, slacks_num, infos, level_q
     w_t: list[torch.Tensor] = []
     err = 0.0
     # Stacked frozen data of the levels solved so far (torch and NumPy).
-    fA, flo, fup, fw = [], [], [], []
-    fA_np, flo_np, fup_np, fw_np = [], [], [], []
+    fA: list[torch.Tensor] = []
+    flo: list[torch.Tensor] = []
+    fup: list[torch.Tensor] = []
+    fw: list[torch.Tensor] = []
+    fA_np: list[np.ndarray] = []
+    flo_np: list[np.ndarray] = []
+    fup_np: list[np.ndarray] = []
+    fw_np: list[np.ndarray] = []
     eye = torch.eye(n, dtype=_F64)
-    for p, (lvl, (A, lo, up)) in enumerate(zip(levels, tensors)):
+    for p, (lvl, (A, lo, up)) in enumerate(zip(levels, tensors, strict=True)):
         qp = level_qdots[p]
         A_np = np.broadcast_to(lvl.A_np, (B, lvl.m, n))
         lo_np = np.broadcast_to(lvl.lower_np, (B, lvl.m))
@@ -176,12 +192,19 @@ def replay_cascade(levels, B: int, q_num: np.ndarray, slacks_num, infos, level_q
         v = (A @ q_p.unsqueeze(-1))[..., 0]
         w = _slack(v, lo, up, above, below, eq)
         w_t.append(w)
-        fA.append(A), flo.append(lo), fup.append(up), fw.append(w)
-        fA_np.append(A_np), flo_np.append(lo_np), fup_np.append(up_np), fw_np.append(slacks_num[p])
+        fA.append(A)
+        flo.append(lo)
+        fup.append(up)
+        fw.append(w)
+        fA_np.append(A_np)
+        flo_np.append(lo_np)
+        fup_np.append(up_np)
+        fw_np.append(slacks_num[p])
         q_prev = q_p
     if not straight_through:
         return q_prev, w_t, err
     # Straight-through: the numeric values bit for bit (x − x.detach() is exactly 0), the replay's gradients.
     q_out = torch.from_numpy(q_num) + (q_prev - q_prev.detach())
-    w_out = [torch.from_numpy(np.ascontiguousarray(wn)) + (w - w.detach()) for w, wn in zip(w_t, slacks_num)]
+    w_out = [torch.from_numpy(np.ascontiguousarray(wn)) + (w - w.detach())
+             for w, wn in zip(w_t, slacks_num, strict=True)]
     return q_out, w_out, err

@@ -10,14 +10,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 import torch
 
 from ..errors import InputError
 
 __all__ = ["Level"]
 
+#: A level's A, lower or upper: a torch tensor or anything NumPy reads as numbers.
+LevelData = torch.Tensor | npt.ArrayLike
 
-def _to_numpy(x, what: str, name: str) -> np.ndarray:
+
+def _to_numpy(x: LevelData, what: str, name: str) -> np.ndarray:
     if isinstance(x, torch.Tensor):
         if x.requires_grad:   # .numpy() refuses a tensor that requires grad; detach is a no-op otherwise
             x = x.detach()
@@ -57,22 +61,23 @@ class Level:
 
     __slots__ = ("A_np", "lower_np", "upper_np", "batched", "name", "device", "dtype", "torch_inputs")
 
-    def __init__(self, A, lower, upper, name: str | None = None):
+    def __init__(self, A: LevelData, lower: LevelData, upper: LevelData, name: str | None = None) -> None:
         self.name = name
         label = f"Level {name!r}" if name is not None else "Level"
         T = torch.Tensor
         # A level of the hierarchy's step (three tensors) is told apart without generator expressions.
-        tensors = isinstance(A, T) and isinstance(lower, T) and isinstance(upper, T)
-        ref = A if tensors else next((x for x in (A, lower, upper) if isinstance(x, T)), None)
-        self.device = ref.device if ref is not None else torch.device("cpu")
-        self.dtype = ref.dtype if ref is not None and ref.is_floating_point() else torch.float64
         # Inputs that carry an autograd graph are kept as given: the cascade then
         # replays its solution in torch to differentiate it (hierarchy/differentiable.py).
-        if tensors:
+        ref: torch.Tensor | None
+        if isinstance(A, T) and isinstance(lower, T) and isinstance(upper, T):
+            ref = A
             grad = (A.requires_grad or lower.requires_grad or upper.requires_grad) and torch.is_grad_enabled()
         else:
+            ref = next((x for x in (A, lower, upper) if isinstance(x, T)), None)
             grad = torch.is_grad_enabled() and any(isinstance(x, T) and x.requires_grad for x in (A, lower, upper))
-        self.torch_inputs = (A, lower, upper) if grad else None
+        self.device = ref.device if ref is not None else torch.device("cpu")
+        self.dtype = ref.dtype if ref is not None and ref.is_floating_point() else torch.float64
+        self.torch_inputs: tuple[LevelData, LevelData, LevelData] | None = (A, lower, upper) if grad else None
 
         A_np = _to_numpy(A, "A", label)
         lo = _to_numpy(lower, "lower", label)
@@ -108,7 +113,7 @@ class Level:
         self.upper_np = up if up.flags.c_contiguous else np.ascontiguousarray(up)
 
     @staticmethod
-    def _diagnose(label, A_np, lo, up):
+    def _diagnose(label: str, A_np: np.ndarray, lo: np.ndarray, up: np.ndarray) -> None:
         if not np.isfinite(A_np).all():
             b, i, j = _first_index(~np.isfinite(A_np))
             raise InputError(f"{label}: argument 'A' has a non-finite entry {A_np[b, i, j]} at "

@@ -8,8 +8,9 @@ that is reported (``HierarchyStep.violations``), or raised with ``strict=True``.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -20,7 +21,7 @@ from .cascade import CascadeSolution, CascadeSolver
 from .level import Level
 
 if TYPE_CHECKING:
-    from ..robot import Kinematics
+    from ..robot import Kinematics, Robot
 
 
 @dataclass
@@ -42,7 +43,7 @@ def stack_level(tasks: list[Task], A: list[torch.Tensor], lower: list[torch.Tens
     return Level(torch.cat(A, 1), torch.cat(lower, 1), torch.cat(upper, 1), name="+".join(t.name for t in tasks))
 
 
-def make_solver(solver, damping: float = 1e-4) -> CascadeSolver:
+def make_solver(solver: str | Mapping[str, Any] | CascadeSolver, damping: float = 1e-4) -> CascadeSolver:
     """A CascadeSolver from a backend name, a mapping ``{"backend": name, **options}``
     (the ``solver`` config group minus ``damping``), or a CascadeSolver (used as is)."""
     if isinstance(solver, CascadeSolver):
@@ -67,8 +68,10 @@ class TaskHierarchy:
     cascade too (``differentiable.py``).
     """
 
-    def __init__(self, robot, levels, solver="proxsuite", damping: float = 1e-4,
-                 safety_levels=None, slack_tol: float = 1e-3, strict: bool = False, differentiable: bool = False):
+    def __init__(self, robot: Robot, levels: Sequence[Task | Iterable[Task]],
+                 solver: str | Mapping[str, Any] | CascadeSolver = "proxsuite", damping: float = 1e-4,
+                 safety_levels: Iterable[int] | None = None, slack_tol: float = 1e-3, strict: bool = False,
+                 differentiable: bool = False) -> None:
         self.robot = robot
         self.levels: list[list[Task]] = [[lvl] if isinstance(lvl, Task) else list(lvl) for lvl in levels]
         if not self.levels or any(not lvl for lvl in self.levels):
@@ -120,15 +123,17 @@ class TaskHierarchy:
         for lvl in self.levels:
             A, lo, hi, span, start = [], [], [], [], 0
             for t in lvl:
-                r, l, u = t.compute(kin)
+                r, lower, upper = t.compute(kin)
                 rows[t.name] = r
-                A.append(r.J), lo.append(l), hi.append(u)
+                A.append(r.J)
+                lo.append(lower)
+                hi.append(upper)
                 span.append((t.name, start, start + r.m))
                 start += r.m
             qp_levels.append(stack_level(lvl, A, lo, hi))
             spans.append(span)
         sol = self.solver.solve(qp_levels)
-        violations = {}
+        violations: dict[str, torch.Tensor] = {}
         for i in self.safety_levels:
             w = sol.slacks[i]
             if w.requires_grad or w.device.type != "cpu":

@@ -42,12 +42,13 @@ def _bmv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
     return np.matmul(A, x[:, :, None])[:, :, 0]
 
 
-def _within(v, lo, hi) -> np.ndarray:
+def _within(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     # NaN fails both tests.
     return np.logical_and.reduce((v >= lo) & (v <= hi), axis=1)
 
 
-def equality_cost(damping: float, c, M, lo, eq):
+def equality_cost(damping: float, c: np.ndarray, M: np.ndarray, lo: np.ndarray, eq: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """H (k,r,r), g (k,r) of ½·damping·‖z‖² + cᵀz + ½‖M_E z - b_E‖² (b_E = lo on the rows ``eq``)."""
     Me = np.where(eq[:, :, None], M, 0.0)
     be = np.where(eq, lo, 0.0)
@@ -58,13 +59,14 @@ def equality_cost(damping: float, c, M, lo, eq):
     return H, c - _bmv(MeT, be)
 
 
-def unconstrained_optimum(H, g, F, lo, hi):
+def unconstrained_optimum(H: np.ndarray, g: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray]:
     """z = -H⁻¹g and (k,) whether it meets every frozen row lo <= F z <= hi."""
     z = -np.linalg.solve(H, g[:, :, None])[:, :, 0]
     return z, _within(_bmv(F, z), lo, hi)
 
 
-def _solve_each(K, rhs):
+def _solve_each(K: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """Batched solve; elements with a singular K (dependent rows in S) give NaN."""
     try:
         return np.linalg.solve(K, rhs[:, :, None])[:, :, 0]
@@ -78,7 +80,8 @@ def _solve_each(K, rhs):
         return out
 
 
-def active_set_optimum(H, g, F, lo, hi, at_lo, at_hi, tol: float):
+def active_set_optimum(H: np.ndarray, g: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                       at_lo: np.ndarray, at_hi: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
     """The KKT point with the rows ``at_lo`` held at lo and ``at_hi`` at hi, and (k,) whether it is optimal.
 
     One fixed-size KKT system per element, [[H, Dᵀ], [D, -(I - diag s)]] [z; λ] =
@@ -107,22 +110,24 @@ def active_set_optimum(H, g, F, lo, hi, at_lo, at_hi, tol: float):
     return z, ok
 
 
-def rows_at_bounds(F, z, lo, hi, tol: float):
+def rows_at_bounds(F: np.ndarray, z: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """(k,f) masks of the frozen rows at their lower / upper bound at z (within ``tol``, relative above 1)."""
     v = _bmv(F, z)
     return (np.isfinite(lo) & (np.abs(v - lo) <= tol * np.maximum(1.0, np.abs(lo))),
             np.isfinite(hi) & (np.abs(v - hi) <= tol * np.maximum(1.0, np.abs(hi))))
 
 
-def polish(H, g, C, lo, hi, x, y, tol: float, active_tol: float = 1e-6, y_min: float = 1e-12):
+def polish(H: np.ndarray, g: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.ndarray, x: np.ndarray, y: np.ndarray,
+           tol: float, active_tol: float = 1e-6, y_min: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
     """The exact optimum of min ½xᵀHx + gᵀx s.t. lo <= C x <= hi at the active set an
     approximate answer (x, multipliers y: > 0 at hi, < 0 at lo) identifies, and (k,) whether it checks out.
 
     A row is taken as held when its multiplier is not numerically zero (|y| > ``y_min``;
     ProxQP leaves 1e-40..1e-90 on free rows) and it is within ``active_tol`` (relative above 1)
     of the bound the multiplier belongs to (loose: ProxQP leaves held rows up to 1e-8 off
-    their bound on the Exp 2 levels; at 1e-9 one answer in ~200 missed a row). The answer is then a function of the problem
-    and that set only, so it no longer depends on the solver's last bits (ProxSuite's
+    their bound on the Exp 2 levels; at 1e-9 one answer in ~200 missed a row). The answer is then a
+    function of the problem and that set only, so it no longer depends on the solver's last bits (ProxSuite's
     AVX2/AVX-512 builds give answers 1e-13 apart depending on where their workspace lies
     in memory: scripts/proxsuite_repeatability.py); the KKT checks are active_set_optimum's.
     """
@@ -132,7 +137,8 @@ def polish(H, g, C, lo, hi, x, y, tol: float, active_tol: float = 1e-6, y_min: f
     return active_set_optimum(H, g, C, lo, hi, at_lo, at_hi, tol)
 
 
-def multiplier_gaps(C, lo, hi, x, y):
+def multiplier_gaps(C: np.ndarray, lo: np.ndarray, hi: np.ndarray, x: np.ndarray, y: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(C x, y > 0, distance of each row from the bound its multiplier belongs to) of one answer:
     what the complementarity check and ``polish_one`` both read, computed once."""
     v = C @ x
@@ -140,7 +146,9 @@ def multiplier_gaps(C, lo, hi, x, y):
     return v, up, np.where(up, hi - v, v - lo)
 
 
-def polish_one(H, g, C, lo, hi, x, y, tol: float, active_tol: float = 1e-6, y_min: float = 1e-12, gaps=None):
+def polish_one(H: np.ndarray, g: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.ndarray, x: np.ndarray,
+               y: np.ndarray, tol: float, active_tol: float = 1e-6, y_min: float = 1e-12,
+               gaps: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, bool]:
     """``polish`` for one QP (H (n,n), C (m,n), ...), in few numpy calls (it runs on every
     ProxSuite answer at B=1): a KKT system over the held rows only, whose residual covers
     stationarity and the held rows at once. The held set is chosen as in ``polish`` up to

@@ -38,6 +38,7 @@ which is its exact value for that q̇ (and 0, not 1e-12, on met rows).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -51,8 +52,6 @@ from .active_set import (
 )
 
 __all__ = ["SolverError", "LevelInfo", "ReducedLevel", "CascadeBackend"]
-
-
 
 
 class LevelInfo(NamedTuple):
@@ -78,7 +77,8 @@ class ReducedLevel:
 
     __slots__ = ("level", "elems", "damping", "c", "C", "lo", "hi", "f", "eq", "active")
 
-    def __init__(self, level, elems, damping, c, C, lo, hi, f, eq, active):
+    def __init__(self, level: int, elems: np.ndarray, damping: float, c: np.ndarray, C: np.ndarray,
+                 lo: np.ndarray, hi: np.ndarray, f: int, eq: np.ndarray, active: np.ndarray) -> None:
         self.level, self.elems, self.damping, self.c = level, elems, damping, c
         self.C, self.lo, self.hi, self.f = C, lo, hi, f
         self.eq, self.active = eq, active
@@ -88,27 +88,27 @@ class ReducedLevel:
         return self.C.shape[2]
 
     @property
-    def F(self):
+    def F(self) -> np.ndarray:
         return self.C[:, :self.f]
 
     @property
-    def M(self):
+    def M(self) -> np.ndarray:
         return self.C[:, self.f:]
 
     @property
-    def F_lo(self):
+    def F_lo(self) -> np.ndarray:
         return self.lo[:, :self.f]
 
     @property
-    def F_hi(self):
+    def F_hi(self) -> np.ndarray:
         return self.hi[:, :self.f]
 
     @property
-    def M_lo(self):
+    def M_lo(self) -> np.ndarray:
         return self.lo[:, self.f:]
 
     @property
-    def M_hi(self):
+    def M_hi(self) -> np.ndarray:
         return self.hi[:, self.f:]
 
 
@@ -120,7 +120,7 @@ def _bmv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
 _any_rows = np.logical_or.reduce   # (k, m) -> (k,) with axis=1; cheaper than ndarray.any
 
 
-def _clip(v, lo, up):
+def _clip(v: np.ndarray | float, lo: np.ndarray, up: np.ndarray) -> np.ndarray:
     # Two ufuncs: about half the cost of np.clip's Python wrapper on small arrays.
     return np.minimum(np.maximum(v, lo), up)
 
@@ -142,7 +142,7 @@ class CascadeBackend:
     guess_min_batch = 4
 
     def __init__(self, damping: float = 1e-4, skip_satisfied: bool = True, rank_tol: float = 1e-10,
-                 guess_active_set: bool = True):
+                 guess_active_set: bool = True) -> None:
         damping = float(damping)
         if not np.isfinite(damping) or damping <= 0:
             raise InputError(f"damping must be a finite number > 0 (strictly convex levels), got {damping}")
@@ -169,7 +169,8 @@ class CascadeBackend:
         raise NotImplementedError
 
     # -- the cascade ---------------------------------------------------------
-    def solve(self, As, los, ups):
+    def solve(self, As: Sequence[np.ndarray], los: Sequence[np.ndarray], ups: Sequence[np.ndarray]
+              ) -> tuple[np.ndarray, list[np.ndarray], list[LevelInfo]]:
         """As[p] (B,m_p,n), los[p]/ups[p] (B,m_p) float64 -> (q̇ (B,n), slacks, infos)."""
         self.solves += 1
         P = len(As)
@@ -252,7 +253,7 @@ class CascadeBackend:
                 np.add(up, w, out=FHI[:, o:o2])
         return q, slacks, infos
 
-    def _solve_level(self, prob: ReducedLevel, B: int):
+    def _solve_level(self, prob: ReducedLevel, B: int) -> tuple[np.ndarray, np.ndarray]:
         """z (k,r) and iterations (k,) for ``prob``: a checked guess where one holds, else the backend's QP."""
         if self.guess_active_set and len(prob.elems) >= self.guess_min_batch:
             z, iters = self._solve_guessed(prob, B)
@@ -261,7 +262,7 @@ class CascadeBackend:
         self._check_finite(z, prob)
         return z, iters
 
-    def _solve_guessed(self, prob: ReducedLevel, B: int):
+    def _solve_guessed(self, prob: ReducedLevel, B: int) -> tuple[np.ndarray, np.ndarray]:
         """The active-set guesses of active_set.py for the elements of an equality level; the rest by QP."""
         f, k, elems = prob.f, len(prob.elems), prob.elems
         # Only elements without one- or two-sided rows of their own at this level.
@@ -297,14 +298,16 @@ class CascadeBackend:
                                                         self.active_tol)
         return z, iters
 
-    def _check_finite(self, z, prob):
+    def _check_finite(self, z: np.ndarray, prob: ReducedLevel) -> None:
         # A status of "solved" with NaN/inf in the answer must not pass either
         # (one sum: NaN and inf propagate into it).
         if not math.isfinite(z.sum()):
             i = int(np.flatnonzero(~np.isfinite(z).all(axis=1))[0])
             raise SolverError(prob.level, int(prob.elems[i]), "non-finite solution", self.name)
 
-    def _solve_pinned(self, p, elems, B, q, C, lo, hi, f, pinned, eq, act):
+    def _solve_pinned(self, p: int, elems: np.ndarray, B: int, q: np.ndarray, C: np.ndarray, lo: np.ndarray,
+                      hi: np.ndarray, f: int, pinned: np.ndarray, eq: np.ndarray, act: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
         """Solve in the null space of the pinned frozen rows (they keep their values)."""
         k, _, n = C.shape
         P = np.where(pinned[:, :, None], C[:, :f], 0.0)

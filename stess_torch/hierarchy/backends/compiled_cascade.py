@@ -27,11 +27,18 @@ the elements re-solved in Python; ``certified`` and ``exact`` are the re-solves'
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
 from ..._extensions import load_extension as _load
 from ...errors import InputError
 from .base import LevelInfo, SolverError
+
+if TYPE_CHECKING:
+    from .proxsuite_backend import ProxsuiteBackend
 
 __all__ = ["build_hint", "load_extension", "CompiledCascade"]
 
@@ -39,7 +46,7 @@ build_hint = ("build it with `pip install -e .` (its build requirements bring py
               "proxsuite's headers) or, in a checkout with those installed, `python setup.py build_ext --inplace`")
 
 
-def load_extension():
+def load_extension() -> ModuleType:
     """The ``_cascade`` module; ``InputError`` naming how to build it when it is not built."""
     return _load(f"{__package__}._cascade", "proxsuite backend: compiled=True", build_hint)
 
@@ -47,7 +54,7 @@ def load_extension():
 class CompiledCascade:
     """The C++ cascade of one ``ProxsuiteBackend`` (``backend``: its options, counters and fallback)."""
 
-    def __init__(self, backend, settings: dict):
+    def __init__(self, backend: ProxsuiteBackend, settings: dict[str, Any]) -> None:
         ext = load_extension()
         big = 2**31 - 1   # C++ ints; counts beyond that mean the same (no batch is that large)
         try:
@@ -61,7 +68,8 @@ class CompiledCascade:
     def reset(self) -> None:
         self._cc.reset()
 
-    def solve(self, backend, As, los, ups):
+    def solve(self, backend: ProxsuiteBackend, As: Sequence[np.ndarray], los: Sequence[np.ndarray],
+              ups: Sequence[np.ndarray]) -> tuple[np.ndarray, list[np.ndarray], list[LevelInfo]]:
         """(q̇ (B,n), slacks, infos) like ``CascadeBackend.solve``; fills ``backend.level_qdots`` when recording."""
         record = backend.record_levels
         try:
@@ -83,7 +91,7 @@ class CompiledCascade:
                 raise SolverError(e.level, int(elems[e.batch_index]), e.status, e.backend,
                                   f"re-solved in Python after the compiled loop flagged it; {e}") from e
             q[elems] = q_b
-            for p, (w, w_b, info_b) in enumerate(zip(slacks, slacks_b, infos_b)):
+            for p, (w, w_b, info_b) in enumerate(zip(slacks, slacks_b, infos_b, strict=True)):   # one per level each
                 w[elems] = w_b
                 solved[p, elems] = info_b.solved
                 iters[p, elems] = info_b.iterations
@@ -93,4 +101,4 @@ class CompiledCascade:
             for name in ("retries", "polish_misses", "certified", "exact"):
                 setattr(backend, name, getattr(backend, name) + getattr(sub, name))
         backend.level_qdots = list(level_q) if record else []
-        return q, slacks, [LevelInfo(s, it) for s, it in zip(solved, iters)]
+        return q, slacks, [LevelInfo(s, it) for s, it in zip(solved, iters, strict=True)]   # (P, B) both

@@ -18,6 +18,8 @@ floor in scripts/bench_cascade.py, not a backend.
 
 from __future__ import annotations
 
+from typing import Any
+
 import daqp
 import numpy as np
 
@@ -31,6 +33,9 @@ _HARD, _EQ, _SOFT = 0, 5, 8     # DAQP sense flags
 _OK = (1, 2)                    # optimal; optimal with some soft constraints violated
 _EXITFLAGS = {-1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration limit",
               -5: "nonconvex", -6: "overdetermined initial active set", -7: "time limit"}
+
+# A formulation's arrays for k elements: H, g, A, lo, hi, sense, per-row soft weights (None: slack form).
+_Data = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]
 
 
 class DaqpBackend(CascadeBackend):
@@ -56,7 +61,7 @@ class DaqpBackend(CascadeBackend):
     def __init__(self, damping: float = 1e-4, skip_satisfied: bool = True, rank_tol: float = 1e-10,
                  guess_active_set: bool = False,
                  warm_start: bool = True, formulation: str = "soft", fallback_primal_tol: float = 1e-6,
-                 **settings):
+                 **settings: Any) -> None:
         super().__init__(damping, skip_satisfied, rank_tol, guess_active_set)
         if formulation not in ("soft", "slack"):
             raise InputError(f"daqp backend: formulation must be 'soft' or 'slack', got {formulation!r}")
@@ -73,15 +78,16 @@ class DaqpBackend(CascadeBackend):
         self.settings = {"primal_tol": 1e-9, **settings}
         self.fallback_primal_tol = float(fallback_primal_tol)
         self.retries = 0
-        self._models: dict[int, list] = {}   # level -> per batch element [signature, Model] or None
-        self._const: dict[tuple, tuple] = {}  # constant soft-form arrays per shape
+        self._models: dict[int, list[list[Any] | None]] = {}   # level -> per batch element [signature, Model] or None
+        # constant soft-form arrays per shape
+        self._const: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def reset(self) -> None:
         super().reset()
         self._models.clear()
 
     # -- problem data per formulation (cost scaled by 1/damping: H = I on z) ------------
-    def _soft(self, prob: ReducedLevel):
+    def _soft(self, prob: ReducedLevel) -> _Data:
         k, rows, r = prob.C.shape
         key = (k, rows, r, prob.f)
         const = self._const.get(key)
@@ -93,7 +99,7 @@ class DaqpBackend(CascadeBackend):
         # DAQP reads ±inf as inactive; setup/update copy the arrays.
         return H, prob.c / prob.damping, prob.C, prob.lo, prob.hi, sense, rho
 
-    def _slack(self, prob: ReducedLevel):
+    def _slack(self, prob: ReducedLevel) -> _Data:
         k, rows, r = prob.C.shape
         f, m = prob.f, rows - prob.f
         A = np.zeros((k, rows, r + m))
@@ -105,7 +111,8 @@ class DaqpBackend(CascadeBackend):
         g = np.concatenate([prob.c / prob.damping, np.zeros((k, m))], axis=1)
         return H, g, A, prob.lo, prob.hi, sense, None
 
-    def _new_model(self, H, g, A, lo, hi, sense, rho, settings):
+    def _new_model(self, H: np.ndarray, g: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                   sense: np.ndarray, rho: np.ndarray | None, settings: dict[str, Any]) -> tuple[Any, int]:
         mdl = daqp.Model()
         flag, _ = mdl.setup(H, g, A, hi, lo, sense)
         if flag < 0:
@@ -116,13 +123,14 @@ class DaqpBackend(CascadeBackend):
         return mdl, 0
 
     @staticmethod
-    def _run(mdl, flag):
+    def _run(mdl: Any, flag: int) -> tuple[np.ndarray | None, int, dict[str, Any] | None]:
         if flag < 0:
             return None, flag, None
         x, _, ef, info = mdl.solve()
         return x, ef, info
 
-    def _retry(self, prob, j, data):
+    def _retry(self, prob: ReducedLevel, j: int, data: _Data
+               ) -> tuple[np.ndarray | None, int, dict[str, Any] | None]:
         self.retries += 1
         loose = {**self.settings, "primal_tol": self.fallback_primal_tol}
         other = self._slack if self.formulation == "soft" else self._soft
@@ -133,7 +141,7 @@ class DaqpBackend(CascadeBackend):
                 break
         return x, ef, info
 
-    def solve_reduced(self, prob: ReducedLevel, batch_size: int):
+    def solve_reduced(self, prob: ReducedLevel, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
         k, rows, r = prob.C.shape
         f, m = prob.f, rows - prob.f
         data = self._soft(prob) if self.formulation == "soft" else self._slack(prob)
@@ -159,6 +167,7 @@ class DaqpBackend(CascadeBackend):
                 cache[b] = None   # the next step starts from a fresh model
                 if ef not in _OK:
                     raise SolverError(prob.level, b, f"{ef} ({_EXITFLAGS.get(ef, 'unknown')})", self.name)
+            assert x is not None and info is not None   # ef in _OK: the model ran
             z[j] = x[:r]
             iters[j] = info["iterations"]
         return z, iters

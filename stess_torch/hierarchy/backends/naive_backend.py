@@ -16,8 +16,10 @@ an active-set solver); only if that fails too is ``SolverError`` raised.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
-from qpsolvers import Problem, solve_problem
+from qpsolvers import Problem, Solution, solve_problem
 
 from .base import CascadeBackend, ReducedLevel, SolverError
 
@@ -27,7 +29,7 @@ DEFAULT_SETTINGS = {"eps_abs": 1e-11, "eps_rel": 0.0, "check_duality_gap": True,
                     "eps_duality_gap_abs": 1e-11, "eps_duality_gap_rel": 0.0, "max_iter": 5000}
 
 
-def _status(sol) -> str:
+def _status(sol: Solution) -> str:
     info = sol.extras.get("info") if isinstance(sol.extras, dict) else None
     status = getattr(info, "status", None)
     return getattr(status, "name", str(status) if status is not None else "not found")
@@ -41,13 +43,13 @@ class NaiveBackend(CascadeBackend):
 
     def __init__(self, damping: float = 1e-4, skip_satisfied: bool = False, rank_tol: float = 1e-10,
                  guess_active_set: bool = False,
-                 solver: str = "proxqp", fallback: str | None = "daqp", **settings):
+                 solver: str = "proxqp", fallback: str | None = "daqp", **settings: Any) -> None:
         super().__init__(damping, skip_satisfied, rank_tol, guess_active_set)
         self.solver = solver
         self.fallback = fallback
         self.settings = {**DEFAULT_SETTINGS, **settings} if solver == "proxqp" else dict(settings)
 
-    def solve_reduced(self, prob: ReducedLevel, batch_size: int):
+    def solve_reduced(self, prob: ReducedLevel, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
         k, f, r = prob.F.shape
         m = prob.M.shape[1]
         z = np.empty((k, r))
@@ -73,6 +75,7 @@ class NaiveBackend(CascadeBackend):
                 sol = solve_problem(problem, solver=self.fallback)
             if not sol.found:
                 raise SolverError(prob.level, int(b), _status(sol), self.name)
+            assert sol.x is not None   # sol.found: qpsolvers filled x
             z[j] = sol.x[:r]
             info = sol.extras.get("info") if isinstance(sol.extras, dict) else None
             iters[j] = getattr(info, "iter", 0)
