@@ -22,8 +22,11 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import torch
+
+from ..policies.base import Policy
 
 __all__ = ["Proposal", "Outcome", "Learner"]
 
@@ -74,9 +77,13 @@ class Learner(ABC):
 
     name: str = "?"
     differentiable: bool = False   # needs roll-outs with gradients (KinematicSim) and defines ``loss``
-    policy: torch.nn.Module
-    n_rollouts: int
+    policy: Policy
     n_updates: int
+    if TYPE_CHECKING:
+        # Read-only to the runner: an attribute (CEM) or a property (PoWER) may provide it. Declared
+        # for the type checker only, so that a subclass's ``self.n_rollouts = 0`` still just works.
+        @property
+        def n_rollouts(self) -> int: ...
 
     @property
     def theta(self) -> torch.Tensor:
@@ -104,9 +111,9 @@ class Learner(ABC):
         return {}
 
     @abstractmethod
-    def state_dict(self) -> dict:
+    def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue exactly (tensors, numbers, lists: loadable with weights_only=True)."""
 
     @abstractmethod
-    def load_state_dict(self, state: dict) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore a ``state_dict``."""

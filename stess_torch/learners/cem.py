@@ -14,10 +14,12 @@ no reward-to-go is needed. The runner evaluates μ after every generation.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import torch
 
 from ..errors import InputError
+from ..policies.base import Policy, TensorLike
 from .base import Learner, Outcome, Proposal
 
 __all__ = ["CEM"]
@@ -33,9 +35,10 @@ class CEM(Learner):
     """
 
     name = "cem"
+    n_rollouts: int
 
-    def __init__(self, policy, init_std, population: int = 10, n_elite: int = 3, std_floor: float = 0.01,
-                 seed: int = 0):
+    def __init__(self, policy: Policy, init_std: TensorLike, population: int = 10, n_elite: int = 3,
+                 std_floor: float = 0.01, seed: int = 0) -> None:
         if int(population) < 2:
             raise InputError(f"learner.population must be >= 2, got {population}")
         if not 1 <= int(n_elite) <= int(population):
@@ -95,7 +98,7 @@ class CEM(Learner):
     def scalars(self) -> dict[str, float]:
         return {"mean_std": float(self._std.mean())}
 
-    def state_dict(self) -> dict:
+    def state_dict(self) -> dict[str, Any]:
         return {"mean": self._mean.clone(), "std": self._std.clone(), "rng_state": self._generator.get_state(),
                 "history": torch.tensor(self.history, dtype=torch.float64), "n_rollouts": self.n_rollouts,
                 "n_updates": self.n_updates, "pending": self._pending,
@@ -103,7 +106,7 @@ class CEM(Learner):
                 "generation_params": (torch.stack([t for _, t in self._generation]) if self._generation
                                       else torch.zeros(0, self._mean.numel(), dtype=self._mean.dtype))}
 
-    def load_state_dict(self, state: dict) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         if state["mean"].numel() != self._mean.numel():
             raise InputError(f"CEM checkpoint has {state['mean'].numel()} parameters, this policy "
                              f"{self._mean.numel()}")
@@ -112,6 +115,7 @@ class CEM(Learner):
         self.history = [float(r) for r in state["history"].tolist()]
         self.n_rollouts, self.n_updates = int(state["n_rollouts"]), int(state["n_updates"])
         self._pending = int(state["pending"])
+        # Both saved from the same generation list (an empty one as (0,) and (0, P)).
         self._generation = [(float(r), p.clone()) for r, p in zip(state["generation_returns"],
-                                                                   state["generation_params"])]
+                                                                   state["generation_params"], strict=True)]
         self.policy.set_flat(self._mean)

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import torch
 
 from ..errors import InputError
-from ..policies.base import Policy
+from ..policies.base import Policy, TensorLike
 
 __all__ = ["Exploration"]
 
@@ -44,7 +44,7 @@ class Exploration:
         """Forget the recorded steps (to replay the same noise from the start)."""
         self._active.clear()
 
-    def act(self, policy: Policy, x, record: bool = True) -> torch.Tensor:
+    def act(self, policy: Policy, x: TensorLike, record: bool = True) -> torch.Tensor:
         """y(x; θ_j + ε_{j,t}) for states x (B, d_in) or (d_in,).
 
         With ``record`` (the default) x must be one state, (d_in,) or (1, d_in):

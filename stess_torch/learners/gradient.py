@@ -20,16 +20,19 @@ counts M), so that roll-outs to converge compare fairly with PoWER's.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import torch
 
 from ..errors import InputError
+from ..policies.base import Policy
 from .base import Learner, Outcome, Proposal
 
 __all__ = ["OPTIMIZERS", "OBJECTIVES", "GradientLearner"]
 
 OBJECTIVES = ("return", "log_return")   # loss −R, or −log R
-OPTIMIZERS = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD, "adamw": torch.optim.AdamW, "rmsprop": torch.optim.RMSprop}
+OPTIMIZERS = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD, "adamw": torch.optim.AdamW,
+              "rmsprop": torch.optim.RMSprop}
 
 
 class GradientLearner(Learner):
@@ -45,9 +48,10 @@ class GradientLearner(Learner):
 
     name = "gradient"
     differentiable = True
+    n_rollouts: int
 
-    def __init__(self, policy, lr: float = 1e-2, optimizer: str = "adam", grad_clip: float | None = 1.0,
-                 weight_decay: float = 0.0, seed: int = 0, lr_decay: float = 1.0, objective: str = "return"):
+    def __init__(self, policy: Policy, lr: float = 1e-2, optimizer: str = "adam", grad_clip: float | None = 1.0,
+                 weight_decay: float = 0.0, seed: int = 0, lr_decay: float = 1.0, objective: str = "return") -> None:
         if optimizer not in OPTIMIZERS:
             raise InputError(f"learner.optimizer must be one of {sorted(OPTIMIZERS)}, got {optimizer!r}")
         if objective not in OBJECTIVES:
@@ -130,11 +134,11 @@ class GradientLearner(Learner):
         self.optimizer.zero_grad(set_to_none=True)
         return norm
 
-    def state_dict(self) -> dict:
-        return {"optimizer": self.optimizer.state_dict(), "scheduler": self.scheduler.state_dict(), "n_rollouts": self.n_rollouts,
-                "n_updates": self.n_updates, "history": list(self.history)}
+    def state_dict(self) -> dict[str, Any]:
+        return {"optimizer": self.optimizer.state_dict(), "scheduler": self.scheduler.state_dict(),
+                "n_rollouts": self.n_rollouts, "n_updates": self.n_updates, "history": list(self.history)}
 
-    def load_state_dict(self, state: dict) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         self.optimizer.load_state_dict(state["optimizer"])
         self.scheduler.load_state_dict(state["scheduler"])
         self.n_rollouts = int(state["n_rollouts"])

@@ -67,12 +67,14 @@ parallel); each keeps the θ and β it was drawn with.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, cast
 
 import torch
 
 from ..errors import InputError
-from ..policies.base import Policy
+from ..policies.base import Policy, TensorLike
 from .base import Learner, Outcome, Proposal
 from .exploration import Exploration
 
@@ -111,7 +113,7 @@ class PoWER(Learner):
     def __init__(
         self,
         policy: Policy,
-        gamma,
+        gamma: TensorLike,
         n_initial: int = 15,
         n_best_importance: int = 5,
         n_best_beta: int = 10,
@@ -119,7 +121,7 @@ class PoWER(Learner):
         weighting: str = "auto",
         memory: int | None = None,
         beta_max: float | None = None,
-    ):
+    ) -> None:
         if not isinstance(policy, Policy):
             raise TypeError(f"policy must be a stess_torch Policy, got {type(policy).__name__}")
         if int(n_initial) < 0:
@@ -155,7 +157,7 @@ class PoWER(Learner):
         self._best: list[_Memory] = []  # the K best (no window) or every roll-out in the window
         self.n_asked = 0
         self.n_updates = 0
-        self._updated_from: tuple | None = None   # told indices of the roll-outs the last update used
+        self._updated_from: tuple[int, ...] | None = None   # told indices of the roll-outs the last update used
 
     name = "power"
 
@@ -202,7 +204,8 @@ class PoWER(Learner):
         self.n_asked += 1
         return exp
 
-    def tell(self, exploration: Exploration, returns_to_go=None, episode_return=None, most_active=None) -> bool:
+    def tell(self, exploration: Exploration, returns_to_go: TensorLike | None = None,
+             episode_return: float | None = None, most_active: torch.Tensor | Sequence[int] | None = None) -> bool:
         """Report a finished roll-out; updates θ (and the policy) once past the initial roll-outs.
 
         returns_to_go: (T,) Q_{j,t} >= 0, required for per-step weighting.
@@ -267,8 +270,9 @@ class PoWER(Learner):
         return [Proposal(e.base, e.noise, token=e) for e in (self.ask() for _ in range(n))]
 
     def update(self, proposal: Proposal, outcome: Outcome) -> bool:
-        return self.tell(proposal.token, returns_to_go=outcome.returns_to_go, episode_return=outcome.episode_return,
-                         most_active=outcome.most_active)
+        # The token is the Exploration propose() made (tell checks it).
+        return self.tell(cast(Exploration, proposal.token), returns_to_go=outcome.returns_to_go,
+                         episode_return=outcome.episode_return, most_active=outcome.most_active)
 
     def scalars(self) -> dict[str, float]:
         return {"beta": self.beta}
@@ -305,14 +309,14 @@ class PoWER(Learner):
         self.n_updates += 1
         return True
 
-    def _gamma_vector(self, gamma) -> torch.Tensor:
+    def _gamma_vector(self, gamma: TensorLike) -> torch.Tensor:
         g = torch.as_tensor(gamma, dtype=torch.float64).reshape(-1).cpu()
         if not (torch.isfinite(g).all() and (g >= 0).all()):
             raise InputError(f"gamma must be finite and >= 0, got {g.tolist()}")
         return self.policy.per_parameter(g, "gamma")
 
     # -------------------------------------------------------------- checkpoints
-    def state_dict(self) -> dict:
+    def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue exactly: θ, memory, history, counters, RNG state."""
         P, G = self._theta.numel(), self._n_groups
         best = self._best
@@ -331,7 +335,8 @@ class PoWER(Learner):
             "theta": self._theta.clone(),
             "gamma": self.gamma.clone(),
             "history": torch.tensor(self.history, dtype=torch.float64),
-            "best_params": torch.stack([m.params for m in best]) if best else torch.zeros(0, P, dtype=self._theta.dtype),
+            "best_params": (torch.stack([m.params for m in best]) if best
+                            else torch.zeros(0, P, dtype=self._theta.dtype)),
             "best_weights": torch.stack([m.weights for m in best]) if best else torch.zeros(0, G, dtype=torch.float64),
             "best_returns": torch.tensor([m.ret for m in best], dtype=torch.float64),
             "best_index": torch.tensor([m.index for m in best], dtype=torch.long),
@@ -342,7 +347,7 @@ class PoWER(Learner):
             "rng_state": self._generator.get_state(),
         }
 
-    def load_state_dict(self, state: dict) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore a ``state_dict`` (the policy's parameters are set to the saved θ)."""
         cfg = state["config"]
         P, G = self._theta.numel(), self._n_groups
@@ -362,10 +367,11 @@ class PoWER(Learner):
         self.gamma = state["gamma"].clone().to(torch.float64)
         self.history = [float(r) for r in state["history"].tolist()]
         told = state.get("best_told", torch.zeros(len(state["best_returns"]), dtype=torch.long))
+        # One entry per kept roll-out in each (all saved from the same list).
         self._best = [
             _Memory(p.clone().to(self._theta), w.clone(), float(r), int(i), int(k))
             for p, w, r, i, k in zip(state["best_params"], state["best_weights"], state["best_returns"],
-                                     state["best_index"], told)
+                                     state["best_index"], told, strict=True)
         ]
         self.n_asked = int(state["n_asked"])
         self.n_updates = int(state["n_updates"])

@@ -14,6 +14,7 @@ Inputs may be a batch (B, d_in) or a single state (d_in,); the output follows
 
 from __future__ import annotations
 
+import numpy.typing as npt
 import torch
 from torch import nn
 from torch.func import functional_call
@@ -21,6 +22,9 @@ from torch.func import functional_call
 from ..errors import InputError
 
 DEFAULT_DTYPE = torch.float64
+
+#: States, parameters or rates as given: a tensor, or anything ``torch.as_tensor`` reads.
+TensorLike = torch.Tensor | npt.ArrayLike
 
 
 class Policy(nn.Module):
@@ -36,7 +40,7 @@ class Policy(nn.Module):
     #: the active group per step); False when every parameter acts everywhere.
     local_exploration: bool = False
 
-    def __init__(self, in_dim: int, out_dim: int):
+    def __init__(self, in_dim: int, out_dim: int) -> None:
         super().__init__()
         if int(in_dim) < 1 or int(out_dim) < 1:
             raise InputError(f"in_dim and out_dim must be >= 1, got in_dim={in_dim}, out_dim={out_dim}")
@@ -44,7 +48,7 @@ class Policy(nn.Module):
         self.out_dim = int(out_dim)
 
     # ----------------------------------------------------------------- evaluation
-    def forward(self, x) -> torch.Tensor:
+    def forward(self, x: TensorLike) -> torch.Tensor:
         """ė* at x: (B, in_dim) -> (B, out_dim), or (in_dim,) -> (out_dim,)."""
         xb, single = self._check_input(x)
         y = self._forward(xb)
@@ -53,7 +57,7 @@ class Policy(nn.Module):
     def _forward(self, x: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def forward_flat(self, x, theta) -> torch.Tensor:
+    def forward_flat(self, x: TensorLike, theta: TensorLike) -> torch.Tensor:
         """π(x; theta) without touching the module's own parameters.
 
         ``theta`` is (P,) (one parameter vector for every state) or (B, P) (one
@@ -78,10 +82,10 @@ class Policy(nn.Module):
         for t in self._parameters.values():
             if t is not None:
                 return t
-        for t in self.parameters():
-            return t
-        for t in self.buffers():
-            return t
+        for p in self.parameters():
+            return p
+        for b in self.buffers():
+            return b
         return None
 
     @property
@@ -106,7 +110,7 @@ class Policy(nn.Module):
             return torch.zeros(0, dtype=self.dtype, device=self.device)
         return torch.cat(params).clone()
 
-    def set_flat(self, theta) -> None:
+    def set_flat(self, theta: TensorLike) -> None:
         """Overwrite all trainable parameters from a (P,) vector (inverse of ``get_flat``)."""
         th = self._check_theta(theta)
         if th.dim() != 1:
@@ -127,13 +131,14 @@ class Policy(nn.Module):
         """(P,) long: the group of each flat parameter. Default: one group holding all."""
         return torch.zeros(self.n_params, dtype=torch.long, device=self.device)
 
-    def active_group(self, x) -> torch.Tensor:
+    def active_group(self, x: TensorLike) -> torch.Tensor:
         """(B,) long (or () for a single state): the group active at each state."""
         xb, single = self._check_input(x)
         g = torch.zeros(xb.shape[0], dtype=torch.long, device=self.device)
         return g[0] if single else g
 
-    def explore(self, x: torch.Tensor, base: torch.Tensor, noise: torch.Tensor | None = None):
+    def explore(self, x: torch.Tensor, base: torch.Tensor, noise: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
         """One roll-out step of PoWER's time-invariant exploration: (π(x_b; θ_b), active group (B,)).
 
         x (B, in_dim); base (B, P); noise (B, P) or None. θ_b = base_b plus the
@@ -149,7 +154,7 @@ class Policy(nn.Module):
             theta = base + noise
         return self.forward_flat(x, theta), active
 
-    def exploration_mask(self, x) -> torch.Tensor:
+    def exploration_mask(self, x: TensorLike) -> torch.Tensor:
         """(B, P) bool (or (P,)): which parameters are active at each state."""
         groups = self.exploration_groups()
         active = self.active_group(x)
@@ -162,7 +167,7 @@ class Policy(nn.Module):
         """
         return torch.full((self.n_params,), -1, dtype=torch.long, device=self.device)
 
-    def per_parameter(self, values, name: str = "value") -> torch.Tensor:
+    def per_parameter(self, values: TensorLike, name: str = "value") -> torch.Tensor:
         """(P,) float64 on the CPU from a float, a (D,) per-output or a (P,) per-parameter ``values``.
 
         Per output goes through ``output_index``; a parameter feeding several outputs gets their mean.
@@ -180,7 +185,7 @@ class Policy(nn.Module):
         raise InputError(f"{name} must be a float, ({D},) per output or ({P},) per parameter; got {tuple(v.shape)}")
 
     # ------------------------------------------------------------------ helpers
-    def _check_input(self, x) -> tuple[torch.Tensor, bool]:
+    def _check_input(self, x: TensorLike) -> tuple[torch.Tensor, bool]:
         t = torch.as_tensor(x, dtype=self.dtype, device=self.device)
         if t.dim() == 1 and t.shape[0] == self.in_dim:
             return t.unsqueeze(0), True
@@ -191,7 +196,7 @@ class Policy(nn.Module):
             f"got {tuple(t.shape)}"
         )
 
-    def _check_theta(self, theta, batch: int | None = None) -> torch.Tensor:
+    def _check_theta(self, theta: TensorLike, batch: int | None = None) -> torch.Tensor:
         th = torch.as_tensor(theta, dtype=self.dtype, device=self.device)
         P = self.n_params
         ok = (th.dim() == 1 and th.shape[0] == P) or (

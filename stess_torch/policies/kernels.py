@@ -17,6 +17,7 @@ from typing import NamedTuple
 import torch
 
 from ..errors import InputError
+from .base import TensorLike
 
 _DTYPE = torch.float64
 
@@ -35,7 +36,7 @@ class SurfaceGrid(NamedTuple):
     counts: tuple[int, int]
 
 
-def _vector(value, name: str, size: int | None = None) -> torch.Tensor:
+def _vector(value: TensorLike, name: str, size: int | None = None) -> torch.Tensor:
     t = torch.as_tensor(value, dtype=_DTYPE).reshape(-1)
     if size is not None and t.numel() != size:
         raise InputError(f"{name} must have {size} elements, got shape {tuple(torch.as_tensor(value).shape)}")
@@ -44,14 +45,14 @@ def _vector(value, name: str, size: int | None = None) -> torch.Tensor:
     return t
 
 
-def _counts(counts, name: str, size: int) -> list[int]:
+def _counts(counts: TensorLike, name: str, size: int) -> list[int]:
     c = [int(n) for n in torch.as_tensor(counts).reshape(-1).tolist()]
     if len(c) != size or any(n < 1 for n in c):
         raise InputError(f"{name} must be {size} integers >= 1, got {list(c)}")
     return c
 
 
-def _range(value, name: str) -> tuple[float, float]:
+def _range(value: TensorLike, name: str) -> tuple[float, float]:
     """A float e means (0, e); a pair means (lo, hi)."""
     t = _vector(value, name)
     if t.numel() == 1:
@@ -74,7 +75,7 @@ def _mesh(axes: list[torch.Tensor]) -> torch.Tensor:
     return torch.stack([g.reshape(-1) for g in grids], dim=-1)
 
 
-def grid_centers(lower, upper, counts) -> torch.Tensor:
+def grid_centers(lower: TensorLike, upper: TensorLike, counts: TensorLike) -> torch.Tensor:
     """Centers evenly spread over the box [lower, upper] in any dimension d.
 
     lower, upper: (d,); counts: (d,) kernels per axis (edges included; an axis
@@ -86,10 +87,10 @@ def grid_centers(lower, upper, counts) -> torch.Tensor:
     n = _counts(counts, "counts", lo.numel())
     if (hi < lo).any():
         raise InputError(f"upper must be >= lower elementwise, got lower={lo.tolist()}, upper={hi.tolist()}")
-    return _mesh([_linspace(float(a), float(b), k) for a, b, k in zip(lo, hi, n)])
+    return _mesh([_linspace(float(a), float(b), k) for a, b, k in zip(lo, hi, n, strict=True)])   # d each (checked)
 
 
-def grid_for_count(lower, upper, n_kernels: int) -> tuple[torch.Tensor, tuple[int, ...]]:
+def grid_for_count(lower: TensorLike, upper: TensorLike, n_kernels: int) -> tuple[torch.Tensor, tuple[int, ...]]:
     """The full grid over a box whose size is nearest to a requested kernel count.
 
     A full grid cannot hit every count (the paper's 249 kernels in 3-D is not a
@@ -127,7 +128,7 @@ def grid_for_count(lower, upper, n_kernels: int) -> tuple[torch.Tensor, tuple[in
     return grid_centers(lo, hi, best), best
 
 
-def plane_basis(normal) -> tuple[torch.Tensor, torch.Tensor]:
+def plane_basis(normal: TensorLike) -> tuple[torch.Tensor, torch.Tensor]:
     """Two orthonormal in-plane directions (u, v) for a plane normal, with u × v = n̂."""
     n = _vector(normal, "normal", 3)
     if n.norm() < 1e-12:
@@ -142,20 +143,20 @@ def plane_basis(normal) -> tuple[torch.Tensor, torch.Tensor]:
     return u, v
 
 
-def _orthonormal_pair(u, v) -> tuple[torch.Tensor, torch.Tensor]:
+def _orthonormal_pair(u: TensorLike, v: TensorLike) -> tuple[torch.Tensor, torch.Tensor]:
     """Normalize u; make v orthogonal to u (Gram-Schmidt) and normalize it."""
-    u = _vector(u, "u", 3)
-    v = _vector(v, "v", 3)
-    if u.norm() < 1e-12:
+    ut = _vector(u, "u", 3)
+    vt = _vector(v, "v", 3)
+    if ut.norm() < 1e-12:
         raise InputError("u must be a non-zero vector")
-    u = u / u.norm()
-    v = v - (v @ u) * u
-    if v.norm() < 1e-9:
+    ut = ut / ut.norm()
+    vt = vt - (vt @ ut) * ut
+    if vt.norm() < 1e-9:
         raise InputError("v must not be parallel to u")
-    return u, v / v.norm()
+    return ut, vt / vt.norm()
 
 
-def plane_coordinates(points, origin, u, v) -> torch.Tensor:
+def plane_coordinates(points: TensorLike, origin: TensorLike, u: TensorLike, v: TensorLike) -> torch.Tensor:
     """Plane coordinates (..., 2) of points (..., 3): (a, b) = ((p - o)·u, (p - o)·v).
 
     Uses the same orthonormalization of (u, v) as ``plane_grid``, so it maps a
@@ -170,7 +171,8 @@ def plane_coordinates(points, origin, u, v) -> torch.Tensor:
     return torch.stack([d @ u, d @ v], dim=-1)
 
 
-def plane_grid(origin, u, v, extent_u, extent_v, counts) -> SurfaceGrid:
+def plane_grid(origin: TensorLike, u: TensorLike, v: TensorLike, extent_u: TensorLike, extent_v: TensorLike,
+               counts: TensorLike) -> SurfaceGrid:
     """Centers evenly spread over a rectangle of a plane in 3-D.
 
     origin: (3,) a point of the plane; u, v: (3,) in-plane directions (u is
@@ -187,7 +189,8 @@ def plane_grid(origin, u, v, extent_u, extent_v, counts) -> SurfaceGrid:
     return SurfaceGrid(points, coords, (n[0], n[1]))
 
 
-def cylinder_grid(axis_point, axis_dir, radius, angle_range, height_range, counts, ref_dir=None) -> SurfaceGrid:
+def cylinder_grid(axis_point: TensorLike, axis_dir: TensorLike, radius: float, angle_range: TensorLike,
+                  height_range: TensorLike, counts: TensorLike, ref_dir: TensorLike | None = None) -> SurfaceGrid:
     """Centers evenly spread over a patch of a cylinder surface.
 
     axis_point: (3,) a point on the axis (height 0); axis_dir: (3,) the axis

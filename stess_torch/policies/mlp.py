@@ -15,7 +15,7 @@ import torch
 from torch import nn
 
 from ..errors import InputError
-from .base import DEFAULT_DTYPE, Policy
+from .base import DEFAULT_DTYPE, Policy, TensorLike
 
 _ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "softplus": nn.Softplus, "sigmoid": nn.Sigmoid}
 
@@ -29,6 +29,8 @@ class MLPPolicy(Policy):
     """
 
     local_exploration = False
+    input_shift: torch.Tensor   # buffers (in_dim,), registered in __init__
+    input_scale: torch.Tensor
 
     def __init__(
         self,
@@ -38,11 +40,11 @@ class MLPPolicy(Policy):
         activation: str = "tanh",
         output_scale: float = 1.0,
         *,
-        input_shift=None,
-        input_scale=None,
+        input_shift: TensorLike | None = None,
+        input_scale: TensorLike | None = None,
         init_seed: int = 0,
         dtype: torch.dtype = DEFAULT_DTYPE,
-    ):
+    ) -> None:
         super().__init__(in_dim, out_dim)
         if activation not in _ACTIVATIONS:
             raise InputError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}")
@@ -70,7 +72,7 @@ class MLPPolicy(Policy):
             raise InputError(f"input_scale must be positive, got {scale.tolist()}")
         self.register_buffer("input_scale", scale)
 
-    def _per_input(self, value, default: float, name: str, dtype) -> torch.Tensor:
+    def _per_input(self, value: TensorLike | None, default: float, name: str, dtype: torch.dtype) -> torch.Tensor:
         t = torch.as_tensor(default if value is None else value, dtype=dtype).reshape(-1)
         if t.numel() == 1:
             t = t.expand(self.in_dim).clone()
@@ -109,8 +111,8 @@ class ContextMLPPolicy(MLPPolicy):
 
     def __init__(self, state_dim: int, context_dim: int, out_dim: int, hidden: Sequence[int] = (64, 64),
                  activation: str = "tanh", output_scale: float = 1.0, *, relative: bool = True,
-                 bounded: bool = True, state_shift=None, state_scale=None, init_seed: int = 0,
-                 dtype: torch.dtype = DEFAULT_DTYPE):
+                 bounded: bool = True, state_shift: TensorLike | None = None, state_scale: TensorLike | None = None,
+                 init_seed: int = 0, dtype: torch.dtype = DEFAULT_DTYPE) -> None:
         d, k = int(state_dim), int(context_dim)
         if relative and d != k:
             raise InputError(f"relative=True needs context_dim == state_dim, got {k} and {d}")

@@ -23,10 +23,10 @@ from torch import nn
 
 from .._constants import derived
 from ..errors import InputError
-from .base import DEFAULT_DTYPE, Policy
+from .base import DEFAULT_DTYPE, Policy, TensorLike
 
 
-def default_sigma(centers: torch.Tensor) -> float:
+def default_sigma(centers: TensorLike) -> float:
     """The paper's width d_max/√(2N), d_max the largest distance between two centers."""
     c = torch.as_tensor(centers, dtype=DEFAULT_DTYPE)
     n = c.shape[0]
@@ -48,16 +48,19 @@ class RBFPolicy(Policy):
     """
 
     local_exploration = True
+    # Parameters or buffers, as learn_centers / learn_widths say (registered in __init__).
+    centers: torch.Tensor
+    log_sigma: torch.Tensor
 
     def __init__(
         self,
-        centers,
+        centers: TensorLike,
         out_dim: int,
-        sigma=None,
+        sigma: TensorLike | None = None,
         learn_centers: bool = False,
         learn_widths: bool = False,
         dtype: torch.dtype = DEFAULT_DTYPE,
-    ):
+    ) -> None:
         c = torch.as_tensor(centers, dtype=dtype)
         if c.dim() != 2 or c.shape[0] < 1 or c.shape[1] < 1:
             raise InputError(f"centers must have shape (N, d_in) with N, d_in >= 1, got {tuple(c.shape)}")
@@ -126,13 +129,13 @@ class RBFPolicy(Policy):
             return torch.exp(-2.0 * log_sigma)
         return derived(self, "_inv_cache", (log_sigma,), log_sigma, lambda: torch.exp(-2.0 * log_sigma))
 
-    def activations(self, x) -> torch.Tensor:
+    def activations(self, x: TensorLike) -> torch.Tensor:
         """φ(x): (B, N) normalized kernel activations (rows sum to 1), or (N,)."""
         xb, single = self._check_input(x)
         phi = torch.softmax(self._logits(xb, self.centers, self.log_sigma), dim=-1)
         return phi[0] if single else phi
 
-    def most_active(self, x) -> torch.Tensor:
+    def most_active(self, x: TensorLike) -> torch.Tensor:
         """(B,) long index of the kernel with the largest activation (lowest index on ties), or ()."""
         xb, single = self._check_input(x)
         k = torch.argmax(self._logits(xb, self.centers, self.log_sigma), dim=-1)
@@ -142,7 +145,7 @@ class RBFPolicy(Policy):
         phi = torch.softmax(self._logits(x, self.centers, self.log_sigma), dim=-1)
         return phi @ self.weights
 
-    def forward_flat(self, x, theta) -> torch.Tensor:
+    def forward_flat(self, x: TensorLike, theta: TensorLike) -> torch.Tensor:
         """π(x; theta) for theta (P,) or (B, P), batched in closed form."""
         xb, single = self._check_input(x)
         th = self._check_theta(theta, xb.shape[0])
@@ -167,10 +170,11 @@ class RBFPolicy(Policy):
             pieces.append(torch.arange(self.n_kernels, device=p.device).repeat_interleave(per_kernel))
         return torch.cat(pieces)
 
-    def active_group(self, x) -> torch.Tensor:
+    def active_group(self, x: TensorLike) -> torch.Tensor:
         return self.most_active(x)
 
-    def explore(self, x: torch.Tensor, base: torch.Tensor, noise: torch.Tensor | None = None):
+    def explore(self, x: torch.Tensor, base: torch.Tensor, noise: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
         """``Policy.explore`` with fixed kernels in one pass: the logits give both the most active
         kernel and the activations, and the noise goes onto that kernel's weight row only."""
         if len(self._parameters) > 1:   # learned centers/widths besides the weights: the general path
@@ -207,7 +211,7 @@ class RBFPolicy(Policy):
             self.__dict__["_eye_cache"] = cached
         return cached
 
-    def _weight_rows(self, theta, B: int, W: torch.Tensor) -> torch.Tensor:
+    def _weight_rows(self, theta: torch.Tensor, B: int, W: torch.Tensor) -> torch.Tensor:
         """theta (B, P) or (P,) as (B, N, D) weight rows (P = N·D: only the weights are parameters).
 
         A roll-out hands the same base and noise tensors to every step: their (B, N, D) views are
@@ -239,7 +243,7 @@ class RBFPolicy(Policy):
                 pieces.append(torch.full((p.numel(),), -1, dtype=torch.long, device=p.device))
         return torch.cat(pieces)
 
-    def exploration_rates(self, weights, centers: float = 0.0, widths: float = 0.0) -> torch.Tensor:
+    def exploration_rates(self, weights: TensorLike, centers: float = 0.0, widths: float = 0.0) -> torch.Tensor:
         """(P,) per-parameter exploration rates for PoWER's ``gamma`` with learned kernels.
 
         One scalar γ would perturb the centers (metres) and log-widths as much as
