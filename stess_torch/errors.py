@@ -10,8 +10,8 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator
 
-__all__ = ["config_context", "StessError", "InputError", "ConfigError", "CheckpointError", "SolverError", "SafetyViolation",
-           "UnknownLinkError", "JointLimitError"]
+__all__ = ["config_context", "StessError", "InputError", "ConfigError", "CheckpointError", "SolverError",
+           "SafetyViolation", "UnknownLinkError", "JointLimitError"]
 
 
 class StessError(Exception):
@@ -52,7 +52,7 @@ class SolverError(StessError, RuntimeError):
     ``batch_index`` the batch element, ``status`` the solver's own status.
     """
 
-    def __init__(self, level: int, batch_index: int, status, backend: str = "", detail: str = ""):
+    def __init__(self, level: int, batch_index: int, status: object, backend: str = "", detail: str = "") -> None:
         self.level = level
         self.batch_index = batch_index
         self.status = status

@@ -8,8 +8,11 @@ avoidance task can ask for ``distance - radius - margin >= 0``.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
+from typing import Any, Protocol, Self
 
+import numpy.typing as npt
 import torch
 
 from ._constants import constant
@@ -17,8 +20,11 @@ from .errors import InputError
 
 _DTYPE = torch.float64
 
+#: A vector as given: a tensor, or anything ``torch.as_tensor`` reads.
+VectorLike = torch.Tensor | npt.ArrayLike
 
-def _vec(value, name: str, size: int = 3) -> torch.Tensor:
+
+def _vec(value: VectorLike, name: str, size: int = 3) -> torch.Tensor:
     t = torch.as_tensor(value, dtype=_DTYPE).reshape(-1)
     if t.numel() != size:
         raise InputError(f"{name} must have {size} elements, got shape {tuple(torch.as_tensor(value).shape)}")
@@ -27,7 +33,7 @@ def _vec(value, name: str, size: int = 3) -> torch.Tensor:
     return t
 
 
-def _unit(value, name: str) -> torch.Tensor:
+def _unit(value: VectorLike, name: str) -> torch.Tensor:
     t = _vec(value, name)
     norm = t.norm()
     if norm < 1e-12:
@@ -35,7 +41,7 @@ def _unit(value, name: str) -> torch.Tensor:
     return t / norm
 
 
-def _positive(value, name: str) -> float:
+def _positive(value: float, name: str) -> float:
     v = float(value)
     if not v > 0:
         raise InputError(f"{name} must be positive, got {v}")
@@ -53,7 +59,7 @@ def axis_rotation(axis: str, degrees: float) -> torch.Tensor:
     return R
 
 
-def quaternion_to_matrix(quat_xyzw) -> torch.Tensor:
+def quaternion_to_matrix(quat_xyzw: VectorLike) -> torch.Tensor:
     """Rotation matrix (3,3) of a unit quaternion given as (x, y, z, w), PyBullet's order."""
     x, y, z, w = (_vec(quat_xyzw, "quaternion", 4) / _vec(quat_xyzw, "quaternion", 4).norm()).tolist()
     return torch.tensor(
@@ -85,13 +91,22 @@ def matrix_to_quaternion(R: torch.Tensor) -> list[float]:
     return [x, y, z, w]
 
 
+class _HasDistance(Protocol):
+    """A primitive with a signed distance (not every one: Point and Line have none)."""
+
+    def signed_distance(self, x: torch.Tensor) -> torch.Tensor: ...
+
+    def distance_gradient(self, x: torch.Tensor) -> torch.Tensor: ...
+
+
+@dataclass(frozen=True)
 class _Primitive:
     """Shared helpers: moving all tensor fields to a device/dtype, distance with gradient."""
 
-    def distance_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def distance_and_gradient(self: _HasDistance, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.signed_distance(x), self.distance_gradient(x)
 
-    def to(self, device=None, dtype=None):
+    def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> Self:
         changes = {}
         for f in fields(self):
             v = getattr(self, f.name)
@@ -109,7 +124,7 @@ class _Primitive:
 class Point(_Primitive):
     p: torch.Tensor
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "p", _vec(self.p, "Point.p"))
 
 
@@ -120,7 +135,7 @@ class Line(_Primitive):
     point: torch.Tensor
     direction: torch.Tensor
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "point", _vec(self.point, "Line.point"))
         object.__setattr__(self, "direction", _unit(self.direction, "Line.direction"))
 
@@ -141,12 +156,12 @@ class Plane(_Primitive):
     normal: torch.Tensor
     offset: float
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "normal", _unit(self.normal, "Plane.normal"))
         object.__setattr__(self, "offset", float(self.offset))
 
     @classmethod
-    def through(cls, point, normal) -> "Plane":
+    def through(cls, point: VectorLike, normal: VectorLike) -> Plane:
         n = _unit(normal, "Plane.normal")
         return cls(n, float(n @ _vec(point, "Plane.point")))
 
@@ -162,7 +177,7 @@ class Sphere(_Primitive):
     center: torch.Tensor
     radius: float
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "center", _vec(self.center, "Sphere.center"))
         object.__setattr__(self, "radius", _positive(self.radius, "Sphere.radius"))
 
@@ -182,7 +197,7 @@ class Cylinder(_Primitive):
     axis: torch.Tensor
     radius: float
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "point", _vec(self.point, "Cylinder.point"))
         object.__setattr__(self, "axis", _unit(self.axis, "Cylinder.axis"))
         object.__setattr__(self, "radius", _positive(self.radius, "Cylinder.radius"))
@@ -207,7 +222,7 @@ class Box(_Primitive):
     half_extents: torch.Tensor
     rotation: torch.Tensor | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "center", _vec(self.center, "Box.center"))
         h = _vec(self.half_extents, "Box.half_extents")
         if not (h > 0).all():
@@ -221,7 +236,9 @@ class Box(_Primitive):
         object.__setattr__(self, "rotation", R)
 
     def _local(self, x: torch.Tensor) -> torch.Tensor:
-        return (x - self._like(x, self.center)) @ self._like(x, self.rotation)
+        R = self.rotation
+        assert R is not None   # __post_init__ sets it (the identity when not given)
+        return (x - self._like(x, self.center)) @ self._like(x, R)
 
     def signed_distance(self, x: torch.Tensor) -> torch.Tensor:
         """Exact signed distance to the box surface."""
@@ -256,17 +273,20 @@ class Box(_Primitive):
         unit = out / (out_norm.clamp_min(1e-12) if out_norm.requires_grad else out_norm)
         g_local = torch.where(out_norm > 1e-12, unit, face)
         distance = out_norm.squeeze(-1) + inside.values.clamp_max(0)
-        return distance, g_local @ self._like(x, self.rotation).T
+        R = self.rotation
+        assert R is not None   # __post_init__ sets it
+        return distance, g_local @ self._like(x, R).T
 
 
-def _box_signs(dtype, device):
+def _box_signs(dtype: torch.dtype, device: torch.device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     return (torch.tensor(1.0, dtype=dtype, device=device), torch.tensor(-1.0, dtype=dtype, device=device),
             torch.eye(3, dtype=dtype, device=device))
 
 
-def primitive_to_dict(name: str, prim) -> dict:
+def primitive_to_dict(name: str, prim: _Primitive) -> dict[str, Any]:
     """The scene.json entry of an obstacle (orientations as quaternions x, y, z, w)."""
     if isinstance(prim, Box):
+        assert prim.rotation is not None   # Box.__post_init__ sets it
         return {"name": name, "type": "box", "position": prim.center.tolist(),
                 "orientation": matrix_to_quaternion(prim.rotation), "half_extents": prim.half_extents.tolist()}
     if isinstance(prim, Sphere):
@@ -279,7 +299,7 @@ def primitive_to_dict(name: str, prim) -> dict:
     raise TypeError(f"obstacle {name!r}: no scene.json form for {type(prim).__name__}")
 
 
-def primitive_from_dict(d: dict):
+def primitive_from_dict(d: Mapping[str, Any]) -> Box | Sphere | Plane | Cylinder:
     """Inverse of :func:`primitive_to_dict`; raises naming the obstacle on bad entries."""
     kind = d.get("type")
     name = d.get("name", "?")
