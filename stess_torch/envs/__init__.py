@@ -13,11 +13,13 @@ Importing this package registers (``gymnasium.make("stess_torch/ReachAvoid-v0")`
   envelope; the grasp phase and eq. 9 end the episode (envs/grasp.py).
 """
 
+from typing import Any
+
 from gymnasium.envs.registration import register, registry
 
 from .reach import SafeReachEnv
 
-_ENVS = {
+_ENVS: dict[str, dict[str, Any]] = {
     "stess_torch/ReachAvoid-v0": {"exp": "reach3d_avoid"},
     "stess_torch/ReachPlane-v0": {"exp": "reach2d_plane"},
     "stess_torch/Reach-v0": {"exp": "reach3d"},

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 import torch
+from gymnasium import spaces
 
 from ..errors import InputError
 
 
-def command_from_action(action, space, env: str) -> torch.Tensor:
+def command_from_action(action: npt.ArrayLike, space: spaces.Box, env: str) -> torch.Tensor:
     """(1, D) float64 command from a Gymnasium action.
 
     A wrong size or a non-finite entry raises (a NaN must never reach the

@@ -12,8 +12,11 @@ every earlier step gives 0. Observation: [x, t/T], x the gripper's (x, y).
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
+import numpy.typing as npt
 import torch
 from gymnasium import spaces
 
@@ -21,7 +24,7 @@ from ..errors import InputError
 from ..experiments.grasp import build_grasp
 from ..experiments.grasping import GraspPhase
 from ..experiments.reward import grasp_reward
-from ..robot import Robot
+from ..robot import Kinematics, Robot
 from ..sim import make_sim
 from .actions import command_from_action
 from .config import load_exp
@@ -31,9 +34,10 @@ class SafeGraspEnv(gym.Env):
     """``SafeGraspEnv(exp="grasp_box", max_action=0.2, dt=0.01)``."""
 
     metadata = {"render_modes": []}  # noqa: RUF012  (Gymnasium's convention)
+    action_space: spaces.Box
 
     def __init__(self, exp: str = "grasp_box", max_action: float = 0.2, dt: float = 0.01, robot: str = "yumi_right",
-                 exp_overrides: dict | None = None, render_mode=None):
+                 exp_overrides: dict[str, Any] | None = None, render_mode: str | None = None) -> None:
         super().__init__()
         if render_mode is not None:
             raise InputError(f"SafeGraspEnv has no render modes, got render_mode={render_mode!r}")
@@ -49,17 +53,18 @@ class SafeGraspEnv(gym.Env):
         self.observation_space = spaces.Box(-10.0, 10.0, shape=(d + 1,), dtype=np.float32)
         self._action = torch.zeros(1, D, dtype=torch.float64)
         self.setup.policy_slot.set_policy(lambda x: self._action.expand(x.shape[0], -1))
-        self._q = None
-        self._kin = None   # robot.kinematics(self._q), from the last observation
+        self._q: torch.Tensor | None = None
+        self._kin: Kinematics | None = None   # robot.kinematics(self._q), from the last observation
 
-    def _obs(self, q) -> np.ndarray:
+    def _obs(self, q: torch.Tensor) -> np.ndarray:
         """The observation at q; its FK pass (``self._kin``) also serves the distance and the next step."""
         with torch.inference_mode():
             self._kin = self.robot.kinematics(q)
             x = self.setup.to_state(self._kin.ee_position())[0]
         return np.concatenate([x.numpy(), [self._t / self.horizon]]).astype(np.float32)
 
-    def reset(self, *, seed=None, options=None):
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         self._q = self.sim.reset(self.setup.q0.unsqueeze(0).clone())
         self.setup.hierarchy.solver.reset()
@@ -67,7 +72,7 @@ class SafeGraspEnv(gym.Env):
         self._clear = float(self.sim.min_clearance()[0])
         return self._obs(self._q), {}
 
-    def step(self, action):
+    def step(self, action: npt.ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._q is None:
             raise RuntimeError("SafeGraspEnv.step called before reset")
         self._action = command_from_action(action, self.action_space, "SafeGraspEnv")
@@ -76,6 +81,7 @@ class SafeGraspEnv(gym.Env):
         self._t += 1
         self._clear = min(self._clear, float(self.sim.min_clearance()[0]))
         obs = self._obs(self._q)
+        assert self._kin is not None   # _obs just computed it
         with torch.inference_mode():
             d = float(self.setup.principal.distance(self._kin.ee_position())[0])
         info = {"distance": d, "min_clearance": self._clear, "is_success": False}
@@ -89,5 +95,5 @@ class SafeGraspEnv(gym.Env):
         info.update(min_clearance=self._clear, is_success=ok, rise=float(out.rise[0]))
         return obs, r, True, False, info   # the grasp phase moved the sim, not self._q
 
-    def close(self):
+    def close(self) -> None:
         self.sim.close()

@@ -26,15 +26,19 @@ that episode: a fixed held-out set for ``*Random`` envs.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
+import numpy.typing as npt
 import torch
 from gymnasium import spaces
 
 from ..errors import InputError
 from ..experiments.reach import MOVE, build_reach
 from ..hierarchy.task_hierarchy import TaskHierarchy
-from ..robot import Robot
+from ..robot import Kinematics, Robot
 from ..sim import make_sim
 from .actions import command_from_action
 from .config import load_exp
@@ -50,10 +54,12 @@ class SafeReachEnv(gym.Env):
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012  (Gymnasium's convention)
+    action_space: spaces.Box
 
     def __init__(self, exp: str = "reach3d_avoid", random_target: bool = False, max_action: float = 0.5,
                  sim: str = "kinematic", dt: float = 0.01, robot: str = "yumi_right", solver: str = "proxsuite",
-                 exp_overrides: dict | None = None, render_mode=None, safe: bool = True):
+                 exp_overrides: dict[str, Any] | None = None, render_mode: str | None = None,
+                 safe: bool = True) -> None:
         super().__init__()
         if render_mode is not None:
             raise InputError(f"SafeReachEnv has no render modes, got render_mode={render_mode!r}")
@@ -85,14 +91,15 @@ class SafeReachEnv(gym.Env):
         self.observation_space = spaces.Box(-10.0, 10.0, shape=(3 * d,), dtype=np.float32)
         self._action = torch.zeros(1, d, dtype=torch.float64)
         self.setup.policy_slot.set_policy(lambda x: self._action.expand(x.shape[0], -1))
-        self._frame = None
+        self._frame: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
         if self.setup.plane is not None:
             from ..experiments.global_reach import plane_frame
             self._frame = plane_frame(self.setup)
         self.target_state = self.setup.to_state(self.setup.target.unsqueeze(0))[0]
         self.target_world = self.setup.target.clone()
-        self._q = None
-        self._kin = None   # robot.kinematics(self._q), shared by the observation, the sim and the next step
+        self._q: torch.Tensor | None = None
+        # robot.kinematics(self._q), shared by the observation, the sim and the next step
+        self._kin: Kinematics | None = None
         self._t = 0
 
     # ------------------------------------------------------------------ helpers
@@ -102,7 +109,7 @@ class SafeReachEnv(gym.Env):
         o, u, v = self._frame
         return o + c[0] * u + c[1] * v
 
-    def _observe(self, q):
+    def _observe(self, q: torch.Tensor) -> tuple[torch.Tensor, float]:
         """One FK pass at the new q serves the distance, the simulator's clearance and the next step."""
         with torch.inference_mode():
             self._kin = self.robot.kinematics(q)
@@ -113,12 +120,13 @@ class SafeReachEnv(gym.Env):
             adopt(self._kin)
         return x, float((ee[0] - self.target_world).norm())
 
-    def _obs(self, x) -> np.ndarray:
+    def _obs(self, x: torch.Tensor) -> np.ndarray:
         c = self.target_state
         return torch.cat([x, c, c - x]).numpy().astype(np.float32)
 
     # ------------------------------------------------------------------ gym API
-    def reset(self, *, seed=None, options=None):
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         if options and "target" in options:
             c = np.asarray(options["target"], dtype=np.float64).reshape(-1)
@@ -137,7 +145,7 @@ class SafeReachEnv(gym.Env):
         self._dist = d
         return self._obs(x), {"distance": d, "target": self.target_world.numpy().copy()}
 
-    def step(self, action):
+    def step(self, action: npt.ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._q is None:
             raise RuntimeError("SafeReachEnv.step called before reset")
         self._action = command_from_action(action, self.action_space, "SafeReachEnv")
@@ -160,7 +168,7 @@ class SafeReachEnv(gym.Env):
                 "is_success": success}
         return self._obs(x), float(reward), bool(success or collided), self._t >= self.horizon, info
 
-    def close(self):
+    def close(self) -> None:
         self.sim.close()
 
 
@@ -168,7 +176,7 @@ class SafeReachEnv(gym.Env):
 _DROP, _BESIDE_MOVE = ("avoid_plate",), ("on_plane",)
 
 
-def unsafe_hierarchy(h: TaskHierarchy, robot, solver) -> TaskHierarchy:
+def unsafe_hierarchy(h: TaskHierarchy, robot: Robot, solver: str | Mapping[str, Any]) -> TaskHierarchy:
     """``h`` without its clearance level, its projection (if any) moved into the movement's level."""
     kept, beside = [], []
     for lvl in h.levels:

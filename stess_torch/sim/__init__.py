@@ -18,13 +18,17 @@ raised (:class:`JointLimitError`), never hidden.
 from __future__ import annotations
 
 import inspect
-
 from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING, Any, Self
 
 import torch
 
 from stess_torch.errors import InputError, JointLimitError
 from stess_torch.sim.scene import Scene
+
+if TYPE_CHECKING:   # annotations only
+    from stess_torch.policies.base import TensorLike
+    from stess_torch.robot import Robot
 
 
 class Simulator(ABC):
@@ -41,7 +45,8 @@ class Simulator(ABC):
 
     name: str = "?"
 
-    def __init__(self, robot, scene: Scene, dt: float = 0.01, on_limit: str = "raise", limit_tolerance: float = 1e-6):
+    def __init__(self, robot: Robot, scene: Scene, dt: float = 0.01, on_limit: str = "raise",
+                 limit_tolerance: float = 1e-6) -> None:
         if not isinstance(scene, Scene):
             raise InputError(f"scene must be a stess_torch.sim.Scene, got {type(scene).__name__}")
         scene.check_robot(robot)
@@ -63,11 +68,11 @@ class Simulator(ABC):
 
     # --- the interface -------------------------------------------------
     @abstractmethod
-    def reset(self, q0) -> torch.Tensor:
+    def reset(self, q0: TensorLike) -> torch.Tensor:
         """Put the robot at q0 (B,n) (or (n,)) at rest; B sets the batch size. Returns q."""
 
     @abstractmethod
-    def step(self, qdot) -> torch.Tensor:
+    def step(self, qdot: TensorLike) -> torch.Tensor:
         """Apply joint velocities qdot (B,n) (or (n,) when B = 1) for dt; returns the new q, same rank."""
 
     @property
@@ -90,17 +95,17 @@ class Simulator(ABC):
         """(B,) bool: the robot touches or penetrates an obstacle (min_clearance < 0)."""
         return self.min_clearance() < 0
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - a no-op default on purpose: only BulletSim holds anything
         """Release what the simulator holds (physics clients); idempotent."""
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     # --- shared checks ---------------------------------------------------
-    def _batched(self, x, name: str, batch: int | None) -> tuple[torch.Tensor, bool]:
+    def _batched(self, x: TensorLike, name: str, batch: int | None) -> tuple[torch.Tensor, bool]:
         """x as a (B,n) float64 tensor (B = ``batch`` if given), and whether it came unbatched."""
         t = torch.as_tensor(x, dtype=torch.float64)
         shape = tuple(t.shape)
@@ -136,9 +141,9 @@ class Simulator(ABC):
         return excess
 
 
-def make_sim(name: str, robot, scene: Scene, **kwargs) -> Simulator:
+def make_sim(name: str, robot: Robot, scene: Scene, **kwargs: Any) -> Simulator:
     """Build a simulator by name: "bullet" (:class:`BulletSim`) or "kinematic" (:class:`KinematicSim`)."""
-    sims = {"bullet": BulletSim, "kinematic": KinematicSim}
+    sims: dict[str, type[Simulator]] = {"bullet": BulletSim, "kinematic": KinematicSim}
     if name not in sims:
         raise InputError(f"unknown simulator {name!r}; choose one of {sorted(sims)}")
     # An unknown option (a typo in +sim.KEY=VALUE) is named here, not left to a TypeError.

@@ -18,7 +18,9 @@ from stess_torch.sim import Simulator
 from stess_torch.sim.scene import Scene
 
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
-    from stess_torch.robot import Kinematics
+    from stess_torch.policies.base import TensorLike
+    from stess_torch.robot import Kinematics, Robot
+    from stess_torch.tasks.self_collision import SelfClearance
 
 
 class KinematicSim(Simulator):
@@ -38,8 +40,8 @@ class KinematicSim(Simulator):
 
     name = "kinematic"
 
-    def __init__(self, robot, scene: Scene, dt: float = 0.01, on_limit: str = "raise",
-                 limit_tolerance: float = 1e-6, differentiable: bool = False, self_collision: bool = False):
+    def __init__(self, robot: Robot, scene: Scene, dt: float = 0.01, on_limit: str = "raise",
+                 limit_tolerance: float = 1e-6, differentiable: bool = False, self_collision: bool = False) -> None:
         super().__init__(robot, scene, dt=dt, on_limit=on_limit, limit_tolerance=limit_tolerance)
         self.differentiable = bool(differentiable)
         self.self_collision = bool(self_collision)   # roll-outs count self_contacts() (sphere pairs)
@@ -52,15 +54,15 @@ class KinematicSim(Simulator):
         self._base_p = torch.tensor(scene.base_position, dtype=self._dtype, device=self._device)
         self._identity_base = scene.has_identity_base
         self._obstacles = {name: prim.to(self._device, self._dtype) for name, prim in scene.obstacles.items()}
-        self._centers = None  # sphere centers of the current q, computed on demand
-        self._self = None     # the self-collision pairs, built on first self_contacts()
+        self._centers: torch.Tensor | None = None  # sphere centers of the current q, computed on demand
+        self._self: SelfClearance | None = None     # the self-collision pairs, built on first self_contacts()
         self.reset(torch.as_tensor(robot.q_home, dtype=torch.float64))
 
     def _prepare(self, x: torch.Tensor) -> torch.Tensor:
         x = x.to(self._device, self._dtype)
         return x if self.differentiable else x.detach()
 
-    def reset(self, q0) -> torch.Tensor:
+    def reset(self, q0: TensorLike) -> torch.Tensor:
         """Start B roll-outs at q0 (B,n) (or (n,): B = 1). Returns q (B,n)."""
         q, _ = self._batched(q0, "q0", None)
         excess = self._check_limits(q, "reset")
@@ -70,7 +72,7 @@ class KinematicSim(Simulator):
         self._centers = None
         return self.q
 
-    def step(self, qdot) -> torch.Tensor:
+    def step(self, qdot: TensorLike) -> torch.Tensor:
         """q <- q + qdot·dt for qdot (B,n) (or (n,) when B = 1); returns q in qdot's rank."""
         qd, unbatched = self._batched(qdot, "qdot", self.batch_size)
         q_new = self._q + self._prepare(qd) * self.dt
