@@ -6,14 +6,20 @@ import math
 import threading
 import time
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 import torch
 
 from ..geometry import Box
 from ..robot import Robot
 from ..sim.scene import Scene
 from .world import WorldView, binding_pair, start_server
+
+if TYPE_CHECKING:   # annotations only
+    from ..hierarchy import TaskHierarchy
+    from ..sim import Simulator
 
 
 class DemoLoop:
@@ -25,8 +31,8 @@ class DemoLoop:
     that moves no faster than the arm can give way (the task does not know it moves).
     """
 
-    def __init__(self, robot: Robot, scene: Scene, hierarchy, target: torch.Tensor, obstacle: Box, sim,
-                 q0: torch.Tensor | None = None, obstacle_speed: float = 0.1):
+    def __init__(self, robot: Robot, scene: Scene, hierarchy: TaskHierarchy, target: torch.Tensor, obstacle: Box,
+                 sim: Simulator, q0: torch.Tensor | None = None, obstacle_speed: float = 0.1) -> None:
         self.robot, self.scene, self.hierarchy, self.sim = robot, scene, hierarchy, sim
         self.target, self.obstacle = target, obstacle
         self.obstacle_goal = obstacle.center.clone()
@@ -36,15 +42,15 @@ class DemoLoop:
         self.steps = 0
         self.lock = threading.Lock()
 
-    def set_target(self, p) -> None:
+    def set_target(self, p: npt.ArrayLike) -> None:
         with self.lock:
             self.target.copy_(torch.as_tensor(np.asarray(p), dtype=torch.float64))
 
-    def set_obstacle(self, p) -> None:
+    def set_obstacle(self, p: npt.ArrayLike) -> None:
         with self.lock:
             self.obstacle_goal = torch.as_tensor(np.asarray(p), dtype=torch.float64).clone()
 
-    def step(self) -> dict:
+    def step(self) -> dict[str, Any]:
         """One control step; returns the binding pair and the distance to the target at the q it started from
         (``shown``; ``kin`` its FK), so that a view draws what was measured without another FK pass."""
         with self.lock:
@@ -79,6 +85,8 @@ def serve_demo(loop: DemoLoop, host: str = "127.0.0.1", port: int = 8080, second
     oc = server.scene.add_transform_controls("/gizmo_obstacle", scale=0.15, disable_rotations=True,
                                              position=loop.obstacle.center.numpy())
     name = next(n for n, p in loop.scene.obstacles.items() if p is loop.obstacle)
+    obstacle_handle = world.obstacles[name]
+    assert obstacle_handle is not None   # the obstacle is a Box: always drawn
     tc.on_update(lambda _: loop.set_target(tc.position))
     oc.on_update(lambda _: loop.set_obstacle(oc.position))
     print(f"viewer: http://{'localhost' if host in ('127.0.0.1', '::1') else host}:{server.get_port()}"
@@ -91,8 +99,9 @@ def serve_demo(loop: DemoLoop, host: str = "127.0.0.1", port: int = 8080, second
             with server.atomic():
                 world.set_q(None, loop.kin)
                 world.show_pair(pair)
+                assert world.target is not None   # the demo scene has its target
                 world.target.position = loop.target.numpy()
-                world.obstacles[name].position = loop.obstacle.center.numpy()
+                obstacle_handle.position = loop.obstacle.center.numpy()
             if pair is not None:
                 info.content = (f"min clearance now {pair['clearance'] * 1e3:.1f} mm ({pair['link']}), "
                                 f"lowest so far {loop.lowest * 1e3:.1f} mm\n\n"

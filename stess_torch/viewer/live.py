@@ -4,10 +4,15 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .world import WorldView, binding_pair, colormap, kernel_points, start_server
+
+if TYPE_CHECKING:   # annotations only
+    from ..experiments.runner import TrialRunner
 
 
 class LiveView:
@@ -21,7 +26,7 @@ class LiveView:
     (the cascade is not re-solved here: the training thread owns the hierarchy).
     """
 
-    def __init__(self, runner, host: str = "127.0.0.1", port: int = 8080):
+    def __init__(self, runner: TrialRunner, host: str = "127.0.0.1", port: int = 8080) -> None:
         self.server = start_server(host, port)
         self.world = WorldView(self.server, runner.robot, runner.setup.scene)
         centers = getattr(runner.setup, "kernel_centers", None)
@@ -35,17 +40,20 @@ class LiveView:
         self.trial = g.add_slider("trial", min=0, max=max(len(runner.trials) - 1, 1), step=1, initial_value=0,
                                   disabled=len(runner.trials) < 2)
         self.info = g.add_markdown("waiting for the first roll-out")
-        self.newest: dict[int, dict] = {}
+        self.newest: dict[int, dict[str, Any]] = {}
         self._all_R: list[float] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True)
         self._thread.start()
-        print(f"viewer: http://{'localhost' if self.server.get_host() in ('127.0.0.1', '::1') else self.server.get_host()}"
-              f":{self.server.get_port()}", flush=True)
+        served = self.server.get_host()
+        print(f"viewer: http://{'localhost' if served in ('127.0.0.1', '::1') else served}:{self.server.get_port()}",
+              flush=True)
 
-    def __call__(self, runner, rows, results) -> None:
-        for (t, kind, _), (batch, b, _d, _Q, R, _ok) in zip(rows, results):
+    def __call__(self, runner: TrialRunner, rows: Sequence[tuple[Any, ...]],
+                 results: Sequence[tuple[Any, ...]]) -> None:
+        # One result per row (TrialRunner._run_rows).
+        for (t, kind, _), (batch, b, _d, _Q, R, _ok) in zip(rows, results, strict=True):
             if kind != "learn":
                 continue
             self.newest[t.index] = {"q": batch.q[b].float().numpy(), "ee": batch.ee[b].float().numpy(), "R": R,

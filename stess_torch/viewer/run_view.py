@@ -4,12 +4,17 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 import torch
 import viser
 
 from .world import WorldView, binding_pair, colormap
+
+if TYPE_CHECKING:   # annotations only
+    from ..hierarchy import TaskHierarchy
 
 
 def _short(level: str) -> str:
@@ -35,9 +40,9 @@ class RunView:
     ``step`` (negative: from the end) are where the sliders start.
     """
 
-    def __init__(self, server: viser.ViserServer, world: WorldView, data: dict, dt: float,
+    def __init__(self, server: viser.ViserServer, world: WorldView, data: dict[str, Any], dt: float,
                  hierarchy_at: Callable[[np.ndarray], list[tuple[str, float]]] | None = None,
-                 title: str = "", rollout: int = -1, step: int = 0):
+                 title: str = "", rollout: int = -1, step: int = 0) -> None:
         self.server, self.world, self.dt = server, world, float(dt)
         self.q, self.ee, self.R = data["q"], data["ee"], data["R"]
         self.hierarchy_at = hierarchy_at
@@ -71,7 +76,9 @@ class RunView:
     def _loop(self) -> None:
         while not self._stop.wait(self.dt):
             if self.playing and len(self.R):
-                self.step.value = (int(self.step.value) + 1) % self.q.shape[1]   # on_update calls show()
+                # on_update calls show(). viser has a setter, but mypy does not see it: it is not defined right
+                # after the getter in viser/_gui_handles.py (another method sits between them).
+                self.step.value = (int(self.step.value) + 1) % self.q.shape[1]  # type: ignore[misc]
 
     def show(self) -> None:
         """Pose the arm at the current roll-out and step; update the pair and the slack panel."""
@@ -100,8 +107,8 @@ class RunView:
 # ------------------------------------------------------------------------- live training
 
 
-def level_slacks(hierarchy, q) -> list[tuple[str, float]]:
+def level_slacks(hierarchy: TaskHierarchy, q: npt.ArrayLike) -> list[tuple[str, float]]:
     """(level name, max |slack|) of every level of ``hierarchy`` at q (n,)."""
     step = hierarchy.step(torch.as_tensor(np.asarray(q), dtype=torch.float64).reshape(1, -1))
     names = ["+".join(t.name for t in lvl) for lvl in hierarchy.levels]
-    return [(n, float(w.abs().max()) if w.numel() else 0.0) for n, w in zip(names, step.solution.slacks)]
+    return [(n, float(w.abs().max()) if w.numel() else 0.0) for n, w in zip(names, step.solution.slacks, strict=True)]

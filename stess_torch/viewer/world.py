@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import logging
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+import numpy.typing as npt
 import torch
 import viser
 import viser.transforms as vtf
@@ -17,10 +20,25 @@ from ..robot import Robot
 from ..sim.scene import Scene
 from ..urdf import UrdfJoint, joint_transform, parse_urdf
 
+if TYPE_CHECKING:   # annotations only
+    import trimesh
+
+    from ..experiments.grasp import GraspSetup
+    from ..experiments.reach import ReachSetup
+    from ..robot import Kinematics
+
 SPHERE_RGB = (90, 160, 255)
 TARGET_RGB = (230, 40, 40)
 OBSTACLE_RGB = (60, 60, 66)
 PAIR_RGB = (255, 0, 0)
+
+RGB = tuple[int, int, int]
+
+
+def _rgb255(c: Sequence[float]) -> RGB:
+    """0-255 colour of an (r, g, b) in [0, 1]."""
+    r, g, b = (int(255 * v) for v in c)
+    return r, g, b
 
 
 def start_server(host: str = "127.0.0.1", port: int = 8080) -> viser.ViserServer:
@@ -60,14 +78,19 @@ def colormap(values: np.ndarray, name: str = "viridis", floor: float = 0.0) -> n
 class _Visual:
     origin: np.ndarray          # (4,4) link frame -> visual frame
     kind: str                   # box, cylinder, sphere, mesh
-    params: dict
-    rgb: tuple
+    params: dict[str, Any]
+    rgb: RGB
 
 
-def _origin(el) -> np.ndarray:
+def _vec3(text: str) -> tuple[float, float, float]:
+    x, y, z = (float(v) for v in text.split())
+    return x, y, z
+
+
+def _origin(el: ET.Element | None) -> np.ndarray:
     o = el.find("origin") if el is not None else None
-    xyz = tuple(float(v) for v in o.get("xyz", "0 0 0").split()) if o is not None else (0.0, 0.0, 0.0)
-    rpy = tuple(float(v) for v in o.get("rpy", "0 0 0").split()) if o is not None else (0.0, 0.0, 0.0)
+    xyz = _vec3(o.get("xyz", "0 0 0")) if o is not None else (0.0, 0.0, 0.0)
+    rpy = _vec3(o.get("rpy", "0 0 0")) if o is not None else (0.0, 0.0, 0.0)
     # A fixed joint's transform is the URDF origin convention: reuse the robot's own implementation.
     return joint_transform(UrdfJoint("", "fixed", "", "", xyz, rpy, (1, 0, 0), 0, 0, 0), 0.0).numpy()
 
@@ -75,11 +98,11 @@ def _origin(el) -> np.ndarray:
 def _urdf_visuals(path: Path) -> dict[str, list[_Visual]]:
     """link name -> its <visual> elements (primitives, or meshes resolved next to the URDF)."""
     root = ET.fromstring(Path(path).read_text())
-    colours = {}
+    colours: dict[str, tuple[float, ...]] = {}
     for m in root.findall("material"):
         c = m.find("color")
         if c is not None:
-            colours[m.get("name")] = tuple(float(v) for v in c.get("rgba").split()[:3])
+            colours[m.get("name", "")] = tuple(float(v) for v in c.attrib["rgba"].split()[:3])
     out: dict[str, list[_Visual]] = {}
     for link in root.findall("link"):
         for vis in link.findall("visual"):
@@ -88,17 +111,18 @@ def _urdf_visuals(path: Path) -> dict[str, list[_Visual]]:
                 continue
             g = geo[0]
             mat = vis.find("material")
-            rgb = (0.8, 0.8, 0.8)
+            rgb: tuple[float, ...] = (0.8, 0.8, 0.8)
             if mat is not None:
                 c = mat.find("color")
-                rgb = tuple(float(v) for v in c.get("rgba").split()[:3]) if c is not None else \
-                    colours.get(mat.get("name"), rgb)
+                rgb = tuple(float(v) for v in c.attrib["rgba"].split()[:3]) if c is not None else \
+                    colours.get(mat.get("name", ""), rgb)
+            params: dict[str, Any]
             if g.tag == "box":
-                params = {"size": tuple(float(v) for v in g.get("size").split())}
+                params = {"size": tuple(float(v) for v in g.attrib["size"].split())}
             elif g.tag == "cylinder":
-                params = {"radius": float(g.get("radius")), "length": float(g.get("length"))}
+                params = {"radius": float(g.attrib["radius"]), "length": float(g.attrib["length"])}
             elif g.tag == "sphere":
-                params = {"radius": float(g.get("radius"))}
+                params = {"radius": float(g.attrib["radius"])}
             elif g.tag == "mesh":
                 name = g.get("filename", "")
                 rel = name.split("://", 1)[1] if "://" in name else name
@@ -106,17 +130,17 @@ def _urdf_visuals(path: Path) -> dict[str, list[_Visual]]:
                 params = {"file": Path(path).parent / rel, "scale": scale}
             else:
                 continue
-            out.setdefault(link.get("name"), []).append(
-                _Visual(_origin(vis), g.tag, params, tuple(int(255 * c) for c in rgb)))
+            out.setdefault(link.get("name", ""), []).append(
+                _Visual(_origin(vis), g.tag, params, _rgb255(rgb)))
     return out
 
 
-def _load_mesh(file: Path, scale: tuple):
+def _load_mesh(file: Path, scale: tuple[float, ...]) -> trimesh.Trimesh | None:
     """A trimesh of one URDF mesh file, textures flattened to vertex colours (None if unreadable)."""
     import trimesh
 
     try:
-        mesh = trimesh.load(str(file), force="mesh")
+        mesh = cast(trimesh.Trimesh, trimesh.load(str(file), force="mesh"))   # force="mesh": one Trimesh
     except Exception:   # a missing or broken mesh file: draw the rest of the robot
         return None
     if scale != (1.0, 1.0, 1.0):
@@ -128,7 +152,7 @@ def _load_mesh(file: Path, scale: tuple):
 
 # ------------------------------------------------------------------------- geometry helpers
 
-def binding_pair(robot: Robot, scene: Scene, centers: torch.Tensor) -> dict | None:
+def binding_pair(robot: Robot, scene: Scene, centers: torch.Tensor) -> dict[str, Any] | None:
     """The sphere–obstacle pair of smallest clearance for sphere centres (S,3) in the robot root frame.
 
     Returns {clearance, sphere, link, obstacle, p_sphere, p_obstacle} (points in the world
@@ -140,12 +164,13 @@ def binding_pair(robot: Robot, scene: Scene, centers: torch.Tensor) -> dict | No
     R = quaternion_to_matrix(list(scene.base_orientation)).to(centers)
     c = centers @ R.T + torch.tensor(scene.base_position, dtype=centers.dtype)
     r = robot.sphere_radii.to(c)
-    best = None
+    best: tuple[float, int, str] | None = None
     for name, prim in scene.obstacles.items():
         d = prim.signed_distance(c) - r
         i = int(d.argmin())
         if best is None or float(d[i]) < best[0]:
             best = (float(d[i]), i, name)
+    assert best is not None   # at least one obstacle (checked above)
     clear, i, name = best
     prim = scene.obstacles[name]
     ci = c[i:i + 1]
@@ -155,7 +180,7 @@ def binding_pair(robot: Robot, scene: Scene, centers: torch.Tensor) -> dict | No
             "p_sphere": (c[i] - float(r[i]) * grad).numpy(), "p_obstacle": (c[i] - sd * grad).numpy()}
 
 
-def kernel_points(setup, centers: torch.Tensor) -> np.ndarray | None:
+def kernel_points(setup: ReachSetup | GraspSetup, centers: torch.Tensor) -> np.ndarray | None:
     """(N,3) world positions of RBF kernel centres given in the setup's policy-state coordinates.
 
     Reach with a projection plane: origin + c_u·u + c_v·v; 3-D reach: the centres
@@ -184,14 +209,14 @@ class WorldView:
     primitives otherwise); collision spheres are drawn on top (``show_spheres``).
     """
 
-    def __init__(self, server: viser.ViserServer, robot: Robot, scene: Scene, spheres: bool = True):
+    def __init__(self, server: viser.ViserServer, robot: Robot, scene: Scene, spheres: bool = True) -> None:
         self.server, self.robot, self.scene = server, robot, scene
         s = server.scene
         # 2 mm under z = 0, where tables put their top: no z-fighting with it.
         s.add_grid("/ground", width=2.0, height=2.0, cell_size=0.1, section_size=0.5, position=(0.3, 0.0, -0.002))
         self.base = s.add_frame("/robot", show_axes=False, position=np.array(scene.base_position),
                                 wxyz=np.array([scene.base_orientation[3], *scene.base_orientation[:3]]))
-        self._link_frames: dict[str, object] = {}
+        self._link_frames: dict[str, viser.FrameHandle] = {}
         self._offsets: dict[str, tuple[str, np.ndarray]] = {}   # off-chain link -> (chain link, fixed offset)
         self._draw_robot()
         self.spheres = [s.add_icosphere(f"/robot/spheres/{i}", radius=cs.radius, color=SPHERE_RGB, opacity=0.35,
@@ -201,7 +226,7 @@ class WorldView:
                           for name, prim in scene.obstacles.items()}
         for name, obj in scene.objects.items():
             for part, prim in obj.world_parts().items():
-                self._draw_primitive(f"/objects/{name}/{part}", prim, tuple(int(255 * c) for c in obj.rgba[:3]), 1.0)
+                self._draw_primitive(f"/objects/{name}/{part}", prim, _rgb255(obj.rgba[:3]), 1.0)
         self.target = None
         if scene.target is not None:
             self.target = s.add_icosphere("/target", radius=0.015, color=TARGET_RGB,
@@ -246,9 +271,11 @@ class WorldView:
                     if mesh is not None:
                         s.add_mesh_trimesh(name, mesh, **kw)
 
-    def _draw_primitive(self, name: str, prim, rgb: tuple, opacity: float):
+    def _draw_primitive(self, name: str, prim: object, rgb: RGB, opacity: float
+                        ) -> viser.SceneNodeHandle | None:
         s = self.server.scene
         if isinstance(prim, Box):   # no shadows: a big table shows shadow acne in software WebGL
+            assert prim.rotation is not None   # Box.__post_init__ sets it
             return s.add_box(name, color=rgb, dimensions=(2 * prim.half_extents).numpy(), opacity=opacity,
                              position=prim.center.numpy(), wxyz=_wxyz(prim.rotation.numpy()),
                              cast_shadow=False, receive_shadow=False)
@@ -265,7 +292,7 @@ class WorldView:
                                   position=prim.point.numpy(), wxyz=_rotation_to(a))
         return None
 
-    def set_q(self, q, kin=None) -> torch.Tensor:
+    def set_q(self, q: npt.ArrayLike | None, kin: Kinematics | None = None) -> torch.Tensor:
         """Pose the arm at q (n,) (or at ``kin``, its FK, batch of one); returns the sphere centres (S,3)
         in the robot root frame."""
         if kin is None:
@@ -275,7 +302,7 @@ class WorldView:
                 T = kin.transform(link)[0].numpy()
                 frame.position, frame.wxyz = T[:3, 3], _wxyz(T[:3, :3])
             centers = kin.sphere_centers()[0] if self.robot.collision_spheres else torch.zeros(0, 3)
-            for h, c in zip(self.spheres, centers.numpy()):
+            for h, c in zip(self.spheres, centers.numpy(), strict=True):   # one handle per sphere
                 h.position = c
         return centers
 
@@ -283,7 +310,7 @@ class WorldView:
         for h in self.spheres:
             h.visible = on
 
-    def show_pair(self, pair: dict | None) -> None:
+    def show_pair(self, pair: dict[str, Any] | None) -> None:
         """Draw the binding clearance pair (from :func:`binding_pair`), or hide it."""
         if pair is None:
             self.pair.visible = False
