@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -45,7 +46,7 @@ GRASP_CAMERA = {"target": [0.42, -0.16, 0.08], "distance": 0.6, "yaw": 0, "pitch
 TABLE_COLOR = (0.75, 0.75, 0.72, 1.0)
 
 
-def load_run(trial: Path) -> tuple[DictConfig, dict]:
+def load_run(trial: Path) -> tuple[DictConfig, dict[str, Any]]:
     """(cfg, saved policy.pt dict) of a trial folder; CheckpointError if policy.pt is unsafe or damaged."""
     trial = Path(trial)
     cfg_path = next((p for p in (trial.parent / ".hydra" / "config.yaml", trial.parent / "config.yaml") if p.exists()),
@@ -55,7 +56,10 @@ def load_run(trial: Path) -> tuple[DictConfig, dict]:
     saved = load_run_file(trial / "policy.pt")
     if "policy" not in saved:
         raise InputError(f"{trial / 'policy.pt'} lacks key 'policy' (the policy's state_dict)")
-    return OmegaConf.load(cfg_path), saved
+    cfg = OmegaConf.load(cfg_path)
+    if not isinstance(cfg, DictConfig):
+        raise InputError(f"{cfg_path} is not a run's config (a mapping), got a list")
+    return cfg, saved
 
 
 def recorded_scene(trial: Path) -> Scene | None:
@@ -64,7 +68,7 @@ def recorded_scene(trial: Path) -> Scene | None:
     return Scene.from_json(path) if path.exists() else None
 
 
-def replay_robot(cfg, scene: Scene | None) -> Robot:
+def replay_robot(cfg: DictConfig, scene: Scene | None) -> Robot:
     """The run's robot: rebuilt from scene.json when there is one, else ``Robot.load(robot.name)``;
     with the run's ``robot.kinematics`` options (the FK it ran on, to rounding the same, not bit for bit)."""
     if scene is None:
@@ -74,7 +78,7 @@ def replay_robot(cfg, scene: Scene | None) -> Robot:
     return use_config_kinematics(scene.load_robot(), cfg.robot)
 
 
-def _solver_spec(cfg, grasp: bool = False) -> dict:
+def _solver_spec(cfg: DictConfig, grasp: bool = False) -> dict[str, Any]:
     """The cascade solver the run used: its backend and options (the runner's ``solver_spec``)."""
     spec = {str(k): v for k, v in cfg.solver.items() if k != "damping"}
     if grasp and cfg.exp.get("solver_backend"):
@@ -82,7 +86,7 @@ def _solver_spec(cfg, grasp: bool = False) -> dict:
     return spec
 
 
-def _sim_kwargs(cfg, gui: bool) -> dict:
+def _sim_kwargs(cfg: DictConfig, gui: bool) -> dict[str, Any]:
     """BulletSim's settings: the run's own when it ran in PyBullet (substeps, forces, solver), else dt only."""
     if cfg.sim.name == "bullet":
         kw = {str(k): v for k, v in cfg.sim.items() if k not in ("name", "gui")}
@@ -91,14 +95,15 @@ def _sim_kwargs(cfg, gui: bool) -> dict:
     return {**kw, "gui": gui}
 
 
-def _world(setup_scene: Scene, recorded: Scene | None) -> tuple[Scene, dict | None]:
+def _world(setup_scene: Scene, recorded: Scene | None) -> tuple[Scene, dict[str, float] | None]:
     """The scene BulletSim builds and the off-chain joint values it holds (None: the robot's own)."""
     if recorded is None:
         return setup_scene, None
     return recorded, recorded.off_chain_joint_positions
 
 
-def replay_reach(trial: Path, cfg, saved, frames_n: int = 6, gif: bool = False, gui: bool = False) -> dict:
+def replay_reach(trial: Path, cfg: DictConfig, saved: dict[str, Any], frames_n: int = 6, gif: bool = False,
+                 gui: bool = False) -> dict[str, float]:
     """Roll the learned policy out once; writes trial/replay.png, returns final distance and min clearance."""
     trial = Path(trial)
     recorded = recorded_scene(trial)
@@ -115,7 +120,8 @@ def replay_reach(trial: Path, cfg, saved, frames_n: int = 6, gif: bool = False, 
     sim = BulletSim(robot, scene, colors=colors, passive_positions=passive, **sim_kw)
     steps = int(round(float(cfg.exp.horizon_s) / float(sim_kw["dt"])))
     keep = set(np.linspace(0, steps, frames_n).round().astype(int).tolist())
-    frames, q = [], sim.reset(setup.q0.unsqueeze(0))
+    frames: list[tuple[int, np.ndarray]] = []
+    q = sim.reset(setup.q0.unsqueeze(0))
     min_clear = float(sim.min_clearance()[0])
     for t in range(steps + 1):
         if t in keep or gif and t % 5 == 0:
@@ -138,8 +144,9 @@ def replay_reach(trial: Path, cfg, saved, frames_n: int = 6, gif: bool = False, 
     return {"final_distance": final, "min_clearance": min_clear}
 
 
-def replay_grasp(trial: Path, cfg, saved, frames_n: int = 6, gif: bool = False, gui: bool = False,
-                 initial: bool = False, name: str | None = None) -> tuple[np.ndarray, dict]:
+def replay_grasp(trial: Path, cfg: DictConfig, saved: dict[str, Any], frames_n: int = 6, gif: bool = False,
+                 gui: bool = False, initial: bool = False, name: str | None = None
+                 ) -> tuple[np.ndarray, dict[str, Any]]:
     """Roll out (learned or initial θ) and grasp; returns the picture strip and what happened.
 
     Writes trial/<name>.png (and .gif); name defaults to replay or replay_initial.
@@ -165,10 +172,10 @@ def replay_grasp(trial: Path, cfg, saved, frames_n: int = 6, gif: bool = False, 
     steps = int(round(float(cfg.exp.horizon_s) / dt))
     total = steps + grasp.steps
     keep = set(np.linspace(0, total, frames_n).round().astype(int).tolist())
-    frames: list = []
+    frames: list[tuple[int, np.ndarray]] = []
     clock = [0]
 
-    def snap():
+    def snap() -> None:
         t = clock[0]
         if t in keep or gif and t % 5 == 0:
             frames.append((t, sim.render(320, 240, camera=GRASP_CAMERA)))
@@ -186,10 +193,12 @@ def replay_grasp(trial: Path, cfg, saved, frames_n: int = 6, gif: bool = False, 
     name = name or ("replay_initial" if initial else "replay")
     strip = np.concatenate([img for t, img in frames if t in keep], axis=1)
     Image.fromarray(strip).save(trial / f"{name}.png")
-    info = {"policy": "initial" if initial else "learned", "distance_to_v": d, "success": bool(out.success[0]),
-            "opening": float(out.opening[0]), "rise": float(out.rise[0])}
+    info: dict[str, Any] = {"policy": "initial" if initial else "learned", "distance_to_v": d,
+                            "success": bool(out.success[0]), "opening": float(out.opening[0]),
+                            "rise": float(out.rise[0])}
     print(f"{info['policy']}: d = {d:.4f} m, grasp {'held' if info['success'] else 'failed'} "
-          f"(opening {info['opening'] * 1e3:.1f} mm, object rose {info['rise'] * 1e3:.1f} mm); wrote {trial / (name + '.png')}")
+          f"(opening {info['opening'] * 1e3:.1f} mm, object rose {info['rise'] * 1e3:.1f} mm); "
+          f"wrote {trial / (name + '.png')}")
     if gif:
         imgs = [Image.fromarray(img) for _, img in frames]
         imgs[0].save(trial / f"{name}.gif", save_all=True, append_images=imgs[1:], duration=50, loop=0)
@@ -197,7 +206,7 @@ def replay_grasp(trial: Path, cfg, saved, frames_n: int = 6, gif: bool = False, 
     return strip, info
 
 
-def compare_grasps(trial: Path, cfg, saved, frames_n: int = 6, gif: bool = True) -> Path:
+def compare_grasps(trial: Path, cfg: DictConfig, saved: dict[str, Any], frames_n: int = 6, gif: bool = True) -> Path:
     """The initial grasp above the learned one (Fig. 9): trial/replay_compare.png."""
     top, _ = replay_grasp(trial, cfg, saved, frames_n, gif, initial=True)
     bottom, _ = replay_grasp(trial, cfg, saved, frames_n, gif, initial=False)

@@ -21,6 +21,7 @@ import itertools
 import sys
 from importlib.resources import files
 from pathlib import Path
+from typing import Any
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -33,7 +34,13 @@ from stess_torch.experiments.report import comparison_table, plot_returns, retur
 from stess_torch.experiments.run import run_experiment
 
 CONF = "pkg://stess_torch.conf"   # inside the package: found from a wheel as from a checkout
-SESSION_KEYS = ("resume", "progress", "torch_threads", "view", "view_port")   # may change between the sessions of one run
+# May change between the sessions of one run.
+SESSION_KEYS = ("resume", "progress", "torch_threads", "view", "view_port")
+
+
+def _to_py(v: Any) -> Any:
+    """A config node as plain Python (resolved), anything else as it is."""
+    return OmegaConf.to_container(v, resolve=True) if OmegaConf.is_config(v) else v
 
 
 def resumed_config(cfg: DictConfig, overrides: list[str]) -> DictConfig:
@@ -55,9 +62,8 @@ def resumed_config(cfg: DictConfig, overrides: list[str]) -> DictConfig:
         if key.split(".")[0] in SESSION_KEYS or key.startswith("hydra"):
             continue
         mine, theirs = OmegaConf.select(cfg, key), OmegaConf.select(saved, key)
-        to_py = (lambda v: OmegaConf.to_container(v, resolve=True) if OmegaConf.is_config(v) else v)
-        if to_py(mine) != to_py(theirs):
-            raise ConfigError(f"resume={cfg.resume}: {item!r} differs from the run's {key}={to_py(theirs)!r}; "
+        if _to_py(mine) != _to_py(theirs):
+            raise ConfigError(f"resume={cfg.resume}: {item!r} differs from the run's {key}={_to_py(theirs)!r}; "
                               f"drop it to continue the run as it was started")
     for key in SESSION_KEYS:
         if key in cfg:
@@ -65,7 +71,7 @@ def resumed_config(cfg: DictConfig, overrides: list[str]) -> DictConfig:
     return saved
 
 
-def train(cfg: DictConfig) -> dict:
+def train(cfg: DictConfig) -> dict[str, Any]:
     hc = HydraConfig.get()
     out = Path(hc.runtime.output_dir)
     if cfg.get("resume"):
@@ -141,7 +147,7 @@ def unknown_key(argv: list[str]) -> str | None:
 
 
 @hydra.main(config_path=CONF, config_name="config", version_base="1.3")
-def app(cfg: DictConfig) -> dict:
+def app(cfg: DictConfig) -> dict[str, Any]:
     try:
         return train(cfg)
     except (ConfigError, CheckpointError) as e:

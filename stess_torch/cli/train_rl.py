@@ -24,14 +24,21 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable
 from importlib.resources import files
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, SupportsFloat, cast
 
 import gymnasium as gym
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from stess_torch.errors import ConfigError
+
+if TYPE_CHECKING:   # annotations only: SB3 and the environments load when training starts
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from stess_torch.envs.reach import SafeReachEnv
 
 CONF = "pkg://stess_torch.conf"
 ALGOS = ("sac", "ppo")
@@ -54,7 +61,7 @@ class AuditWrapper(gym.Wrapper):
     steps SB3 takes before learning starts. ``qlog_every`` steps go into one npz chunk.
     """
 
-    def __init__(self, env: gym.Env, qlog_dir: Path, qlog_every: int):
+    def __init__(self, env: gym.Env, qlog_dir: Path, qlog_every: int) -> None:
         super().__init__(env)
         self.qlog_dir = Path(qlog_dir)
         self.qlog_dir.mkdir(parents=True, exist_ok=True)
@@ -64,15 +71,15 @@ class AuditWrapper(gym.Wrapper):
         self.first_success_episode: int | None = None
         self.first_success_step: int | None = None
         self.env_time = 0.0
-        self._buf: dict[str, list] = {"q": [], "clearance": [], "collided": [], "episode": []}
+        self._buf: dict[str, list[Any]] = {"q": [], "clearance": [], "collided": [], "episode": []}
         self._chunk_start = 0
         self._collided_this_episode = False
 
-    def reset(self, **kw):
+    def reset(self, **kw: Any) -> tuple[Any, dict[str, Any]]:
         self._collided_this_episode = False
         return self.env.reset(**kw)
 
-    def step(self, action):
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         t0 = time.perf_counter()
         obs, reward, term, trunc, info = self.env.step(action)
         self.env_time += time.perf_counter() - t0
@@ -82,7 +89,9 @@ class AuditWrapper(gym.Wrapper):
         self.collisions += hit
         self._collided_this_episode |= hit
         b = self._buf
-        b["q"].append(self.env.unwrapped._q[0].numpy().astype(np.float32))
+        q = cast("SafeReachEnv", self.env.unwrapped)._q   # stepped above: not None
+        assert q is not None
+        b["q"].append(q[0].numpy().astype(np.float32))
         b["clearance"].append(clear)
         b["collided"].append(hit)
         b["episode"].append(self.episodes)
@@ -131,15 +140,16 @@ def heldout_targets(env: gym.Env, n: int, seed: int) -> np.ndarray:
     """(n, d) targets drawn once from the env's region, as the global runs draw exp.heldout."""
     import torch
 
-    u = env.unwrapped
+    u = cast("SafeReachEnv", env.unwrapped)   # a *Random reach env (random_target: t_lower/t_upper)
     lo, hi = torch.as_tensor(u.t_lower), torch.as_tensor(u.t_upper)
     r = torch.rand(n, lo.numel(), dtype=torch.float64, generator=torch.Generator().manual_seed(seed))
     return (lo + r * (hi - lo)).numpy()
 
 
-def evaluate(model, env_id: str, random: bool, cfg: DictConfig) -> dict:
+def evaluate(model: Any, env_id: str, random: bool, cfg: DictConfig) -> dict[str, Any]:
     """Deterministic episodes of the trained agent: success rate, final distances, collisions."""
     env = gym.make(env_id)
+    starts: list[dict[str, Any] | None]
     if random:
         targets = heldout_targets(env, int(cfg.eval.heldout), int(cfg.eval.heldout_seed))
         starts = [{"target": t} for t in targets]
@@ -163,7 +173,7 @@ def evaluate(model, env_id: str, random: bool, cfg: DictConfig) -> dict:
             "median_final_distance": float(np.median(finals)), "heldout": random}
 
 
-def make_callback(audit: AuditWrapper, out: Path, every: int):
+def make_callback(audit: AuditWrapper, out: Path, every: int) -> BaseCallback:
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Audit(BaseCallback):
@@ -182,13 +192,13 @@ def make_callback(audit: AuditWrapper, out: Path, every: int):
     return Audit()
 
 
-def save_model(model, out: Path) -> None:
+def save_model(model: Any, out: Path) -> None:
     """model.zip, written whole and renamed: a kill never leaves half a checkpoint."""
     model.save(str(out / "model.tmp.zip"), exclude=["train"])   # not our timing wrapper (it holds the env)
     os.replace(out / "model.tmp.zip", out / "model.zip")
 
 
-def train(cfg: DictConfig, out: Path) -> dict:
+def train(cfg: DictConfig, out: Path) -> dict[str, Any]:
     check_config(cfg)
     import torch
     from stable_baselines3 import PPO, SAC
@@ -202,14 +212,17 @@ def train(cfg: DictConfig, out: Path) -> dict:
     audit = AuditWrapper(gym.make(env_id), out / "qlog", int(cfg.qlog_every))
     # Scaled above Monitor: the agent learns from reward × scale, the logged episode returns stay the env's.
     scale = float(cfg.reward_scale)
-    env = gym.wrappers.TransformReward(Monitor(audit), lambda r: scale * r)
-    kwargs = OmegaConf.to_container(cfg[cfg.algo], resolve=True)
+    env = gym.wrappers.TransformReward(Monitor(audit), lambda r: scale * float(r))   # r: the env's float
+    options = OmegaConf.to_container(cfg[cfg.algo], resolve=True)
+    if not isinstance(options, dict):
+        raise ConfigError(f"{cfg.algo}: the agent's options must be a mapping, got {options!r}")
+    kwargs = {str(k): v for k, v in options.items()}
     cls = {"sac": SAC, "ppo": PPO}[cfg.algo]
     model = cls("MlpPolicy", env, seed=int(cfg.seed), verbose=0, tensorboard_log=str(out / "tb"), **kwargs)
     update_time = [0.0]
     sb3_train = model.train
 
-    def timed_train(*a, **kw):   # the agent's gradient updates, timed apart from everything else
+    def timed_train(*a: Any, **kw: Any) -> None:   # the agent's gradient updates, timed apart from everything else
         t0 = time.perf_counter()
         sb3_train(*a, **kw)
         update_time[0] += time.perf_counter() - t0
@@ -267,13 +280,13 @@ def unknown_key(argv: list[str]) -> str | None:
     return None
 
 
-def _app():
+def _app() -> Callable[[], Any]:
     import hydra
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode
 
     @hydra.main(config_path=CONF, config_name="rl", version_base="1.3")
-    def app(cfg: DictConfig) -> dict:
+    def app(cfg: DictConfig) -> dict[str, Any]:
         try:
             summary = train(cfg, Path(HydraConfig.get().runtime.output_dir))
         except ConfigError as e:

@@ -26,10 +26,18 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from stess_torch.errors import InputError, StessError
+
+if TYPE_CHECKING:   # annotations only: viser and the experiments load when a view is built
+    import viser
+
+    from stess_torch.experiments.grasp import GraspSetup
+    from stess_torch.experiments.reach import ReachSetup
+    from stess_torch.viewer import RunView
 
 
 def check_run_dir(run_dir: Path, trial: int) -> Path:
@@ -47,7 +55,7 @@ def check_run_dir(run_dir: Path, trial: int) -> Path:
     return trial_dir
 
 
-def load_rollouts(trial_dir: Path) -> dict:
+def load_rollouts(trial_dir: Path) -> dict[str, np.ndarray]:
     """q (R,T,n), ee (R,T,3), R (R,) of a trial's rollouts.npz (plain arrays: no pickle)."""
     path = Path(trial_dir) / "rollouts.npz"
     try:
@@ -58,7 +66,7 @@ def load_rollouts(trial_dir: Path) -> dict:
 
 
 def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8080, rollout: int = -1,
-               step: int = 0):
+               step: int = 0) -> tuple[viser.ViserServer, RunView]:
     """Start the server and draw trial ``trial`` of ``run_dir`` at ``rollout``, ``step``; returns (server, RunView)."""
     import torch
 
@@ -80,6 +88,7 @@ def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8
     scene = recorded_scene(trial_dir)
     robot = replay_robot(cfg, scene)
     kind = cfg.exp.get("kind", "reach")
+    setup: GraspSetup | ReachSetup
     if kind == "grasp":
         from stess_torch.experiments.grasp import build_grasp
 
@@ -100,15 +109,17 @@ def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8
     )
 
     server = viewer.start_server(host, port)
+    assert scene is not None   # check_run_dir found the run's scene.json
     world = viewer.WorldView(server, robot, scene)
     state = saved["policy"]
     if "centers" in state:
         world.draw_kernels(viewer.kernel_points(setup, state["centers"]),
                            state["weights"].numpy() if "weights" in state else None)
-    summary_line = f"**{cfg.exp.name}** trial {trial}: {len(data['R'])} roll-outs, robot {robot.name}, sim {cfg.sim.name}"
+    summary_line = (f"**{cfg.exp.name}** trial {trial}: {len(data['R'])} roll-outs, robot {robot.name}, "
+                    f"sim {cfg.sim.name}")
     dt = float(cfg.sim.get("dt", 0.01))
 
-    def slacks(q):
+    def slacks(q: np.ndarray) -> list[tuple[str, float]]:
         with torch.no_grad():
             return viewer.level_slacks(setup.hierarchy, q)
 
@@ -129,7 +140,7 @@ def main(argv: list[str] | None = None) -> None:
     try:
         check_run_dir(args.run_dir, args.trial)   # before importing viser: a typo is named even without the extra
         try:
-            import viser  # noqa: F401
+            import viser  # noqa: F401  (only whether the extra is installed)
         except ImportError:
             raise InputError('stess-view needs the viewer extra: pip install -e ".[viewer]"') from None
         server, view = build_view(args.run_dir, args.trial, args.host, args.port, args.rollout, args.step)
