@@ -16,7 +16,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = pytest.mark.wheel
+# One xdist worker takes every test here (--dist loadgroup): the module-scoped wheel and editable builds
+# then happen once, not once per worker.
+pytestmark = [pytest.mark.wheel, pytest.mark.xdist_group("wheel")]
 
 
 def run(cmd, **kw):
