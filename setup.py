@@ -3,10 +3,10 @@
 * stess_torch/hierarchy/backends/_cascade.cpp, the compiled cascade: needs pybind11, ProxSuite's
   headers (shipped in the proxsuite wheel under site-packages/cmeel.prefix/include) and Eigen's
   (the cmeel-eigen wheel, cmeel.prefix/include/eigen3);
-* stess_torch/tasks/_clearance.cpp, SphereClearance's rows on the compiled kinematics' frames: needs
-  pybind11 only;
-* stess_torch/_chain.cpp, the chain's forward kinematics for a batch of arms (``Robot.use_kinematics
-  ("compiled")``, compiled_chain.py): needs pybind11 only.
+* stess_torch/robot/kinematics/_clearance.cpp, the point, axis and SphereClearance rows on the kinematics'
+  frames: needs pybind11 only;
+* stess_torch/robot/kinematics/_chain.cpp, the chain's forward kinematics for a batch of arms
+  (``Robot.use_kinematics("compiled")``, compiled_chain.py): needs pybind11 only.
 
 pyproject's build requirements bring all three into an isolated build. Without them, or when
 a compile fails, the package installs without that extension (``optional=True``) and
@@ -86,18 +86,18 @@ if cascade_includes is not None:
     ))
 if pybind11_include is not None:   # no Eigen or ProxSuite: it builds wherever pybind11 is
     ext_modules.append(Extension(
-        "stess_torch.tasks._clearance",
-        ["stess_torch/tasks/_clearance.cpp"],
-        depends=["stess_torch/_checked_array.h"],   # the argument checks both pybind11-only extensions share
+        "stess_torch.robot.kinematics._clearance",
+        ["stess_torch/robot/kinematics/_clearance.cpp"],
+        depends=["stess_torch/robot/kinematics/_checked_array.h"],   # the argument checks both pybind11-only extensions share
         include_dirs=[pybind11_include],
         language="c++",
         extra_compile_args=_FLAGS,
         optional=True,
     ))
     ext_modules.append(Extension(
-        "stess_torch._chain",
-        ["stess_torch/_chain.cpp"],
-        depends=["stess_torch/_checked_array.h"],
+        "stess_torch.robot.kinematics._chain",
+        ["stess_torch/robot/kinematics/_chain.cpp"],
+        depends=["stess_torch/robot/kinematics/_checked_array.h"],
         include_dirs=[pybind11_include],
         language="c++",
         extra_compile_args=_FLAGS,

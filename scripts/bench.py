@@ -296,7 +296,7 @@ def peer_targets(peers: dict, ratios: dict) -> dict:
 
 
 def rows_compiled_available() -> bool:
-    """Whether the C++ clearance rows (stess_torch.tasks._clearance) are built."""
+    """Whether the C++ clearance rows (stess_torch.robot.kinematics._clearance) are built."""
     try:
         from stess_torch.tasks import _clearance  # noqa: F401
     except ImportError:
@@ -306,7 +306,7 @@ def rows_compiled_available() -> bool:
 
 def fast_robot(robot):
     """A copy of ``robot`` with the compiled kinematics for small batches ("auto"), or None without Pinocchio."""
-    from stess_torch.kinematics_pinocchio import pinocchio_available
+    from stess_torch.robot.kinematics.pinocchio_chain import pinocchio_available
 
     return robot.to().use_kinematics("auto") if pinocchio_available() else None
 

@@ -25,8 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from stess_torch.compiled_chain import CompiledChain  # noqa: E402
-from stess_torch.kinematics_pinocchio import PinocchioChain  # noqa: E402
+from stess_torch.robot.kinematics.compiled_chain import CompiledChain  # noqa: E402
+from stess_torch.robot.kinematics.pinocchio_chain import PinocchioChain  # noqa: E402
 from stess_torch.robot import Robot  # noqa: E402
 
 

@@ -20,8 +20,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import trimesh
 
-from stess_torch.robots import HAND_SPHERES, KNOWN_ROBOTS
-from stess_torch.spheres import FitOptions, fit_link_spheres, has_fittable_geometry, link_geometry, \
+from stess_torch.robot.known import HAND_SPHERES, KNOWN_ROBOTS
+from stess_torch.robot.spheres import FitOptions, fit_link_spheres, has_fittable_geometry, link_geometry, \
     outside_distance, union_volume
 
 

@@ -41,7 +41,7 @@ def require_compiled_clearance() -> None:
 
 def require_compiled_chain() -> None:
     """The C++ chain (stess_torch/_chain.cpp, kinematics mode "compiled"; pybind11's headers only)."""
-    from stess_torch.compiled_chain import load_extension
+    from stess_torch.robot.kinematics.compiled_chain import load_extension
 
     _require_extension(load_extension, "the compiled chain")
 

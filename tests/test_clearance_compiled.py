@@ -16,7 +16,7 @@ pytest.importorskip("pinocchio", reason="the 'fast' extra (package pin) is not i
 
 from stess_torch.errors import InputError  # noqa: E402
 from stess_torch.geometry import Box, Cylinder, Plane, Sphere, axis_rotation  # noqa: E402
-from stess_torch.kinematics_compiled import CompiledKinematics  # noqa: E402
+from stess_torch.robot.kinematics.compiled_kinematics import CompiledKinematics  # noqa: E402
 from stess_torch.robot import Robot  # noqa: E402
 from stess_torch.tasks.definitions import SphereClearance, _clearance_extension  # noqa: E402
 
@@ -272,7 +272,7 @@ def test_bad_extension_arguments_name_them():
 def test_missing_extension_is_an_input_error(robots, monkeypatch):
     ref_robot, fast_robot = robots["yumi_right"]
     task = SphereClearance.for_robot(ref_robot, [PLATE], n_closest=8)
-    monkeypatch.setitem(sys.modules, "stess_torch.tasks._clearance", None)
+    monkeypatch.setitem(sys.modules, "stess_torch.robot.kinematics._clearance", None)
     with pytest.raises(InputError, match=r"compiled_rows=True needs the C\+\+ extension.*pip install -e \..*"
                                          r"build_ext --inplace"):
         task.compute(fast_robot.kinematics(ref_robot.q_home))

@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 import torch
 
-from stess_torch.compiled_chain import CompiledChain, load_extension
+from stess_torch.robot.kinematics.compiled_chain import CompiledChain, load_extension
 from stess_torch.errors import ConfigError, InputError
-from stess_torch.kinematics import Kinematics
-from stess_torch.kinematics_compiled import CompiledKinematics
-from stess_torch.kinematics_pinocchio import PinocchioChain, pinocchio_available
+from stess_torch.robot.kinematics import Kinematics
+from stess_torch.robot.kinematics.compiled_kinematics import CompiledKinematics
+from stess_torch.robot.kinematics.pinocchio_chain import PinocchioChain, pinocchio_available
 from stess_torch.robot import Robot
-from stess_torch.urdf import build_chain_quietly
+from stess_torch.robot.urdf import build_chain_quietly
 
 sys.path.insert(0, str(Path(__file__).parent))
 from conftest import require_compiled_chain, require_compiled_clearance  # noqa: E402
@@ -357,8 +357,8 @@ def test_missing_extension_is_an_input_error_saying_how_to_build_it(monkeypatch)
     from stess_torch.experiments.factories import use_config_kinematics
 
     robot = Robot.load("iiwa").use_kinematics("compiled")
-    monkeypatch.setitem(sys.modules, "stess_torch._chain", None)   # the import fails as without the build
-    with pytest.raises(InputError, match=r"kinematics='compiled' needs the C\+\+ extension stess_torch._chain.*"
+    monkeypatch.setitem(sys.modules, "stess_torch.robot.kinematics._chain", None)   # the import fails as without the build
+    with pytest.raises(InputError, match=r"kinematics='compiled' needs the C\+\+ extension stess_torch.robot.kinematics._chain.*"
                                          r"build_ext --inplace"):
         Robot.load("iiwa").use_kinematics("compiled")
     with pytest.raises(InputError, match="build_ext"):   # a worker that unpickles it without the build

@@ -8,8 +8,8 @@ import torch
 pytest.importorskip("pinocchio", reason="the 'fast' extra (package pin) is not installed")
 
 from stess_torch.errors import InputError  # noqa: E402
-from stess_torch.kinematics import Kinematics  # noqa: E402
-from stess_torch.kinematics_compiled import CompiledKinematics  # noqa: E402
+from stess_torch.robot.kinematics import Kinematics  # noqa: E402
+from stess_torch.robot.kinematics.compiled_kinematics import CompiledKinematics  # noqa: E402
 from stess_torch.robot import KNOWN_ROBOTS, Robot  # noqa: E402
 
 
@@ -88,7 +88,7 @@ def test_explicit_pinocchio_that_cannot_be_had_raises():
 
 def test_pinocchio_missing_raises_for_an_explicit_request(monkeypatch):
     # The import fails as it would without the package (sys.modules entry None).
-    import stess_torch.kinematics_pinocchio as kp
+    import stess_torch.robot.kinematics.pinocchio_chain as kp
     monkeypatch.setattr(kp, "_pin", None)
     monkeypatch.setitem(__import__("sys").modules, "pinocchio", None)
     robot = Robot.load("iiwa")

@@ -18,8 +18,8 @@ pytest.importorskip("pinocchio", reason="the 'fast' extra (package pin) is not i
 from stess_torch.errors import InputError, UnknownLinkError  # noqa: E402
 from stess_torch.geometry import Box, Cylinder, Plane, Sphere, axis_rotation  # noqa: E402
 from stess_torch.hierarchy.task_hierarchy import TaskHierarchy  # noqa: E402
-from stess_torch.kinematics import Kinematics  # noqa: E402
-from stess_torch.kinematics_compiled import CompiledKinematics  # noqa: E402
+from stess_torch.robot.kinematics import Kinematics  # noqa: E402
+from stess_torch.robot.kinematics.compiled_kinematics import CompiledKinematics  # noqa: E402
 from stess_torch.robot import Robot  # noqa: E402
 from stess_torch.tasks import FirstOrder, PointPosition, Task  # noqa: E402
 from stess_torch.tasks.definitions import SphereClearance, _clearance_extension  # noqa: E402
@@ -33,7 +33,7 @@ YUMI_URDF = Path(__file__).resolve().parents[1] / "stess_torch" / "assets" / "yu
 ROBOTS = ("yumi_right", "panda", "iiwa", "yumi_finger")   # yumi_finger: a prismatic joint last
 SOURCES = ("pinocchio", "torch")   # where the compiled robot's frames come from (its kinematics mode)
 TOL = 1e-12
-EXT = "stess_torch.tasks._clearance"
+EXT = "stess_torch.robot.kinematics._clearance"
 
 
 def load(name: str) -> Robot:

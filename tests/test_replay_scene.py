@@ -150,7 +150,7 @@ def test_a_urdf_robot_with_its_own_home_and_sphere_fit_is_rebuilt_with_the_same_
     replay's robot has the run's q_home and the same collision and static spheres (not the defaults)."""
     from dataclasses import asdict
 
-    from stess_torch.spheres import FitOptions
+    from stess_torch.robot.spheres import FitOptions
 
     urdf = Robot.load("panda").urdf_path
     home = [0.1, -0.3, 0.0, -2.0, 0.0, 1.8, 0.7]

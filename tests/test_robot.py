@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from stess_torch.robot import KNOWN_ROBOTS, CollisionSphere, Robot
-from stess_torch.robots import HAND_SPHERES
+from stess_torch.robot.known import HAND_SPHERES
 
 YUMI_URDF = Path(__file__).resolve().parents[1] / "stess_torch" / "assets" / "yumi" / "yumi_right.urdf"
 

@@ -11,14 +11,14 @@ import trimesh
 
 from stess_torch.errors import InputError
 from stess_torch.robot import KNOWN_ROBOTS, Robot
-from stess_torch.robots import HAND_SPHERES
-from stess_torch.spheres import FitOptions, fit_link_spheres, outside_distance, union_volume
+from stess_torch.robot.known import HAND_SPHERES
+from stess_torch.robot.spheres import FitOptions, fit_link_spheres, outside_distance, union_volume
 
 N = 100_000          # surface samples per link
 
 
 def origin(col):
-    """The <collision> origin as (4,4), written out here (independent of stess_torch.spheres)."""
+    """The <collision> origin as (4,4), written out here (independent of stess_torch.robot.spheres)."""
     o = col.find("origin")
     xyz = [float(v) for v in o.get("xyz", "0 0 0").split()] if o is not None else [0, 0, 0]
     rpy = [float(v) for v in o.get("rpy", "0 0 0").split()] if o is not None else [0, 0, 0]

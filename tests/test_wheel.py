@@ -85,15 +85,15 @@ def test_wheel_carries_the_compiled_cascade_where_it_can_be_built(venv):
 
 
 def test_wheel_carries_the_compiled_clearance_rows_where_they_can_be_built(venv):
-    """setup.py compiles tasks/_clearance.cpp wherever pybind11 is (it needs no other headers); the
+    """setup.py compiles robot/kinematics/_clearance.cpp wherever pybind11 is (it needs no other headers); the
     installed copy's module then computes SphereClearance's rows on Pinocchio's frames."""
     import zipfile
 
     pytest.importorskip("pybind11", reason="no pybind11 here: the wheel is built without the C++ clearance rows")
     names = zipfile.ZipFile(venv["wheel"]).namelist()
-    assert any(n.startswith("stess_torch/tasks/_clearance") and n.endswith(".so") for n in names), names
+    assert any(n.startswith("stess_torch/robot/kinematics/_clearance") and n.endswith(".so") for n in names), names
     pytest.importorskip("pinocchio", reason="compiled_rows needs Pinocchio's frames (the 'fast' extra)")
-    code = ("import stess_torch.tasks._clearance as ext; from stess_torch.robot import Robot; "
+    code = ("import stess_torch.robot.kinematics._clearance as ext; from stess_torch.robot import Robot; "
             "from stess_torch.geometry import Box; from stess_torch.tasks.definitions import SphereClearance; "
             "r = Robot.load('yumi_right').use_kinematics('pinocchio', compiled_rows=True); "
             "rows = SphereClearance.for_robot(r, [Box([0.4, -0.2, 0.2], [0.1, 0.1, 0.1])], n_closest=4)"
@@ -106,14 +106,14 @@ def test_wheel_carries_the_compiled_clearance_rows_where_they_can_be_built(venv)
 
 
 def test_wheel_carries_the_compiled_chain_where_it_can_be_built(venv):
-    """setup.py compiles _chain.cpp wherever pybind11 is (it needs no other headers); the installed copy's
-    module then gives the frames of kinematics mode 'compiled', equal to pytorch-kinematics' to rounding."""
+    """setup.py compiles robot/kinematics/_chain.cpp wherever pybind11 is (it needs no other headers); the
+    installed copy's module then gives the frames of kinematics mode 'compiled', equal to pytorch-kinematics' to rounding."""
     import zipfile
 
     pytest.importorskip("pybind11", reason="no pybind11 here: the wheel is built without the C++ chain")
     names = zipfile.ZipFile(venv["wheel"]).namelist()
-    assert any(n.startswith("stess_torch/_chain") and n.endswith(".so") for n in names), names
-    code = ("import torch, stess_torch._chain as ext; from stess_torch.robot import Robot; "
+    assert any(n.startswith("stess_torch/robot/kinematics/_chain") and n.endswith(".so") for n in names), names
+    code = ("import torch, stess_torch.robot.kinematics._chain as ext; from stess_torch.robot import Robot; "
             "r = Robot.load('yumi_right').use_kinematics('compiled'); q = r.q_home[None]; kin = r.kinematics(q); "
             "print(ext.__file__); print(type(kin).__name__, float((kin._frames - r._chain.forward_kinematics_tensor(q))"
             ".abs().max()) <= 1e-12)")

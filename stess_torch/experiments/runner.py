@@ -39,7 +39,7 @@ from ..hierarchy.task_hierarchy import make_solver
 from ..learners.base import Outcome, Proposal
 from ..robot import KNOWN_ROBOTS, Robot
 from ..sim import KinematicSim, make_sim
-from ..spheres import FitOptions
+from ..robot.spheres import FitOptions
 from .checkpoint import Checkpointer
 from .devices import resolve_device, tensors_to
 from .factories import make_learner, make_policy, use_config_kinematics

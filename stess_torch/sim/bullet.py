@@ -22,7 +22,7 @@ import torch
 from stess_torch.geometry import Box, Cylinder, Plane, Sphere, matrix_to_quaternion
 from stess_torch.sim import Simulator
 from stess_torch.sim.scene import Scene, SceneObject
-from stess_torch.spheres import _origin, resolve_mesh_path
+from stess_torch.robot.spheres import _origin, resolve_mesh_path
 
 from ..errors import InputError
 

@@ -30,7 +30,7 @@ from stess_torch.geometry import (
     primitive_to_dict,
     quaternion_to_matrix,
 )
-from stess_torch.spheres import FitOptions
+from stess_torch.robot.spheres import FitOptions
 
 from ..errors import InputError
 

@@ -19,8 +19,8 @@ import torch
 
 from ..errors import InputError
 from ..geometry import Box, Cylinder, Line, Plane, Sphere
+from ..robot.kinematics import rows_extension
 from .._constants import constant, derived
-from .._extensions import load_extension
 from .rows import TaskRows
 
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
@@ -184,13 +184,10 @@ class PointOutsideSphere(_PointTask):
         return TaskRows(e, J, *_interval(e, self.margin, INF, 1))
 
 
-_CLEARANCE = f"{__package__}._clearance"
-
-
 def _clearance_extension(who: str = "SphereClearance"):
     """The ``_clearance`` module (the C++ rows: SphereClearance's, and Kinematics' points when
     compiled_rows); ``InputError`` naming ``who`` and saying how to build it."""
-    return load_extension(_CLEARANCE, f"{who}: compiled_rows=True")
+    return rows_extension(who)
 
 
 def _obstacle_parameters(o) -> tuple[int, list]:

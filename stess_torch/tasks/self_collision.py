@@ -33,7 +33,7 @@ from .definitions import TaskDefinition
 from .rows import TaskRows
 
 if TYPE_CHECKING:
-    from ..kinematics import Kinematics
+    from ..robot import Kinematics
     from ..robot import Robot
 
 __all__ = ["SelfClearance", "self_collision_pairs"]

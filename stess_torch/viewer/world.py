@@ -15,7 +15,7 @@ import viser.transforms as vtf
 from ..geometry import Box, Cylinder, Plane, Sphere, quaternion_to_matrix
 from ..robot import Robot
 from ..sim.scene import Scene
-from ..urdf import UrdfJoint, joint_transform, parse_urdf
+from ..robot.urdf import UrdfJoint, joint_transform, parse_urdf
 
 SPHERE_RGB = (90, 160, 255)
 TARGET_RGB = (230, 40, 40)

@@ -24,21 +24,14 @@ import numpy as np
 import pytorch_kinematics as pk
 import torch
 
-from .errors import InputError, UnknownLinkError
-from .compiled_chain import CompiledChain, load_extension as _chain_extension
-from .kinematics import Kinematics
-from .kinematics_compiled import CompiledKinematics
-from .kinematics_pinocchio import PinocchioChain, pinocchio_available
-from .robots import KNOWN_ROBOTS
+from ..errors import InputError, UnknownLinkError
+from .kinematics import CompiledChain, CompiledKinematics, Kinematics, PinocchioChain, pinocchio_available
+from .kinematics.compiled_chain import load_extension as _chain_extension
+from .known import KNOWN_ROBOTS
 from .spheres import FitOptions, fit_link, has_fittable_geometry
 from .urdf import UrdfJoint, build_chain_quietly, joint_transform, parse_urdf, use_exact_offsets
 
-__all__ = ["CollisionSphere", "Kinematics", "Robot", "UnknownLinkError", "KNOWN_ROBOTS"]
-
-_ASSETS = Path(__file__).resolve().parent / "assets"
-
-
-
+__all__ = ["CollisionSphere", "Robot"]
 
 @dataclass(frozen=True)
 class CollisionSphere:
@@ -176,7 +169,7 @@ class Robot:
 
         Joints off that chain (fingers, other branches) are not part of q.
         ``collision_spheres``: ``None`` takes the URDF's ``<sphere>`` collisions as
-        they are and fits spheres (``stess_torch.spheres``, options ``sphere_fit``) to
+        they are and fits spheres (``stess_torch.robot.spheres``, options ``sphere_fit``) to
         every other collision geometry (meshes, boxes, cylinders) of the links the
         joints move; links that no joint moves (the base) get none, and links without
         collision geometry (tool frames) none either. Or give ``{link: [(center,

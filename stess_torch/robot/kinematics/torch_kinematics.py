@@ -3,20 +3,27 @@
 from __future__ import annotations
 
 from functools import cached_property
+from types import ModuleType
 from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
-from ._extensions import load_extension
-from .errors import InputError
+from ..._extensions import load_extension
+from ...errors import InputError
 
 if TYPE_CHECKING:   # annotations only: robot.py imports this module
-    from .robot import Robot
+    from ..model import Robot
 
-__all__ = ["Kinematics"]
+__all__ = ["Kinematics", "ROWS_EXTENSION", "rows_extension"]
 
-_ROWS_EXTENSION = f"{__package__}.tasks._clearance"   # the C++ rows (tasks/_clearance.cpp)
+ROWS_EXTENSION = f"{__package__}._clearance"   # the C++ rows (_clearance.cpp): points, axes, SphereClearance's
+
+
+def rows_extension(who: str) -> ModuleType:
+    """The C++ rows module; ``InputError`` "``who``: compiled_rows=True needs the C++ extension ..." saying how
+    to build it where it is not built."""
+    return load_extension(ROWS_EXTENSION, f"{who}: compiled_rows=True")
 
 
 class Kinematics:
@@ -95,7 +102,7 @@ class Kinematics:
         """(x (B,3), J (B,3,n) or None) of the vector [local; w] fixed in frame f, from tasks/_clearance.cpp."""
         r = self.robot
         try:
-            x, J = load_extension(_ROWS_EXTENSION, f"{who}: compiled_rows=True").point(self._frames_np, f, local, w, jacobian, r._dof_frames_np,
+            x, J = rows_extension(who).point(self._frames_np, f, local, w, jacobian, r._dof_frames_np,
                                               r._dof_axes_np, r._dof_revolute_np, r._ancestors_np)
         except ValueError as err:   # the robot's arrays: the C++ names the argument
             raise InputError(f"{who}, compiled_rows=True: {err}") from None

@@ -48,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = ["FitOptions", "LinkGeometry", "link_geometry", "fit_elements", "fit_link", "fit_link_spheres",
            "fit_urdf_spheres", "has_fittable_geometry", "resolve_mesh_path", "cache_dir", "fit_within",

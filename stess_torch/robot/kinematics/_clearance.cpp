@@ -16,7 +16,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
-#include "../_checked_array.h"
+#include "_checked_array.h"
 
 #include <algorithm>
 #include <cmath>

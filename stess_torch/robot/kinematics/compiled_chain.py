@@ -21,11 +21,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from ._extensions import PYBIND11_HINT, load_extension as _load
-from .errors import InputError
+from ..._extensions import PYBIND11_HINT, load_extension as _load
+from ...errors import InputError
 
 if TYPE_CHECKING:
-    from .robot import Robot
+    from ..model import Robot
 
 __all__ = ["CompiledChain", "load_extension", "build_hint"]
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 __all__ = ["KNOWN_ROBOTS", "HAND_SPHERES"]
 
-_ASSETS = Path(__file__).resolve().parent / "assets"
+_ASSETS = Path(__file__).resolve().parents[1] / "assets"
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,6 +1,6 @@
 """Kinematics from a compiled chain's frames: the Jacobian basis and sphere centres in NumPy.
 
-``CompiledKinematics`` is a :class:`~stess_torch.kinematics.Kinematics` whose (F,B,4,4)
+``CompiledKinematics`` is a :class:`~stess_torch.robot.kinematics.Kinematics` whose (F,B,4,4)
 frames come from a chain object with ``frames(q)`` (a ``PinocchioChain`` of
 kinematics_pinocchio.py, or our C++ ``CompiledChain`` of compiled_chain.py) and whose
 Jacobian basis and sphere centres are built in NumPy, without torch's per-op overhead:
@@ -16,10 +16,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from .kinematics import Kinematics
+from .torch_kinematics import Kinematics
 
 if TYPE_CHECKING:
-    from .robot import Robot
+    from ..model import Robot
 
 __all__ = ["CompiledKinematics"]
 

@@ -17,10 +17,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from .errors import InputError
+from ...errors import InputError
 
 if TYPE_CHECKING:
-    from .robot import Robot
+    from ..model import Robot
 
 __all__ = ["PinocchioChain", "pinocchio_available"]
 
