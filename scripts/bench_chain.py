@@ -58,7 +58,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     robot = Robot.load(args.robot)
-    pin, cpp = PinocchioChain(robot), CompiledChain(robot)
+    pin, cpp = PinocchioChain(robot.tables), CompiledChain(robot.tables)
     gen = torch.Generator().manual_seed(0)
     out = {"robot": args.robot, "frames": len(robot.link_names), "load_before": os.getloadavg(), "us": {}}
 

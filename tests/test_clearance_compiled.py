@@ -234,18 +234,18 @@ def test_wrong_radii_count_is_an_input_error(robots):
 
 
 @pytest.mark.parametrize("attr, value, culprit", [
-    ("_ancestors_np", np.ones((3, 7), dtype=bool), "ancestor"),
-    ("_ancestors_np", np.ones((8, 7)), "ancestor"),               # float, not bool
-    ("_dof_axes_np", np.ones((7, 3), dtype=np.float32), "dof_axis"),
-    ("_dof_frames_np", np.full(7, 99), "dof_frame"),               # out of range
-    ("_sphere_frames_np", np.zeros(21, dtype=np.int32), "sphere_frame"),
-    ("_sphere_local3_np", np.zeros((20, 3)), "sphere_local"),
-    ("_dof_revolute_np", np.ones(6, dtype=bool), "revolute"),
+    ("ancestors_np", np.ones((3, 7), dtype=bool), "ancestor"),
+    ("ancestors_np", np.ones((8, 7)), "ancestor"),               # float, not bool
+    ("dof_axes_np", np.ones((7, 3), dtype=np.float32), "dof_axis"),
+    ("dof_frames_np", np.full(7, 99), "dof_frame"),               # out of range
+    ("sphere_frames_np", np.zeros(21, dtype=np.int32), "sphere_frame"),
+    ("sphere_local3_np", np.zeros((20, 3)), "sphere_local"),
+    ("dof_revolute_np", np.ones(6, dtype=bool), "revolute"),
 ])
 def test_bad_robot_arrays_are_input_errors_naming_them(robots, monkeypatch, attr, value, culprit):
     ref_robot, _ = robots["yumi_right"]
     robot = Robot.load("yumi_right").use_kinematics("pinocchio", compiled_rows=True)
-    monkeypatch.setattr(robot, attr, value)
+    monkeypatch.setattr(robot.tables, attr, value)
     task = SphereClearance.for_robot(ref_robot, [PLATE])
     with pytest.raises(InputError, match=rf"argument '{culprit}'"):
         task.compute(robot.kinematics(ref_robot.q_home))

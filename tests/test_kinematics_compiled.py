@@ -96,8 +96,8 @@ def assert_same_kinematics(ref_robot, fast_robot, q):
 def test_frames_equal_pytorch_kinematics(robots, name, B):
     robot = robots[name][0]
     q = random_q(robot, B, seed=B)
-    ref = robot._chain.forward_kinematics_tensor(q).numpy()
-    out = CompiledChain(robot).frames(q.numpy())
+    ref = robot.tables.chain.forward_kinematics_tensor(q).numpy()
+    out = CompiledChain(robot.tables).frames(q.numpy())
     assert out.shape == ref.shape == (len(robot.link_names), B, 4, 4) and out.dtype == np.float64
     assert np.abs(out - ref).max() <= TOL
     assert (out[..., 3, :] == [0.0, 0.0, 0.0, 1.0]).all()
@@ -108,7 +108,7 @@ def test_frames_equal_pytorch_kinematics(robots, name, B):
 def test_frames_equal_pinocchio(robots, name):
     robot = robots[name][0]
     q = random_q(robot, 5, seed=7).numpy()
-    assert np.abs(CompiledChain(robot).frames(q) - PinocchioChain(robot).frames(q)).max() <= TOL
+    assert np.abs(CompiledChain(robot.tables).frames(q) - PinocchioChain(robot.tables).frames(q)).max() <= TOL
 
 
 def test_frames_match_pybullet(robots):
@@ -131,21 +131,21 @@ def test_frames_match_pybullet(robots):
 
 def test_prismatic_joints_and_unaligned_axes(tmp_path):
     robot = toy_robot(tmp_path)
-    assert robot._axis_column is None and not robot._all_revolute   # the general Jacobian branches
+    assert robot.tables.axis_column is None and not robot.tables.all_revolute   # the general Jacobian branches
     fast = toy_robot(tmp_path).use_kinematics("compiled")
     q = random_q(robot, 6, seed=5)
-    ref = robot._chain.forward_kinematics_tensor(q).numpy()
-    assert np.abs(CompiledChain(robot).frames(q.numpy()) - ref).max() <= TOL
+    ref = robot.tables.chain.forward_kinematics_tensor(q).numpy()
+    assert np.abs(CompiledChain(robot.tables).frames(q.numpy()) - ref).max() <= TOL
     assert_same_kinematics(robot, fast, q)
     if pinocchio_available():   # an independent implementation of unaligned joints
         # pytorch-kinematics 0.10 keeps the axes normalised in float32 (norms 1 +- 2e-8), which the C++ takes
         # as they are, while PinocchioChain normalises them again in float64: fed those, the two agree.
-        c = robot._chain
+        c = robot.tables.chain
         axes = c.axes.numpy() / np.linalg.norm(c.axes.numpy(), axis=1, keepdims=True)
         assert np.abs(np.linalg.norm(c.axes.numpy(), axis=1) - 1).max() > 1e-9   # else this proves nothing new
         chain = load_extension().Chain(np.ascontiguousarray(c._static_offsets.numpy()), c._direct_parent_idx.numpy(),
                                        c.joint_type_indices.numpy(), c._joint_indices_clamped.numpy(), axes)
-        pin = PinocchioChain(robot).frames(q.numpy())
+        pin = PinocchioChain(robot.tables).frames(q.numpy())
         assert np.abs(chain.frames(q.numpy()) - pin).max() <= TOL
         assert np.abs(pin - ref).max() < 1e-7
     import pybullet as p
@@ -247,12 +247,12 @@ def test_the_other_modes_keep_their_chains_bit_for_bit():
     robot = Robot.load("panda")
     q = random_q(robot, 3, seed=6)
     assert robot.kinematics_mode == "torch"
-    assert torch.equal(robot.kinematics(q)._frames, robot._chain.forward_kinematics_tensor(q))
+    assert torch.equal(robot.kinematics(q)._frames, robot.tables.chain.forward_kinematics_tensor(q))
     if pinocchio_available():
         for mode in ("auto", "pinocchio"):
             kin = robot.use_kinematics(mode).kinematics(q)
             assert isinstance(robot._pinocchio, PinocchioChain) and robot._compiled_chain is None
-            assert np.array_equal(kin._frames_np, PinocchioChain(robot).frames(q.numpy())), mode
+            assert np.array_equal(kin._frames_np, PinocchioChain(robot.tables).frames(q.numpy())), mode
 
 
 def test_compiled_rows_on_the_compiled_chain():
@@ -286,7 +286,7 @@ def test_config_selects_the_compiled_chain():
 
 def test_bad_q_is_an_error_naming_q(robots):
     ref_robot, robot = robots["iiwa"]
-    chain = CompiledChain(ref_robot)
+    chain = CompiledChain(ref_robot.tables)
     q = random_q(ref_robot, 3, seed=2).numpy()
     for bad, what in [(q[0], r"\(B, 7\).*shape \(7,\)"), (q[:, :6], "shape \\(3, 6\\)"),
                       (q.astype(np.float32), "float32"), (q.astype(np.int64), "int64")]:
@@ -357,9 +357,10 @@ def test_missing_extension_is_an_input_error_saying_how_to_build_it(monkeypatch)
     from stess_torch.experiments.factories import use_config_kinematics
 
     robot = Robot.load("iiwa").use_kinematics("compiled")
-    monkeypatch.setitem(sys.modules, "stess_torch.robot.kinematics._chain", None)   # the import fails as without the build
-    with pytest.raises(InputError, match=r"kinematics='compiled' needs the C\+\+ extension stess_torch.robot.kinematics._chain.*"
-                                         r"build_ext --inplace"):
+    # the import fails as without the build
+    monkeypatch.setitem(sys.modules, "stess_torch.robot.kinematics._chain", None)
+    with pytest.raises(InputError, match=r"kinematics='compiled' needs the C\+\+ extension "
+                                         r"stess_torch\.robot\.kinematics\._chain.*build_ext --inplace"):
         Robot.load("iiwa").use_kinematics("compiled")
     with pytest.raises(InputError, match="build_ext"):   # a worker that unpickles it without the build
         pickle.loads(pickle.dumps(robot)).kinematics(robot.q_home)

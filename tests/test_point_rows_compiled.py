@@ -57,7 +57,7 @@ def random_q(robot, B, seed):
 
 def middle_link(robot) -> str:
     """A link that some joints move and others do not: its Jacobians have zero columns."""
-    f = robot._dof_frames[robot.n_dof // 2].item()
+    f = robot.tables.dof_frames[robot.n_dof // 2].item()
     return robot.link_names[f]
 
 
@@ -371,13 +371,13 @@ def test_bad_points_are_the_same_input_errors_as_on_the_torch_path(robots, sourc
 
 
 def test_bad_robot_arrays_are_input_errors_naming_them(monkeypatch):
-    for attr, value, culprit in [("_ancestors_np", np.ones((3, 7), dtype=bool), "ancestor"),
-                                 ("_dof_axes_np", np.ones((7, 3), dtype=np.float32), "dof_axis"),
-                                 ("_dof_frames_np", np.full(7, 99), "dof_frame"),
-                                 ("_dof_revolute_np", np.ones(6, dtype=bool), "revolute"),
-                                 ("_tcp_np", np.zeros((2, 3)), "local")]:
+    for attr, value, culprit in [("ancestors_np", np.ones((3, 7), dtype=bool), "ancestor"),
+                                 ("dof_axes_np", np.ones((7, 3), dtype=np.float32), "dof_axis"),
+                                 ("dof_frames_np", np.full(7, 99), "dof_frame"),
+                                 ("dof_revolute_np", np.ones(6, dtype=bool), "revolute"),
+                                 ("tcp_np", np.zeros((2, 3)), "local")]:
         robot = load("panda").use_kinematics("torch", compiled_rows=True)
-        monkeypatch.setattr(robot, attr, value)
+        monkeypatch.setattr(robot.tables, attr, value)
         with pytest.raises(InputError, match=rf"ee_position, compiled_rows=True: argument '{culprit}'"):
             robot.kinematics(robot.q_home[None]).ee_jacobian()
 

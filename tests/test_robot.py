@@ -377,7 +377,7 @@ def test_negative_axes_and_continuous_joint(tmp_path, bullet):
                     + "</robot>")
     robot = Robot.from_urdf(urdf, end_link="d", tcp_offset=(0.05, 0.0, 0.1))
     assert robot.q_upper[1] == math.inf and robot.q_home.tolist() == [0.0, 0.0, 0.0]
-    assert robot._axis_sign is not None      # the sign branch of the Jacobian basis is the one under test
+    assert robot.tables.axis_sign is not None   # the sign branch of the Jacobian basis is the one under test
     q = random_q(robot, 5, seed=9)
     kin = robot.kinematics(q)
     arm = BulletArm(robot, bullet)

@@ -107,7 +107,8 @@ def test_wheel_carries_the_compiled_clearance_rows_where_they_can_be_built(venv)
 
 def test_wheel_carries_the_compiled_chain_where_it_can_be_built(venv):
     """setup.py compiles robot/kinematics/_chain.cpp wherever pybind11 is (it needs no other headers); the
-    installed copy's module then gives the frames of kinematics mode 'compiled', equal to pytorch-kinematics' to rounding."""
+    installed copy's module then gives the frames of kinematics mode 'compiled', equal to pytorch-kinematics'
+    to rounding."""
     import zipfile
 
     pytest.importorskip("pybind11", reason="no pybind11 here: the wheel is built without the C++ chain")
@@ -115,8 +116,8 @@ def test_wheel_carries_the_compiled_chain_where_it_can_be_built(venv):
     assert any(n.startswith("stess_torch/robot/kinematics/_chain") and n.endswith(".so") for n in names), names
     code = ("import torch, stess_torch.robot.kinematics._chain as ext; from stess_torch.robot import Robot; "
             "r = Robot.load('yumi_right').use_kinematics('compiled'); q = r.q_home[None]; kin = r.kinematics(q); "
-            "print(ext.__file__); print(type(kin).__name__, float((kin._frames - r._chain.forward_kinematics_tensor(q))"
-            ".abs().max()) <= 1e-12)")
+            "fk = r.tables.chain.forward_kinematics_tensor(q); "
+            "print(ext.__file__); print(type(kin).__name__, float((kin._frames - fk).abs().max()) <= 1e-12)")
     res = run([venv["python"], "-c", code], cwd=venv["work"], env=venv["env"])
     where, kind_equal = res.stdout.strip().splitlines()[-2:]
     assert where.startswith(str(venv["site"].resolve())), where

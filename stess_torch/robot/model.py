@@ -7,7 +7,8 @@ assembled from those frames with a few batched tensor ops (geometric Jacobian:
 column j of a point p on link L is ``z_j x (p - o_j)`` for a revolute joint j that
 moves L, ``z_j`` for a prismatic one, zero otherwise). Everything that does not
 depend on q (which joint moves which link, sphere centres and their links) is
-stacked once in ``Robot.__init__``.
+stacked once, in the robot's ``ChainTables`` (``robot.tables``, kinematics/tables.py),
+which every kinematics back-end takes.
 
 World frame = the chain's root frame (the URDF root unless ``base_link`` is given).
 """
@@ -16,35 +17,29 @@ from __future__ import annotations
 
 import copy
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Mapping
 
-import numpy as np
 import pytorch_kinematics as pk
 import torch
 
 from ..errors import InputError, UnknownLinkError
-from .kinematics import CompiledChain, CompiledKinematics, Kinematics, PinocchioChain, pinocchio_available
+from .collision import CollisionSphere, chain_spheres, moved_link_spheres, static_link_spheres
+from .kinematics import (
+    ChainTables,
+    CompiledChain,
+    CompiledKinematics,
+    Kinematics,
+    PinocchioChain,
+    pinocchio_available,
+)
 from .kinematics.compiled_chain import load_extension as _chain_extension
 from .known import KNOWN_ROBOTS
-from .spheres import FitOptions, fit_link, has_fittable_geometry
-from .urdf import UrdfJoint, build_chain_quietly, joint_transform, parse_urdf, use_exact_offsets
+from .spheres import FitOptions
+from .urdf import build_chain_quietly, parse_urdf, use_exact_offsets
 
 __all__ = ["CollisionSphere", "Robot"]
 
-@dataclass(frozen=True)
-class CollisionSphere:
-    """A sphere rigidly attached to a chain link: ``center`` (3,) in that link's frame, radius in m."""
-
-    link: str
-    center: torch.Tensor
-    radius: float
-
-
-# --------------------------------------------------------------------------------------------
-# URDF facts that pytorch-kinematics does not keep (limits in q order come from it; sphere
-# collisions, and the joints off the chain for mapping their spheres, come from here).
 
 class Robot:
     """A serial arm: joint order, limits, home pose, collision spheres, and batched kinematics.
@@ -67,87 +62,23 @@ class Robot:
         self.off_chain_joint_positions: dict[str, float] = {str(k): float(v) for k, v in
                                                              (off_chain_joint_positions or {}).items()}
         self.urdf_path = Path(urdf_path).resolve()
-        self._chain = chain
         self.dtype = chain.dtype
         self.device = torch.device(chain.device)
         dd = dict(dtype=self.dtype, device=self.device)
-
-        self.joint_names: list[str] = list(chain.get_joint_parameter_names())
-        self.n_dof = len(self.joint_names)
-        self._frame_index: dict[str, int] = dict(chain.frame_to_idx)
-        # link_names in chain order root -> end link
-        self.link_names: list[str] = sorted(self._frame_index, key=self._frame_index.get)
         self.ee_link = ee_link
-        self._ee_frame = self._frame(ee_link)
-        self.tcp_offset = tcp_offset.to(**dd)
         self.q_lower, self.q_upper = q_lower.to(**dd), q_upper.to(**dd)
         self.qd_max, self.q_home = qd_max.to(**dd), q_home.to(**dd)
-        self.collision_spheres = [CollisionSphere(s.link, s.center.to(**dd), float(s.radius)) for s in collision_spheres]
+        self.collision_spheres = [CollisionSphere(s.link, s.center.to(**dd), float(s.radius))
+                                  for s in collision_spheres]
         # Spheres on the links no joint moves (the base, YuMi's body): obstacles for self-collision only.
         self.static_spheres = [CollisionSphere(s.link, s.center.to(**dd), float(s.radius))
                                for s in (static_spheres or [])]
-        self._origin_h = torch.tensor([0.0, 0.0, 0.0, 1.0], **dd)
-        self._tcp_h = torch.cat([self.tcp_offset, self._origin_h[3:]])
-
-        # Joint j acts in the frame of its child link: that frame's origin and (local) axis.
-        joint_of_frame = chain.joint_indices.tolist()
-        self._dof_frames = torch.tensor([joint_of_frame.index(j) for j in range(self.n_dof)],
-                                        dtype=torch.long, device=self.device)
-        self._dof_axes = chain.axes.to(**dd)
-        types = [chain.find_frame(self.link_names[f]).joint.joint_type for f in self._dof_frames.tolist()]
-        self._dof_revolute = torch.tensor([t == "revolute" for t in types], device=self.device)
-        self._all_revolute = bool(self._dof_revolute.all())
-        self._dof_revolute_f = self._dof_revolute.to(self.dtype)
-        # z x e_l for l = x, y, z is (0, z2, -z1), (-z2, 0, z0), (z1, -z0, 0): signed picks of z
-        self._cross_index = torch.tensor([0, 2, 1, 2, 0, 0, 1, 0, 0], device=self.device)
-        self._cross_sign = torch.tensor([0, 1, -1, -1, 0, 1, 1, -1, 0], **dd).unsqueeze(-1)
-        # joint frames as a slice of the FK output when they are consecutive (serial chains)
-        idx = self._dof_frames.tolist()
-        self._dof_run = (idx[0], idx[-1] + 1) if idx and idx == list(range(idx[0], idx[-1] + 1)) else None
-        # axes that are all +-e_k (the usual URDF case) are read off a column of R, no product needed
-        ax = self._dof_axes
-        k = int(ax[0].abs().argmax()) if self.n_dof else 0
-        unit = torch.zeros_like(ax)
-        unit[:, k] = 1.0
-        self._axis_column, self._axis_sign = None, None
-        if self.n_dof and torch.equal(ax.abs(), unit):
-            self._axis_column = k
-            if bool((ax[:, k] < 0).any()):
-                self._axis_sign = ax[:, k].clone()
-        # _ancestors[f, j] = 1 where joint j moves frame f (the frame of joint j itself included)
-        anc = torch.zeros(len(self.link_names), self.n_dof, **dd)
-        for f, path in enumerate(chain.parents_indices):
-            for g in path.tolist():
-                if joint_of_frame[g] >= 0:
-                    anc[f, joint_of_frame[g]] = 1.0
-        self._ancestors = anc
-        self._ancestors_flat = anc.unsqueeze(1).expand(-1, 3, -1).reshape(len(anc), -1)   # (F,3n)
-
-        # Spheres stacked for one batched pass.
         S = self.collision_spheres
-        sphere_frames = [self._frame(s.link) for s in S]
-        self._sphere_frames = torch.tensor(sphere_frames, dtype=torch.long, device=self.device)
-        local = torch.stack([s.center for s in S]) if S else torch.zeros(0, 3, **dd)
-        self._sphere_local_h = torch.cat([local, torch.ones(len(S), 1, **dd)], dim=1).unsqueeze(-1)  # (S,4,1)
-        self.sphere_radii = torch.tensor([s.radius for s in S], **dd)
-        self._sphere_mask_flat = self._ancestors_flat[self._sphere_frames].reshape(-1)   # (S*3n,)
-        self._sphere_mask = self._ancestors_flat[self._sphere_frames]   # (S,3n)
-
-        # NumPy copies of the constants for the compiled path (kinematics_compiled.py)
-        self._dof_frames_np = self._dof_frames.cpu().numpy()
-        self._dof_axes_np = self._dof_axes.cpu().numpy()
-        self._axis_sign_np = None if self._axis_sign is None else self._axis_sign.cpu().numpy()
-        self._cross_index_np = self._cross_index.cpu().numpy()
-        self._cross_sign_np = self._cross_sign.cpu().numpy()
-        self._dof_revolute_np = self._dof_revolute.cpu().numpy()
-        self._sphere_frames_np = self._sphere_frames.cpu().numpy()
-        self._sphere_local_np = self._sphere_local_h.cpu().numpy()
-        # and for the C++ rows (tasks/_clearance.cpp): the centres (S,3), which joints move each frame, the
-        # end-effector point and a link's origin (1,3)
-        self._sphere_local3_np = local.cpu().numpy()
-        self._ancestors_np = (anc > 0).cpu().numpy()
-        self._tcp_np = self.tcp_offset.detach().cpu().to(torch.float64).numpy().reshape(1, 3)
-        self._origin_np = np.zeros((1, 3))
+        # What the kinematics back-ends need, built once: they take these tables, never the robot.
+        self.tables = ChainTables.build(
+            chain, ee_link=ee_link, tcp_offset=tcp_offset, sphere_links=[s.link for s in S],
+            sphere_centers=torch.stack([s.center for s in S]) if S else torch.zeros(0, 3, **dd),
+            sphere_radii=[s.radius for s in S], name=name, urdf_name=self.urdf_path.name)
         # "torch" by default: Pinocchio's FK differs from it at 1e-16, which a chaotic Exp 2 roll-out
         # grows to 0.1 rad within a trial (docs/scale.md); "auto" is the fast path, opted into
         self._kinematics_mode = "torch"
@@ -157,6 +88,35 @@ class Robot:
                                           # with pytorch-kinematics is ~12-16 on Pinocchio)
         self.compiled_rows = False        # on CPU float64 frames without gradients, the C++ rows (Kinematics)
 
+    @property
+    def chain(self) -> pk.SerialChain:
+        """The pytorch-kinematics chain (``tables.chain``)."""
+        return self.tables.chain
+
+    @property
+    def joint_names(self) -> list[str]:
+        """The joints of q, in q order."""
+        return self.tables.joint_names
+
+    @property
+    def n_dof(self) -> int:
+        return self.tables.n_dof
+
+    @property
+    def link_names(self) -> list[str]:
+        """The chain's links, root -> end link (its frame order)."""
+        return self.tables.link_names
+
+    @property
+    def tcp_offset(self) -> torch.Tensor:
+        """(3,) the end-effector point in ``ee_link``'s frame."""
+        return self.tables.tcp_offset
+
+    @property
+    def sphere_radii(self) -> torch.Tensor:
+        """(S,) radii of ``collision_spheres``, in that order."""
+        return self.tables.sphere_radii
+
     # ---- construction --------------------------------------------------------------------
 
     @classmethod
@@ -164,7 +124,7 @@ class Robot:
                   name: str | None = None, q_home=None, collision_spheres=None,
                   off_chain_joint_positions: Mapping[str, float] | None = None,
                   sphere_fit: FitOptions | None = None,
-                  dtype: torch.dtype = torch.float64, device=None) -> "Robot":
+                  dtype: torch.dtype = torch.float64, device=None) -> Robot:
         """The serial chain ``base_link`` (default: URDF root) -> ``end_link`` of a URDF.
 
         Joints off that chain (fingers, other branches) are not part of q.
@@ -207,26 +167,27 @@ class Robot:
         qd_max = torch.tensor([by_name[n].velocity for n in names], dtype=torch.float64)
 
         if q_home is None:
-            q_home = torch.where(torch.isfinite(lower) & torch.isfinite(upper), (lower + upper) / 2, torch.zeros_like(lower))
+            bounded = torch.isfinite(lower) & torch.isfinite(upper)
+            q_home = torch.where(bounded, (lower + upper) / 2, torch.zeros_like(lower))
         q_home = torch.as_tensor(q_home, dtype=torch.float64).reshape(-1)
         if q_home.shape != (len(names),):
             raise InputError(f"q_home: expected shape ({len(names)},), got shape {tuple(q_home.shape)}")
         if ((q_home < lower) | (q_home > upper)).any():
-            bad = [n for n, v, lo, hi in zip(names, q_home, lower, upper) if not lo <= v <= hi]
+            bad = [n for n, v, lo, hi in zip(names, q_home, lower, upper, strict=True) if not lo <= v <= hi]
             raise InputError(f"q_home is outside the joint limits at {bad}")
 
         tcp = torch.as_tensor(tcp_offset, dtype=torch.float64)
         if tcp.shape != (3,):
             raise InputError(f"tcp_offset: expected shape (3,), got shape {tuple(tcp.shape)}")
 
-        static = _chain_spheres(_static_spheres(path, text, chain, joints, sphere_fit or FitOptions()),
+        static = chain_spheres(static_link_spheres(path, text, chain, joints, sphere_fit or FitOptions()),
                                 chain_links, joints, off_chain_joint_positions or {}, path.name)
         if collision_spheres is None:
-            fitted = _fitted_spheres(path, text, chain, joints, sphere_fit or FitOptions())
+            fitted = moved_link_spheres(path, text, chain, joints, sphere_fit or FitOptions())
             order = [lk.get("name") for lk in ET.fromstring(text).findall("link")]
             collision_spheres = {lk: urdf_spheres.get(lk, []) + fitted.get(lk, []) for lk in order
                                  if urdf_spheres.get(lk) or fitted.get(lk)}
-        spheres = _chain_spheres(collision_spheres, chain_links, joints, off_chain_joint_positions or {}, path.name)
+        spheres = chain_spheres(collision_spheres, chain_links, joints, off_chain_joint_positions or {}, path.name)
 
         return cls(name=name or ET.fromstring(text).get("name") or path.stem, urdf_path=path, chain=chain,
                    ee_link=end_link, tcp_offset=tcp, q_lower=lower, q_upper=upper, qd_max=qd_max,
@@ -234,7 +195,7 @@ class Robot:
                    static_spheres=static, sphere_fit=sphere_fit or FitOptions())
 
     @classmethod
-    def load(cls, name: str, dtype: torch.dtype = torch.float64, device=None) -> "Robot":
+    def load(cls, name: str, dtype: torch.dtype = torch.float64, device=None) -> Robot:
         """One of the known robots (``KNOWN_ROBOTS``): "yumi_right", "panda", "iiwa"."""
         if name not in KNOWN_ROBOTS:
             raise InputError(f"unknown robot {name!r}; known robots: {sorted(KNOWN_ROBOTS)}")
@@ -244,9 +205,9 @@ class Robot:
                              off_chain_joint_positions=spec.get("off_chain_joint_positions"),
                              dtype=dtype, device=device)
 
-    def to(self, device=None, dtype=None) -> "Robot":
+    def to(self, device=None, dtype=None) -> Robot:
         """A copy of this robot with its chain and tensors on ``device`` / in ``dtype``."""
-        chain = copy.deepcopy(self._chain).to(dtype=dtype or self.dtype,
+        chain = copy.deepcopy(self.tables.chain).to(dtype=dtype or self.dtype,
                                               device=torch.device(device) if device is not None else self.device)
         copied = Robot(name=self.name, urdf_path=self.urdf_path, chain=chain, ee_link=self.ee_link,
                        tcp_offset=self.tcp_offset, q_lower=self.q_lower, q_upper=self.q_upper,
@@ -291,16 +252,16 @@ class Robot:
         """"torch", "auto", "pinocchio" or "compiled" (``use_kinematics``)."""
         return self._kinematics_mode
 
-    def use_kinematics(self, mode: str = "auto", max_batch: int = 8, compiled_rows: bool = False) -> "Robot":
+    def use_kinematics(self, mode: str = "auto", max_batch: int = 8, compiled_rows: bool = False) -> Robot:
         """Which FK ``kinematics(q)`` runs (returns self).
 
         "torch" (the default): pytorch-kinematics always (batched, differentiable, any device).
-        "auto": Pinocchio (kinematics_pinocchio.py) for batches of at most ``max_batch`` on the
+        "auto": Pinocchio (kinematics/pinocchio_chain.py) for batches of at most ``max_batch`` on the
         CPU in float64 when q needs no gradient and Pinocchio is installed, else pytorch-kinematics;
         the two agree to ~1e-15. "pinocchio": Pinocchio for every call, any batch size; raises
         ``InputError`` here when it cannot be had (not installed, not CPU float64) and in
         ``kinematics`` for a q that requires grad. "compiled": as "auto", with our C++ chain
-        (compiled_chain.py, ``_chain.cpp``: the frames of the whole batch in one call) in place
+        (kinematics/compiled_chain.py, ``_chain.cpp``: the frames of the whole batch in one call) in place
         of Pinocchio; it needs that extension built and raises ``InputError`` here, saying how to
         build it, when it is not (no silent fallback); the two agree to ~1e-16.
 
@@ -308,7 +269,7 @@ class Robot:
         always; pytorch-kinematics' in any mode when q needs no gradient, ``Kinematics.compiled_rows``),
         the end-effector, point and axis vectors and Jacobians and the tasks that have a C++ version
         of their rows (``SphereClearance``) are computed from those frames in C++
-        (tasks/_clearance.cpp), equal to the torch results to rounding (not bit for bit); a step that
+        (kinematics/_clearance.cpp), equal to the torch results to rounding (not bit for bit); a step that
         needs gradients, or runs on a GPU or in float32, gets the torch path unchanged.
         """
         if mode not in self.KINEMATICS_MODES:
@@ -322,7 +283,7 @@ class Robot:
             if not self._plain:
                 raise InputError(f"kinematics='pinocchio' runs on the CPU in float64; robot {self.name!r} is "
                                  f"{self.dtype} on {self.device}: use 'auto' or 'torch'")
-            chain = PinocchioChain(self)      # raises InputError when Pinocchio is not installed
+            chain = PinocchioChain(self.tables)   # raises InputError when Pinocchio is not installed
         elif mode == "compiled":
             _chain_extension()                # fail fast: InputError saying how to build it
         self._kinematics_mode = mode
@@ -349,13 +310,14 @@ class Robot:
                     raise InputError("kinematics='pinocchio' has no gradients, and q requires grad: "
                                      "use 'auto' (pytorch-kinematics where gradients are needed) or 'torch'")
                 if not self._pinocchio:   # unpickled: build it again (it was there when asked for)
-                    self._pinocchio = PinocchioChain(self)
-                return CompiledKinematics(self, q2, batched, self._pinocchio)
+                    self._pinocchio = PinocchioChain(self.tables)
+                return CompiledKinematics(self.tables, q2, batched, self._pinocchio, self.compiled_rows)
             if not grad and q2.shape[0] <= self.pinocchio_max_batch:
                 chain = self._small_batch_chain(mode)
                 if chain:
-                    return CompiledKinematics(self, q2, batched, chain)
-        return Kinematics(self, q2, self._chain.forward_kinematics_tensor(q2), batched)
+                    return CompiledKinematics(self.tables, q2, batched, chain, self.compiled_rows)
+        t = self.tables
+        return Kinematics(t, q2, t.chain.forward_kinematics_tensor(q2), batched, self.compiled_rows)
 
     @property
     def _plain(self) -> bool:
@@ -370,10 +332,10 @@ class Robot:
             return None
         if mode == "compiled":
             if self._compiled_chain is None:
-                self._compiled_chain = CompiledChain(self)
+                self._compiled_chain = CompiledChain(self.tables)
             return self._compiled_chain
         if self._pinocchio is None:
-            self._pinocchio = PinocchioChain(self) if pinocchio_available() else False
+            self._pinocchio = PinocchioChain(self.tables) if pinocchio_available() else False
         return self._pinocchio or None
 
     def __getstate__(self) -> dict:
@@ -383,102 +345,6 @@ class Robot:
         state["_compiled_chain"] = None
         return state
 
-    @staticmethod
-    def _select(frames: torch.Tensor, index: torch.Tensor, run: tuple[int, int] | None) -> torch.Tensor:
-        """frames[index] along dim 0: a view when ``run`` says the index is the range run[0]:run[1]."""
-        return frames[run[0] : run[1]] if run is not None else frames.index_select(0, index)
-
-    def _frame(self, link: str) -> int:
-        try:
-            return self._frame_index[link]
-        except (KeyError, TypeError):
-            raise UnknownLinkError(f"unknown link {link!r} for robot {self.name!r}; "
-                                   f"valid links: {self.link_names}") from None
-
-    def _require_spheres(self) -> None:
-        if not self.collision_spheres:
-            raise InputError(f"robot {self.name!r} has no collision spheres: {self.urdf_path.name} has no collision "
-                             "geometry on the links its joints move; pass collision_spheres= to Robot.from_urdf")
-
     def __repr__(self) -> str:
         return (f"Robot({self.name!r}, n_dof={self.n_dof}, ee_link={self.ee_link!r}, "
                 f"spheres={len(self.collision_spheres)}, dtype={self.dtype}, device={self.device})")
-
-
-def _host_is_moved(link: str, chain: pk.SerialChain, joints: Mapping[str, UrdfJoint]) -> bool:
-    """Whether a chain joint moves ``link`` (a chain link or one hanging off the chain)."""
-    dofs = set(chain.get_joint_parameter_names())
-    root = min(chain.frame_to_idx, key=chain.frame_to_idx.get)
-    while link != root and link in joints:
-        if joints[link].name in dofs:
-            return True
-        link = joints[link].parent
-    return False
-
-
-def _fitted_spheres(path: Path, text: str, chain: pk.SerialChain, joints: Mapping[str, UrdfJoint],
-                    opts: FitOptions) -> dict[str, list]:
-    """Fitted spheres of every link a chain joint moves, in the link's own frame (moved later)."""
-    out = {}
-    for link in ET.fromstring(text).findall("link"):
-        name = link.get("name")
-        if has_fittable_geometry(link) and _host_is_moved(name, chain, joints):
-            out[name] = fit_link(path, link, opts)
-    return out
-
-
-def _static_spheres(path: Path, text: str, chain: pk.SerialChain, joints: Mapping[str, UrdfJoint],
-                    opts: FitOptions) -> dict[str, list]:
-    """Spheres on the links no chain joint moves: fitted to their collision geometry, or to their visual
-    geometry where they have none (YuMi's body is drawn, not collided: it still blocks the arm)."""
-    out = {}
-    for link in ET.fromstring(text).findall("link"):
-        name = link.get("name")
-        if _host_is_moved(name, chain, joints):
-            continue
-        if not link.findall("collision"):
-            shadow = ET.Element("link", name=name)
-            for vis in link.findall("visual"):
-                col = copy.deepcopy(vis)
-                col.tag = "collision"
-                shadow.append(col)
-            link = shadow
-        given = [(tuple(float(v) for v in (c.find("origin").get("xyz", "0 0 0") if c.find("origin") is not None
-                                           else "0 0 0").split()), float(c.find("geometry/sphere").get("radius")))
-                 for c in link.findall("collision") if c.find("geometry/sphere") is not None]
-        fitted = fit_link(path, link, opts) if has_fittable_geometry(link) else []
-        if given or fitted:
-            out[name] = given + fitted
-    return out
-
-
-def _chain_spheres(spec, chain_links: set[str], joints: Mapping[str, UrdfJoint],
-                   off_chain_q: Mapping[str, float], urdf_name: str) -> list[CollisionSphere]:
-    """Sphere list on chain links; spheres on off-chain links are moved onto their chain ancestor."""
-    if isinstance(spec, Mapping):
-        items = [(link, c, r) for link, lst in spec.items() for c, r in lst]
-    else:
-        items = [(s.link, s.center, s.radius) for s in spec]
-    known_joints = {j.name for j in joints.values()}
-    unknown = sorted(set(off_chain_q) - known_joints)
-    if unknown:
-        raise InputError(f"off_chain_joint_positions: unknown joints {unknown} in {urdf_name}")
-    out = []
-    for link, center, radius in items:
-        c = torch.as_tensor(center, dtype=torch.float64).reshape(-1)
-        if c.shape != (3,) or not float(radius) > 0:
-            raise InputError(f"collision sphere on {link!r}: need a (3,) center and a positive radius, "
-                             f"got center shape {tuple(c.shape)}, radius {radius}")
-        T = torch.eye(4, dtype=torch.float64)
-        host = link
-        while host not in chain_links:
-            j = joints.get(host)
-            if j is None:  # reached the URDF root without meeting the chain: not on this arm
-                break
-            T = joint_transform(j, float(off_chain_q.get(j.name, 0.0))) @ T
-            host = j.parent
-        if host not in chain_links:
-            continue
-        c = T[:3, :3] @ c + T[:3, 3]
-        out.append(CollisionSphere(host, c, float(radius)))
-    return out

@@ -213,7 +213,7 @@ class SphereClearance(TaskDefinition):
     On a robot with ``use_kinematics(..., compiled_rows=True)``, wherever its frames are CPU
     float64 with no gradient to carry (``kin.compiled_rows``: a compiled chain's, Pinocchio's
     or the C++ one's, and pytorch-kinematics' when q needs no gradient, in any mode), the
-    rows are computed from those frames in C++ (``tasks/_clearance.cpp``; ~15x fewer µs at
+    rows are computed from those frames in C++ (``robot/kinematics/_clearance.cpp``; ~15x fewer µs at
     B = 1, ~4.2 -> ~0.95 µs an arm at B = 1024): equal to the torch rows to ~1e-12,
     not bit for bit, and with ``n_closest`` the kept rows come sorted by e (ties by row
     number), where the torch path's order is topk's. A step that needs gradients, or runs
@@ -254,7 +254,7 @@ class SphereClearance(TaskDefinition):
         S = self.radii.numel()
         if c.ndim != 3:   # an unbatched kinematics would misread (S,3) as (B,S)
             raise InputError("SphereClearance: needs a batched kinematics, robot.kinematics(q) with q of shape "
-                             f"(B, {kin.robot.n_dof}); got sphere centres of shape {tuple(c.shape)}")
+                             f"(B, {kin.tables.n_dof}); got sphere centres of shape {tuple(c.shape)}")
         if c.shape[1] != S:
             raise InputError(f"SphereClearance: {S} radii but the kinematics has {c.shape[1]} spheres")
         r = self.radii.to(c)
@@ -282,13 +282,13 @@ class SphereClearance(TaskDefinition):
 
     def _compiled_rows(self, kin) -> TaskRows:
         """The rows in C++ from the kinematics' frames (kin._frames_np; an unbatched one gives B = 1 rows)."""
-        r = kin.robot
-        r._require_spheres()
+        t = kin.tables
+        t.require_spheres()
         kinds, params, radii = self._obstacle_arrays()
         try:
             e, J = _clearance_extension().rows(
-                kin._frames_np, r._sphere_frames_np, r._sphere_local3_np, radii, kinds, params, self.n_closest,
-                r._dof_frames_np, r._dof_axes_np, r._dof_revolute_np, r._ancestors_np)
+                kin._frames_np, t.sphere_frames_np, t.sphere_local3_np, radii, kinds, params, self.n_closest,
+                t.dof_frames_np, t.dof_axes_np, t.dof_revolute_np, t.ancestors_np)
         except ValueError as err:   # shapes, counts: the C++ names the argument
             raise InputError(f"SphereClearance, compiled_rows=True: {err}") from None
         e = torch.from_numpy(e)

@@ -42,7 +42,7 @@ __all__ = ["SelfClearance", "self_collision_pairs"]
 def _adjacent(robot: "Robot") -> set[frozenset[str]]:
     """Link pairs that share a joint, counting links with no spheres as glue (panda_link8 sits between
     panda_link7 and panda_hand with a fixed joint: the two are adjacent)."""
-    chain = robot._chain
+    chain = robot.tables.chain
     has = {s.link for s in robot.collision_spheres} | {s.link for s in robot.static_spheres}
     out = set()
     names = robot.link_names
@@ -61,7 +61,7 @@ def self_collision_pairs(robot: "Robot", margin: float = 0.0, samples: int = 100
     S = robot.collision_spheres
     T = robot.static_spheres
     adjacent = _adjacent(robot)
-    moves = robot._ancestors                               # (F,n): joint j moves frame f
+    moves = robot.tables.ancestors                        # (F,n): joint j moves frame f
     frame = {name: i for i, name in enumerate(robot.link_names)}
 
     def relative(a: str, b: str) -> bool:                  # some joint moves one link and not the other

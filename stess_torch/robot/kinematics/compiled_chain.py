@@ -1,6 +1,6 @@
 """The robot's chain in our own C++ forward kinematics (``_chain.cpp``): the frames of B arms in one call.
 
-``PinocchioChain`` (kinematics_pinocchio.py) runs Pinocchio's FK in a few hundred ns, then
+``PinocchioChain`` (pinocchio_chain.py) runs Pinocchio's FK in a few hundred ns, then
 reads the frames out one SE3 and one Python call at a time (~96 µs for yumi_right's 11
 frames at B = 10). ``CompiledChain`` hands pytorch-kinematics' own chain arrays (fixed
 offsets, parents, joint types and axes) to ``_chain.Chain`` once, and each ``frames(q)``
@@ -16,16 +16,17 @@ to build it, never falls back silently.
 
 from __future__ import annotations
 
+from types import ModuleType
 from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
-from ..._extensions import PYBIND11_HINT, load_extension as _load
+from ..._extensions import PYBIND11_HINT
+from ..._extensions import load_extension as _load
 from ...errors import InputError
 
 if TYPE_CHECKING:
-    from ..model import Robot
+    from .tables import ChainTables
 
 __all__ = ["CompiledChain", "load_extension", "build_hint"]
 
@@ -33,30 +34,25 @@ _CHAIN = f"{__package__}._chain"
 build_hint = PYBIND11_HINT
 
 
-def load_extension():
+def load_extension() -> ModuleType:
     """The ``_chain`` module; ``InputError`` saying how to build it when it is not built."""
     return _load(_CHAIN, "kinematics='compiled'")
 
 
-def _np(t: torch.Tensor, dtype) -> np.ndarray:
-    return np.ascontiguousarray(t.detach().cpu().numpy(), dtype=dtype)
-
-
 class CompiledChain:
-    """``robot``'s pytorch-kinematics chain in ``_chain.Chain``: ``frames(q)`` like ``PinocchioChain.frames``."""
+    """A robot's pytorch-kinematics chain (its ``tables``) in ``_chain.Chain``: ``frames(q)`` like
+    ``PinocchioChain.frames``."""
 
-    def __init__(self, robot: "Robot"):
+    def __init__(self, tables: ChainTables) -> None:
         ext = load_extension()
-        chain = robot._chain
         try:
-            self._chain = ext.Chain(_np(chain._static_offsets, np.float64), _np(chain._direct_parent_idx, np.int64),
-                                    _np(chain.joint_type_indices, np.int64),
-                                    _np(chain._joint_indices_clamped, np.int64), _np(chain.axes, np.float64))
+            self._chain = ext.Chain(tables.offsets_np, tables.parents_np, tables.joint_types_np,
+                                    tables.joint_index_np, tables.axes_np)
         except ValueError as e:   # the C++ names the array and the frame or joint
-            raise InputError(f"{robot.name}: kinematics='compiled' cannot take this chain: {e}") from None
-        if self._chain.num_joints != robot.n_dof:
-            raise InputError(f"{robot.name}: the compiled chain has {self._chain.num_joints} joints, "
-                             f"the robot {robot.n_dof}")
+            raise InputError(f"{tables.name}: kinematics='compiled' cannot take this chain: {e}") from None
+        if self._chain.num_joints != tables.n_dof:
+            raise InputError(f"{tables.name}: the compiled chain has {self._chain.num_joints} joints, "
+                             f"the robot {tables.n_dof}")
         self._frames = self._chain.frames
 
     @property

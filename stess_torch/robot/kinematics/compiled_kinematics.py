@@ -2,7 +2,7 @@
 
 ``CompiledKinematics`` is a :class:`~stess_torch.robot.kinematics.Kinematics` whose (F,B,4,4)
 frames come from a chain object with ``frames(q)`` (a ``PinocchioChain`` of
-kinematics_pinocchio.py, or our C++ ``CompiledChain`` of compiled_chain.py) and whose
+pinocchio_chain.py, or our C++ ``CompiledChain`` of compiled_chain.py) and whose
 Jacobian basis and sphere centres are built in NumPy, without torch's per-op overhead:
 every task sees the same interface and gets torch tensors. It has no gradients, runs on
 the CPU and in float64 only; ``Robot.kinematics`` decides when it is used, and with which
@@ -11,7 +11,7 @@ chain (``Robot.use_kinematics``).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import torch
@@ -19,9 +19,16 @@ import torch
 from .torch_kinematics import Kinematics
 
 if TYPE_CHECKING:
-    from ..model import Robot
+    from .tables import ChainTables
 
-__all__ = ["CompiledKinematics"]
+__all__ = ["CompiledKinematics", "FramesSource"]
+
+
+class FramesSource(Protocol):
+    """A compiled chain: ``PinocchioChain``, ``CompiledChain``."""
+
+    def frames(self, q: np.ndarray) -> np.ndarray:
+        """(F,B,4,4) world frames of every chain link, pytorch-kinematics' frame order, at q (B,n) float64."""
 
 
 def _cross_cols(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -39,27 +46,28 @@ class CompiledKinematics(Kinematics):
     pytorch-kinematics path (to rounding), no autograd graph.
     """
 
-    def __init__(self, robot: "Robot", q: torch.Tensor, batched: bool, chain):
+    def __init__(self, tables: ChainTables, q: torch.Tensor, batched: bool, chain: FramesSource,
+                 compiled_rows: bool = False) -> None:
         frames = chain.frames(q.detach().numpy())
         self._frames_np = frames   # the C++ rows read these (Kinematics.compiled_rows)
-        super().__init__(robot, q, torch.from_numpy(frames), batched)
+        super().__init__(tables, q, torch.from_numpy(frames), batched, compiled_rows)
 
     def _jacobian_basis(self) -> torch.Tensor:
         if self._basis is None:
-            r = self.robot
-            T = self._frames_np[r._dof_frames_np]                   # (n,B,4,4) joint frames
+            t = self.tables
+            T = self._frames_np[t.dof_frames_np]                   # (n,B,4,4) joint frames
             B = T.shape[1]
-            if r._axis_column is not None:
-                zT = T[..., :3, r._axis_column].transpose(1, 2, 0)   # (B,3,n) world axes
-                if r._axis_sign is not None:
-                    zT = zT * r._axis_sign_np
+            if t.axis_column is not None:
+                zT = T[..., :3, t.axis_column].transpose(1, 2, 0)   # (B,3,n) world axes
+                if t.axis_sign is not None:
+                    zT = zT * t.axis_sign_np
             else:
-                zT = np.einsum("nbij,nj->bin", T[..., :3, :3], r._dof_axes_np)
+                zT = np.einsum("nbij,nj->bin", T[..., :3, :3], t.dof_axes_np)
             oT = T[..., :3, 3].transpose(1, 2, 0)                    # (B,3,n) world joint origins
-            zxe = zT[:, r._cross_index_np] * r._cross_sign_np       # (B,9,n): rows (l,i) of z_j x e_l
+            zxe = zT[:, t.cross_index_np] * t.cross_sign_np       # (B,9,n): rows (l,i) of z_j x e_l
             w = _cross_cols(oT, zT)                                  # o_j x z_j
-            if not r._all_revolute:
-                rev = r._dof_revolute_np
+            if not t.all_revolute:
+                rev = t.dof_revolute_np
                 zxe = zxe * rev
                 w = np.where(rev, w, zT)
             self._basis = torch.from_numpy(np.concatenate([zxe, w], axis=1).reshape(B, 4, -1))
@@ -67,10 +75,10 @@ class CompiledKinematics(Kinematics):
 
     def _sphere_centers_h(self) -> torch.Tensor:
         if self._centers is None:
-            r = self.robot
-            r._require_spheres()
-            T = self._frames_np[r._sphere_frames_np]                 # (S,B,4,4)
+            t = self.tables
+            t.require_spheres()
+            T = self._frames_np[t.sphere_frames_np]                 # (S,B,4,4)
             # (S,B,4,4) @ (S,1,4,1): each sphere's centre in every batch element
-            c = np.matmul(T, r._sphere_local_np[:, None])[..., 0]    # (S,B,4)
+            c = np.matmul(T, t.sphere_local_np[:, None])[..., 0]    # (S,B,4)
             self._centers = torch.from_numpy(c.transpose(1, 0, 2))
         return self._centers

@@ -5,22 +5,22 @@ overhead on this machine); Pinocchio's is a few µs of C++. ``PinocchioChain`` i
 Pinocchio model built from the robot's own pytorch-kinematics chain (same frames,
 same float64 offsets, same joint axes), so the two agree to rounding (1e-15 here;
 tests/test_kinematics_pinocchio.py holds them to 1e-12 on every known robot). Its
-``frames(q)`` feed a ``CompiledKinematics`` (kinematics_compiled.py), as our C++
+``frames(q)`` feed a ``CompiledKinematics`` (compiled_kinematics.py), as our C++
 ``CompiledChain``'s do; ``Robot.kinematics`` decides when (``Robot.use_kinematics``).
 """
 
 from __future__ import annotations
 
 import logging
+from types import ModuleType
 from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from ...errors import InputError
 
 if TYPE_CHECKING:
-    from ..model import Robot
+    from .tables import ChainTables
 
 __all__ = ["PinocchioChain", "pinocchio_available"]
 
@@ -28,7 +28,7 @@ _log = logging.getLogger(__name__)
 _pin = None          # the module once imported; False when it is not installed
 
 
-def _import_pin():
+def _import_pin() -> ModuleType | bool:
     global _pin
     if _pin is None:
         try:
@@ -57,27 +57,27 @@ def _joint_model(pin, kind: int, axis: np.ndarray):
 
 
 class PinocchioChain:
-    """A Pinocchio model of ``robot``'s chain: one joint per degree of freedom, one frame per chain link.
+    """A Pinocchio model of a robot's chain (its ``tables``): one joint per degree of freedom, one frame per
+    chain link.
 
     pytorch-kinematics computes frame f as ``T[parent] @ offset[f] @ motion_f(q)``; each
     joint here is placed at the product of the fixed offsets since the previous joint,
     and each link's frame at that product in its joint's frame.
     """
 
-    def __init__(self, robot: "Robot"):
+    def __init__(self, tables: ChainTables) -> None:
         pin = _import_pin()
         if not pin:
             raise InputError("kinematics='pinocchio' needs Pinocchio: pip install -e '.[fast]' (package pin)")
-        chain = robot._chain
-        static = chain._static_offsets.detach().cpu().to(torch.float64).numpy()   # (F,4,4)
-        parents = chain._direct_parent_idx.tolist()
-        kinds = chain.joint_type_indices.tolist()
-        jidx = chain._joint_indices_clamped.tolist()
-        axes = chain.axes.detach().cpu().to(torch.float64).numpy()
+        static = tables.offsets_np   # (F,4,4)
+        parents = tables.parents_np.tolist()
+        kinds = tables.joint_types_np.tolist()
+        jidx = tables.joint_index_np.tolist()
+        axes = tables.axes_np
         model = pin.Model()
         # frame f -> (pinocchio joint id, placement of f in that joint's frame as 4x4)
         where: list[tuple[int, np.ndarray]] = []
-        q_index = np.empty(robot.n_dof, dtype=np.int64)   # our joint j -> its entry of pinocchio's q
+        q_index = np.empty(tables.n_dof, dtype=np.int64)   # our joint j -> its entry of pinocchio's q
         for f in range(len(static)):
             parent_joint, above = (0, np.eye(4)) if parents[f] < 0 else where[parents[f]]
             placement = above @ static[f]
@@ -85,7 +85,7 @@ class PinocchioChain:
                 where.append((parent_joint, placement))
                 continue
             if kinds[f] not in (1, 2):
-                raise InputError(f"{robot.name}: joint type {kinds[f]} of link {robot.link_names[f]!r} "
+                raise InputError(f"{tables.name}: joint type {kinds[f]} of link {tables.link_names[f]!r} "
                                  "is neither revolute nor prismatic")
             jid = model.addJoint(parent_joint, _joint_model(pin, kinds[f], axes[jidx[f]]),
                                  pin.SE3(placement[:3, :3].copy(), placement[:3, 3].copy()), f"j{f}")
@@ -94,14 +94,14 @@ class PinocchioChain:
         for f, (jid, placement) in enumerate(where):
             model.addFrame(pin.Frame(f"f{f}", jid, pin.SE3(placement[:3, :3].copy(), placement[:3, 3].copy()),
                                      pin.FrameType.OP_FRAME))
-        if model.nq != robot.n_dof:
-            raise InputError(f"{robot.name}: the Pinocchio model has {model.nq} joint coordinates, "
-                             f"the chain {robot.n_dof}")
+        if model.nq != tables.n_dof:
+            raise InputError(f"{tables.name}: the Pinocchio model has {model.nq} joint coordinates, "
+                             f"the chain {tables.n_dof}")
         self.model = model
         self.data = model.createData()
         self._pin = pin
         self._q_index = q_index
-        self._identity_q = bool(np.array_equal(q_index, np.arange(robot.n_dof)))
+        self._identity_q = bool(np.array_equal(q_index, np.arange(tables.n_dof)))
         self._frame_ids = [model.getFrameId(f"f{f}") for f in range(len(where))]
 
     def frames(self, q: np.ndarray) -> np.ndarray:

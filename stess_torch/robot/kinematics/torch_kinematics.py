@@ -12,8 +12,8 @@ import torch
 from ..._extensions import load_extension
 from ...errors import InputError
 
-if TYPE_CHECKING:   # annotations only: robot.py imports this module
-    from ..model import Robot
+if TYPE_CHECKING:
+    from .tables import ChainTables
 
 __all__ = ["Kinematics", "ROWS_EXTENSION", "rows_extension"]
 
@@ -34,20 +34,24 @@ class Kinematics:
     in the link's own frame; results are in the world (chain root) frame. Results
     may share memory with cached intermediates: do not modify them in place.
 
+    ``tables``: the chain's q-independent tables (``robot.tables``); ``frames``: (F,B,4,4) every
+    link frame at q (B,n), pytorch-kinematics' frame order.
+
     ``compiled_rows``: whether the points, axes and their Jacobians here, and the tasks
-    that have C++ rows (``SphereClearance``), are computed in C++ (tasks/_clearance.cpp)
+    that have C++ rows (``SphereClearance``), are computed in C++ (_clearance.cpp)
     from the frames: where the robot asks for it (``Robot.use_kinematics(...,
-    compiled_rows=True)``) and the frames are CPU float64 with no gradient to carry
+    compiled_rows=True)``: the argument) and the frames are CPU float64 with no gradient to carry
     (they do not require grad, or grad mode is off). Equal to the torch results to
     rounding, not bit for bit, and without an autograd graph; otherwise the torch path.
     """
 
-    def __init__(self, robot: "Robot", q: torch.Tensor, frames: torch.Tensor, batched: bool):
-        self.robot = robot
+    def __init__(self, tables: ChainTables, q: torch.Tensor, frames: torch.Tensor, batched: bool,
+                 compiled_rows: bool = False) -> None:
+        self.tables = tables
         self.q = q if batched else q[0]
         self._frames = frames            # (F,B,4,4), pytorch-kinematics frame order
         self._batched = batched
-        self.compiled_rows = robot.compiled_rows and frames.dtype is torch.float64 and \
+        self.compiled_rows = compiled_rows and frames.dtype is torch.float64 and \
             frames.device.type == "cpu" and not (frames.requires_grad and torch.is_grad_enabled())
         self._basis = None               # (B,4,3n) Jacobian basis, built on first Jacobian
         self._centers = None             # (B,S,4) homogeneous sphere centres, built on first use
@@ -62,12 +66,12 @@ class Kinematics:
     def _local(self, value, name: str, w: float) -> torch.Tensor | None:
         """A link-frame point (w=1) or direction (w=0) as (3,), (1,3) or (B,3) in the robot's dtype/device,
         its shape checked; None for the default point (the link's origin)."""
-        r = self.robot
+        t = self.tables
         if value is None:
             if w == 1.0:
                 return None
             raise InputError(f"{name} is required")
-        v = torch.as_tensor(value, dtype=r.dtype, device=r.device)
+        v = torch.as_tensor(value, dtype=t.dtype, device=t.device)
         B = self._frames.shape[1]
         if not (v.shape == (3,) or (v.ndim == 2 and v.shape[-1] == 3 and v.shape[0] in (1, B))):
             expected = f"(3,) or ({B}, 3)" if self._batched else "(3,)"
@@ -78,7 +82,7 @@ class Kinematics:
         """A link-frame point (w=1) or direction (w=0) as (4,) or (B,4) in the robot's dtype/device."""
         v = self._local(value, name, w)
         if v is None:
-            return self.robot._origin_h
+            return self.tables.origin_h
         return torch.cat([v, v.new_full(v.shape[:-1] + (1,), w)], dim=-1)
 
     # ---- the C++ path (compiled_rows) ------------------------------------------------------
@@ -93,17 +97,17 @@ class Kinematics:
         gradient must reach it (it requires grad, grad mode on): then the torch path takes the call."""
         v = self._local(value, name, w)
         if v is None:
-            return self.robot._origin_np
+            return self.tables.origin_np
         if v.requires_grad and torch.is_grad_enabled():
             return None
         return np.ascontiguousarray(v.detach().numpy()).reshape(-1, 3)
 
     def _compiled_point(self, who: str, f: int, local: np.ndarray, w: float, jacobian: bool):
-        """(x (B,3), J (B,3,n) or None) of the vector [local; w] fixed in frame f, from tasks/_clearance.cpp."""
-        r = self.robot
+        """(x (B,3), J (B,3,n) or None) of the vector [local; w] fixed in frame f, from _clearance.cpp."""
+        t = self.tables
         try:
-            x, J = rows_extension(who).point(self._frames_np, f, local, w, jacobian, r._dof_frames_np,
-                                              r._dof_axes_np, r._dof_revolute_np, r._ancestors_np)
+            x, J = rows_extension(who).point(self._frames_np, f, local, w, jacobian, t.dof_frames_np,
+                                              t.dof_axes_np, t.dof_revolute_np, t.ancestors_np)
         except ValueError as err:   # the robot's arrays: the C++ names the argument
             raise InputError(f"{who}, compiled_rows=True: {err}") from None
         return self._out(torch.from_numpy(x)), None if J is None else self._out(torch.from_numpy(J))
@@ -121,31 +125,32 @@ class Kinematics:
         so one (B,P,4) @ (B,4,3n) product gives the Jacobians of P points at once.
         """
         if self._basis is None:
-            r = self.robot
+            t = self.tables
             F = self._frames
             B = F.shape[1]
-            if r._dof_run is not None and r._axis_column is not None:
+            if t.dof_run is not None and t.axis_column is not None:
                 # The views below (frames[run][..., :3, k].permute(1, 2, 0)) as one as_strided each:
                 # the same elements with the same strides, two ops instead of seven.
-                (f0, f1), (sF, sB, sR, sC), off = r._dof_run, F.stride(), F.storage_offset() + r._dof_run[0] * F.stride(0)
-                zT = F.as_strided((B, 3, f1 - f0), (sB, sR, sF), off + r._axis_column * sC)   # (B,3,n) world axes
-                if r._axis_sign is not None:
-                    zT = zT * r._axis_sign
+                (f0, f1), (sF, sB, sR, sC) = t.dof_run, F.stride()
+                off = F.storage_offset() + f0 * sF
+                zT = F.as_strided((B, 3, f1 - f0), (sB, sR, sF), off + t.axis_column * sC)   # (B,3,n) world axes
+                if t.axis_sign is not None:
+                    zT = zT * t.axis_sign
                 oT = F.as_strided((B, 3, f1 - f0), (sB, sR, sF), off + 3 * sC)   # (B,3,n) world joint origins
             else:
-                T = r._select(F, r._dof_frames, r._dof_run)   # (n,B,4,4) joint frames
-                if r._axis_column is not None:                     # every axis is +-e_k: a column of R
-                    zT = T[..., :3, r._axis_column].permute(1, 2, 0)  # (B,3,n) world axes
-                    if r._axis_sign is not None:
-                        zT = zT * r._axis_sign
+                T = t.select(F, t.dof_frames, t.dof_run)   # (n,B,4,4) joint frames
+                if t.axis_column is not None:                     # every axis is +-e_k: a column of R
+                    zT = T[..., :3, t.axis_column].permute(1, 2, 0)  # (B,3,n) world axes
+                    if t.axis_sign is not None:
+                        zT = zT * t.axis_sign
                 else:
-                    zT = torch.einsum("nbij,nj->bin", T[..., :3, :3], r._dof_axes)
+                    zT = torch.einsum("nbij,nj->bin", T[..., :3, :3], t.dof_axes)
                 oT = T[..., :3, 3].permute(1, 2, 0)                 # (B,3,n) world joint origins
-            zxe = zT.index_select(1, r._cross_index) * r._cross_sign   # (B,9,n): rows (l,i) of z_j x e_l
+            zxe = zT.index_select(1, t.cross_index) * t.cross_sign   # (B,9,n): rows (l,i) of z_j x e_l
             w = torch.linalg.cross(oT, zT, dim=1)               # (B,3,n): o_j x z_j
-            if not r._all_revolute:
-                zxe = zxe * r._dof_revolute_f
-                w = torch.where(r._dof_revolute, w, zT)
+            if not t.all_revolute:
+                zxe = zxe * t.dof_revolute_f
+                w = torch.where(t.dof_revolute, w, zT)
             self._basis = torch.cat([zxe, w], dim=1).view(B, 4, -1)
         return self._basis
 
@@ -155,17 +160,17 @@ class Kinematics:
         J = v_h @ self._jacobian_basis()                       # (B,P,3n), fresh: safe to mask in place
         # mask on the flat layout: broadcasting over small inner dims is several times slower
         J.view(B, -1).mul_(mask)
-        return J.view(B, P, 3, self.robot.n_dof)
+        return J.view(B, P, 3, self.tables.n_dof)
 
     # ---- frames and points ---------------------------------------------------------------
 
     def transform(self, link: str) -> torch.Tensor:
         """(B,4,4) pose of ``link``'s frame in the world frame."""
-        return self._out(self._frames[self.robot._frame(link)])
+        return self._out(self._frames[self.tables.frame(link)])
 
     def position(self, link: str, point=None) -> torch.Tensor:
         """(B,3) world position of ``point`` (3,) or (B,3), given in ``link``'s frame (default: its origin)."""
-        f = self.robot._frame(link)
+        f = self.tables.frame(link)
         if self.compiled_rows and (local := self._compiled_local(point, "point", 1.0)) is not None:
             return self._compiled_point("position", f, local, 1.0, False)[0]
         p = self._apply(f, self._homogeneous(point, "point", 1.0))
@@ -173,18 +178,18 @@ class Kinematics:
 
     def point_jacobian(self, link: str, point=None) -> torch.Tensor:
         """(B,3,n) d p_world / dq of ``point`` fixed in ``link``'s frame (default: its origin)."""
-        f = self.robot._frame(link)
+        f = self.tables.frame(link)
         if self.compiled_rows and (local := self._compiled_local(point, "point", 1.0)) is not None:
             return self._compiled_point("point_jacobian", f, local, 1.0, True)[1]
         return self._out(self._point_jacobian(f, self._homogeneous(point, "point", 1.0)))
 
     def _point_jacobian(self, f: int, point_h: torch.Tensor) -> torch.Tensor:
         p = self._apply(f, point_h)                            # (B,4), last entry 1
-        return self._columns(p.unsqueeze(1), self.robot._ancestors_flat[f])[:, 0]
+        return self._columns(p.unsqueeze(1), self.tables.ancestors_flat[f])[:, 0]
 
     def axis(self, link: str, axis_local) -> torch.Tensor:
         """(B,3) world direction of the link-fixed vector ``axis_local`` (3,) or (B,3)."""
-        f = self.robot._frame(link)
+        f = self.tables.frame(link)
         if self.compiled_rows and (local := self._compiled_local(axis_local, "axis_local", 0.0)) is not None:
             return self._compiled_point("axis", f, local, 0.0, False)[0]
         a = self._apply(f, self._homogeneous(axis_local, "axis_local", 0.0))
@@ -192,22 +197,22 @@ class Kinematics:
 
     def axis_jacobian(self, link: str, axis_local) -> torch.Tensor:
         """(B,3,n) d axis_world / dq: column j is ``z_j x a_world`` for revolute ancestors j, else 0."""
-        f = self.robot._frame(link)
+        f = self.tables.frame(link)
         if self.compiled_rows and (local := self._compiled_local(axis_local, "axis_local", 0.0)) is not None:
             return self._compiled_point("axis_jacobian", f, local, 0.0, True)[1]
         a = self._apply(f, self._homogeneous(axis_local, "axis_local", 0.0))   # (B,4), last entry 0
-        return self._out(self._columns(a.unsqueeze(1), self.robot._ancestors_flat[f])[:, 0])
+        return self._out(self._columns(a.unsqueeze(1), self.tables.ancestors_flat[f])[:, 0])
 
     # ---- collision spheres and end effector ----------------------------------------------
 
     def _sphere_centers_h(self) -> torch.Tensor:
         if self._centers is None:
-            r = self.robot
-            r._require_spheres()
-            T = r._select(self._frames, r._sphere_frames, None)  # (S,B,4,4)
+            t = self.tables
+            t.require_spheres()
+            T = t.select(self._frames, t.sphere_frames, None)  # (S,B,4,4)
             S, B = T.shape[:2]
             # S matrix-vector products over B*4 rows each; the result is a (B,S,4) view
-            self._centers = torch.bmm(T.view(S, B * 4, 4), r._sphere_local_h).view(S, B, 4).transpose(0, 1)
+            self._centers = torch.bmm(T.view(S, B * 4, 4), t.sphere_local_h).view(S, B, 4).transpose(0, 1)
         return self._centers
 
     def sphere_centers(self) -> torch.Tensor:
@@ -222,8 +227,8 @@ class Kinematics:
         of YuMi's 21): the columns cost one small product per sphere.
         """
         if index is None:
-            return self._out(self._columns(self._sphere_centers_h(), self.robot._sphere_mask_flat))
-        r = self.robot
+            return self._out(self._columns(self._sphere_centers_h(), self.tables.sphere_mask_flat))
+        t = self.tables
         c = self._sphere_centers_h()                           # (B,S,4)
         B, S = c.shape[:2]
         idx = index if isinstance(index, torch.Tensor) and index.device == c.device else \
@@ -235,14 +240,14 @@ class Kinematics:
             idx = idx.expand(B, -1)
         if idx.shape[0] != B:
             raise InputError(f"sphere_jacobians: index has {idx.shape[0]} rows, the kinematics B={B}")
-        K, n = idx.shape[1], r.n_dof
+        K, n = idx.shape[1], t.n_dof
         try:   # gather checks the range itself: no extra pass over idx on the hot path
             v = c.gather(1, idx.unsqueeze(-1).expand(-1, -1, 4))   # (B,K,4)
         except RuntimeError:
             raise InputError(f"sphere_jacobians: index out of range [0, {S}): "
                              f"{idx.min().item()}..{idx.max().item()}") from None
         J = v @ self._jacobian_basis()                         # (B,K,3n), fresh
-        J.mul_(r._sphere_mask.index_select(0, idx.reshape(-1)).view(B, K, -1))
+        J.mul_(t.sphere_mask.index_select(0, idx.reshape(-1)).view(B, K, -1))
         return self._out(J.view(B, K, 3, n))
 
     def ee_position(self) -> torch.Tensor:
@@ -251,8 +256,8 @@ class Kinematics:
             return self._ee
         if self.compiled_rows:
             return self._compiled_ee()[0]
-        r = self.robot
-        p = self._out(self._apply(r._ee_frame, r._tcp_h)[..., :3])
+        t = self.tables
+        p = self._out(self._apply(t.ee_frame, t.tcp_h)[..., :3])
         # Kept for the next call unless it carries a graph: there two uses must stay two nodes, or
         # backward would sum their gradients before the product instead of after it (other bits).
         if not p.requires_grad:
@@ -265,14 +270,14 @@ class Kinematics:
             return self._ee_jac
         if self.compiled_rows:
             return self._compiled_ee()[1]
-        r = self.robot
-        J = self._out(self._point_jacobian(r._ee_frame, r._tcp_h))
+        t = self.tables
+        J = self._out(self._point_jacobian(t.ee_frame, t.tcp_h))
         if not J.requires_grad:   # as in ee_position
             self._ee_jac = J
         return J
 
     def _compiled_ee(self) -> tuple[torch.Tensor, torch.Tensor]:
         """ee_position and ee_jacobian from one C++ call, both kept for the step's next asks."""
-        r = self.robot
-        self._ee, self._ee_jac = self._compiled_point("ee_position", r._ee_frame, r._tcp_np, 1.0, True)
+        t = self.tables
+        self._ee, self._ee_jac = self._compiled_point("ee_position", t.ee_frame, t.tcp_np, 1.0, True)
         return self._ee, self._ee_jac
