@@ -79,6 +79,12 @@ class Robot:
             chain, ee_link=ee_link, tcp_offset=tcp_offset, sphere_links=[s.link for s in S],
             sphere_centers=torch.stack([s.center for s in S]) if S else torch.zeros(0, 3, **dd),
             sphere_radii=[s.radius for s in S], name=name, urdf_name=self.urdf_path.name)
+        t = self.tables
+        self.joint_names: list[str] = list(t.joint_names)   # q order
+        self.n_dof = t.n_dof
+        self.link_names: list[str] = list(t.link_names)     # chain order, root -> end link
+        self.tcp_offset = t.tcp_offset                       # (3,) in ee_link's frame
+        self.sphere_radii = t.sphere_radii                   # (S,) of collision_spheres, in that order
         # "torch" by default: Pinocchio's FK differs from it at 1e-16, which a chaotic Exp 2 roll-out
         # grows to 0.1 rad within a trial (docs/scale.md); "auto" is the fast path, opted into
         self._kinematics_mode = "torch"
@@ -92,30 +98,6 @@ class Robot:
     def chain(self) -> pk.SerialChain:
         """The pytorch-kinematics chain (``tables.chain``)."""
         return self.tables.chain
-
-    @property
-    def joint_names(self) -> list[str]:
-        """The joints of q, in q order."""
-        return self.tables.joint_names
-
-    @property
-    def n_dof(self) -> int:
-        return self.tables.n_dof
-
-    @property
-    def link_names(self) -> list[str]:
-        """The chain's links, root -> end link (its frame order)."""
-        return self.tables.link_names
-
-    @property
-    def tcp_offset(self) -> torch.Tensor:
-        """(3,) the end-effector point in ``ee_link``'s frame."""
-        return self.tables.tcp_offset
-
-    @property
-    def sphere_radii(self) -> torch.Tensor:
-        """(S,) radii of ``collision_spheres``, in that order."""
-        return self.tables.sphere_radii
 
     # ---- construction --------------------------------------------------------------------
 
