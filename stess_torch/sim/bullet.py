@@ -22,7 +22,7 @@ import torch
 from stess_torch.geometry import Box, Cylinder, Plane, Sphere, matrix_to_quaternion
 from stess_torch.sim import Simulator
 from stess_torch.sim.scene import Scene, SceneObject
-from stess_torch.robot.spheres import _origin, resolve_mesh_path
+from stess_torch.robot.spheres import resolve_mesh_path, urdf_origin
 
 from ..errors import InputError
 
@@ -531,7 +531,7 @@ class BulletSim(Simulator):
                 lp, lq = pb.getLinkState(rid, j, computeForwardKinematics=True, **kw)[4:6]
             for vis in links[name].findall("visual"):
                 col = self._visual_shape(vis, name, cid)
-                T = _origin(vis)   # the URDF origin convention the sphere fit uses
+                T = urdf_origin(vis)   # the URDF origin convention the sphere fit uses
                 vp, vq = pb.multiplyTransforms(lp, lq, T[:3, 3].tolist(), matrix_to_quaternion(torch.as_tensor(T[:3, :3])))
                 body = pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=col, baseVisualShapeIndex=-1,
                                           basePosition=vp, baseOrientation=vq, **kw)

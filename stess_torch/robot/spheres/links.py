@@ -1,0 +1,122 @@
+"""The spheres of a URDF's links: the fit of each link's collision geometry, cached on disk.
+
+Cached per link under ``$STESS_TORCH_CACHE`` (default ``~/.cache/stess_torch``), keyed by the sha256
+of the mesh files' contents, the link's collision XML and the fit parameters.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+from ...errors import InputError
+from .fit import FitOptions, fit_elements, fit_within
+from .geometry import Spheres, link_geometry, resolve_mesh_path, urdf_origin
+
+__all__ = ["cache_dir", "fit_link", "fit_link_spheres", "fit_urdf_spheres", "has_fittable_geometry"]
+
+_VERSION = 1      # bump when the fit changes: old cache entries are then ignored
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("STESS_TORCH_CACHE") or Path.home() / ".cache" / "stess_torch")
+
+
+def _cache_key(urdf_path: Path, link: ET.Element, files: list[Path], opts: FitOptions) -> str:
+    h = hashlib.sha256()
+    # the tolerance enters only when set, so the default fits keep their keys (and cache entries)
+    tol = "" if opts.max_excess is None else f" excess {float(opts.max_excess)!r} max {int(opts.max_spheres)}"
+    h.update(f"v{_VERSION} {opts.spheres_per_link} {opts.max_edge!r}{tol}\n".encode())
+    for col in link.findall("collision"):       # origins, sizes, filenames and scales, in order
+        h.update(ET.tostring(col))
+    for f in files:
+        h.update(hashlib.sha256(f.read_bytes()).digest())
+    return h.hexdigest()
+
+
+def _mesh_files(urdf_path: Path, link: ET.Element) -> list[Path]:
+    out = []
+    for m in link.findall("collision/geometry/mesh"):
+        p = resolve_mesh_path(m.get("filename", ""), urdf_path)
+        if p is None:
+            raise InputError(f"{urdf_path.name}: link {link.get('name')!r}: collision mesh "
+                             f"{m.get('filename')!r} not found (looked beside {urdf_path})")
+        out.append(p)
+    return out
+
+
+def fit_link_spheres(urdf_path, link_name: str, options: FitOptions | None = None, *,
+                     cache: bool = True) -> Spheres:
+    """Spheres ``[(center, radius), ...]`` in ``link_name``'s frame enclosing its collision surface.
+
+    The URDF's ``<sphere>`` collisions come first, as they are; the fitted ones follow.
+    A link with no collision geometry is an InputError naming it.
+    """
+    urdf_path = Path(urdf_path).resolve()
+    link = _find_link(urdf_path, link_name)
+    if not link.findall("collision"):
+        raise InputError(f"{urdf_path.name}: link {link_name!r} has no collision geometry to fit spheres to")
+    given = [((*urdf_origin(c)[:3, 3].tolist(),), float(c.find("geometry/sphere").get("radius")))
+             for c in link.findall("collision") if c.find("geometry/sphere") is not None]
+    return given + fit_link(urdf_path, link, options or FitOptions(), cache)
+
+
+def _find_link(urdf_path: Path, link_name: str) -> ET.Element:
+    try:
+        root = ET.parse(urdf_path).getroot()
+    except (OSError, ET.ParseError) as e:
+        raise InputError(f"cannot read URDF {urdf_path}: {e}") from e
+    links = {lk.get("name"): lk for lk in root.findall("link")}
+    if link_name not in links:
+        raise InputError(f"{urdf_path.name}: no link {link_name!r}; links: {sorted(links)}")
+    return links[link_name]
+
+
+def has_fittable_geometry(link: ET.Element) -> bool:
+    """Whether the link has collision geometry other than spheres (those are kept as they are)."""
+    return any(c.find("geometry/sphere") is None for c in link.findall("collision"))
+
+
+def fit_link(urdf_path: Path, link: ET.Element, opts: FitOptions, cache: bool = True) -> Spheres:
+    """The fitted spheres of one ``<link>`` element's non-sphere collision geometry (cached)."""
+    if not has_fittable_geometry(link):
+        return []
+    path = None
+    if cache:
+        key = _cache_key(urdf_path, link, _mesh_files(urdf_path, link), opts)
+        path = cache_dir() / "spheres" / f"{key}.json"
+        try:
+            return [(tuple(c), float(r)) for c, r in json.loads(path.read_text())]
+        except (OSError, ValueError, TypeError):
+            pass                             # no entry yet (or a damaged one): fit again
+    geo = link_geometry(urdf_path, link, opts.max_edge)
+    if opts.max_excess is None:
+        centers, radii = fit_elements(geo.elements, int(opts.spheres_per_link))
+    else:
+        centers, radii = fit_within(geo.elements, float(opts.max_excess), int(opts.max_spheres),
+                                    f"{urdf_path.name}: link {link.get('name')!r}")
+    # +1e-9 m: the radius is a float64 maximum; this keeps its rounding on the outside
+    out = [(tuple(float(v) for v in c), float(r) + 1e-9) for c, r in zip(centers, radii, strict=True)]
+    if path is not None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(json.dumps(out))
+            tmp.replace(path)                    # atomic: parallel workers never read half a file
+        except OSError:
+            pass                             # a read-only home: fit every time
+    return out
+
+
+def fit_urdf_spheres(urdf_path, links=None, options: FitOptions | None = None, *,
+                     cache: bool = True) -> dict[str, Spheres]:
+    """``{link: spheres}`` for every link of the URDF (or those in ``links``) that has collision geometry."""
+    urdf_path = Path(urdf_path).resolve()
+    root = ET.parse(urdf_path).getroot()
+    opts = options or FitOptions()
+    wanted = None if links is None else set(links)
+    return {lk.get("name"): fit_link_spheres(urdf_path, lk.get("name"), opts, cache=cache)
+            for lk in root.findall("link") if lk.findall("collision") and (wanted is None or lk.get("name") in wanted)}
