@@ -6,7 +6,7 @@
 * stess_torch/robot/kinematics/_clearance.cpp, the point, axis and SphereClearance rows on the kinematics'
   frames: needs pybind11 only;
 * stess_torch/robot/kinematics/_chain.cpp, the chain's forward kinematics for a batch of arms
-  (``Robot.use_kinematics("compiled")``, compiled_chain.py): needs pybind11 only.
+  (``Robot.use_kinematics("compiled")``, robot/kinematics/compiled_chain.py): needs pybind11 only.
 
 pyproject's build requirements bring all three into an isolated build. Without them, or when
 a compile fails, the package installs without that extension (``optional=True``) and
@@ -88,7 +88,8 @@ if pybind11_include is not None:   # no Eigen or ProxSuite: it builds wherever p
     ext_modules.append(Extension(
         "stess_torch.robot.kinematics._clearance",
         ["stess_torch/robot/kinematics/_clearance.cpp"],
-        depends=["stess_torch/robot/kinematics/_checked_array.h"],   # the argument checks both pybind11-only extensions share
+        # the argument checks both pybind11-only extensions share
+        depends=["stess_torch/robot/kinematics/_checked_array.h"],
         include_dirs=[pybind11_include],
         language="c++",
         extra_compile_args=_FLAGS,

@@ -9,7 +9,7 @@ For each robot: the spheres per link and in all; over-coverage = Σ union volume
 spheres / Σ volume of what PyBullet collides for that link (the convex hull of each mesh
 object: these collision meshes are not watertight, so their own volume is undefined); the
 worst distance by which a surface point (``--samples`` per link) lies outside the spheres.
-The hand-typed panda/iiwa tables (stess_torch/robots.py, HAND_SPHERES) are measured the same way.
+The hand-typed panda/iiwa tables (stess_torch/robot/known.py, HAND_SPHERES) are measured the same way.
 """
 
 from __future__ import annotations

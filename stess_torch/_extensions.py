@@ -14,7 +14,7 @@ from .errors import InputError
 
 __all__ = ["load_extension", "PYBIND11_HINT"]
 
-# for the extensions that need no headers but pybind11's (_chain.cpp, tasks/_clearance.cpp)
+# for the extensions that need no headers but pybind11's (robot/kinematics/_chain.cpp, _clearance.cpp)
 PYBIND11_HINT = ("build it with `pip install -e .` (pybind11 is a build requirement) or, in a checkout with "
                  "pybind11 installed, `python setup.py build_ext --inplace`")
 

@@ -1,4 +1,4 @@
-// Argument checks shared by the pybind11 extensions (_chain.cpp, tasks/_clearance.cpp): a NumPy
+// Argument checks shared by the pybind11 extensions (_chain.cpp, _clearance.cpp): a NumPy
 // array's dtype, C order and shape, with an error that names the argument.
 #pragma once
 
