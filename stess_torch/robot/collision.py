@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import copy
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,7 +21,8 @@ from ..errors import InputError
 from .spheres import FitOptions, fit_link, has_fittable_geometry
 from .urdf import UrdfJoint, joint_transform
 
-__all__ = ["CollisionSphere", "host_is_moved", "moved_link_spheres", "static_link_spheres", "chain_spheres"]
+__all__ = ["SphereSpec", "CollisionSphere", "host_is_moved", "moved_link_spheres", "static_link_spheres",
+           "chain_spheres"]
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,10 @@ class CollisionSphere:
     link: str
     center: torch.Tensor
     radius: float
+
+
+# Spheres as given: {link: [(center (3,), radius), ...]} or a list of CollisionSphere.
+SphereSpec = Mapping[str, Sequence[tuple[Sequence[float] | torch.Tensor, float]]] | Sequence[CollisionSphere]
 
 
 def host_is_moved(link: str, chain: pk.SerialChain, joints: Mapping[str, UrdfJoint]) -> bool:
@@ -80,7 +85,7 @@ def static_link_spheres(path: Path, text: str, chain: pk.SerialChain, joints: Ma
     return out
 
 
-def chain_spheres(spec, chain_links: set[str], joints: Mapping[str, UrdfJoint],
+def chain_spheres(spec: SphereSpec, chain_links: set[str], joints: Mapping[str, UrdfJoint],
                    off_chain_q: Mapping[str, float], urdf_name: str) -> list[CollisionSphere]:
     """Sphere list on chain links; spheres on off-chain links are moved onto their chain ancestor."""
     if isinstance(spec, Mapping):

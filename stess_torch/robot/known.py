@@ -12,7 +12,7 @@ _ASSETS = Path(__file__).resolve().parents[1] / "assets"
 
 # --------------------------------------------------------------------------------------------
 # The hand-typed spheres the pybullet_data arms used before spheres were fitted to their meshes
-# (stess_torch/spheres.py). Kept only as the comparison in docs/results/spheres.md and
+# (stess_torch/robot/spheres/). Kept only as the comparison in docs/results/spheres.md and
 # tests/test_spheres.py: they enclose every mesh *vertex* but not the surface (panda_link5's
 # long faces pass up to 76 mm outside them). Robot.load uses the fitted spheres. Centres (m)
 # in each link's frame; the panda finger spheres sit on the finger links.
@@ -32,11 +32,16 @@ _PANDA_SPHERES: _Spheres = {
 }
 
 _IIWA_SPHERES: _Spheres = {
-    "lbr_iiwa_link_1": [((0.000, 0.000, 0.022), 0.095), ((0.000, -0.035, 0.119), 0.094), ((0.000, -0.035, 0.203), 0.094)],
-    "lbr_iiwa_link_2": [((0.000, -0.001, 0.042), 0.097), ((0.007, 0.064, 0.030), 0.096), ((-0.001, 0.172, 0.003), 0.091)],
-    "lbr_iiwa_link_3": [((0.000, 0.046, 0.216), 0.084), ((-0.001, 0.026, 0.148), 0.086), ((0.000, 0.000, 0.041), 0.086)],
-    "lbr_iiwa_link_4": [((0.000, 0.160, 0.001), 0.081), ((0.002, 0.071, 0.030), 0.084), ((0.000, -0.001, 0.042), 0.082)],
-    "lbr_iiwa_link_5": [((0.000, 0.068, 0.194), 0.084), ((-0.008, 0.047, 0.059), 0.078), ((0.000, 0.000, 0.030), 0.078)],
+    "lbr_iiwa_link_1": [((0.000, 0.000, 0.022), 0.095),
+                        ((0.000, -0.035, 0.119), 0.094), ((0.000, -0.035, 0.203), 0.094)],
+    "lbr_iiwa_link_2": [((0.000, -0.001, 0.042), 0.097),
+                        ((0.007, 0.064, 0.030), 0.096), ((-0.001, 0.172, 0.003), 0.091)],
+    "lbr_iiwa_link_3": [((0.000, 0.046, 0.216), 0.084),
+                        ((-0.001, 0.026, 0.148), 0.086), ((0.000, 0.000, 0.041), 0.086)],
+    "lbr_iiwa_link_4": [((0.000, 0.160, 0.001), 0.081),
+                        ((0.002, 0.071, 0.030), 0.084), ((0.000, -0.001, 0.042), 0.082)],
+    "lbr_iiwa_link_5": [((0.000, 0.068, 0.194), 0.084),
+                        ((-0.008, 0.047, 0.059), 0.078), ((0.000, 0.000, 0.030), 0.078)],
     "lbr_iiwa_link_6": [((-0.001, -0.023, 0.000), 0.080), ((0.002, 0.028, -0.011), 0.084)],
     "lbr_iiwa_link_7": [((0.000, 0.000, 0.006), 0.054)],
 }

@@ -17,14 +17,14 @@ from __future__ import annotations
 
 import copy
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import pytorch_kinematics as pk
 import torch
 
 from ..errors import InputError, UnknownLinkError
-from .collision import CollisionSphere, chain_spheres, moved_link_spheres, static_link_spheres
+from .collision import CollisionSphere, SphereSpec, chain_spheres, moved_link_spheres, static_link_spheres
 from .kinematics import (
     ChainTables,
     CompiledChain,
@@ -52,7 +52,7 @@ class Robot:
                  tcp_offset: torch.Tensor, q_lower: torch.Tensor, q_upper: torch.Tensor,
                  qd_max: torch.Tensor, q_home: torch.Tensor, collision_spheres: list[CollisionSphere],
                  off_chain_joint_positions: Mapping[str, float] | None = None,
-                 static_spheres: list[CollisionSphere] | None = None, sphere_fit: FitOptions | None = None):
+                 static_spheres: list[CollisionSphere] | None = None, sphere_fit: FitOptions | None = None) -> None:
         self.name = name
         # The options the spheres were fitted with (None: given, not fitted): scene.json records them
         # so that a replay of a robot built from any URDF fits the same spheres.
@@ -102,11 +102,13 @@ class Robot:
     # ---- construction --------------------------------------------------------------------
 
     @classmethod
-    def from_urdf(cls, path, end_link: str, base_link: str | None = None, tcp_offset=(0.0, 0.0, 0.0), *,
-                  name: str | None = None, q_home=None, collision_spheres=None,
+    def from_urdf(cls, path: str | Path, end_link: str, base_link: str | None = None,
+                  tcp_offset: Sequence[float] | torch.Tensor = (0.0, 0.0, 0.0), *,
+                  name: str | None = None, q_home: Sequence[float] | torch.Tensor | None = None,
+                  collision_spheres: SphereSpec | None = None,
                   off_chain_joint_positions: Mapping[str, float] | None = None,
                   sphere_fit: FitOptions | None = None,
-                  dtype: torch.dtype = torch.float64, device=None) -> Robot:
+                  dtype: torch.dtype = torch.float64, device: str | torch.device | None = None) -> Robot:
         """The serial chain ``base_link`` (default: URDF root) -> ``end_link`` of a URDF.
 
         Joints off that chain (fingers, other branches) are not part of q.
@@ -177,7 +179,7 @@ class Robot:
                    static_spheres=static, sphere_fit=sphere_fit or FitOptions())
 
     @classmethod
-    def load(cls, name: str, dtype: torch.dtype = torch.float64, device=None) -> Robot:
+    def load(cls, name: str, dtype: torch.dtype = torch.float64, device: str | torch.device | None = None) -> Robot:
         """One of the known robots (``KNOWN_ROBOTS``): "yumi_right", "panda", "iiwa"."""
         if name not in KNOWN_ROBOTS:
             raise InputError(f"unknown robot {name!r}; known robots: {sorted(KNOWN_ROBOTS)}")
@@ -187,7 +189,7 @@ class Robot:
                              off_chain_joint_positions=spec.get("off_chain_joint_positions"),
                              dtype=dtype, device=device)
 
-    def to(self, device=None, dtype=None) -> Robot:
+    def to(self, device: str | torch.device | None = None, dtype: torch.dtype | None = None) -> Robot:
         """A copy of this robot with its chain and tensors on ``device`` / in ``dtype``."""
         chain = copy.deepcopy(self.tables.chain).to(dtype=dtype or self.dtype,
                                               device=torch.device(device) if device is not None else self.device)
@@ -274,7 +276,7 @@ class Robot:
         self.compiled_rows = compiled_rows     # read by Kinematics.__init__
         return self
 
-    def kinematics(self, q) -> Kinematics:
+    def kinematics(self, q: torch.Tensor | Sequence[float] | Sequence[Sequence[float]]) -> Kinematics:
         """One batched FK pass at q (B,n) or (n,); returns the frames and their Jacobians."""
         q = torch.as_tensor(q)
         if q.ndim not in (1, 2) or q.shape[-1] != self.n_dof:

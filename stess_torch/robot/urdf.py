@@ -37,7 +37,7 @@ def _floats(text: str | None, default: Sequence[float]) -> tuple[float, ...]:
     return tuple(float(v) for v in text.split()) if text else tuple(default)
 
 
-def parse_urdf(text: str):
+def parse_urdf(text: str) -> tuple[dict[str, UrdfJoint], dict[str, list[tuple[tuple[float, ...], float]]]]:
     """Joints by child link name, and the sphere collisions of every link."""
     root = ET.fromstring(text)
     joints: dict[str, UrdfJoint] = {}

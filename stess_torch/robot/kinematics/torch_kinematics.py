@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import cached_property
 from types import ModuleType
 from typing import TYPE_CHECKING
@@ -18,6 +19,10 @@ if TYPE_CHECKING:
 __all__ = ["Kinematics", "ROWS_EXTENSION", "rows_extension"]
 
 ROWS_EXTENSION = f"{__package__}._clearance"   # the C++ rows (_clearance.cpp): points, axes, SphereClearance's
+
+
+# A link-frame point or direction: (3,) or (B,3), a tensor or a sequence of floats.
+Vector = torch.Tensor | Sequence[float] | Sequence[Sequence[float]]
 
 
 def rows_extension(who: str) -> ModuleType:
@@ -168,7 +173,7 @@ class Kinematics:
         """(B,4,4) pose of ``link``'s frame in the world frame."""
         return self._out(self._frames[self.tables.frame(link)])
 
-    def position(self, link: str, point=None) -> torch.Tensor:
+    def position(self, link: str, point: Vector | None = None) -> torch.Tensor:
         """(B,3) world position of ``point`` (3,) or (B,3), given in ``link``'s frame (default: its origin)."""
         f = self.tables.frame(link)
         if self.compiled_rows and (local := self._compiled_local(point, "point", 1.0)) is not None:
@@ -176,7 +181,7 @@ class Kinematics:
         p = self._apply(f, self._homogeneous(point, "point", 1.0))
         return self._out(p[..., :3])
 
-    def point_jacobian(self, link: str, point=None) -> torch.Tensor:
+    def point_jacobian(self, link: str, point: Vector | None = None) -> torch.Tensor:
         """(B,3,n) d p_world / dq of ``point`` fixed in ``link``'s frame (default: its origin)."""
         f = self.tables.frame(link)
         if self.compiled_rows and (local := self._compiled_local(point, "point", 1.0)) is not None:
@@ -187,7 +192,7 @@ class Kinematics:
         p = self._apply(f, point_h)                            # (B,4), last entry 1
         return self._columns(p.unsqueeze(1), self.tables.ancestors_flat[f])[:, 0]
 
-    def axis(self, link: str, axis_local) -> torch.Tensor:
+    def axis(self, link: str, axis_local: Vector) -> torch.Tensor:
         """(B,3) world direction of the link-fixed vector ``axis_local`` (3,) or (B,3)."""
         f = self.tables.frame(link)
         if self.compiled_rows and (local := self._compiled_local(axis_local, "axis_local", 0.0)) is not None:
@@ -195,7 +200,7 @@ class Kinematics:
         a = self._apply(f, self._homogeneous(axis_local, "axis_local", 0.0))
         return self._out(a[..., :3])
 
-    def axis_jacobian(self, link: str, axis_local) -> torch.Tensor:
+    def axis_jacobian(self, link: str, axis_local: Vector) -> torch.Tensor:
         """(B,3,n) d axis_world / dq: column j is ``z_j x a_world`` for revolute ancestors j, else 0."""
         f = self.tables.frame(link)
         if self.compiled_rows and (local := self._compiled_local(axis_local, "axis_local", 0.0)) is not None:

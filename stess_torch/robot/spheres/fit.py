@@ -33,7 +33,7 @@ class FitOptions:
     max_excess: float | None = None
     max_spheres: int = 64
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for key in ("spheres_per_link", "max_spheres"):   # counts: 2.5 must not become 2
             k = getattr(self, key)
             if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 1:
@@ -149,7 +149,8 @@ def fit_within(elements: np.ndarray, max_excess: float, max_spheres: int = 64,
     axes = [np.arange(lo[i] + step / 2, hi[i], step) for i in range(3)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
-    def holding(cand):   # (E,M): candidate m, at its allowed radius, holds element e
+    # (E,M): candidate m, at its allowed radius, holds element e
+    def holding(cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         depth = -(cand @ A.T + b).max(axis=1)
         cand = cand[depth >= 0]                                     # inside (a centroid on a face: depth 0)
         allowed = -(cand @ A.T + b).max(axis=1) + max_excess

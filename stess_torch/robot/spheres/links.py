@@ -10,6 +10,7 @@ import hashlib
 import json
 import os
 import xml.etree.ElementTree as ET
+from collections.abc import Iterable
 from pathlib import Path
 
 from ...errors import InputError
@@ -48,7 +49,7 @@ def _mesh_files(urdf_path: Path, link: ET.Element) -> list[Path]:
     return out
 
 
-def fit_link_spheres(urdf_path, link_name: str, options: FitOptions | None = None, *,
+def fit_link_spheres(urdf_path: str | Path, link_name: str, options: FitOptions | None = None, *,
                      cache: bool = True) -> Spheres:
     """Spheres ``[(center, radius), ...]`` in ``link_name``'s frame enclosing its collision surface.
 
@@ -111,8 +112,8 @@ def fit_link(urdf_path: Path, link: ET.Element, opts: FitOptions, cache: bool = 
     return out
 
 
-def fit_urdf_spheres(urdf_path, links=None, options: FitOptions | None = None, *,
-                     cache: bool = True) -> dict[str, Spheres]:
+def fit_urdf_spheres(urdf_path: str | Path, links: Iterable[str] | None = None,
+                     options: FitOptions | None = None, *, cache: bool = True) -> dict[str, Spheres]:
     """``{link: spheres}`` for every link of the URDF (or those in ``links``) that has collision geometry."""
     urdf_path = Path(urdf_path).resolve()
     root = ET.parse(urdf_path).getroot()
