@@ -39,7 +39,6 @@ class ChainTables:
     n_dof: int
     frame_index: dict[str, int]        # link -> frame number (pytorch-kinematics' frame order)
     link_names: list[str]              # in frame order, root -> end link
-    frame_paths: list[list[int]]       # frame_paths[f]: the frames from the root to f, f included
     ee_frame: int
     tcp_offset: torch.Tensor           # (3,) end-effector point in ee_link's frame
     origin_h: torch.Tensor             # (4,) [0, 0, 0, 1]: a link's origin
@@ -136,9 +135,8 @@ class ChainTables:
         cross_sign = torch.tensor([0, 1, -1, -1, 0, 1, 1, -1, 0], **dd).unsqueeze(-1)
         return cls(
             name=name, urdf_name=urdf_name, chain=chain, dtype=dtype, device=device, joint_names=joint_names,
-            n_dof=n, frame_index=frame_index, link_names=link_names,
-            frame_paths=[path.tolist() for path in chain.parents_indices], ee_frame=ee_frame,
-            tcp_offset=tcp, origin_h=origin_h, tcp_h=torch.cat([tcp, origin_h[3:]]),
+            n_dof=n, frame_index=frame_index, link_names=link_names, ee_frame=ee_frame, tcp_offset=tcp,
+            origin_h=origin_h, tcp_h=torch.cat([tcp, origin_h[3:]]),
             dof_frames=dof_frames, dof_axes=dof_axes, dof_revolute=dof_revolute,
             dof_revolute_f=dof_revolute.to(dtype), all_revolute=bool(dof_revolute.all()), cross_index=cross_index,
             cross_sign=cross_sign, dof_run=dof_run, axis_column=axis_column, axis_sign=axis_sign, ancestors=anc,
