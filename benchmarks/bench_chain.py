@@ -23,8 +23,8 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from stess_torch.compiled_chain import CompiledChain  # noqa: E402
-from stess_torch.kinematics_pinocchio import PinocchioChain  # noqa: E402
+from stess_torch.robot.kinematics.compiled_chain import CompiledChain  # noqa: E402
+from stess_torch.robot.kinematics.pinocchio_chain import PinocchioChain  # noqa: E402
 from stess_torch.robot import Robot  # noqa: E402
 
 
@@ -56,7 +56,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     robot = Robot.load(args.robot)
-    pin, cpp = PinocchioChain(robot), CompiledChain(robot)
+    pin, cpp = PinocchioChain(robot.tables), CompiledChain(robot.tables)
     gen = torch.Generator().manual_seed(0)
     out = {"robot": args.robot, "frames": len(robot.link_names), "load_before": os.getloadavg(), "us": {}}
 

@@ -29,7 +29,7 @@ robot:
   kinematics: torch # FK: torch (pytorch-kinematics), auto (Pinocchio for batches of <= 8 arms on the CPU without
                     # gradients, if installed: ~15x faster FK at B=1, equal to 1e-15, not bit for bit),
                     # pinocchio (always; an error where it cannot be had; pip install -e '.[fast]'), or
-                    # compiled (as auto, with our C++ chain, stess_torch/_chain.cpp, in place of Pinocchio: the
+                    # compiled (as auto, with our C++ chain, stess_torch/robot/kinematics/_chain.cpp, in place of Pinocchio: the
                     # batch's frames in one call, ~3 us for 10 arms; equal to 1e-16; an error if not built)
   max_batch: 8      # auto/compiled: the largest batch that runs on the compiled chain
   compiled_rows: false  # the end-effector/point and clearance rows in C++ on CPU float64 frames without gradients, in any

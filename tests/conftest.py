@@ -33,15 +33,15 @@ def require_compiled_cascade() -> None:
 
 
 def require_compiled_clearance() -> None:
-    """SphereClearance's C++ rows (tasks/_clearance.cpp; they need no headers but pybind11's)."""
+    """SphereClearance's C++ rows (robot/kinematics/_clearance.cpp; they need no headers but pybind11's)."""
     from stess_torch.tasks.definitions import _clearance_extension
 
     _require_extension(_clearance_extension, "the compiled clearance rows")
 
 
 def require_compiled_chain() -> None:
-    """The C++ chain (stess_torch/_chain.cpp, kinematics mode "compiled"; pybind11's headers only)."""
-    from stess_torch.compiled_chain import load_extension
+    """The C++ chain (stess_torch/robot/kinematics/_chain.cpp, kinematics mode "compiled"; pybind11's headers only)."""
+    from stess_torch.robot.kinematics.compiled_chain import load_extension
 
     _require_extension(load_extension, "the compiled chain")
 

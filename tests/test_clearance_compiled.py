@@ -1,4 +1,4 @@
-"""SphereClearance's C++ rows (compiled_rows=True, tasks/_clearance.cpp) against the torch rows on the
+"""SphereClearance's C++ rows (compiled_rows=True, robot/kinematics/_clearance.cpp) against the torch rows on the
 known robots, against finite differences, on hand-placed degenerate points, in a hierarchy step, and
 their input checks."""
 
@@ -16,7 +16,7 @@ pytest.importorskip("pinocchio", reason="the 'fast' extra (package pin) is not i
 
 from stess_torch.errors import InputError  # noqa: E402
 from stess_torch.geometry import Box, Cylinder, Plane, Sphere, axis_rotation  # noqa: E402
-from stess_torch.kinematics_compiled import CompiledKinematics  # noqa: E402
+from stess_torch.robot.kinematics.compiled_kinematics import CompiledKinematics  # noqa: E402
 from stess_torch.robot import Robot  # noqa: E402
 from stess_torch.tasks.definitions import SphereClearance, _clearance_extension  # noqa: E402
 
@@ -234,18 +234,18 @@ def test_wrong_radii_count_is_an_input_error(robots):
 
 
 @pytest.mark.parametrize("attr, value, culprit", [
-    ("_ancestors_np", np.ones((3, 7), dtype=bool), "ancestor"),
-    ("_ancestors_np", np.ones((8, 7)), "ancestor"),               # float, not bool
-    ("_dof_axes_np", np.ones((7, 3), dtype=np.float32), "dof_axis"),
-    ("_dof_frames_np", np.full(7, 99), "dof_frame"),               # out of range
-    ("_sphere_frames_np", np.zeros(21, dtype=np.int32), "sphere_frame"),
-    ("_sphere_local3_np", np.zeros((20, 3)), "sphere_local"),
-    ("_dof_revolute_np", np.ones(6, dtype=bool), "revolute"),
+    ("ancestors_np", np.ones((3, 7), dtype=bool), "ancestor"),
+    ("ancestors_np", np.ones((8, 7)), "ancestor"),               # float, not bool
+    ("dof_axes_np", np.ones((7, 3), dtype=np.float32), "dof_axis"),
+    ("dof_frames_np", np.full(7, 99), "dof_frame"),               # out of range
+    ("sphere_frames_np", np.zeros(21, dtype=np.int32), "sphere_frame"),
+    ("sphere_local3_np", np.zeros((20, 3)), "sphere_local"),
+    ("dof_revolute_np", np.ones(6, dtype=bool), "revolute"),
 ])
 def test_bad_robot_arrays_are_input_errors_naming_them(robots, monkeypatch, attr, value, culprit):
     ref_robot, _ = robots["yumi_right"]
     robot = Robot.load("yumi_right").use_kinematics("pinocchio", compiled_rows=True)
-    monkeypatch.setattr(robot, attr, value)
+    monkeypatch.setattr(robot.tables, attr, value)
     task = SphereClearance.for_robot(ref_robot, [PLATE])
     with pytest.raises(InputError, match=rf"argument '{culprit}'"):
         task.compute(robot.kinematics(ref_robot.q_home))
@@ -272,7 +272,7 @@ def test_bad_extension_arguments_name_them():
 def test_missing_extension_is_an_input_error(robots, monkeypatch):
     ref_robot, fast_robot = robots["yumi_right"]
     task = SphereClearance.for_robot(ref_robot, [PLATE], n_closest=8)
-    monkeypatch.setitem(sys.modules, "stess_torch.tasks._clearance", None)
+    monkeypatch.setitem(sys.modules, "stess_torch.robot.kinematics._clearance", None)
     with pytest.raises(InputError, match=r"compiled_rows=True needs the C\+\+ extension.*pip install -e \..*"
                                          r"build_ext --inplace"):
         task.compute(fast_robot.kinematics(ref_robot.q_home))

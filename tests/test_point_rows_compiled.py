@@ -1,5 +1,5 @@
 """The C++ point rows (Kinematics.position/point_jacobian/axis/axis_jacobian/ee_* with compiled_rows,
-tasks/_clearance.cpp's point()) and the C++ rows on pytorch-kinematics' frames: against the torch path on
+robot/kinematics/_clearance.cpp's point()) and the C++ rows on pytorch-kinematics' frames: against the torch path on
 the known robots and a chain with a prismatic joint, against finite differences, the rule for when they
 act (CPU float64 frames, no gradient to carry), a closed loop, and their input checks."""
 
@@ -18,8 +18,8 @@ pytest.importorskip("pinocchio", reason="the 'fast' extra (package pin) is not i
 from stess_torch.errors import InputError, UnknownLinkError  # noqa: E402
 from stess_torch.geometry import Box, Cylinder, Plane, Sphere, axis_rotation  # noqa: E402
 from stess_torch.hierarchy.task_hierarchy import TaskHierarchy  # noqa: E402
-from stess_torch.kinematics import Kinematics  # noqa: E402
-from stess_torch.kinematics_compiled import CompiledKinematics  # noqa: E402
+from stess_torch.robot.kinematics import Kinematics  # noqa: E402
+from stess_torch.robot.kinematics.compiled_kinematics import CompiledKinematics  # noqa: E402
 from stess_torch.robot import Robot  # noqa: E402
 from stess_torch.tasks import FirstOrder, PointPosition, Task  # noqa: E402
 from stess_torch.tasks.definitions import SphereClearance, _clearance_extension  # noqa: E402
@@ -33,7 +33,7 @@ YUMI_URDF = Path(__file__).resolve().parents[1] / "stess_torch" / "assets" / "yu
 ROBOTS = ("yumi_right", "panda", "iiwa", "yumi_finger")   # yumi_finger: a prismatic joint last
 SOURCES = ("pinocchio", "torch")   # where the compiled robot's frames come from (its kinematics mode)
 TOL = 1e-12
-EXT = "stess_torch.tasks._clearance"
+EXT = "stess_torch.robot.kinematics._clearance"
 
 
 def load(name: str) -> Robot:
@@ -57,7 +57,7 @@ def random_q(robot, B, seed):
 
 def middle_link(robot) -> str:
     """A link that some joints move and others do not: its Jacobians have zero columns."""
-    f = robot._dof_frames[robot.n_dof // 2].item()
+    f = robot.tables.dof_frames[robot.n_dof // 2].item()
     return robot.link_names[f]
 
 
@@ -371,13 +371,13 @@ def test_bad_points_are_the_same_input_errors_as_on_the_torch_path(robots, sourc
 
 
 def test_bad_robot_arrays_are_input_errors_naming_them(monkeypatch):
-    for attr, value, culprit in [("_ancestors_np", np.ones((3, 7), dtype=bool), "ancestor"),
-                                 ("_dof_axes_np", np.ones((7, 3), dtype=np.float32), "dof_axis"),
-                                 ("_dof_frames_np", np.full(7, 99), "dof_frame"),
-                                 ("_dof_revolute_np", np.ones(6, dtype=bool), "revolute"),
-                                 ("_tcp_np", np.zeros((2, 3)), "local")]:
+    for attr, value, culprit in [("ancestors_np", np.ones((3, 7), dtype=bool), "ancestor"),
+                                 ("dof_axes_np", np.ones((7, 3), dtype=np.float32), "dof_axis"),
+                                 ("dof_frames_np", np.full(7, 99), "dof_frame"),
+                                 ("dof_revolute_np", np.ones(6, dtype=bool), "revolute"),
+                                 ("tcp_np", np.zeros((2, 3)), "local")]:
         robot = load("panda").use_kinematics("torch", compiled_rows=True)
-        monkeypatch.setattr(robot, attr, value)
+        monkeypatch.setattr(robot.tables, attr, value)
         with pytest.raises(InputError, match=rf"ee_position, compiled_rows=True: argument '{culprit}'"):
             robot.kinematics(robot.q_home[None]).ee_jacobian()
 

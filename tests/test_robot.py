@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from stess_torch.robot import KNOWN_ROBOTS, CollisionSphere, Robot
-from stess_torch.robots import HAND_SPHERES
+from stess_torch.robot.known import HAND_SPHERES
 
 YUMI_URDF = Path(__file__).resolve().parents[1] / "stess_torch" / "assets" / "yumi" / "yumi_right.urdf"
 
@@ -380,7 +380,7 @@ def test_negative_axes_and_continuous_joint(tmp_path, bullet):
                     + "</robot>")
     robot = Robot.from_urdf(urdf, end_link="d", tcp_offset=(0.05, 0.0, 0.1))
     assert robot.q_upper[1] == math.inf and robot.q_home.tolist() == [0.0, 0.0, 0.0]
-    assert robot._axis_sign is not None      # the sign branch of the Jacobian basis is the one under test
+    assert robot.tables.axis_sign is not None   # the sign branch of the Jacobian basis is the one under test
     q = random_q(robot, 5, seed=9)
     kin = robot.kinematics(q)
     arm = BulletArm(robot, bullet)
