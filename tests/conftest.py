@@ -34,7 +34,7 @@ def require_compiled_cascade() -> None:
 
 def require_compiled_clearance() -> None:
     """SphereClearance's C++ rows (tasks/_clearance.cpp; they need no headers but pybind11's)."""
-    from stess_torch.tasks.definitions import _clearance_extension
+    from stess_torch.tasks.clearance import _clearance_extension
 
     _require_extension(_clearance_extension, "the compiled clearance rows")
 

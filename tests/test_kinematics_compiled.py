@@ -258,7 +258,7 @@ def test_the_other_modes_keep_their_chains_bit_for_bit():
 def test_compiled_rows_on_the_compiled_chain():
     require_compiled_clearance()
     from stess_torch.geometry import Box
-    from stess_torch.tasks.definitions import SphereClearance
+    from stess_torch.tasks.clearance import SphereClearance
 
     ref, fast = Robot.load("yumi_right"), Robot.load("yumi_right").use_kinematics("compiled", compiled_rows=True)
     q = random_q(ref, 3, seed=12)

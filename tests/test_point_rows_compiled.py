@@ -22,7 +22,7 @@ from stess_torch.kinematics import Kinematics  # noqa: E402
 from stess_torch.kinematics_compiled import CompiledKinematics  # noqa: E402
 from stess_torch.robot import Robot  # noqa: E402
 from stess_torch.tasks import FirstOrder, PointPosition, Task  # noqa: E402
-from stess_torch.tasks.definitions import SphereClearance, _clearance_extension  # noqa: E402
+from stess_torch.tasks.clearance import SphereClearance, _clearance_extension  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
 from conftest import assert_plate_reach_matches_torch, require_compiled_clearance  # noqa: E402

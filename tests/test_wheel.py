@@ -94,7 +94,7 @@ def test_wheel_carries_the_compiled_clearance_rows_where_they_can_be_built(venv)
     assert any(n.startswith("stess_torch/tasks/_clearance") and n.endswith(".so") for n in names), names
     pytest.importorskip("pinocchio", reason="compiled_rows needs Pinocchio's frames (the 'fast' extra)")
     code = ("import stess_torch.tasks._clearance as ext; from stess_torch.robot import Robot; "
-            "from stess_torch.geometry import Box; from stess_torch.tasks.definitions import SphereClearance; "
+            "from stess_torch.geometry import Box; from stess_torch.tasks.clearance import SphereClearance; "
             "r = Robot.load('yumi_right').use_kinematics('pinocchio', compiled_rows=True); "
             "rows = SphereClearance.for_robot(r, [Box([0.4, -0.2, 0.2], [0.1, 0.1, 0.1])], n_closest=4)"
             ".compute(r.kinematics(r.q_home[None])); "

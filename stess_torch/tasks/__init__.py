@@ -1,22 +1,18 @@
 """Task library: definitions (e, J, target interval) and dynamics (bounds on ė)."""
 
-from .definitions import (
-    AxisAlignment,
-    AxisAlongDirection,
-    AxisPointsAtLine,
-    AxisRadialToLine,
+from .axis import AxisAlignment, AxisAlongDirection, AxisPointsAtLine, AxisRadialToLine
+from .base import TaskDefinition
+from .clearance import PointOutsideSphere, SphereClearance
+from .dynamics import FirstOrder, JointLimitDynamics, PolicyDynamics, TaskDynamics, VelocityBounds
+from .joints import JointPositions
+from .point import (
     CylinderTangentCoordinates,
-    JointPositions,
     PointBetweenPlanes,
     PointCoordinates,
     PointOnCylinder,
     PointOnPlane,
-    PointOutsideSphere,
     PointPosition,
-    SphereClearance,
-    TaskDefinition,
 )
-from .dynamics import FirstOrder, JointLimitDynamics, PolicyDynamics, TaskDynamics, VelocityBounds
 from .rows import TaskRows
 from .safety import clearance_task, joint_limit_task, safety_tasks, self_clearance_task
 from .self_collision import SelfClearance, self_collision_pairs

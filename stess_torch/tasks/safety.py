@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from .definitions import JointPositions, SphereClearance
+from .clearance import SphereClearance
 from .dynamics import FirstOrder, JointLimitDynamics
+from .joints import JointPositions
 from .self_collision import SelfClearance
 from .task import Task
 

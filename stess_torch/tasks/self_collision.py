@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 import torch
 
 from ..errors import InputError
-from .definitions import TaskDefinition
+from .base import TaskDefinition
 from .rows import TaskRows
 
 if TYPE_CHECKING:

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import torch
 
 from ..errors import InputError
-from .definitions import TaskDefinition
+from .base import TaskDefinition
 from .dynamics import TaskDynamics
 from .rows import TaskRows
 

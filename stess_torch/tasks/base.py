@@ -1,0 +1,63 @@
+"""Task definitions: what a task measures.
+
+A definition maps the robot's kinematics to ``TaskRows``: the task function
+e(q) (B,m), its Jacobian J = ∂e/∂q (B,m,n) and the interval [e_lower, e_upper]
+that e should lie in. How fast e should move there is the job of a dynamics
+(``tasks.dynamics``), as in HiQP.
+
+Point tasks act on a point fixed on a link; ``link=None`` means the robot's
+end-effector point (``ee_link`` + ``tcp_offset``). The definitions live one
+concept a module: ``point``, ``axis``, ``clearance``, ``joints`` and ``self_collision``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import torch
+
+from .._constants import constant
+from .rows import TaskRows
+
+if TYPE_CHECKING:   # annotations only: the robot module needs none of these
+    from ..robot import Kinematics
+
+INF = math.inf
+
+
+class TaskDefinition:
+    """Base class: subclasses implement ``compute(kin) -> TaskRows``."""
+
+    dim: int
+
+    def compute(self, kin: Kinematics) -> TaskRows:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+def _interval(like: torch.Tensor, lower: float, upper: float, m: int):
+    """(lo (1,m), hi (1,m), both (2,1,m)): a task's target interval, ``TaskRows``' last three arguments.
+
+    Constant: built once per (bounds, m, dtype, device) and shared by every step (_constants.py).
+    """
+    def make(dtype, device):
+        both = torch.empty((2, 1, m), dtype=dtype, device=device)
+        both[0].fill_(lower)
+        both[1].fill_(upper)
+        return both[0], both[1], both
+
+    # float.hex keeps 0.0 and -0.0 apart (they are equal as keys)
+    return constant(("interval", float(lower).hex(), float(upper).hex(), m), like, make)
+
+
+class _PointTask(TaskDefinition):
+    """Shared: the position and Jacobian of the task's point."""
+
+    def __init__(self, link: str | None = None, point=None):
+        self.link = link
+        self.point = None if point is None else torch.as_tensor(point, dtype=torch.float64)
+
+    def _point(self, kin: Kinematics):
+        if self.link is None:
+            return kin.ee_position(), kin.ee_jacobian()
+        return kin.position(self.link, self.point), kin.point_jacobian(self.link, self.point)
