@@ -87,3 +87,17 @@ def test_step_reuses_a_kinematics_of_the_same_q_and_refuses_another(robot):
         h.step(q, kin=robot.kinematics(q + 1e-9))
     with pytest.raises(ValueError, match="another q"):
         h.step(q, kin=robot.kinematics(q[0]))   # unbatched: not the pass the step would run
+
+
+def test_a_definition_or_dynamics_that_lacks_its_method_is_refused_when_made():
+    from stess_torch.tasks import TaskDefinition, TaskDynamics
+
+    class NoRows(TaskDefinition):   # forgot compute
+        dim = 1
+
+    class NoBounds(TaskDynamics):   # forgot __call__
+        pass
+
+    for cls in (NoRows, NoBounds):
+        with pytest.raises(TypeError, match="abstract"):
+            cls()

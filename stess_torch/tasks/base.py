@@ -13,6 +13,7 @@ concept a module: ``point``, ``axis``, ``clearance``, ``joints`` and ``self_coll
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING
 
 import torch
@@ -26,13 +27,14 @@ if TYPE_CHECKING:   # annotations only: the robot module needs none of these
 INF = math.inf
 
 
-class TaskDefinition:
-    """Base class: subclasses implement ``compute(kin) -> TaskRows``."""
+class TaskDefinition(ABC):
+    """Base class: subclasses implement ``compute(kin) -> TaskRows`` and set ``dim``, its number of rows."""
 
     dim: int
 
-    def compute(self, kin: Kinematics) -> TaskRows:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def compute(self, kin: Kinematics) -> TaskRows:
+        """The rows of this task at the kinematics' configurations."""
 
 
 def _interval(like: torch.Tensor, lower: float, upper: float, m: int):

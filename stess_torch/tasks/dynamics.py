@@ -7,7 +7,9 @@ same measure can be driven by a fixed control law or by a learned policy.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Callable
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -27,11 +29,12 @@ def _all_finite(t: torch.Tensor) -> bool:
     return bool(torch.isfinite(t).all())
 
 
-class TaskDynamics:
+class TaskDynamics(ABC):
     """Base class: ``dynamics(rows, kin) -> (lower, upper)``, each (B,m)."""
 
-    def __call__(self, rows: TaskRows, kin: Kinematics) -> tuple[torch.Tensor, torch.Tensor]:  # pragma: no cover
-        raise NotImplementedError
+    @abstractmethod
+    def __call__(self, rows: TaskRows, kin: Kinematics) -> tuple[torch.Tensor, torch.Tensor]:
+        """Bounds (lower, upper) on ė of the rows."""
 
 
 class FirstOrder(TaskDynamics):
