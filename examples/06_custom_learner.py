@@ -16,9 +16,9 @@ import argparse
 import torch
 from omegaconf import OmegaConf
 
-from stess_torch.experiments.config import compose_config
-from stess_torch.experiments.factories import register_learner
-from stess_torch.experiments.run import run_experiment
+from stess_torch.runs.config import compose_config
+from stess_torch.runs.factories import register_learner
+from stess_torch.runs.run import run_experiment
 from stess_torch.learners import Learner, Outcome, Proposal
 
 

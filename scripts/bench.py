@@ -374,8 +374,8 @@ def workers_walls(sim: str, rounds: int) -> dict:
 
     from hydra import compose, initialize_config_module
 
-    from stess_torch.experiments.parallel import usable_cores
-    from stess_torch.experiments.run import run_experiment
+    from stess_torch.runs.parallel import usable_cores
+    from stess_torch.runs.run import run_experiment
 
     cores = usable_cores()
     with initialize_config_module("stess_torch.conf", version_base="1.3"):

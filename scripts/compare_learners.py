@@ -41,7 +41,7 @@ def run_pairing(exp: str, overrides: list[str], trials: int, seed: int, out: Pat
     import torch
     from hydra import compose, initialize_config_module
 
-    from stess_torch.experiments.kinds import runner_class
+    from stess_torch.runs.kinds import runner_class
 
     torch.set_num_threads(1)
     with initialize_config_module("stess_torch.conf", version_base="1.3"):

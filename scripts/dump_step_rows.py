@@ -17,7 +17,7 @@ import torch
 
 
 def dump(path: str) -> None:
-    from stess_torch.experiments.config import compose_config
+    from stess_torch.runs.config import compose_config
     from stess_torch.experiments.reach import build_reach
     from stess_torch.experiments.rollout import ExploringCommand
     from stess_torch.policies.rbf import RBFPolicy

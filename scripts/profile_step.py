@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from stess_torch.experiments.config import compose_config  # noqa: E402
+from stess_torch.runs.config import compose_config  # noqa: E402
 from stess_torch.experiments.reach import build_reach  # noqa: E402
 from stess_torch.hierarchy.task_hierarchy import stack_level  # noqa: E402
 from stess_torch.policies.rbf import RBFPolicy  # noqa: E402

@@ -77,8 +77,8 @@ def recorded_qps(count=400):
     where run-to-run differences were seen (the bench's single-arm stack shows none)."""
     import tempfile
 
-    from stess_torch.experiments.config import compose_config
-    from stess_torch.experiments.run import run_experiment
+    from stess_torch.runs.config import compose_config
+    from stess_torch.runs.run import run_experiment
     from stess_torch.hierarchy.backends.proxsuite_backend import ProxsuiteBackend
 
     got = []

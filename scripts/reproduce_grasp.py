@@ -23,9 +23,9 @@ from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
 
 from stess_torch.cli.replay import compare_grasps
-from stess_torch.experiments.checkpoint import load_run_file
-from stess_torch.experiments.report import plot_returns, return_curve
-from stess_torch.experiments.run import run_experiment
+from stess_torch.runs.checkpoint import load_run_file
+from stess_torch.runs.report import plot_returns, return_curve
+from stess_torch.runs.run import run_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -43,7 +43,7 @@ def compose_cfg(name: str, overrides: list[str]):
 
 def run_one(name: str, overrides: list[str], run_dir: str) -> dict:
     """One experiment into ``run_dir``, in this process; returns its summary."""
-    from stess_torch.experiments.run import run_experiment
+    from stess_torch.runs.run import run_experiment
 
     cfg = compose_cfg(name, overrides)
     write_hydra_config(cfg, Path(run_dir))
@@ -57,7 +57,7 @@ def write_hydra_config(cfg, run_dir: Path) -> None:
 
 def run_shard_job(config: dict, run_dir: str, shard: int, indices: list[int]) -> dict:
     """One shard of one experiment (in a pool worker); returns the shard's summary."""
-    from stess_torch.experiments.parallel import run_shard
+    from stess_torch.runs.parallel import run_shard
 
     return run_shard(config, run_dir, shard, indices)
 
@@ -71,7 +71,7 @@ def pooled_workers(cfg, jobs: int) -> int:
     166 s whole, 248 s split in two), while a lone experiment still gains (Exp 2: 134 s on two
     workers, 160 s on one).
     """
-    from stess_torch.experiments.parallel import resolve_workers
+    from stess_torch.runs.parallel import resolve_workers
 
     if str(cfg.get("workers", "auto")) == "auto" and cfg.sim.name == "kinematic":
         return 1
@@ -80,7 +80,7 @@ def pooled_workers(cfg, jobs: int) -> int:
 
 def run_pooled(names: list[str], overrides: list[str], out: Path, jobs: int) -> dict[str, dict]:
     """Every experiment's trials in shards, all shards in one pool of ``jobs`` processes; the merged summaries."""
-    from stess_torch.experiments.parallel import merge_shards, shard_indices, write_manifest
+    from stess_torch.runs.parallel import merge_shards, shard_indices, write_manifest
 
     configs, shards = {}, {}
     for name in names:
@@ -108,7 +108,7 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                     help="worker processes (each experiment's trials are split into this many shards)")
     args, overrides = ap.parse_known_args(argv)
-    from stess_torch.experiments.report import (
+    from stess_torch.runs.report import (
         comparison_table,
         plot_returns,
         return_curve,

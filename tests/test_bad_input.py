@@ -13,7 +13,7 @@ from hydra.errors import ConfigCompositionException, MissingConfigException
 
 from stess_torch.errors import ConfigError
 from stess_torch.experiments.rollout import ExploringCommand, rollout
-from stess_torch.experiments.runner import ReachRunner
+from stess_torch.runs.runner import ReachRunner
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ["sim=kinematic", "trials=1", "exp.rollouts=17", "exp.horizon_s=0.1", "progress=false"]

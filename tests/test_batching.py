@@ -7,9 +7,9 @@ import pytest
 import torch
 from hydra import compose, initialize_config_module
 
-from stess_torch.experiments.devices import tensors_to
+from stess_torch.runs.devices import tensors_to
 from stess_torch.experiments.rollout import ExploringCommand, rollout
-from stess_torch.experiments.runner import ReachRunner
+from stess_torch.runs.runner import ReachRunner
 from stess_torch.robot import Robot
 from stess_torch.sim import make_sim
 

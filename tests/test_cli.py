@@ -46,7 +46,7 @@ def test_paper_exps_keep_the_defaults_they_are_documented_with(name):
 def test_envs_load_the_same_exp_as_hydra():
     from omegaconf import OmegaConf
 
-    from stess_torch.envs.config import load_exp
+    from stess_torch.runs.config import load_exp
 
     for name in ("reach2d_global", "reach3d_global", "reach2d_plane", "grasp_toy"):
         assert OmegaConf.to_container(load_exp(name)) == OmegaConf.to_container(config(f"exp={name}").exp)

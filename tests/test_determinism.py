@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from stess_torch.experiments.config import compose_config
-from stess_torch.experiments.run import run_experiment
+from stess_torch.runs.config import compose_config
+from stess_torch.runs.run import run_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 OVERRIDES = ["exp=reach3d_avoid", "sim=kinematic", "solver=proxsuite", "trials=3", "exp.rollouts=40",

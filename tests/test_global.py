@@ -10,7 +10,7 @@ import torch
 from hydra import compose, initialize_config_module
 
 from stess_torch.experiments.global_reach import GlobalReachRunner, plane_frame
-from stess_torch.experiments.kinds import runner_class
+from stess_torch.runs.kinds import runner_class
 
 CONF = "stess_torch.conf"   # the configs ship inside the package
 

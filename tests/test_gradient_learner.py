@@ -6,11 +6,11 @@ import pytest
 import torch
 from hydra import compose, initialize_config_module
 
-from stess_torch.envs.config import load_exp
+from stess_torch.runs.config import load_exp
 from stess_torch.experiments.reach import build_reach
 from stess_torch.experiments.reward import reach_rewards, returns
 from stess_torch.experiments.rollout import ModuleCommand, rollout
-from stess_torch.experiments.runner import TrialRunner
+from stess_torch.runs.runner import TrialRunner
 from stess_torch.learners import GradientLearner
 from stess_torch.policies import RBFPolicy
 from stess_torch.robot import Robot

@@ -7,7 +7,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_module
 
-from stess_torch.experiments.grasp import GraspRunner, build_grasp, pose_controller
+from stess_torch.experiments.grasp import GraspRunner, build_grasp, grasp_score, pose_controller
 from stess_torch.experiments.grasping import GraspPhase
 from stess_torch.experiments.rollout import ExploringCommand, rollout
 from stess_torch.geometry import Box, Cylinder
@@ -181,7 +181,7 @@ def test_reward_matches_eq9_on_hand_made_cases(yumi, box_cfg, toy_cfg):
         success = torch.tensor([True, False, True])
         batch = SimpleNamespace(final_ee=ee, q=torch.zeros(3, 5, 7),
                                 grasp=SimpleNamespace(success=success))
-        d, Q, R, ok = GraspRunner.score(SimpleNamespace(setup=setup, exp=cfg.exp), batch)
+        d, Q, R, ok = grasp_score(setup, cfg.exp, batch)
         eta1, eta2 = float(cfg.exp.reward.eta1), float(cfg.exp.reward.eta2)
         assert d.tolist() == pytest.approx([0.0, 0.01, 0.02], abs=1e-12)
         expected = [1.0, math.exp(-eta1 * 0.01 - eta2), math.exp(-eta1 * 0.02)]

@@ -270,8 +270,8 @@ def test_compiled_rows_on_the_compiled_chain():
 
 
 def test_config_selects_the_compiled_chain():
-    from stess_torch.experiments.config import compose_config
-    from stess_torch.experiments.factories import use_config_kinematics
+    from stess_torch.runs.config import compose_config
+    from stess_torch.runs.factories import use_config_kinematics
 
     cfg = compose_config(["exp=reach3d_avoid", "robot.kinematics=compiled", "robot.max_batch=16",
                           "robot.compiled_rows=true"])
@@ -353,8 +353,8 @@ def test_finite_q_that_overflows_the_frames_is_an_error_not_nan():
 
 
 def test_missing_extension_is_an_input_error_saying_how_to_build_it(monkeypatch):
-    from stess_torch.experiments.config import compose_config
-    from stess_torch.experiments.factories import use_config_kinematics
+    from stess_torch.runs.config import compose_config
+    from stess_torch.runs.factories import use_config_kinematics
 
     robot = Robot.load("iiwa").use_kinematics("compiled")
     monkeypatch.setitem(sys.modules, "stess_torch._chain", None)   # the import fails as without the build

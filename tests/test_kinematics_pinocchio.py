@@ -100,8 +100,8 @@ def test_pinocchio_missing_raises_for_an_explicit_request(monkeypatch):
 
 def test_config_kinematics_options_reach_the_robot_and_bad_ones_name_the_key():
     from stess_torch.errors import ConfigError
-    from stess_torch.experiments.config import compose_config
-    from stess_torch.experiments.factories import use_config_kinematics
+    from stess_torch.runs.config import compose_config
+    from stess_torch.runs.factories import use_config_kinematics
 
     cfg = compose_config(["exp=reach3d_avoid", "robot.kinematics=auto", "robot.max_batch=16",
                           "robot.compiled_rows=true"])

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from stess_torch.errors import ConfigError
-from stess_torch.experiments.config import compose_config
-from stess_torch.experiments.run import run_experiment
-from stess_torch.experiments.runner import TrialRunner
+from stess_torch.runs.config import compose_config
+from stess_torch.runs.run import run_experiment
+from stess_torch.runs.runner import TrialRunner
 from stess_torch.learners import CEM, GradientLearner
 
 ROOT = Path(__file__).resolve().parents[1]

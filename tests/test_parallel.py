@@ -14,9 +14,9 @@ import torch
 from hydra import compose, initialize_config_module
 
 from stess_torch.errors import ConfigError
-from stess_torch.experiments.checkpoint import CHECKPOINT, load_run_file
-from stess_torch.experiments.parallel import SHARDS, resolve_workers, shard_dir, shard_indices, usable_cores
-from stess_torch.experiments.run import run_experiment
+from stess_torch.runs.checkpoint import CHECKPOINT, load_run_file
+from stess_torch.runs.parallel import SHARDS, resolve_workers, shard_dir, shard_indices, usable_cores
+from stess_torch.runs.run import run_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 # DAQP: deterministic, so the only differences left are those of batch composition (test_batching.py).

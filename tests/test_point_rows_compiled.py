@@ -320,7 +320,7 @@ def test_closed_loop_steps_equal_torch_steps(robots, spy, source):
 def test_exp2_roll_out_with_the_policy_equals_torch(robots):
     """The Exp 2 setup (build_reach: the RBF policy's move slot reads the end effector's position) driven by a
     fixed small policy: 60 steps with compiled_rows on pytorch-kinematics' frames within 1e-9 of the torch ones."""
-    from stess_torch.experiments.config import compose_config
+    from stess_torch.runs.config import compose_config
     from stess_torch.experiments.reach import build_reach
     from stess_torch.policies.rbf import RBFPolicy
 

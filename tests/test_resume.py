@@ -14,9 +14,9 @@ import torch
 from hydra import compose, initialize_config_module
 
 from stess_torch.errors import ConfigError
-from stess_torch.experiments.checkpoint import CHECKPOINT, LOGS, Checkpointer, load_run_file
-from stess_torch.experiments.run import run_experiment
-from stess_torch.experiments.runner import ReachRunner
+from stess_torch.runs.checkpoint import CHECKPOINT, LOGS, Checkpointer, load_run_file
+from stess_torch.runs.run import run_experiment
+from stess_torch.runs.runner import ReachRunner
 
 ROOT = Path(__file__).resolve().parents[1]
 # DAQP: bit-for-bit repeatable. ProxSuite is not (two identical cold solves can differ by ~1e-9,

@@ -21,7 +21,7 @@ from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
 
 from stess_torch.errors import CheckpointError, StessError
-from stess_torch.experiments.checkpoint import (
+from stess_torch.runs.checkpoint import (
     CHECKPOINT,
     LOGS,
     VERSION,
@@ -31,7 +31,7 @@ from stess_torch.experiments.checkpoint import (
     load_run_file,
     to_safe,
 )
-from stess_torch.experiments.runner import ReachRunner
+from stess_torch.runs.runner import ReachRunner
 from stess_torch.learners.gradient import GradientLearner
 from stess_torch.policies import MLPPolicy
 

@@ -7,12 +7,12 @@ import torch
 from omegaconf import OmegaConf
 
 from stess_torch import Robot
-from stess_torch.envs.config import load_exp
+from stess_torch.runs.config import load_exp
 from stess_torch.errors import ConfigError
-from stess_torch.experiments.config import compose_config
+from stess_torch.runs.config import compose_config
 from stess_torch.experiments.grasp import build_grasp
 from stess_torch.experiments.reach import build_reach
-from stess_torch.experiments.runner import TrialRunner
+from stess_torch.runs.runner import TrialRunner
 from stess_torch.experiments.specs import BoxSpec, GraspSpec, KernelGrid, ReachSpec
 
 

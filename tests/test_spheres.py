@@ -234,7 +234,7 @@ def test_robot_config_max_excess_reaches_the_fit_and_bad_values_name_the_key(tmp
     from hydra import compose, initialize_config_module
 
     from stess_torch.errors import ConfigError
-    from stess_torch.experiments.runner import TrialRunner
+    from stess_torch.runs.runner import TrialRunner
 
     urdf = primitive_urdf(tmp_path, '<box size="0.2 0.08 0.08"/>')
 

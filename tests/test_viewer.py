@@ -63,7 +63,7 @@ def _view(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_the_package_never_imports_viser():
-    code = ("import sys, stess_torch, stess_torch.experiments.run, stess_torch.cli.view; "
+    code = ("import sys, stess_torch, stess_torch.runs.run, stess_torch.cli.view; "
             "print('viser' in sys.modules)")
     done = subprocess.run([sys.executable, "-c", code], env=ENV, cwd=ROOT, capture_output=True, text=True,
                           timeout=120)
@@ -95,7 +95,7 @@ def test_observers_see_every_iteration(run_dir, tmp_path):
     """The runner's hook: called once per lockstep iteration with the rows and results it rolled out."""
     from omegaconf import OmegaConf
 
-    from stess_torch.experiments.runner import TrialRunner
+    from stess_torch.runs.runner import TrialRunner
 
     cfg = OmegaConf.load(run_dir / "config.yaml")
     cfg.trials, cfg.exp.rollouts = 2, 3

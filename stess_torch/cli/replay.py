@@ -32,8 +32,8 @@ from omegaconf import DictConfig, OmegaConf
 from PIL import Image
 
 from stess_torch.errors import InputError, StessError
-from stess_torch.experiments.checkpoint import load_run_file
-from stess_torch.experiments.factories import make_policy, use_config_kinematics
+from stess_torch.runs.checkpoint import load_run_file
+from stess_torch.runs.factories import make_policy, use_config_kinematics
 from stess_torch.experiments.reach import build_reach
 from stess_torch.experiments.rollout import ExploringCommand
 from stess_torch.robot import Robot

@@ -28,9 +28,9 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from stess_torch.errors import ConfigError
-from stess_torch.experiments.checkpoint import CHECKPOINT, CheckpointError, load_run_file
-from stess_torch.experiments.report import comparison_table, plot_returns, return_curve
-from stess_torch.experiments.run import run_experiment
+from stess_torch.runs.checkpoint import CHECKPOINT, CheckpointError, load_run_file
+from stess_torch.runs.report import comparison_table, plot_returns, return_curve
+from stess_torch.runs.run import run_experiment
 
 CONF = "pkg://stess_torch.conf"   # inside the package: found from a wheel as from a checkout
 SESSION_KEYS = ("resume", "progress", "torch_threads", "view", "view_port")   # may change between the sessions of one run

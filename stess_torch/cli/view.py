@@ -68,7 +68,7 @@ def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8
         recorded_scene,
         replay_robot,
     )
-    from stess_torch.experiments.factories import make_policy
+    from stess_torch.runs.factories import make_policy
     from stess_torch.experiments.rollout import ExploringCommand
 
     trial_dir = check_run_dir(run_dir, trial)

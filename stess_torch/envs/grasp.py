@@ -22,9 +22,9 @@ from ..experiments.grasp import build_grasp
 from ..experiments.grasping import GraspPhase
 from ..experiments.reward import grasp_reward
 from ..robot import Robot
+from ..runs.config import load_exp
 from ..sim import make_sim
 from .actions import command_from_action
-from .config import load_exp
 
 
 class SafeGraspEnv(gym.Env):

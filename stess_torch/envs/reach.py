@@ -35,9 +35,9 @@ from ..errors import InputError
 from ..experiments.reach import MOVE, build_reach
 from ..hierarchy.task_hierarchy import TaskHierarchy
 from ..robot import Robot
+from ..runs.config import load_exp
 from ..sim import make_sim
 from .actions import command_from_action
-from .config import load_exp
 
 
 class SafeReachEnv(gym.Env):

@@ -32,10 +32,10 @@ import torch
 
 from ..errors import ConfigError, InputError
 from ..policies import ContextMLPPolicy
-from .outputs import write_summary
+from ..runs.outputs import write_summary
+from ..runs.runner import TrialRunner
 from .reward import reach_rewards, returns
 from .rollout import ModuleCommand, rollout
-from .runner import TrialRunner
 
 
 def plane_frame(setup) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -57,9 +57,11 @@ class GlobalReachRunner(TrialRunner):
 
     def __init__(self, cfg, out_dir, writer_factory=None, **kwargs):
         if cfg.learner.name != "gradient":
-            raise ConfigError(f"exp.kind 'reach_global' is learned with learner=gradient, got learner={cfg.learner.name!r}")
+            raise ConfigError(f"exp.kind 'reach_global' is learned with learner=gradient, "
+                              f"got learner={cfg.learner.name!r}")
         if cfg.policy.name != "mlp":
-            raise ConfigError(f"exp.kind 'reach_global' needs a context-conditioned policy: policy=mlp, got {cfg.policy.name!r}")
+            raise ConfigError(f"exp.kind 'reach_global' needs a context-conditioned policy: policy=mlp, "
+                              f"got {cfg.policy.name!r}")
         super().__init__(cfg, out_dir, writer_factory, checkpoint=False, **kwargs)
         exp = self.exp
         d = self.setup.out_dim
@@ -128,7 +130,7 @@ class GlobalReachRunner(TrialRunner):
         writers = {t.index: self.writer_factory(t.index) for t in self.trials} if self.writer_factory else {}
 
         def log_eval(trials):
-            for idx, (d, col, _, _) in self.evaluate(trials).items():
+            for idx, (d, _col, _, _) in self.evaluate(trials).items():
                 t = self.trials[idx]
                 rate = float((d < tol).mean())
                 self.heldout_curves[idx].append((t.learner.n_rollouts, rate, float(np.median(d))))
@@ -192,7 +194,7 @@ class GlobalReachRunner(TrialRunner):
         summary = super()._finish(wall)
         tol = float(self.exp.converge_tol)
         all_d = np.concatenate([self.heldout_final[t.index][0] for t in self.trials])
-        for entry, t in zip(summary["trials"], self.trials):
+        for entry, t in zip(summary["trials"], self.trials, strict=True):
             d, col, clear = self.heldout_final[t.index]
             entry.update({"heldout_success_rate": float((d < tol).mean()),
                           "heldout_median_distance": float(np.median(d)),

@@ -30,6 +30,7 @@ from ..errors import ConfigError, InputError
 from ..geometry import Box, Cylinder, Line, Plane, Sphere
 from ..hierarchy.task_hierarchy import TaskHierarchy
 from ..policies.kernels import cylinder_grid
+from ..runs.runner import TrialRunner
 from ..sim.scene import Scene, SceneObject, yaw_quaternion
 from ..tasks import (
     AxisAlignment,
@@ -47,7 +48,7 @@ from ..tasks import (
 )
 from .grasping import GraspPhase
 from .reward import grasp_reward
-from .runner import TrialRunner
+from .rollout import RolloutBatch
 from .specs import EnvelopeSpec, GraspGains, GraspSpec, ObjectSpec
 
 MOVE = "move"  # the policy-driven task, as in the reach hierarchies
@@ -187,7 +188,8 @@ def build_grasp(spec: GraspSpec | Mapping, robot, solver: str = "proxsuite", dam
     def to_state(p):
         return p[..., :dims]
 
-    setup = GraspSetup(robot, scene, q0, principal.point.clone(), None, centers, counts if axial else counts[:1], lo, hi, 2 if axial else 1, to_state, name, principal, outer, inner, axial,
+    setup = GraspSetup(robot, scene, q0, principal.point.clone(), None, centers, counts if axial else counts[:1],
+                       lo, hi, 2 if axial else 1, to_state, name, principal, outer, inner, axial,
                        (1.0, 0.0, 0.0), table, env, spec.gains, spec.joint_margin,
                        spec.clearance_margin, spec.clearance_rows)
     out_dim = setup.out_dim
@@ -198,6 +200,16 @@ def build_grasp(spec: GraspSpec | Mapping, robot, solver: str = "proxsuite", dam
     setup.hierarchy = TaskHierarchy(robot, [*setup.safety_tasks(), setup.envelope_tasks(outer), move],
                                     solver=solver, damping=damping, safety_levels=SAFETY_LEVELS)
     return setup
+
+
+def grasp_score(setup: GraspSetup, exp: Mapping, batch: RolloutBatch) -> tuple[torch.Tensor, ...]:
+    """Eq. 9 at the end of the roll-out (after the grasp phase, ``batch.grasp``); the reward-to-go of a
+    terminal-only reward is R at every step. d: the final gripper point's distance to the principal axis."""
+    d = setup.principal.distance(batch.final_ee)
+    rw = exp.reward
+    R = grasp_reward(d, ~batch.grasp.success, float(rw.eta1), float(rw.eta2))
+    Q = R.unsqueeze(1).expand(-1, batch.q.shape[1]).clone()
+    return d, Q, R, batch.grasp.success.clone()
 
 
 class GraspRunner(TrialRunner):
@@ -221,10 +233,6 @@ class GraspRunner(TrialRunner):
         spec = super().solver_spec
         return {**spec, "backend": self.exp.get("solver_backend") or spec["backend"]}
 
-    def build_setup(self):
-        return build_grasp(GraspSpec.from_config(self.exp), self.robot, solver=self.solver_spec,
-                           damping=float(self.cfg.solver.damping))
-
     def after_rollout(self, batch):
         """Grasp in the worlds that still hold the roll-outs' final states; the grasp phase's table
         clearance counts like the roll-out's."""
@@ -233,14 +241,6 @@ class GraspRunner(TrialRunner):
         batch.min_clearance = torch.minimum(batch.min_clearance, out.min_clearance)
         batch.collided = batch.collided | (out.min_clearance < 0)
         return batch
-
-    def score(self, batch):
-        """Eq. 9 at the end of the roll-out; the reward-to-go of a terminal-only reward is R at every step."""
-        d = self.setup.principal.distance(batch.final_ee)
-        rw = self.exp.reward
-        R = grasp_reward(d, ~batch.grasp.success, float(rw.eta1), float(rw.eta2))
-        Q = R.unsqueeze(1).expand(-1, batch.q.shape[1]).clone()
-        return d, Q, R, batch.grasp.success.clone()
 
 
 def pose_controller(setup: GraspSetup, angle_deg, height=None, gain: float = 2.0, max_speed: float = 0.1):

@@ -16,8 +16,8 @@ paper's empty-grasp test) and the object rose with the gripper.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import torch
 

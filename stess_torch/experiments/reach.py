@@ -25,6 +25,8 @@ from ..policies.kernels import grid_centers, grid_for_count, plane_coordinates, 
 from ..sim.scene import Scene
 from ..tasks import PointCoordinates, PointOnPlane, PolicyDynamics, Task, safety_tasks
 from ..tasks.dynamics import FirstOrder
+from .reward import reach_rewards, returns
+from .rollout import RolloutBatch
 from .specs import BoxSpec, ReachSpec
 
 MOVE = "move"  # name of the policy-driven task in every reach hierarchy
@@ -127,12 +129,26 @@ def build_reach(spec: ReachSpec | Mapping, robot, solver="proxsuite", damping: f
 
     # The slot starts with a zero command; roll-outs plug the (explored) policy in.
     out_dim = directions.shape[0]
-    slot = PolicyDynamics(lambda x: torch.zeros(x.shape[0], out_dim, dtype=x.dtype), lambda kin: to_state(kin.ee_position()))
+    slot = PolicyDynamics(lambda x: torch.zeros(x.shape[0], out_dim, dtype=x.dtype),
+                          lambda kin: to_state(kin.ee_position()))
     levels.append(Task(MOVE, PointCoordinates(directions), slot))
     hierarchy = TaskHierarchy(robot, levels, solver=solver, damping=damping)
     return ReachSetup(robot, scene, q0, target, hierarchy, centers, tuple(counts), lo, hi, out_dim, to_state, plane,
                       frame)
 
+
+
+def reach_score(setup: ReachSetup, exp: Mapping, batch: RolloutBatch) -> tuple[torch.Tensor, ...]:
+    """(d (B,), Q (B,T), R (B,), success (B,) bool) of a batch of reach roll-outs (eq. 8).
+
+    d is the final end-effector distance to the target, logged as ``final_distance``; success is
+    the convergence test of a noise-free roll-out. Differentiable in the batch.
+    """
+    d = (batch.final_ee - setup.target).norm(dim=1)
+    rw = exp.reward
+    r = reach_rewards(batch.qdot, d, float(rw.alpha1), float(rw.alpha2))
+    Q, R = returns(r, rw.returns)
+    return d, Q, R, d < float(exp.converge_tol)
 
 def place_for_robot(spec: ReachSpec, robot) -> ReachSpec:
     """The spec's geometry moved from ``spec.geometry_robot`` (the arm it was written for) onto ``robot``.
@@ -184,7 +200,7 @@ def check_reachable(robot, point: torch.Tensor, key: str) -> None:
 def warn_unreachable_box(robot, lower: torch.Tensor, upper: torch.Tensor, key: str) -> None:
     """A warning when part of a kernel box lies beyond the arm's reach: those kernels can never be active."""
     origin, radius = robot.reach()
-    corners = torch.cartesian_prod(*[torch.stack([lo, hi]) for lo, hi in zip(lower, upper)])
+    corners = torch.cartesian_prod(*[torch.stack([lo, hi]) for lo, hi in zip(lower, upper, strict=True)])
     far = (corners - origin).norm(dim=1).max()
     if far > radius:
         warnings.warn(f"{key}: a corner of the box [{lower.tolist()}, {upper.tolist()}] is {float(far):.2f} m from "

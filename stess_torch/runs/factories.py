@@ -1,10 +1,11 @@
-"""Policies and learners by name, from their config groups (``policy``, ``learner``), and the
-robot's kinematics options (``robot.kinematics``, ``robot.max_batch``, ``robot.compiled_rows``).
+"""The run's objects from their config groups: the robot (``robot``), its kinematics options
+(``robot.kinematics``, ``robot.max_batch``, ``robot.compiled_rows``), policies and learners by name
+(``policy``, ``learner``).
 
 A learner is a plug-in: write a :class:`~stess_torch.learners.Learner`, a builder
 ``(cfg_learner, exp, policy, seed, cfg_policy) -> Learner`` and register it::
 
-    from stess_torch.experiments.factories import register_learner
+    from stess_torch.runs import register_learner
     register_learner("mine", lambda cl, exp, policy, seed, cp: MyLearner(policy, seed=seed))
 
 Then ``learner.name: mine`` (a ``conf/learner/mine.yaml``) runs through the same
@@ -14,17 +15,48 @@ trial runner as PoWER: workers, checkpoints, TensorBoard, summary.json.
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 import torch
 
-from ..errors import InputError, config_context
+from ..errors import ConfigError, InputError, config_context
 from ..learners import CEM, GradientLearner, Learner, PoWER
-from ..policies import MLPPolicy, RBFPolicy
+from ..policies import MLPPolicy, Policy, RBFPolicy
+from ..robot import KNOWN_ROBOTS, Robot
+from ..spheres import FitOptions
 
-__all__ = ["make_policy", "make_learner", "register_learner", "LEARNERS", "use_config_kinematics"]
+__all__ = ["make_robot", "make_policy", "make_learner", "register_learner", "LEARNERS", "use_config_kinematics"]
 
 
-def use_config_kinematics(robot, cfg_robot):
+def make_robot(rc) -> Robot:
+    """The arm of the ``robot`` config on the CPU (a run builds its setup there and moves it to ``device`` after).
+
+    ``robot.ee_link`` (optional) replaces the robot's end-effector link; the
+    TCP offset is kept only for the robot's own end-effector link.
+    """
+    ee = rc.get("ee_link")
+    if rc.name == "urdf" and (rc.get("urdf") is None or (ee or rc.get("end_link")) is None):
+        raise ConfigError("robot=urdf needs robot.urdf=PATH and robot.end_link=LINK")
+    if rc.get("urdf") is not None:   # robot=urdf: any arm from its URDF (conf/robot/urdf.yaml)
+        k, tol = rc.get("spheres_per_link", 3), rc.get("max_excess")
+        with config_context(f"robot.spheres_per_link={k!r}, robot.max_excess={tol!r}"):
+            fit = FitOptions(spheres_per_link=k, max_excess=tol)
+        with config_context(f"robot.urdf={rc.urdf!r}"):
+            return Robot.from_urdf(rc.urdf, str(ee or rc.end_link), rc.get("base_link"),
+                                   tuple(rc.get("tcp_offset") or (0, 0, 0)), name=Path(str(rc.urdf)).stem,
+                                   q_home=None if rc.get("q_home") is None else list(rc.q_home),
+                                   sphere_fit=fit)
+    if ee is None or rc.name not in KNOWN_ROBOTS:
+        return Robot.load(rc.name)   # an unknown name raises, listing the known robots
+    spec = KNOWN_ROBOTS[rc.name]
+    with config_context(f"robot.ee_link={ee!r}"):
+        return Robot.from_urdf(spec["urdf"](), str(ee), spec.get("base_link"),
+                               spec.get("tcp_offset", (0, 0, 0)) if ee == spec["end_link"] else (0, 0, 0),
+                               name=rc.name, q_home=spec["q_home"], collision_spheres=spec.get("collision_spheres"),
+                               off_chain_joint_positions=spec.get("off_chain_joint_positions"))
+
+
+def use_config_kinematics(robot: Robot, cfg_robot) -> Robot:
     """``robot.use_kinematics`` with the config's options (defaults: pytorch-kinematics, torch rows); returns
     robot. ``robot.compiled_rows=true`` goes with any ``robot.kinematics`` (the C++ rows act wherever the
     frames are CPU float64 without gradients). A bad value is a ConfigError naming the keys."""
@@ -33,7 +65,7 @@ def use_config_kinematics(robot, cfg_robot):
         return robot.use_kinematics(str(opts["kinematics"]), opts["max_batch"], opts["compiled_rows"])
 
 
-def make_policy(cfg_policy, setup, seed: int = 0):
+def make_policy(cfg_policy, setup, seed: int = 0) -> Policy:
     """The policy named by ``policy.name`` for a setup's state and output dimensions."""
     name = cfg_policy.name
     if name == "rbf":

@@ -20,8 +20,12 @@ Setup mistakes raise :class:`ConfigError` naming the config key, link or
 obstacle. A runner may hold only some of the trials (``trial_indices``):
 ``parallel.py`` runs the shards of a ``workers=N`` run so, one per process.
 
-A kind of experiment subclasses :class:`TrialRunner` and overrides hooks only:
-``build_setup``, ``score``, ``after_rollout``, ``make_policy``, ``extra_state``.
+What it runs comes from the experiment's kind (``kinds.py``): the setup
+builder and the score registered for ``exp.kind`` (the reach experiments when
+none is set), or a :class:`~stess_torch.runs.kinds.ExperimentKind` passed in.
+A kind whose protocol needs more subclasses :class:`TrialRunner` and
+overrides hooks only: ``after_rollout``, ``make_policy``, ``extra_state``,
+``solver_spec``, ``run``.
 """
 
 from __future__ import annotations
@@ -34,20 +38,17 @@ from pathlib import Path
 import torch
 
 from ..errors import ConfigError, config_context
-from ..geometry import quaternion_to_matrix
-from ..hierarchy.task_hierarchy import make_solver
+from ..experiments.rollout import ExploringCommand, ModuleCommand, RolloutBatch, rollout  # kind-agnostic
 from ..learners.base import Outcome, Proposal
-from ..robot import KNOWN_ROBOTS, Robot
-from ..sim import KinematicSim, make_sim
-from ..spheres import FitOptions
+from ..policies import Policy
+from ..robot import Robot
+from ..sim import KinematicSim, Simulator, make_sim
+from . import checks
 from .checkpoint import Checkpointer
 from .devices import resolve_device, tensors_to
-from .factories import make_learner, make_policy, use_config_kinematics
+from .factories import make_learner, make_policy, make_robot, use_config_kinematics
+from .kinds import DEFAULT_KIND, ExperimentKind, experiment_kind
 from .outputs import check_same_config, container, summarize, trial_entry, write_summary, write_trial
-from .reach import build_reach
-from .reward import reach_rewards, returns
-from .rollout import ExploringCommand, ModuleCommand, rollout
-from .specs import ReachSpec
 from .trial import Trial
 
 __all__ = ["TrialRunner", "ReachRunner"]
@@ -60,18 +61,21 @@ class TrialRunner:
 
     ``trial_indices``: run only these of the config's trials (trial i still uses
     seed + i), as one shard of a run split over processes.
+    ``kind``: the experiment's setup builder and score; by default those registered
+    for ``exp.kind`` (``kinds.py``; the reach experiments when the config names none).
     """
 
     shardable = True   # its trials may run in separate processes (parallel.py)
 
     def __init__(self, cfg, out_dir: Path, writer_factory=None, checkpoint: bool | None = None,
-                 trial_indices=None):
+                 trial_indices=None, kind: ExperimentKind | None = None) -> None:
         torch.set_num_threads(int(cfg.get("torch_threads", 1)))
         self.cfg = cfg
         self.exp = cfg.exp
         self.out_dir = Path(out_dir)
         self.device = resolve_device(cfg.get("device", "cpu"))
-        self._check_counts()
+        checks.check_counts(cfg)
+        self.kind = kind if kind is not None else experiment_kind(self.exp.get("kind", DEFAULT_KIND))
         with config_context(f"robot.name={cfg.robot.name!r}"):
             self.robot = self.load_robot()
         use_config_kinematics(self.robot, cfg.robot)
@@ -121,90 +125,32 @@ class TrialRunner:
         self.observers: list = []
 
     # ------------------------------------------------- what a kind of experiment defines
-    def _check_counts(self) -> None:
-        """Counts that would make the protocol run forever or not at all, named before any setup."""
-        cfg, exp = self.cfg, self.exp
-        for key, value, least in (("trials", cfg.trials, 1), ("exp.rollouts", exp.rollouts, 1),
-                                  ("exp.max_batch", exp.get("max_batch", 64), 1),
-                                  ("rollouts_per_iteration", cfg.get("rollouts_per_iteration", 1), 1),
-                                  ("exp.n_initial", exp.get("n_initial", 1), 1)):
-            if value is None or int(value) < least:
-                raise ConfigError(f"{key}={value}: need at least {least}")
-
     def load_robot(self) -> Robot:
-        """``robot.name`` on the CPU (the setup is built there and moved to ``device`` after).
+        """``robot.name`` on the CPU (the setup is built there and moved to ``device`` after)."""
+        return make_robot(self.cfg.robot)
 
-        ``robot.ee_link`` (optional) replaces the robot's end-effector link; the
-        TCP offset is kept only for the robot's own end-effector link.
-        """
-        rc = self.cfg.robot
-        ee = rc.get("ee_link")
-        if rc.name == "urdf" and (rc.get("urdf") is None or (ee or rc.get("end_link")) is None):
-            raise ConfigError("robot=urdf needs robot.urdf=PATH and robot.end_link=LINK")
-        if rc.get("urdf") is not None:   # robot=urdf: any arm from its URDF (conf/robot/urdf.yaml)
-            k, tol = rc.get("spheres_per_link", 3), rc.get("max_excess")
-            with config_context(f"robot.spheres_per_link={k!r}, robot.max_excess={tol!r}"):
-                fit = FitOptions(spheres_per_link=k, max_excess=tol)
-            with config_context(f"robot.urdf={rc.urdf!r}"):
-                return Robot.from_urdf(rc.urdf, str(ee or rc.end_link), rc.get("base_link"),
-                                       tuple(rc.get("tcp_offset") or (0, 0, 0)), name=Path(str(rc.urdf)).stem,
-                                       q_home=None if rc.get("q_home") is None else list(rc.q_home),
-                                       sphere_fit=fit)
-        if ee is None or rc.name not in KNOWN_ROBOTS:
-            return Robot.load(rc.name)   # an unknown name raises, listing the known robots
-        spec = KNOWN_ROBOTS[rc.name]
-        with config_context(f"robot.ee_link={ee!r}"):
-            return Robot.from_urdf(spec["urdf"](), str(ee), spec.get("base_link"),
-                                   spec.get("tcp_offset", (0, 0, 0)) if ee == spec["end_link"] else (0, 0, 0),
-                                   name=rc.name, q_home=spec["q_home"], collision_spheres=spec.get("collision_spheres"),
-                                   off_chain_joint_positions=spec.get("off_chain_joint_positions"))
-
-    def make_sim(self, sim_kw: dict):
+    def make_sim(self, sim_kw: dict) -> Simulator:
         """The configured simulator; a differentiable learner always gets a differentiable KinematicSim
         (PyBullet has no gradients; on the YuMi arm its collision geometry is the same spheres)."""
         if self.differentiable:
             return KinematicSim(self.robot, self.setup.scene, dt=self.dt, differentiable=True)
         return make_sim(self.cfg.sim.name, self.robot, self.setup.scene, **sim_kw)
 
-    def make_policy(self, seed: int):
+    def make_policy(self, seed: int) -> Policy:
         return make_policy(self.cfg.policy, self.setup, seed)
 
     def check_start(self) -> None:
         """Refuse a scene whose obstacles already overlap the arm at the start configuration."""
-        scene, robot = self.setup.scene, self.robot
-        if not scene.obstacles or not robot.collision_spheres:
-            return
-        self.sim.reset(self.setup.q0.unsqueeze(0).clone())
-        clear = {k: float(v[0]) for k, v in self.sim.clearances().items()}
-        bad = {k: v for k, v in clear.items() if v < 0}
-        if not bad:
-            return
-        name = min(bad, key=bad.get)
-        # Which link: the robot's collision sphere deepest inside that obstacle.
-        c = robot.kinematics(self.setup.q0.unsqueeze(0)).sphere_centers()[0]
-        c = c @ quaternion_to_matrix(scene.base_orientation).to(c).T + torch.as_tensor(scene.base_position).to(c)
-        d = scene.obstacles[name].signed_distance(c) - robot.sphere_radii.to(c)
-        link = robot.collision_spheres[int(d.argmin())].link
-        raise ConfigError(f"obstacle {name!r} overlaps the robot at the start configuration: link {link!r} is "
-                          f"{-bad[name] * 1000:.1f} mm inside it; move the obstacle (exp.{name}) or the start "
-                          f"(exp.start_q)")
+        checks.check_start(self.setup, self.sim, self.robot)
 
     @property
     def solver_spec(self) -> dict:
         """The ``solver`` config minus ``damping``: the backend and its options (conf/solver/)."""
-        spec = {str(k): v for k, v in self.cfg.solver.items() if k != "damping"}
-        if not spec.get("backend"):
-            raise ConfigError("solver.backend is missing (proxsuite, daqp or naive)")
-        return spec
+        return checks.solver_spec(self.cfg.solver)
 
     def check_solver(self) -> None:
         """Build the configured cascade solver once, so that a bad option is named before any roll-out."""
-        spec = self.solver_spec
-        try:
-            make_solver(spec, float(self.cfg.solver.damping))
-        except (TypeError, ValueError) as e:
-            opts = sorted(k for k in spec if k != "backend")
-            raise ConfigError(f"solver={spec['backend']!r} with options {opts}: {e}") from e
+        checks.check_solver(self.solver_spec, float(self.cfg.solver.damping))
 
     def extra_state(self) -> dict:
         """A subclass's own state to checkpoint beside the trials (see ``load_extra_state``)."""
@@ -215,23 +161,18 @@ class TrialRunner:
         self.max_replay_error = float(state.get("max_replay_error", 0.0))
 
     def build_setup(self):
-        """The experiment's scene, hierarchy (with a policy slot) and kernel layout."""
-        return build_reach(ReachSpec.from_config(self.exp), self.robot, solver=self.solver_spec,
-                           damping=float(self.cfg.solver.damping))
+        """The experiment's scene, hierarchy (with a policy slot) and kernel layout: the kind's builder."""
+        return self.kind.build(self.exp, self.robot, solver=self.solver_spec, damping=float(self.cfg.solver.damping))
 
-    def score(self, batch):
-        """(d (B,), Q (B,T), R (B,), success (B,) bool) of a batch of roll-outs (eq. 8).
+    def score(self, batch: RolloutBatch) -> tuple[torch.Tensor, ...]:
+        """(d (B,), Q (B,T), R (B,), success (B,) bool) of a batch of roll-outs: the kind's score.
 
         d is the distance logged as ``final_distance``; success is the
         convergence test of a noise-free roll-out. Differentiable in the batch.
         """
-        d = (batch.final_ee - self.setup.target).norm(dim=1)
-        rw = self.exp.reward
-        r = reach_rewards(batch.qdot, d, float(rw.alpha1), float(rw.alpha2))
-        Q, R = returns(r, rw.returns)
-        return d, Q, R, d < float(self.exp.converge_tol)
+        return self.kind.score(self.setup, self.exp, batch)
 
-    def after_rollout(self, batch):
+    def after_rollout(self, batch: RolloutBatch) -> RolloutBatch:
         """Hook run on each chunk while the simulator still holds its final state (grasp: close and lift)."""
         return batch
 
@@ -318,16 +259,16 @@ class TrialRunner:
                 rows.append((t, _EVAL, Proposal(t.learner.theta, evaluates=True)))   # θ changed since its last one
             rows += [(t, _LEARN, p) for p in proposals]
         results = self._run_rows(rows)
-        for (t, _, _), (batch, b, *_r) in zip(rows, results):
+        for (t, _, _), (batch, b, *_r) in zip(rows, results, strict=True):
             t.min_clearance = min(t.min_clearance, batch.min_clearance[b].item())
             t.safety_slack = max(t.safety_slack, batch.safety_slack[b].item())
         # Evaluation first: a converged trial does not count the learning roll-out drawn beside it.
-        for (t, kind, _), (batch, b, d, Q, R, ok) in zip(rows, results):
+        for (t, kind, _), (batch, b, d, _Q, R, ok) in zip(rows, results, strict=True):
             if kind == _EVAL:
                 t.note_nan(batch.nan_step, b)
                 t.evaluated_updates = t.learner.n_updates
                 self._record_eval(t, batch, b, d, R, ok, writers)
-        for (t, kind, p), (batch, b, d, Q, R, ok) in zip(rows, results):
+        for (t, kind, p), (batch, b, d, Q, R, ok) in zip(rows, results, strict=True):
             if kind != _LEARN or t.done:
                 continue
             t.note_nan(batch.nan_step, b)
@@ -394,8 +335,8 @@ class TrialRunner:
         write_summary(self.out_dir, summary)
         return summary
 
-    def close(self):
+    def close(self) -> None:
         self.sim.close()
 
 
-ReachRunner = TrialRunner   # the reach experiments (Exp 1-3) are the runner's own setup
+ReachRunner = TrialRunner   # the reach experiments (Exp 1-3) are the kind it runs by default

@@ -201,7 +201,7 @@ class Checkpointer:
         if len(state["trials"]) != len(trials):
             raise CheckpointError(f"resume: {self.path} holds {len(state['trials'])} trials, the config asks "
                                   f"for {len(trials)}")
-        for t, rec in zip(trials, state["trials"]):
+        for t, rec in zip(trials, state["trials"], strict=True):
             for k, v in rec["scalars"].items():
                 setattr(t, k, v)
             for k in rec["lengths"]:
@@ -217,7 +217,7 @@ class Checkpointer:
             for t in trials:
                 for k, v in chunk[t.index].items():
                     getattr(t, k).extend(v)
-        for t, rec in zip(trials, state["trials"]):
+        for t, rec in zip(trials, state["trials"], strict=True):
             for k, n in rec["lengths"].items():
                 if len(getattr(t, k)) != n:
                     raise CheckpointError(f"resume: trial {t.index} {k} has {len(getattr(t, k))} entries in the "
