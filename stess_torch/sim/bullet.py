@@ -12,30 +12,20 @@ import contextlib
 import math
 import os
 import sys
-import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import numpy as np
 import pybullet as pb
 import torch
 
-from stess_torch.geometry import Box, Cylinder, Plane, Sphere, matrix_to_quaternion
 from stess_torch.sim import Simulator
-from stess_torch.sim.scene import Scene, SceneObject
-from stess_torch.spheres import _origin, resolve_mesh_path
+from stess_torch.sim.scene import Scene
 
 from ..errors import InputError
+from .bullet_bodies import add_objects, add_obstacle
+from .bullet_camera import DEFAULT_CAMERA, camera_image
+from .bullet_self_collision import add_drawn_parts, exclude, exclude_adjacent, touching
 
-_PALETTE = [
-    (0.85, 0.33, 0.10, 1.0),
-    (0.00, 0.45, 0.74, 1.0),
-    (0.47, 0.67, 0.19, 1.0),
-    (0.49, 0.18, 0.56, 1.0),
-    (0.93, 0.69, 0.13, 1.0),
-]
-
-DEFAULT_CAMERA = {"target": (0.3, -0.15, 0.3), "distance": 1.3, "yaw": 50.0, "pitch": -20.0, "fov": 60.0}
-
+__all__ = ["BulletSim", "DEFAULT_CAMERA"]
 
 @contextlib.contextmanager
 def _c_stdout_silenced():
@@ -52,17 +42,6 @@ def _c_stdout_silenced():
     finally:
         os.dup2(saved, fd)
         os.close(saved)
-
-
-def _z_to(axis) -> list[float]:
-    """Quaternion (x, y, z, w) turning the z axis onto unit ``axis`` (shapes are built along z)."""
-    a = np.asarray(axis, dtype=float)
-    c = float(a[2])
-    if c < -1 + 1e-12:  # opposite: any half turn about a horizontal axis
-        return [1.0, 0.0, 0.0, 0.0]
-    v = np.cross([0.0, 0.0, 1.0], a)
-    q = np.array([v[0], v[1], v[2], 1.0 + c])
-    return (q / np.linalg.norm(q)).tolist()
 
 
 def _off_chain_positions(robot) -> dict:
@@ -179,14 +158,14 @@ class BulletSim(Simulator):
             raise InputError(f"passive_positions names {unknown}; the passive joints are {self.passive_joint_names}")
         self._passive_start = [
             float(start[n]) if n in start else min(max(0.0, lo), hi)
-            for n, (lo, hi) in zip(self.passive_joint_names, self._passive_limits)
+            for n, (lo, hi) in zip(self.passive_joint_names, self._passive_limits, strict=True)
         ]
         self._worlds[0]["passive_target"] = list(self._passive_start)
-        self._setup_objects(self._worlds[0])
+        add_objects(self._worlds[0], self.scene.objects, self.urdf_path, self._passive_idx, self.finger_friction)
         self.reset(torch.as_tensor(robot.q_home, dtype=torch.float64))
         if self.self_collision:
-            self._home_pairs = self._touching(self._worlds[0])
-            self._exclude(self._worlds[0])
+            self._home_pairs = touching(self._worlds[0])
+            exclude(self._worlds[0], self._home_pairs)
 
     # --- building the worlds ----------------------------------------------
     def _add_world(self, gui: bool) -> None:
@@ -208,9 +187,9 @@ class BulletSim(Simulator):
                           baseOrientation=self.scene.base_orientation, useFixedBase=True, flags=flags, **kw)
         parts: list[int] = []
         if self.self_collision:
-            self._exclude_adjacent(rid, cid, set(self.robot.link_names))
-            parts = self._add_drawn_parts(rid, cid)
-        obstacles = {name: self._add_obstacle(cid, name, i, prim)
+            exclude_adjacent(rid, cid, set(self.robot.link_names))
+            parts = add_drawn_parts(rid, cid, self.robot, self.urdf_path, self.obstacle_margin)
+        obstacles = {name: add_obstacle(cid, name, i, prim, self.colors, self.extent, self.obstacle_margin)
                      for i, (name, prim) in enumerate(self.scene.obstacles.items())}
         if self.scene.target is not None:
             vis = pb.createVisualShape(pb.GEOM_SPHERE, radius=0.015, rgbaColor=(0.1, 0.8, 0.1, 0.8), **kw)
@@ -219,88 +198,9 @@ class BulletSim(Simulator):
         self._worlds.append({"cid": cid, "robot": rid, "obstacles": obstacles, "static_parts": parts,
                              "passive_target": list(self._passive_start) if self._worlds else []})
         if len(self._worlds) > 1:  # the first world's joints are mapped only after it exists
-            self._setup_objects(self._worlds[-1])
-            self._exclude(self._worlds[-1])
-
-    def _setup_objects(self, w: dict) -> None:
-        """Build the scene's dynamic objects in world ``w`` and roughen the fingers for them."""
-        cid = w["cid"]
-        links = {pb.getJointInfo(w["robot"], j, physicsClientId=cid)[12].decode(): j
-                 for j in range(pb.getNumJoints(w["robot"], physicsClientId=cid))}
-        w["objects"] = {}
-        for name, obj in self.scene.objects.items():
-            unknown = sorted(set(obj.no_contact_links) - set(links))
-            if unknown:
-                raise InputError(f"object {name!r}: no_contact_links {unknown} are not links of {self.urdf_path}")
-            body = self._add_object(cid, obj)
-            for link in obj.no_contact_links:
-                pb.setCollisionFilterPair(w["robot"], body, links[link], -1, 0, physicsClientId=cid)
-            w["objects"][name] = body
-        if self.scene.objects:
-            for j in self._passive_idx:
-                pb.changeDynamics(w["robot"], j, lateralFriction=self.finger_friction, physicsClientId=cid)
-
-    @staticmethod
-    def _add_object(cid: int, obj: SceneObject) -> int:
-        """A compound rigid body of the object's parts (boxes, spheres) at its start pose."""
-        kw = {"physicsClientId": cid}
-        types, half, radii, pos, orn = [], [], [], [], []
-        for prim in obj.parts.values():
-            if isinstance(prim, Box):
-                types.append(pb.GEOM_BOX)
-                half.append(prim.half_extents.tolist())
-                radii.append(0.0)
-                pos.append(prim.center.tolist())
-                orn.append(matrix_to_quaternion(prim.rotation))
-            else:
-                types.append(pb.GEOM_SPHERE)
-                half.append([0.0, 0.0, 0.0])
-                radii.append(prim.radius)
-                pos.append(prim.center.tolist())
-                orn.append([0.0, 0.0, 0.0, 1.0])
-        col = pb.createCollisionShapeArray(types, radii=radii, halfExtents=half, collisionFramePositions=pos,
-                                           collisionFrameOrientations=orn, **kw)
-        vis = pb.createVisualShapeArray(types, radii=radii, halfExtents=half, visualFramePositions=pos,
-                                        visualFrameOrientations=orn, rgbaColors=[list(obj.rgba)] * len(types), **kw)
-        body = pb.createMultiBody(baseMass=obj.mass, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
-                                  basePosition=list(obj.position), baseOrientation=list(obj.orientation), **kw)
-        pb.changeDynamics(body, -1, lateralFriction=obj.friction, **kw)
-        return body
-
-    def _add_obstacle(self, cid: int, name: str, index: int, prim) -> int:
-        kw = {"physicsClientId": cid}
-        rgba = self.colors.get(name, _PALETTE[index % len(_PALETTE)])
-        orn = [0.0, 0.0, 0.0, 1.0]
-        if isinstance(prim, Box):
-            h = prim.half_extents.tolist()
-            col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=h, **kw)
-            vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=h, rgbaColor=rgba, **kw)
-            pos, orn = prim.center.tolist(), matrix_to_quaternion(prim.rotation)
-        elif isinstance(prim, Sphere):
-            col = pb.createCollisionShape(pb.GEOM_SPHERE, radius=prim.radius, **kw)
-            vis = pb.createVisualShape(pb.GEOM_SPHERE, radius=prim.radius, rgbaColor=rgba, **kw)
-            pos = prim.center.tolist()
-        elif isinstance(prim, Cylinder):
-            length = 2 * self.extent
-            col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=prim.radius, height=length, **kw)
-            vis = pb.createVisualShape(pb.GEOM_CYLINDER, radius=prim.radius, length=length, rgbaColor=rgba, **kw)
-            pos, orn = prim.point.tolist(), _z_to(prim.axis.tolist())
-        elif isinstance(prim, Plane):
-            n = prim.normal.tolist()
-            # The collision plane is a true half-space; it is drawn as a thin square just below its surface.
-            col = pb.createCollisionShape(pb.GEOM_PLANE, planeNormal=[0, 0, 1], **kw)
-            thick = 1e-3
-            vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[self.extent, self.extent, thick],
-                                       visualFramePosition=[0, 0, -thick], rgbaColor=rgba, **kw)
-            pos, orn = (prim.offset * prim.normal).tolist(), _z_to(n)
-        else:  # Scene validates types; this guards against a new primitive without a body
-            raise InputError(f"obstacle {name!r}: BulletSim cannot build a {type(prim).__name__}")
-        body = pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
-                                  basePosition=pos, baseOrientation=orn, **kw)
-        # Bullet rounds convex shapes by a collision margin (boxes: edges off by up to ~0.7 mm);
-        # with none, clearances are the primitives' exact signed distances.
-        pb.changeDynamics(body, -1, collisionMargin=self.obstacle_margin, **kw)
-        return body
+            add_objects(self._worlds[-1], self.scene.objects, self.urdf_path, self._passive_idx,
+                        self.finger_friction)
+            exclude(self._worlds[-1], self._home_pairs)
 
     def _map_joints(self) -> None:
         w = self._worlds[0]
@@ -361,12 +261,12 @@ class BulletSim(Simulator):
         q, _ = self._batched(q0, "q0", None)
         self.limit_excess = self._check_limits(q, "reset")
         self._resize(q.shape[0])
-        for w, row in zip(self._worlds, q.tolist()):
-            for j, v in zip(self._joint_idx, row):
+        for w, row in zip(self._worlds, q.tolist(), strict=True):
+            for j, v in zip(self._joint_idx, row, strict=True):
                 pb.resetJointState(w["robot"], j, v, targetVelocity=0.0, physicsClientId=w["cid"])
             # A new roll-out starts with the fingers where they started (open) and the objects back in place.
             w["passive_target"] = list(self._passive_start)
-            for j, v in zip(self._passive_idx, w["passive_target"]):
+            for j, v in zip(self._passive_idx, w["passive_target"], strict=True):
                 pb.resetJointState(w["robot"], j, v, targetVelocity=0.0, physicsClientId=w["cid"])
             for name, body in w.get("objects", {}).items():
                 obj = self.scene.objects[name]
@@ -381,7 +281,7 @@ class BulletSim(Simulator):
     def step(self, qdot) -> torch.Tensor:
         """Command joint velocities qdot (B,n) (or (n,) when B = 1) for dt; returns the measured q, same rank."""
         qd, unbatched = self._batched(qdot, "qdot", self.batch_size)
-        for w, row in zip(self._worlds, qd.tolist()):
+        for w, row in zip(self._worlds, qd.tolist(), strict=True):
             self._command(w, row)
             for _ in range(self.substeps):
                 pb.stepSimulation(physicsClientId=w["cid"])
@@ -414,7 +314,7 @@ class BulletSim(Simulator):
             if (o < lo - 1e-12).any() or (o > hi + 1e-12).any():
                 raise InputError(f"opening {o.tolist()} outside the limits [{lo}, {hi}] "
                                  f"of {self.passive_joint_names[g]!r}")
-        for w, val in zip(self._worlds, o.expand(self.batch_size).tolist()):
+        for w, val in zip(self._worlds, o.expand(self.batch_size).tolist(), strict=True):
             for g in self._gripper:
                 w["passive_target"][g] = val
             self._hold_passive(w)
@@ -467,131 +367,6 @@ class BulletSim(Simulator):
                 out.append((links[p[3]], name, float(p[8])))
         return out
 
-    @staticmethod
-    def _exclude_adjacent(rid: int, cid: int, chain_links: set[str]) -> None:
-        """No self-collision between a link and its nearest ancestor that has collision geometry: PyBullet
-        excludes only the parent, and a link with no geometry between (panda_link8 between panda_link7
-        and panda_hand) would leave two links that touch by construction pressing on each other.
-        Nor between links off the chain that hang from the same chain link (the two fingers): the
-        controller holds them as one rigid part (open), so it can neither see nor avoid their contact."""
-        def has_shape(i):
-            return bool(pb.getCollisionShapeData(rid, i, physicsClientId=cid))
-
-        def info(i):
-            return pb.getJointInfo(rid, i, physicsClientId=cid)
-
-        hosts: dict[int, list[int]] = {}
-        for i in range(pb.getNumJoints(rid, physicsClientId=cid)):
-            parent = info(i)[16]
-            while parent >= 0 and not has_shape(parent):
-                parent = info(parent)[16]
-            pb.setCollisionFilterPair(rid, rid, i, parent, 0, physicsClientId=cid)
-            if info(i)[12].decode() not in chain_links:
-                host = info(i)[16]
-                while host >= 0 and info(host)[12].decode() not in chain_links:
-                    host = info(host)[16]
-                hosts.setdefault(host, []).append(i)
-        for group in hosts.values():
-            for a in group:
-                for b in group:
-                    if a < b:
-                        pb.setCollisionFilterPair(rid, rid, a, b, 0, physicsClientId=cid)
-
-    def _add_drawn_parts(self, rid: int, cid: int) -> list[int]:
-        """Static bodies for the robot's static links that the URDF draws but does not collide (YuMi's body
-        and base), built from their ``<visual>`` geometry; returns their body ids.
-
-        These are the links whose visuals ``Robot`` fits its ``static_spheres`` to, the obstacles of the
-        self-collision level: without them PyBullet could not see the arm strike its own torso. They are
-        separate bodies, so the arm–obstacle clearances stay the arm's own. A robot link whose nearest
-        ancestor with geometry is such a link (the YuMi's first link on the body) never counts against it,
-        as ``SelfClearance`` pairs no adjacent links."""
-        kw = {"physicsClientId": cid}
-        static = {s.link for s in getattr(self.robot, "static_spheres", [])}
-        if not static:
-            return []
-        links = {lk.get("name"): lk for lk in ET.parse(self.urdf_path).getroot().findall("link")}
-        drawn = {n for n in static if n in links and not links[n].findall("collision") and links[n].findall("visual")}
-        if not drawn:
-            return []
-        index = {pb.getBodyInfo(rid, **kw)[0].decode(): -1}
-        parent = {}
-        for j in range(pb.getNumJoints(rid, **kw)):
-            info = pb.getJointInfo(rid, j, **kw)
-            index[info[12].decode()] = j
-            parent[j] = info[16]
-        bodies, by_link = [], {}
-        for name in sorted(drawn):
-            j = index[name]
-            if j < 0:   # the base's reported pose is its inertial frame: undo the inertial offset
-                com_p, com_q = pb.getBasePositionAndOrientation(rid, **kw)
-                ip, iq = pb.getDynamicsInfo(rid, -1, **kw)[3:5]
-                lp, lq = pb.multiplyTransforms(com_p, com_q, *pb.invertTransform(ip, iq))
-            else:
-                lp, lq = pb.getLinkState(rid, j, computeForwardKinematics=True, **kw)[4:6]
-            for vis in links[name].findall("visual"):
-                col = self._visual_shape(vis, name, cid)
-                T = _origin(vis)   # the URDF origin convention the sphere fit uses
-                vp, vq = pb.multiplyTransforms(lp, lq, T[:3, 3].tolist(), matrix_to_quaternion(torch.as_tensor(T[:3, :3])))
-                body = pb.createMultiBody(baseMass=0, baseCollisionShapeIndex=col, baseVisualShapeIndex=-1,
-                                          basePosition=vp, baseOrientation=vq, **kw)
-                pb.changeDynamics(body, -1, collisionMargin=self.obstacle_margin, **kw)
-                bodies.append(body)
-                by_link.setdefault(j, []).append(body)
-        # adjacency as the self-collision level reads it: a link's nearest ancestor with geometry
-        for i in range(pb.getNumJoints(rid, **kw)):
-            a = parent[i]
-            while a >= 0 and a not in by_link and not pb.getCollisionShapeData(rid, a, **kw):
-                a = parent[a]
-            for body in by_link.get(a, []):
-                pb.setCollisionFilterPair(rid, body, i, -1, 0, **kw)
-        return bodies
-
-    @staticmethod
-    def _touching(w: dict) -> list[tuple[int, int, int]]:
-        """(link a, body b, link b) pairs PyBullet finds in contact at home (the robot is there now): built
-        to touch (the YuMi's wrist link 5 and gripper, across the short link 7 that has no geometry).
-        Counting them would report a contact in every roll-out that no controller could avoid;
-        ``SelfClearance`` keeps such a pair from going deeper than at home, which PyBullet's contact
-        points cannot tell from touching, so the pair is left out of the count."""
-        cid, rid = w["cid"], w["robot"]
-        pb.performCollisionDetection(physicsClientId=cid)
-        out = {(p[3], rid, p[4]) for p in pb.getContactPoints(rid, rid, physicsClientId=cid)}
-        for b in w["static_parts"]:
-            out |= {(p[3], b, -1) for p in pb.getContactPoints(rid, b, physicsClientId=cid)}
-        # as indices into this world's bodies, so every later world excludes the same pairs
-        parts = {b: i for i, b in enumerate(w["static_parts"])}
-        return sorted((a, -1 if b == rid else parts[b], lb) for a, b, lb in out)
-
-    def _exclude(self, w: dict) -> None:
-        """Switch off, in world ``w``, the self-collision pairs that touch at home (``_touching``)."""
-        for a, part, lb in self._home_pairs:
-            other = w["robot"] if part < 0 else w["static_parts"][part]
-            pb.setCollisionFilterPair(w["robot"], other, a, lb, 0, physicsClientId=w["cid"])
-
-    def _visual_shape(self, vis: ET.Element, link: str, cid: int) -> int:
-        """A collision shape of one ``<visual>`` element's geometry (box, sphere, cylinder or mesh)."""
-        kw = {"physicsClientId": cid}
-        geo = vis.find("geometry")
-        kind = geo[0] if geo is not None and len(geo) else None
-        if kind is None:
-            raise InputError(f"{Path(self.urdf_path).name}: link {link!r}: a <visual> without geometry")
-        if kind.tag == "box":
-            return pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[float(v) / 2 for v in kind.get("size").split()], **kw)
-        if kind.tag == "sphere":
-            return pb.createCollisionShape(pb.GEOM_SPHERE, radius=float(kind.get("radius")), **kw)
-        if kind.tag == "cylinder":
-            return pb.createCollisionShape(pb.GEOM_CYLINDER, radius=float(kind.get("radius")),
-                                           height=float(kind.get("length")), **kw)
-        if kind.tag == "mesh":
-            f = resolve_mesh_path(kind.get("filename", ""), Path(self.urdf_path))
-            if f is None:
-                raise InputError(f"{Path(self.urdf_path).name}: link {link!r}: visual mesh "
-                                 f"{kind.get('filename')!r} not found")
-            scale = [float(v) for v in (kind.get("scale") or "1 1 1").split()]
-            return pb.createCollisionShape(pb.GEOM_MESH, fileName=str(f), meshScale=scale, **kw)
-        raise InputError(f"{Path(self.urdf_path).name}: link {link!r}: cannot collide a <{kind.tag}> visual")
-
     def self_contacts(self) -> torch.Tensor:
         """(B,) number of contact points of the robot with itself after the last step, its drawn-only
         static links included (0 unless built with ``self_collision=True``; a link and its parent never
@@ -603,27 +378,11 @@ class BulletSim(Simulator):
 
     # --- output ----------------------------------------------------------------
     def render(self, width: int = 320, height: int = 240, camera: dict | None = None, index: int = 0) -> np.ndarray:
-        """RGB image (height, width, 3) uint8 of world ``index`` (software renderer: no display needed).
-
-        ``camera``: keys of :data:`DEFAULT_CAMERA` (target, distance, yaw, pitch,
-        fov in degrees) to override, or ``{"view": 16 floats, "projection": 16 floats}``.
-        """
+        """RGB image (height, width, 3) uint8 of world ``index``; ``camera`` overrides keys of :data:`DEFAULT_CAMERA`
+        (target, distance, yaw, pitch, fov in degrees) or gives ``{"view": 16 floats, "projection": 16 floats}``."""
         if not 0 <= index < self.batch_size:
             raise InputError(f"index must be in [0, {self.batch_size}), got {index}")
-        cam = dict(DEFAULT_CAMERA, **(camera or {}))
-        unknown = sorted(set(cam) - set(DEFAULT_CAMERA) - {"view", "projection"})
-        if unknown:
-            raise InputError(f"unknown camera keys {unknown}; use {sorted(DEFAULT_CAMERA)} or view/projection")
-        cid = self._worlds[index]["cid"]
-        view = cam.get("view") or pb.computeViewMatrixFromYawPitchRoll(
-            cameraTargetPosition=cam["target"], distance=cam["distance"], yaw=cam["yaw"], pitch=cam["pitch"],
-            roll=0.0, upAxisIndex=2, physicsClientId=cid)
-        proj = cam.get("projection") or pb.computeProjectionMatrixFOV(
-            fov=cam["fov"], aspect=width / height, nearVal=0.01, farVal=20.0, physicsClientId=cid)
-        img = pb.getCameraImage(int(width), int(height), viewMatrix=view, projectionMatrix=proj,
-                                renderer=pb.ER_TINY_RENDERER, physicsClientId=cid)
-        rgba = np.asarray(img[2], dtype=np.uint8).reshape(int(height), int(width), 4)
-        return np.ascontiguousarray(rgba[..., :3])
+        return camera_image(self._worlds[index]["cid"], width, height, camera)
 
     def close(self) -> None:
         """Disconnect every physics client; idempotent."""
