@@ -16,10 +16,11 @@ from omegaconf import OmegaConf
 import stess_torch
 from stess_torch.cli.replay import load_run, replay_reach
 from stess_torch.errors import InputError
-from stess_torch.runs.run import run_experiment
 from stess_torch.robot import Robot
+from stess_torch.runs.run import run_experiment
 from stess_torch.sim import BulletSim
-from stess_torch.sim.scene import Scene, resolve_urdf
+from stess_torch.sim.scene import Scene
+from stess_torch.sim.scene_robot import resolve_urdf
 
 ROOT = Path(__file__).resolve().parents[1]
 FINGERS = ("gripper_r_joint", "gripper_r_joint_m")

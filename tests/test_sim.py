@@ -10,7 +10,7 @@ import torch
 from stess_torch.geometry import Box, Cylinder, Plane, Sphere, quaternion_to_matrix
 from stess_torch.robot import Robot
 from stess_torch.sim import BulletSim, JointLimitError, KinematicSim, Scene, Simulator, make_sim
-from stess_torch.sim.scene import resolve_urdf
+from stess_torch.sim.scene_robot import resolve_urdf
 
 DT = 0.02
 

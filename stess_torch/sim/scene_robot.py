@@ -1,0 +1,151 @@
+"""The robot a scene records and rebuilds: its URDF by package and resource, chain, off-chain joint values.
+
+scene.json names the URDF by package and resource so that it resolves after a
+wheel install (``urdf_entry``, ``resolve_urdf``); ``load_robot`` rebuilds the
+robot from what the file recorded and ``check_robot`` refuses another one.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path, PurePosixPath
+from typing import TYPE_CHECKING
+
+import torch
+
+from stess_torch.spheres import FitOptions
+
+from ..errors import InputError
+
+if TYPE_CHECKING:   # robot.py is imported lazily: building a Scene needs no URDF machinery
+    from stess_torch.robot import Robot
+
+    from .scene import Scene
+
+__all__ = ["REPO_ROOT", "urdf_entry", "resolve_urdf", "off_chain_of", "rebuild_keys", "load_robot", "check_robot"]
+
+# Older scene.json files stored URDF paths relative to the checkout (the folder above the package).
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def _package_roots() -> dict[str, Path]:
+    """The packages a scene.json may name a URDF in, and where they are installed.
+
+    A fixed list: resolving a file must not import whatever package a foreign file names.
+    """
+    roots = {"stess_torch": Path(__file__).resolve().parents[1]}
+    try:
+        import pybullet_data
+
+        roots["pybullet_data"] = Path(pybullet_data.getDataPath()).resolve()
+    except ImportError:  # only the Panda and the iiwa need it
+        pass
+    return roots
+
+
+def urdf_entry(path) -> str | dict:
+    """scene.json's form of a URDF path: package + resource inside a known package, else absolute."""
+    urdf = Path(path).resolve()
+    for package, root in _package_roots().items():
+        if urdf.is_relative_to(root):
+            return {"package": package, "resource": urdf.relative_to(root).as_posix()}
+    return str(urdf)
+
+
+def resolve_urdf(entry: str | dict) -> Path:
+    """The file a scene.json ``robot.urdf`` entry names (see :func:`urdf_entry`); InputError if none."""
+    if isinstance(entry, dict):
+        package, resource = entry.get("package"), entry.get("resource")
+        roots = _package_roots()
+        if package not in roots:
+            raise InputError(f"scene.json robot.urdf: package {package!r} is not one of {sorted(roots)}")
+        rel = PurePosixPath(str(resource or ""))
+        if not resource or rel.is_absolute() or ".." in rel.parts:
+            raise InputError(f"scene.json robot.urdf: resource {resource!r} must be a path inside {package}")
+        path = roots[package] / rel
+    elif isinstance(entry, str) and entry:
+        path = Path(entry) if Path(entry).is_absolute() else REPO_ROOT / entry   # older files: checkout-relative
+    else:
+        raise InputError(f"scene.json robot.urdf must be a path or {{package, resource}}, got {entry!r}")
+    if not path.is_file():
+        raise InputError(f"scene.json robot.urdf {entry!r}: no file at {path}")
+    return path
+
+
+def off_chain_of(robot) -> dict[str, float]:
+    """The off-chain joint values ``robot`` holds (a robot without the attribute: its built-in ones)."""
+    pos = getattr(robot, "off_chain_joint_positions", None)
+    if pos is None:
+        from stess_torch.robot import KNOWN_ROBOTS
+
+        pos = KNOWN_ROBOTS.get(getattr(robot, "name", None), {}).get("off_chain_joint_positions") or {}
+    return {str(k): float(v) for k, v in pos.items()}
+
+
+def rebuild_keys(robot) -> dict:
+    """What rebuilds a robot that is not built in exactly: its q_home and its sphere fit options
+    (a built-in robot brings its own)."""
+    from dataclasses import asdict
+
+    from stess_torch.robot import KNOWN_ROBOTS
+
+    if getattr(robot, "name", None) in KNOWN_ROBOTS:
+        return {}
+    out = {}
+    if getattr(robot, "q_home", None) is not None:
+        out["q_home"] = [float(v) for v in robot.q_home.tolist()]
+    if getattr(robot, "sphere_fit", None) is not None:
+        out["sphere_fit"] = asdict(robot.sphere_fit)
+    return out
+
+
+def load_robot(scene: Scene, dtype: torch.dtype = torch.float64) -> Robot:
+    """The robot this scene recorded: same URDF, chain, TCP and off-chain joint values.
+
+    A built-in robot (``KNOWN_ROBOTS``) keeps its own q_home and collision
+    spheres; keys an older scene.json lacks fall back to the built-in ones
+    (``Robot.load``). Another robot needs its URDF and ``ee_link`` recorded.
+    """
+    from stess_torch.robot import KNOWN_ROBOTS, Robot
+
+    spec = KNOWN_ROBOTS.get(scene.robot_name)
+    if spec is None:
+        if scene.urdf is None or scene.ee_link is None:
+            raise InputError(f"scene.json: robot {scene.robot_name!r} is not built in "
+                             f"({sorted(KNOWN_ROBOTS)}) and needs robot.urdf and robot.ee_link to be rebuilt")
+        urdf, extra = resolve_urdf(scene.urdf), {"q_home": scene.q_home}
+        if scene.sphere_fit is not None:
+            try:
+                extra["sphere_fit"] = FitOptions(**scene.sphere_fit)
+            except TypeError as e:
+                raise InputError(f"scene.json robot.sphere_fit {scene.sphere_fit}: {e}") from None
+    else:
+        try:
+            urdf = resolve_urdf(scene.urdf) if scene.urdf is not None else spec["urdf"]()
+        except InputError:
+            if not isinstance(scene.urdf, str) or Path(scene.urdf).is_absolute():
+                raise
+            urdf = spec["urdf"]()   # an older, checkout-relative entry: the installed built-in file
+        extra = {"q_home": spec["q_home"], "collision_spheres": spec.get("collision_spheres"),
+                 "base_link": spec.get("base_link")}
+    ee = scene.ee_link or (spec["end_link"] if spec else None)
+    if scene.tcp_offset is not None:
+        tcp = scene.tcp_offset
+    else:
+        tcp = spec.get("tcp_offset", (0, 0, 0)) if spec and ee == spec["end_link"] else (0, 0, 0)
+    off = scene.off_chain_joint_positions
+    if off is None:
+        off = spec.get("off_chain_joint_positions") if spec else None
+    robot = Robot.from_urdf(urdf, ee, extra.pop("base_link", None), tcp, name=scene.robot_name,
+                            off_chain_joint_positions=off, dtype=dtype, **extra)
+    check_robot(scene, robot)
+    return robot
+
+
+def check_robot(scene: Scene, robot) -> None:
+    """Raise if ``robot`` is not the robot this scene was made (or recorded) for."""
+    if robot.name != scene.robot_name:
+        raise InputError(f"scene is for robot {scene.robot_name!r}, got robot {robot.name!r}")
+    if scene.joint_names is not None and list(scene.joint_names) != list(robot.joint_names):
+        raise InputError(
+            f"scene.json joint_names {list(scene.joint_names)} differ from robot.joint_names {list(robot.joint_names)}"
+        )
