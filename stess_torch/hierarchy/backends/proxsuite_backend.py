@@ -8,6 +8,8 @@ A reduced level (see base.py) becomes, in x = (z, w_I):
 Equality rows of the level are folded into the cost (w_E = M_E z - b_E exactly),
 so only inequality rows carry a slack variable; all constraints are box rows
 l <= Cx <= u (no equality block: the frozen equalities were eliminated).
+The packing is ``proxsuite_pack.py``; the checks and rescues of the answers
+(complementarity, certified active set, DAQP, polish) ``proxsuite_answers.py``.
 
 Accuracy: the q̇ directions no row acts on have curvature ``damping`` only, so
 a dual residual ε moves q̇ by ε/damping. eps_abs = 1e-11 keeps that below
@@ -53,15 +55,16 @@ primal-dual anyway (fewer rows: the YuMi's levels) stay in the batch, as before.
 from __future__ import annotations
 
 import numbers
-from functools import lru_cache
+from functools import cache
 
-import daqp
 import numpy as np
 import proxsuite
 
 from ...errors import InputError
-from .active_set import multiplier_gaps, polish, polish_one
-from .base import CascadeBackend, ReducedLevel, SolverError
+from .active_set import multiplier_gaps
+from .base import CascadeBackend, ReducedLevel
+from .proxsuite_answers import certify, complementary, exact, polish_answers
+from .proxsuite_pack import LevelPacking
 
 __all__ = ["ProxsuiteBackend"]
 
@@ -95,7 +98,7 @@ DEFAULT_SETTINGS = {
 }
 
 
-@lru_cache(maxsize=None)
+@cache
 def batch_factorizes_primal_dual(n: int, n_in: int) -> bool:
     """Whether ProxSuite's automatic choice, which ``BatchQP.init_qp_in_place`` takes, factorizes
     a QP of n variables and n_in rows the primal-dual way (asked of a QP of that shape, once)."""
@@ -146,7 +149,7 @@ class ProxsuiteBackend(CascadeBackend):
                                   guess_active_set=guess_active_set, warm_start=warm_start, num_threads=num_threads,
                                   parallel_min=parallel_min, polish=polish, exact_fallback=exact_fallback, **settings)
         self.warm_start = bool(warm_start)
-        # Exact KKT solve at the active set of every answer: repeatable bit for bit (see _polish).
+        # Exact KKT solve at the active set of every answer: repeatable bit for bit (proxsuite_answers.py).
         self.polish = bool(polish)
         self.polish_misses = 0   # answers whose active set failed the KKT checks (ProxSuite's x kept)
         self.complementarity_tol = 1e-9   # |z|·distance to its bound, checked on every answer
@@ -165,7 +168,7 @@ class ProxsuiteBackend(CascadeBackend):
         self._mu_defaults = tuple(float(self.settings.get(k, getattr(defaults, k)))
                                   for k in ("default_mu_eq", "default_mu_in"))
         self._levels: dict[int, _LevelBatch] = {}
-        self._buffers: dict[tuple, tuple] = {}   # packing buffers per (level, k, sizes)
+        self._packing = LevelPacking(self.damping)
         # compiled=True: the level loop in C++ (compiled_cascade.py); ``fallbacks`` counts the
         # elements it handed back to a Python re-solve.
         self.compiled = bool(compiled)
@@ -179,7 +182,7 @@ class ProxsuiteBackend(CascadeBackend):
     def reset(self) -> None:
         super().reset()
         self._levels.clear()
-        self._buffers.clear()
+        self._packing.clear()
         if self._compiled is not None:
             self._compiled.reset()
 
@@ -189,55 +192,18 @@ class ProxsuiteBackend(CascadeBackend):
         self.solves += 1
         return self._compiled.solve(self, As, los, ups)
 
-    def python_twin(self) -> "ProxsuiteBackend":
+    def python_twin(self) -> ProxsuiteBackend:
         """A fresh (cold) Python backend with this one's options: what re-solves the elements
         the compiled loop flags."""
         return ProxsuiteBackend(**self._twin_options)
 
-    # -- packing ---------------------------------------------------------------
-    def _pack(self, prob: ReducedLevel, sel, eq: np.ndarray, ineq: np.ndarray):
-        """Stacked (H, g, C, l, u) for the elements ``sel`` (None: all) sharing one
-        row pattern (``eq``/``ineq`` flags of this level's rows).
+    # -- packing (proxsuite_pack.py) ---------------------------------------------
+    def _pack(self, prob: ReducedLevel, sel, eq: np.ndarray, ineq: np.ndarray) -> tuple:
+        """Stacked (H, g, C, l, u) for the elements ``sel`` (None: all) sharing one row pattern."""
+        return self._packing.pack(prob, sel, eq, ineq)
 
-        H is None when it does not depend on the data (no equality rows): the QP
-        keeps its own. Constant blocks live in cached buffers; without slack rows
-        C, l, u are views of the frozen rows as given."""
-        r, f = prob.r, prob.f
-        m = prob.C.shape[1] - f
-        ne, mi = int(np.count_nonzero(eq)), int(np.count_nonzero(ineq))
-        Cs = prob.C if sel is None else prob.C[sel]
-        los = prob.lo if sel is None else prob.lo[sel]
-        his = prob.hi if sel is None else prob.hi[sel]
-        c = prob.c if sel is None else prob.c[sel]
-        k = Cs.shape[0]
-        nv = r + mi
-        key = (prob.level, k, r, f, mi)
-        buf = self._buffers.get(key)
-        if buf is None:
-            d = np.concatenate([np.full(r, self.damping), np.ones(mi)])
-            H0 = np.zeros((k, nv, nv))
-            H0[:, np.arange(nv), np.arange(nv)] = d
-            C0 = np.zeros((k, f + mi, nv))
-            C0[:, np.arange(f, f + mi), np.arange(r, nv)] = -1.0
-            buf = self._buffers[key] = (H0, H0.copy(), np.zeros((k, nv)), C0)
-        H0, H, g, C = buf
-        if ne == 0:
-            H = None
-            g[:, :r] = c
-        else:
-            Me = Cs[:, f:] if ne == m else Cs[:, f:][:, eq]
-            be = los[:, f:] if ne == m else los[:, f:][:, eq]
-            MeT = Me.transpose(0, 2, 1)
-            np.matmul(MeT, Me, out=H[:, :r, :r])
-            H[:, :r, :r] += H0[:, :r, :r]
-            np.subtract(c, np.matmul(MeT, be[:, :, None])[:, :, 0], out=g[:, :r])
-        if mi == 0:
-            return H, g, Cs[:, :f], los[:, :f], his[:, :f]
-        C[:, :, :r] = Cs if mi == m else np.concatenate([Cs[:, :f], Cs[:, f:][:, ineq]], axis=1)
-        if mi == m:
-            return H, g, C, los, his
-        keep = np.concatenate([np.ones(f, bool), ineq])
-        return H, g, C, los[:, keep], his[:, keep]
+    def _full_H(self, H, r: int, nv: int) -> np.ndarray:
+        return self._packing.full_H(H, r, nv)
 
     @staticmethod
     def _new_qp(lb: _LevelBatch, b: int, n: int, n_in: int):
@@ -390,91 +356,19 @@ class ProxsuiteBackend(CascadeBackend):
             self._polish(answers, r, z)
         return z, iters
 
-    def _polish(self, answers, r, z):
-        """Replace each answer by the exact optimum at the active set it identifies (active_set.polish).
+    # -- answers checked, rescued, polished (proxsuite_answers.py) ---------------
+    def _polish(self, answers: list, r: int, z: np.ndarray) -> None:
+        self.polish_misses += polish_answers(answers, r, z, self.kkt_tol, self._full_H)
 
-        ProxSuite's vectorized builds (AVX2, AVX-512; the package loads the best one) return
-        answers that differ by up to 1e-13 with where the QP's workspace lies in memory: the
-        same arrays, fresh QP objects, give two different answers; the SSE2 build does not
-        (scripts/proxsuite_repeatability.py). Along a roll-out such bits grow (the RBF's most
-        active kernel flips), so identical runs gave different results. The active set does
-        not move with those bits, and the KKT point at it is computed here by numpy alone:
-        the same inputs give the same answer. It is also exact, not eps_abs-accurate. An
-        answer whose set fails the checks (a degenerate row, say) keeps ProxSuite's x.
-        """
-        if len(answers) == 1:   # B=1 and small levels: no stacking (half the cost)
-            i, Hj, g, C, lo, hi, x, y, gaps = answers[0]
-            xp, ok = polish_one(self._full_H(Hj, r, len(g)), g, C, lo, hi, x, y, self.kkt_tol, gaps=gaps)
-            if ok:
-                z[i] = xp[:r]
-            else:
-                self.polish_misses += 1
-            return
-        by_shape: dict[tuple, list] = {}
-        for a in answers:
-            by_shape.setdefault((len(a[2]), len(a[4])), []).append(a)
-        for (nv, _), grp in by_shape.items():
-            H = np.stack([self._full_H(a[1], r, nv) for a in grp])
-            g, C, lo, hi, x, y = (np.stack([a[j] for a in grp]) for j in range(2, 8))
-            xp, ok = polish(H, g, C, lo, hi, x, y, self.kkt_tol)
-            self.polish_misses += int(len(grp) - np.count_nonzero(ok))
-            for a, xa, good in zip(grp, xp, ok):
-                if good:
-                    z[a[0]] = xa[:r]
+    def _certify(self, H, g, C, lo, hi, res) -> np.ndarray | None:
+        x = certify(H, g, C, lo, hi, res, self.kkt_tol)
+        self.certified += x is not None
+        return x
 
-    def _certify(self, H, g, C, lo, hi, res):
-        """The exact optimum at the active set of an answer that failed ``_complementary``, or None
-        when that set fails the KKT checks (active_set.polish_one).
-
-        Seen on a Panda Exp 3 level with the self-clearance rows (H's diagonal 1e-4..5e-2, g ~1e-5):
-        ProxQP at eps_abs 1e-11 stalls, at 1e-9 it is "solved" with a 2e-9 multiplier on a row with
-        no upper bound. That multiplier is the tolerance's noise; the held set the other multipliers
-        give passes stationarity, feasibility and the signs, so the point is the optimum (2e-17
-        from DAQP's), and a certified optimum needs no other check.
-        """
-        xp, ok = polish_one(H, g, C, lo, hi, res.x, res.z, self.kkt_tol)
-        if not ok:
-            return None
-        self.certified += 1
-        return xp
-
-    def _exact(self, H, g, C, lo, hi, level: int, b: int, info):
-        """DAQP's answer where ProxQP gave none. A Panda Exp 3 movement level under the
-        self-clearance rows once took ProxQP 134,337 inner iterations (1.2 s; its primal
-        factorization, which such shapes no longer get: module doc, "Factorization"); DAQP, an
-        active-set method, lands on that vertex in 4. Raises ``SolverError`` when DAQP fails too."""
-        x, flag = None, "off"
-        if self.exact_fallback:
-            x, _, flag, _ = daqp.solve(H, g, C, hi, lo, np.zeros(len(lo), dtype=np.int32))
-        if flag not in (1, 2):
-            raise SolverError(level, b, info.status.name, self.name,
-                              f"{info.iter} iterations, primal residual {info.pri_res:.2e}, dual residual "
-                              f"{info.dua_res:.2e}; DAQP's fallback exit flag {flag}")
+    def _exact(self, H, g, C, lo, hi, level: int, b: int, info) -> np.ndarray:
+        x = exact(H, g, C, lo, hi, level, b, info, self.name, self.exact_fallback)
         self.exact += 1
-        return np.asarray(x)
+        return x
 
-    def _complementary(self, res, C, l, u, gaps=None) -> bool:
-        """Whether every multiplier of ``res`` belongs to a bound its row is at (capped distance × |z|).
-
-        ProxQP has been seen to return, with status "solved" and a duality gap of
-        1e-11, a warm-started point whose multiplier on a row at its upper bound
-        had the lower bound's sign (|z| 5e-6, the row 14 away from that bound):
-        1e-2 from the optimum. Such an answer gets the cold retries.
-        """
-        z = res.z
-        if not len(z):
-            return True
-        # how far each row is from the bound its multiplier belongs to (the polish reads the same gaps)
-        gap = (gaps if gaps is not None else multiplier_gaps(C, l, u, res.x, z))[2]
-        # Capped at 1: an infinite distance times a 1e-90 multiplier is no violation. NaN fails.
-        return float(np.max(np.abs(z) * np.minimum(gap, 1.0))) <= self.complementarity_tol
-
-    def _full_H(self, H, r, nv):
-        """H for init(): the constant diag(damping·I, I) when the pack left it out (cached: read only)."""
-        if H is not None:
-            return H
-        key = ("H", r, nv)
-        D = self._buffers.get(key)
-        if D is None:
-            D = self._buffers[key] = np.diag(np.concatenate([np.full(r, self.damping), np.ones(nv - r)]))
-        return D
+    def _complementary(self, res, C, l, u, gaps=None) -> bool:  # noqa: E741 (ProxQP's l, u)
+        return complementary(res, C, l, u, self.complementarity_tol, gaps)
