@@ -25,7 +25,7 @@ stored ε is always taken relative to the *current* θ. Weights:
 An update whose K best are the very roll-outs of the previous update is
 skipped: θ is then already their weighted mean (the update's fixed point), and
 recomputing it would only add rounding. ``n_updates`` counts the updates that
-ran, and the runner evaluates θ only after one (experiments/runner.py).
+ran, and the runner evaluates θ only after one (runs/runner.py).
 
 Noise level. β = 1 while fewer than ``n_initial`` roll-outs have been told (so
 the initial roll-outs are all drawn around the initial θ, 0 for an RBF);
