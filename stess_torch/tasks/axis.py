@@ -9,7 +9,7 @@ import torch
 
 from ..errors import InputError
 from ..geometry import Line
-from .base import INF, TaskDefinition, _interval, _PointTask
+from .base import INF, TaskDefinition, Vector, _interval, _PointTask
 from .rows import TaskRows
 
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
@@ -21,7 +21,7 @@ class AxisAlignment(TaskDefinition):
 
     dim = 1
 
-    def __init__(self, link: str, axis, direction, max_angle: float = 0.0):
+    def __init__(self, link: str, axis: Vector, direction: Vector, max_angle: float = 0.0) -> None:
         self.link = link
         self.axis_local = torch.as_tensor(axis, dtype=torch.float64).reshape(3)
         v = torch.as_tensor(direction, dtype=torch.float64).reshape(3)
@@ -46,7 +46,7 @@ class AxisAlongDirection(TaskDefinition):
 
     dim = 2
 
-    def __init__(self, link: str, axis, direction):
+    def __init__(self, link: str, axis: Vector, direction: Vector) -> None:
         self.link = link
         self.axis_local = torch.as_tensor(axis, dtype=torch.float64).reshape(3)
         v = torch.as_tensor(direction, dtype=torch.float64).reshape(3)
@@ -74,7 +74,8 @@ class AxisPointsAtLine(_PointTask):
 
     dim = 1
 
-    def __init__(self, axis_link: str, axis, line: Line, max_angle: float = 0.0, link: str | None = None, point=None):
+    def __init__(self, axis_link: str, axis: Vector, line: Line, max_angle: float = 0.0, link: str | None = None,
+                 point: Vector | None = None) -> None:
         super().__init__(link, point)
         self.axis_link = axis_link
         self.axis_local = torch.as_tensor(axis, dtype=torch.float64).reshape(3)
@@ -110,7 +111,8 @@ class AxisRadialToLine(_PointTask):
 
     dim = 1
 
-    def __init__(self, axis_link: str, axis, line: Line, link: str | None = None, point=None):
+    def __init__(self, axis_link: str, axis: Vector, line: Line, link: str | None = None,
+                 point: Vector | None = None) -> None:
         super().__init__(link, point)
         self.axis_link = axis_link
         self.axis_local = torch.as_tensor(axis, dtype=torch.float64).reshape(3)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import torch
@@ -25,6 +26,7 @@ if TYPE_CHECKING:   # annotations only: the robot module needs none of these
     from ..robot import Kinematics
 
 INF = math.inf
+Vector = Sequence[float] | torch.Tensor   # a point, direction or list of bounds, as numbers or a tensor
 
 
 class TaskDefinition(ABC):
@@ -37,7 +39,7 @@ class TaskDefinition(ABC):
         """The rows of this task at the kinematics' configurations."""
 
 
-def _interval(like: torch.Tensor, lower: float, upper: float, m: int):
+def _interval(like: torch.Tensor, lower: float, upper: float, m: int) -> tuple[torch.Tensor, ...]:
     """(lo (1,m), hi (1,m), both (2,1,m)): a task's target interval, ``TaskRows``' last three arguments.
 
     Constant: built once per (bounds, m, dtype, device) and shared by every step (_constants.py).
@@ -55,11 +57,11 @@ def _interval(like: torch.Tensor, lower: float, upper: float, m: int):
 class _PointTask(TaskDefinition):
     """Shared: the position and Jacobian of the task's point."""
 
-    def __init__(self, link: str | None = None, point=None):
+    def __init__(self, link: str | None = None, point: Vector | None = None) -> None:
         self.link = link
         self.point = None if point is None else torch.as_tensor(point, dtype=torch.float64)
 
-    def _point(self, kin: Kinematics):
+    def _point(self, kin: Kinematics) -> tuple[torch.Tensor, torch.Tensor]:
         if self.link is None:
             return kin.ee_position(), kin.ee_jacobian()
         return kin.position(self.link, self.point), kin.point_jacobian(self.link, self.point)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -11,11 +12,13 @@ from .._constants import derived
 from .._extensions import load_extension
 from ..errors import InputError
 from ..geometry import Box, Cylinder, Plane, Sphere
-from .base import INF, TaskDefinition, _interval, _PointTask
+from .base import INF, TaskDefinition, Vector, _interval, _PointTask
 from .rows import TaskRows
 
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
-    from ..robot import Kinematics
+    from ..robot import Kinematics, Robot
+
+Obstacle = Box | Sphere | Plane | Cylinder
 
 
 class PointOutsideSphere(_PointTask):
@@ -23,7 +26,8 @@ class PointOutsideSphere(_PointTask):
 
     dim = 1
 
-    def __init__(self, sphere: Sphere, margin: float = 0.0, link: str | None = None, point=None):
+    def __init__(self, sphere: Sphere, margin: float = 0.0, link: str | None = None,
+                 point: Vector | None = None) -> None:
         super().__init__(link, point)
         self.sphere, self.margin = sphere, float(margin)
 
@@ -74,7 +78,8 @@ class SphereClearance(TaskDefinition):
     raises ``InputError``.
     """
 
-    def __init__(self, obstacles, radii, margin: float = 0.0, n_closest: int | None = None):
+    def __init__(self, obstacles: Mapping[str, Obstacle] | Sequence[Obstacle], radii: Vector, margin: float = 0.0,
+                 n_closest: int | None = None) -> None:
         self.obstacles = list(obstacles.values()) if isinstance(obstacles, dict) else list(obstacles)
         if not self.obstacles:
             raise InputError("SphereClearance needs at least one obstacle")
@@ -92,7 +97,8 @@ class SphereClearance(TaskDefinition):
         self.dim = n_closest or total
 
     @classmethod
-    def for_robot(cls, robot, obstacles, margin: float = 0.0, n_closest: int | None = None):
+    def for_robot(cls, robot: Robot, obstacles: Mapping[str, Obstacle] | Sequence[Obstacle], margin: float = 0.0,
+                  n_closest: int | None = None) -> SphereClearance:
         return cls(obstacles, [s.radius for s in robot.collision_spheres], margin, n_closest)
 
     def clearances(self, centers: torch.Tensor) -> torch.Tensor:

@@ -8,17 +8,17 @@ import torch
 
 from .._constants import constant, derived
 from ..errors import InputError
-from .base import TaskDefinition
+from .base import TaskDefinition, Vector
 from .rows import TaskRows
 
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
-    from ..robot import Kinematics
+    from ..robot import Kinematics, Robot
 
 
 class JointPositions(TaskDefinition):
     """Joint limits: e = q, J = I, wanted in [q_lower + margin, q_upper − margin]."""
 
-    def __init__(self, q_lower, q_upper, margin: float = 0.0):
+    def __init__(self, q_lower: Vector, q_upper: Vector, margin: float = 0.0) -> None:
         self.q_lower = torch.as_tensor(q_lower, dtype=torch.float64).reshape(1, -1) + margin
         self.q_upper = torch.as_tensor(q_upper, dtype=torch.float64).reshape(1, -1) - margin
         if (self.q_lower > self.q_upper).any():
@@ -26,7 +26,7 @@ class JointPositions(TaskDefinition):
         self.dim = self.q_lower.shape[1]
 
     @classmethod
-    def for_robot(cls, robot, margin: float = 0.0):
+    def for_robot(cls, robot: Robot, margin: float = 0.0) -> JointPositions:
         return cls(robot.q_lower, robot.q_upper, margin)
 
     def compute(self, kin: Kinematics) -> TaskRows:
@@ -39,7 +39,7 @@ class JointPositions(TaskDefinition):
         lo, hi, both = self._limits(q)
         return TaskRows(q, J, lo, hi, both)
 
-    def _limits(self, like: torch.Tensor):
+    def _limits(self, like: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """(q_lower, q_upper, both stacked (2,1,n)) in like's dtype and device, built again only when
         the limits are replaced or changed in place."""
         def make():

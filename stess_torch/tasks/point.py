@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import torch
 
 from ..errors import InputError
 from ..geometry import Cylinder, Plane
-from .base import INF, _interval, _PointTask
+from .base import INF, Vector, _interval, _PointTask
 from .rows import TaskRows
 
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
@@ -20,7 +21,7 @@ class PointPosition(_PointTask):
 
     dim = 3
 
-    def __init__(self, target, link: str | None = None, point=None):
+    def __init__(self, target: Vector, link: str | None = None, point: Vector | None = None) -> None:
         super().__init__(link, point)
         self.target = torch.as_tensor(target, dtype=torch.float64).reshape(3)
 
@@ -37,9 +38,11 @@ class PointCoordinates(_PointTask):
     policy acts in (identity for Cartesian reaching, a plane's basis for a 2-D search).
     """
 
-    def __init__(self, directions=None, link: str | None = None, point=None):
+    def __init__(self, directions: Sequence[Vector] | torch.Tensor | None = None, link: str | None = None,
+                 point: Vector | None = None) -> None:
         super().__init__(link, point)
-        D = torch.eye(3, dtype=torch.float64) if directions is None else torch.as_tensor(directions, dtype=torch.float64)
+        D = (torch.eye(3, dtype=torch.float64) if directions is None
+             else torch.as_tensor(directions, dtype=torch.float64))
         if D.ndim != 2 or D.shape[1] != 3:
             raise InputError(f"PointCoordinates.directions must be (k,3), got {tuple(D.shape)}")
         self.directions = D
@@ -58,7 +61,8 @@ class PointOnPlane(_PointTask):
     dim = 1
     _SIDES = {"on": (0.0, 0.0), "above": (0.0, INF), "below": (-INF, 0.0)}
 
-    def __init__(self, plane: Plane, side: str = "on", link: str | None = None, point=None, margin: float = 0.0):
+    def __init__(self, plane: Plane, side: str = "on", link: str | None = None, point: Vector | None = None,
+                 margin: float = 0.0) -> None:
         super().__init__(link, point)
         if side not in self._SIDES:
             raise InputError(f"PointOnPlane.side must be one of {sorted(self._SIDES)}, got {side!r}")
@@ -80,7 +84,8 @@ class PointBetweenPlanes(_PointTask):
 
     dim = 1
 
-    def __init__(self, normal, lower_offset: float, upper_offset: float, link: str | None = None, point=None):
+    def __init__(self, normal: Vector, lower_offset: float, upper_offset: float, link: str | None = None,
+                 point: Vector | None = None) -> None:
         super().__init__(link, point)
         if not upper_offset >= lower_offset:
             raise InputError(f"PointBetweenPlanes: upper_offset {upper_offset} < lower_offset {lower_offset}")
@@ -99,7 +104,8 @@ class PointOnCylinder(_PointTask):
     dim = 1
     _MODES = {"on": (0.0, 0.0), "inside": (-INF, 0.0), "outside": (0.0, INF)}
 
-    def __init__(self, cylinder: Cylinder, mode: str = "on", link: str | None = None, point=None):
+    def __init__(self, cylinder: Cylinder, mode: str = "on", link: str | None = None,
+                 point: Vector | None = None) -> None:
         super().__init__(link, point)
         if mode not in self._MODES:
             raise InputError(f"PointOnCylinder.mode must be one of {sorted(self._MODES)}, got {mode!r}")
@@ -130,8 +136,8 @@ class CylinderTangentCoordinates(_PointTask):
     point's speed along the two tangent directions (m/s). No target interval.
     """
 
-    def __init__(self, cylinder: Cylinder, ref_dir=(1.0, 0.0, 0.0), axial: bool = False,
-                 link: str | None = None, point=None):
+    def __init__(self, cylinder: Cylinder, ref_dir: Vector = (1.0, 0.0, 0.0), axial: bool = False,
+                 link: str | None = None, point: Vector | None = None) -> None:
         super().__init__(link, point)
         a = cylinder.axis
         e1 = torch.as_tensor(ref_dir, dtype=torch.float64).reshape(3)
