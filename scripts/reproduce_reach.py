@@ -13,7 +13,7 @@ worker processes (default: one per core), longest experiment first, so that the
 cores stay busy until the last shard ends. ``workers=1`` keeps every experiment
 whole, and so does ``auto`` with ``sim=kinematic``: there a control step's cost
 is mostly per batch, not per arm (``pooled_workers``). A trial computes the
-same in any shard (experiments/parallel.py), so the figures do not depend on
+same in any shard (runs/parallel.py), so the figures do not depend on
 either.
 """
 
@@ -42,7 +42,7 @@ def compose_cfg(name: str, overrides: list[str]):
 
 def run_one(name: str, overrides: list[str], run_dir: str) -> dict:
     """One experiment into ``run_dir``, in this process; returns its summary."""
-    from stess_torch.experiments.run import run_experiment
+    from stess_torch.runs.run import run_experiment
 
     cfg = compose_cfg(name, overrides)
     write_hydra_config(cfg, Path(run_dir))
@@ -56,7 +56,7 @@ def write_hydra_config(cfg, run_dir: Path) -> None:
 
 def run_shard_job(config: dict, run_dir: str, shard: int, indices: list[int]) -> dict:
     """One shard of one experiment (in a pool worker); returns the shard's summary."""
-    from stess_torch.experiments.parallel import run_shard
+    from stess_torch.runs.parallel import run_shard
 
     return run_shard(config, run_dir, shard, indices)
 
@@ -69,7 +69,7 @@ def pooled_workers(cfg, jobs: int) -> int:
     again; with three experiments to share the cores that is lost time, while a lone experiment
     still gains from two workers (docs/scale.md, "Trials in parallel processes").
     """
-    from stess_torch.experiments.parallel import resolve_workers
+    from stess_torch.runs.parallel import resolve_workers
 
     if str(cfg.get("workers", "auto")) == "auto" and cfg.sim.name == "kinematic":
         return 1
@@ -78,7 +78,7 @@ def pooled_workers(cfg, jobs: int) -> int:
 
 def run_pooled(names: list[str], overrides: list[str], out: Path, jobs: int) -> dict[str, dict]:
     """Every experiment's trials in shards, all shards in one pool of ``jobs`` processes; the merged summaries."""
-    from stess_torch.experiments.parallel import merge_shards, shard_indices, write_manifest
+    from stess_torch.runs.parallel import merge_shards, shard_indices, write_manifest
 
     configs, shards = {}, {}
     for name in names:
@@ -106,7 +106,7 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                     help="worker processes (each experiment's trials are split into this many shards)")
     args, overrides = ap.parse_known_args(argv)
-    from stess_torch.experiments.report import (
+    from stess_torch.runs.report import (
         comparison_table,
         plot_returns,
         return_curve,

@@ -23,7 +23,9 @@ FLOORS: dict[str, int] = {
     f"{PACKAGE}.cli": 90,
     f"{PACKAGE}.viewer": 85,               # may import anything below cli
     f"{PACKAGE}.envs": 80,
-    f"{PACKAGE}.experiments": 70,
+    f"{PACKAGE}.experiments": 70,          # the paper's experiments: builders, and runners that extend TrialRunner
+    f"{PACKAGE}.runs": 65,                 # the run machinery: finds the experiments by exp.kind (runs/kinds.py)
+    f"{PACKAGE}.experiments.rollout": 62,  # the roll-out every kind shares, which the runner drives
     f"{PACKAGE}.hierarchy": 60,
     f"{PACKAGE}.sim": 60,
     f"{PACKAGE}.tasks": 50,
@@ -35,6 +37,7 @@ FLOORS: dict[str, int] = {
     f"{PACKAGE}.conf": 10,                 # data (the Hydra configs)
     f"{PACKAGE}._constants": 5,            # helpers everything may use
     f"{PACKAGE}._extensions": 5,
+    f"{PACKAGE}._checkout_conf": 5,        # maps a checkout's conf/ at import; imports nothing of the package
     f"{PACKAGE}.errors": 0,
 }
 
@@ -47,7 +50,7 @@ KNOWN_CYCLES: dict[frozenset[str], str] = {
         "import Simulator from it: Simulator belongs in a module of its own (sim/base.py)",
 }
 KNOWN_UPWARD: dict[tuple[str, str], str] = {
-    (f"{PACKAGE}.experiments.run", f"{PACKAGE}.viewer"):
+    (f"{PACKAGE}.runs.run", f"{PACKAGE}.viewer"):
         "the run loop opens the live viewer (a function-local import, only when asked for): the viewer should "
         "be handed in by the cli, or the run report to a callback",
 }
@@ -92,7 +95,7 @@ def _string(node: ast.AST, module: str, is_package: bool) -> str | None:
 
 
 def _imports(module: str, path: Path, known: set[str], packages: set[str]) -> set[str]:
-    """The package's modules that ``module`` imports."""
+    """The package's modules that ``module`` imports (those for annotations only too: a type is a dependency)."""
     is_package = module in packages
     here = module if is_package else module.rpartition(".")[0]
     out: set[str] = set()
@@ -195,7 +198,7 @@ def test_the_walk_sees_the_package():
     assert f"{PACKAGE}.errors" in graph[f"{PACKAGE}._extensions"]
     # a function-local import, a TYPE_CHECKING one and an extension named by an f-string all count
     assert f"{PACKAGE}.tasks.self_collision" in graph[f"{PACKAGE}.sim.kinematic"]
-    assert f"{PACKAGE}.robot" in graph[f"{PACKAGE}.tasks.definitions"]
+    assert f"{PACKAGE}.robot" in graph[f"{PACKAGE}.tasks.clearance"]
     assert f"{PACKAGE}.robot.kinematics._clearance" in graph[f"{PACKAGE}.robot.kinematics.torch_kinematics"]
 
 
@@ -233,7 +236,7 @@ def test_the_checks_catch_a_circle_and_an_upward_import():
     graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
     assert _cycles(graph) == [["a", "b", "c"]]
     assert _floor(f"{PACKAGE}.robot.kinematics.tables") < _floor(f"{PACKAGE}.robot.model") < _floor(
-        f"{PACKAGE}.tasks.definitions")
+        f"{PACKAGE}.tasks.clearance")
     assert _floor(f"{PACKAGE}.kinematics") is None   # a new root module is no floor of the package's __init__
     up = {f"{PACKAGE}.robot.kinematics.torch_kinematics": {f"{PACKAGE}.tasks._clearance"}}
     assert _upward(up) == {(f"{PACKAGE}.robot.kinematics.torch_kinematics", f"{PACKAGE}.tasks._clearance")}

@@ -12,7 +12,7 @@ import numpy as np
 from .world import WorldView, binding_pair, colormap, kernel_points, start_server
 
 if TYPE_CHECKING:   # annotations only
-    from ..experiments.runner import TrialRunner
+    from ..runs.runner import TrialRunner
 
 
 class LiveView:

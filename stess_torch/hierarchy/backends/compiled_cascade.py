@@ -29,16 +29,38 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from types import ModuleType
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from ..._extensions import load_extension as _load
 from ...errors import InputError
-from .base import LevelInfo, SolverError
+from .base import CascadeBackend, LevelInfo, SolverError
 
-if TYPE_CHECKING:
-    from .proxsuite_backend import ProxsuiteBackend
+
+class ProxsuiteOptions(Protocol):
+    """What the C++ loop reads of the ``ProxsuiteBackend`` it serves (its options) and writes back (its
+    counters): named here so that this module needs no import of the backend, which imports it."""
+
+    damping: float
+    skip_satisfied: bool
+    rank_tol: float
+    guess_active_set: bool
+    warm_start: bool
+    polish: bool
+    kkt_tol: float
+    complementarity_tol: float
+    num_threads: int
+    parallel_min: int
+    record_levels: bool
+    retries: int
+    polish_misses: int
+    fallbacks: int
+    level_qdots: list[np.ndarray]
+
+    def python_twin(self) -> CascadeBackend:
+        """A fresh, cold Python backend with the same options: re-solves what the loop flags."""
+        ...
 
 __all__ = ["build_hint", "load_extension", "CompiledCascade"]
 
@@ -54,7 +76,7 @@ def load_extension() -> ModuleType:
 class CompiledCascade:
     """The C++ cascade of one ``ProxsuiteBackend`` (``backend``: its options, counters and fallback)."""
 
-    def __init__(self, backend: ProxsuiteBackend, settings: dict[str, Any]) -> None:
+    def __init__(self, backend: ProxsuiteOptions, settings: dict[str, Any]) -> None:
         ext = load_extension()
         big = 2**31 - 1   # C++ ints; counts beyond that mean the same (no batch is that large)
         try:
@@ -68,7 +90,7 @@ class CompiledCascade:
     def reset(self) -> None:
         self._cc.reset()
 
-    def solve(self, backend: ProxsuiteBackend, As: Sequence[np.ndarray], los: Sequence[np.ndarray],
+    def solve(self, backend: ProxsuiteOptions, As: Sequence[np.ndarray], los: Sequence[np.ndarray],
               ups: Sequence[np.ndarray]) -> tuple[np.ndarray, list[np.ndarray], list[LevelInfo]]:
         """(q̇ (B,n), slacks, infos) like ``CascadeBackend.solve``; fills ``backend.level_qdots`` when recording."""
         record = backend.record_levels

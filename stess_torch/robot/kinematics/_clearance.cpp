@@ -1,5 +1,5 @@
-// Task rows in C++ from a Kinematics' frames (F,B,4,4): SphereClearance's rows (tasks/definitions.py,
-// `rows`) and a link-fixed point's or direction's world vector and Jacobian (kinematics.py's
+// Task rows in C++ from a Kinematics' frames (F,B,4,4): SphereClearance's rows (tasks/clearance.py,
+// `rows`) and a link-fixed point's or direction's world vector and Jacobian (torch_kinematics.py's
 // position/point_jacobian/axis/axis_jacobian/ee_*, `point`). Used when Robot.use_kinematics(...,
 // compiled_rows=True) and the frames are CPU float64 without a gradient to carry: Pinocchio's
 // (a CompiledKinematics, kinematics_pinocchio.py) or pytorch-kinematics' (a Kinematics).
