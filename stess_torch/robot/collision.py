@@ -18,8 +18,8 @@ import pytorch_kinematics as pk
 import torch
 
 from ..errors import InputError
-from .spheres import FitOptions, fit_link, has_fittable_geometry
-from .urdf import UrdfJoint, joint_transform
+from .spheres import FitOptions, Spheres, fit_link, has_fittable_geometry
+from .urdf import UrdfJoint, attribute, joint_transform, vector3
 
 __all__ = ["SphereSpec", "CollisionSphere", "host_is_moved", "moved_link_spheres", "static_link_spheres",
            "chain_spheres"]
@@ -50,23 +50,23 @@ def host_is_moved(link: str, chain: pk.SerialChain, joints: Mapping[str, UrdfJoi
 
 
 def moved_link_spheres(path: Path, text: str, chain: pk.SerialChain, joints: Mapping[str, UrdfJoint],
-                    opts: FitOptions) -> dict[str, list]:
+                    opts: FitOptions) -> dict[str, Spheres]:
     """Fitted spheres of every link a chain joint moves, in the link's own frame (moved later)."""
     out = {}
     for link in ET.fromstring(text).findall("link"):
-        name = link.get("name")
+        name = attribute(link, "name", path.name)
         if has_fittable_geometry(link) and host_is_moved(name, chain, joints):
             out[name] = fit_link(path, link, opts)
     return out
 
 
 def static_link_spheres(path: Path, text: str, chain: pk.SerialChain, joints: Mapping[str, UrdfJoint],
-                    opts: FitOptions) -> dict[str, list]:
+                    opts: FitOptions) -> dict[str, Spheres]:
     """Spheres on the links no chain joint moves: fitted to their collision geometry, or to their visual
     geometry where they have none (YuMi's body is drawn, not collided: it still blocks the arm)."""
     out = {}
     for link in ET.fromstring(text).findall("link"):
-        name = link.get("name")
+        name = attribute(link, "name", path.name)
         if host_is_moved(name, chain, joints):
             continue
         if not link.findall("collision"):
@@ -76,9 +76,15 @@ def static_link_spheres(path: Path, text: str, chain: pk.SerialChain, joints: Ma
                 col.tag = "collision"
                 shadow.append(col)
             link = shadow
-        given = [(tuple(float(v) for v in (c.find("origin").get("xyz", "0 0 0") if c.find("origin") is not None
-                                           else "0 0 0").split()), float(c.find("geometry/sphere").get("radius")))
-                 for c in link.findall("collision") if c.find("geometry/sphere") is not None]
+        given: Spheres = []
+        for c in link.findall("collision"):
+            sphere = c.find("geometry/sphere")
+            if sphere is None:
+                continue
+            origin = c.find("origin")
+            where = f"{path.name}: link {name!r}: sphere collision"
+            center = vector3(origin.get("xyz", "0 0 0") if origin is not None else "0 0 0", (0, 0, 0), where)
+            given.append((center, float(attribute(sphere, "radius", where))))
         fitted = fit_link(path, link, opts) if has_fittable_geometry(link) else []
         if given or fitted:
             out[name] = given + fitted

@@ -36,7 +36,7 @@ from .kinematics import (
 from .kinematics.compiled_chain import load_extension as _chain_extension
 from .known import KNOWN_ROBOTS
 from .spheres import FitOptions
-from .urdf import build_chain_quietly, parse_urdf, use_exact_offsets
+from .urdf import attribute, build_chain_quietly, parse_urdf, use_exact_offsets
 
 __all__ = ["CollisionSphere", "Robot"]
 
@@ -168,7 +168,7 @@ class Robot:
                                 chain_links, joints, off_chain_joint_positions or {}, path.name)
         if collision_spheres is None:
             fitted = moved_link_spheres(path, text, chain, joints, sphere_fit or FitOptions())
-            order = [lk.get("name") for lk in ET.fromstring(text).findall("link")]
+            order = [attribute(lk, "name", path.name) for lk in ET.fromstring(text).findall("link")]
             collision_spheres = {lk: urdf_spheres.get(lk, []) + fitted.get(lk, []) for lk in order
                                  if urdf_spheres.get(lk) or fitted.get(lk)}
         spheres = chain_spheres(collision_spheres, chain_links, joints, off_chain_joint_positions or {}, path.name)

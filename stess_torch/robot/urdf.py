@@ -10,13 +10,19 @@ from __future__ import annotations
 import math
 import warnings
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import pytorch_kinematics as pk
 import torch
 
-__all__ = ["UrdfJoint", "parse_urdf", "build_chain_quietly", "use_exact_offsets", "joint_transform"]
+from ..errors import InputError
+
+__all__ = ["UrdfJoint", "parse_urdf", "build_chain_quietly", "use_exact_offsets", "joint_transform", "attribute",
+           "vector3"]
+
+# A point or direction as three floats (m, rad)
+Vector3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -25,45 +31,77 @@ class UrdfJoint:
     type: str
     parent: str
     child: str
-    xyz: tuple[float, float, float]
-    rpy: tuple[float, float, float]
-    axis: tuple[float, float, float]
+    xyz: Vector3
+    rpy: Vector3
+    axis: Vector3
     lower: float
     upper: float
     velocity: float
 
 
-def _floats(text: str | None, default: Sequence[float]) -> tuple[float, ...]:
-    return tuple(float(v) for v in text.split()) if text else tuple(default)
+def attribute(element: ET.Element, key: str, where: str) -> str:
+    """The ``key`` attribute of a URDF element; ``InputError`` naming ``where`` and the element where it has none."""
+    value = element.get(key)
+    if value is None:
+        raise InputError(f"{where}: a <{element.tag}> without the {key!r} attribute")
+    return value
 
 
-def parse_urdf(text: str) -> tuple[dict[str, UrdfJoint], dict[str, list[tuple[tuple[float, ...], float]]]]:
+def _child(element: ET.Element, tag: str, where: str) -> ET.Element:
+    """The ``tag`` child of a URDF element; ``InputError`` naming ``where`` where it has none."""
+    found = element.find(tag)
+    if found is None:
+        raise InputError(f"{where}: a <{element.tag}> without <{tag}>")
+    return found
+
+
+def vector3(text: str | None, default: Vector3, where: str) -> Vector3:
+    """Three numbers of a URDF attribute (``xyz``, ``rpy``), ``default`` where it is absent or empty."""
+    if not text:
+        return default
+    values = [float(v) for v in text.split()]
+    if len(values) != 3:
+        raise InputError(f"{where}: expected 3 numbers, got {text!r}")
+    return values[0], values[1], values[2]
+
+
+def _origin_attribute(element: ET.Element, key: str) -> str | None:
+    origin = element.find("origin")
+    return origin.get(key) if origin is not None else None
+
+
+def parse_urdf(text: str) -> tuple[dict[str, UrdfJoint], dict[str, list[tuple[Vector3, float]]]]:
     """Joints by child link name, and the sphere collisions of every link."""
     root = ET.fromstring(text)
     joints: dict[str, UrdfJoint] = {}
     for j in root.findall("joint"):
-        origin, axis, limit = j.find("origin"), j.find("axis"), j.find("limit")
-        jtype = j.get("type")
-        unbounded = jtype == "continuous" or limit is None
-        joints[j.find("child").get("link")] = UrdfJoint(
-            name=j.get("name"), type=jtype,
-            parent=j.find("parent").get("link"), child=j.find("child").get("link"),
-            xyz=_floats(origin.get("xyz") if origin is not None else None, (0, 0, 0)),
-            rpy=_floats(origin.get("rpy") if origin is not None else None, (0, 0, 0)),
-            axis=_floats(axis.get("xyz") if axis is not None else None, (1, 0, 0)),
-            lower=-math.inf if unbounded else float(limit.get("lower", 0.0)),
-            upper=math.inf if unbounded else float(limit.get("upper", 0.0)),
-            velocity=math.inf if limit is None or limit.get("velocity") is None else float(limit.get("velocity")),
+        name = attribute(j, "name", "URDF")
+        where = f"URDF joint {name!r}"
+        axis, limit = j.find("axis"), j.find("limit")
+        jtype = attribute(j, "type", where)
+        unbounded = jtype == "continuous"
+        velocity = None if limit is None else limit.get("velocity")
+        child = attribute(_child(j, "child", where), "link", where)
+        joints[child] = UrdfJoint(
+            name=name, type=jtype,
+            parent=attribute(_child(j, "parent", where), "link", where), child=child,
+            xyz=vector3(_origin_attribute(j, "xyz"), (0, 0, 0), f"{where}: origin xyz"),
+            rpy=vector3(_origin_attribute(j, "rpy"), (0, 0, 0), f"{where}: origin rpy"),
+            axis=vector3(axis.get("xyz") if axis is not None else None, (1, 0, 0), f"{where}: axis xyz"),
+            lower=-math.inf if unbounded or limit is None else float(limit.get("lower", 0.0)),
+            upper=math.inf if unbounded or limit is None else float(limit.get("upper", 0.0)),
+            velocity=math.inf if velocity is None else float(velocity),
         )
-    spheres: dict[str, list[tuple[tuple[float, ...], float]]] = {}
+    spheres: dict[str, list[tuple[Vector3, float]]] = {}
     for link in root.findall("link"):
         for col in link.findall("collision"):
             sphere = col.find("geometry/sphere")
             if sphere is None:
                 continue
-            origin = col.find("origin")
-            center = _floats(origin.get("xyz") if origin is not None else None, (0, 0, 0))
-            spheres.setdefault(link.get("name"), []).append((center, float(sphere.get("radius"))))
+            link_name = attribute(link, "name", "URDF")
+            where = f"URDF link {link_name!r}: sphere collision"
+            center = vector3(_origin_attribute(col, "xyz"), (0, 0, 0), f"{where}: origin xyz")
+            spheres.setdefault(link_name, []).append((center, float(attribute(sphere, "radius", where))))
     return joints, spheres
 
 

@@ -9,18 +9,24 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ...errors import InputError
+from ..urdf import Vector3, attribute
+
+if TYPE_CHECKING:
+    import trimesh
 
 __all__ = ["ELEMENT_POINTS", "LinkGeometry", "Spheres", "link_geometry", "resolve_mesh_path", "urdf_origin"]
 
 ELEMENT_POINTS = 6   # points per element (shorter elements repeat their last point)
 
-Spheres = list[tuple[tuple[float, float, float], float]]
+Spheres = list[tuple[Vector3, float]]   # [(centre, radius), ...] in the link's frame
 
 
 @dataclass
@@ -30,12 +36,12 @@ class LinkGeometry:
 
     elements: np.ndarray            # (E,_K,3)
     spheres: Spheres                # <sphere> collisions, kept as they are
-    meshes: list                    # trimesh.Trimesh per collision (mesh, box, cylinder), link frame
-    hulls: list                     # convex hulls PyBullet collides (one per mesh object), link frame
+    meshes: list[trimesh.Trimesh]   # one per collision (mesh, box, cylinder), link frame
+    hulls: list[trimesh.Trimesh]    # convex hulls PyBullet collides (one per mesh object), link frame
     files: list[Path]
 
 
-def _floats(text: str | None, default) -> tuple[float, ...]:
+def _floats(text: str | None, default: Sequence[float]) -> tuple[float, ...]:
     return tuple(float(v) for v in text.split()) if text else tuple(default)
 
 
@@ -109,18 +115,24 @@ def _cylinder_elements(radius: float, length: float, max_edge: float) -> np.ndar
     return np.concatenate(out)
 
 
-def _load_mesh(path: Path, where: str):
+def _load_mesh(path: Path, where: str) -> tuple[trimesh.Trimesh, list[trimesh.Trimesh]]:
     """(merged trimesh, [hull per object]) of a mesh file; InputError naming it if it cannot be read."""
     import trimesh  # imported lazily: only mesh robots need it
 
     try:
         scene = trimesh.load(str(path), force="scene", split_object=True, group_material=False, process=False)
-        pieces = [g for g in scene.dump() if len(getattr(g, "faces", ())) > 0]
+        # force="scene" always gives a Scene, which trimesh's annotation (any Geometry) does not say
+        if not isinstance(scene, trimesh.Scene):
+            raise TypeError(f"trimesh.load gave a {type(scene).__name__}, not a Scene")
+        # the pieces with triangles: only meshes have faces (paths and point clouds have none)
+        pieces = [g for g in scene.dump() if isinstance(g, trimesh.Trimesh) and len(g.faces) > 0]
     except Exception as e:  # trimesh raises many types (ValueError, KeyError, ImportError for .dae, ...)
         raise InputError(f"{where}: cannot read collision mesh {path}: {type(e).__name__}: {e}") from e
     if not pieces:
         raise InputError(f"{where}: cannot read collision mesh {path}: it holds no triangles")
     merged = trimesh.util.concatenate(pieces)
+    if not isinstance(merged, trimesh.Trimesh):   # meshes concatenate to a mesh; the annotation says Geometry
+        raise InputError(f"{where}: the pieces of collision mesh {path} do not merge into one mesh")
     try:
         hulls = [p.convex_hull for p in pieces]
     except Exception as e:  # a flat or degenerate piece: qhull fails
@@ -143,7 +155,8 @@ def link_geometry(urdf_path: Path, link: ET.Element, max_edge: float) -> LinkGeo
         if kind is None:
             raise InputError(f"{where}: a <collision> without <geometry>")
         if kind.tag == "sphere":
-            spheres.append((tuple(float(v) for v in T[:3, 3]), float(kind.get("radius"))))
+            x, y, z = T[:3, 3]
+            spheres.append(((float(x), float(y), float(z)), float(attribute(kind, "radius", where))))
             continue
         if kind.tag == "mesh":
             filename = kind.get("filename", "")
@@ -165,7 +178,7 @@ def link_geometry(urdf_path: Path, link: ET.Element, max_edge: float) -> LinkGeo
             meshes.append(box)
             elements.append(_triangles_to_elements(box.triangles, max_edge))
         elif kind.tag == "cylinder":
-            r, length = float(kind.get("radius")), float(kind.get("length"))
+            r, length = float(attribute(kind, "radius", where)), float(attribute(kind, "length", where))
             meshes.append(trimesh.creation.cylinder(radius=r, height=length, sections=64, transform=T))
             e = _cylinder_elements(r, length, max_edge)
             elements.append(e @ T[:3, :3].T + T[:3, 3])

@@ -10,10 +10,12 @@ import hashlib
 import json
 import os
 import xml.etree.ElementTree as ET
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import SupportsFloat
 
 from ...errors import InputError
+from ..urdf import Vector3, attribute
 from .fit import FitOptions, fit_elements, fit_within
 from .geometry import Spheres, link_geometry, resolve_mesh_path, urdf_origin
 
@@ -60,9 +62,19 @@ def fit_link_spheres(urdf_path: str | Path, link_name: str, options: FitOptions 
     link = _find_link(urdf_path, link_name)
     if not link.findall("collision"):
         raise InputError(f"{urdf_path.name}: link {link_name!r} has no collision geometry to fit spheres to")
-    given = [((*urdf_origin(c)[:3, 3].tolist(),), float(c.find("geometry/sphere").get("radius")))
-             for c in link.findall("collision") if c.find("geometry/sphere") is not None]
+    given: Spheres = []
+    for c in link.findall("collision"):
+        sphere = c.find("geometry/sphere")
+        if sphere is not None:
+            radius = float(attribute(sphere, "radius", f"{urdf_path.name}: link {link_name!r}: sphere collision"))
+            given.append((_point(urdf_origin(c)[:3, 3].tolist()), radius))
     return given + fit_link(urdf_path, link, options or FitOptions(), cache)
+
+
+def _point(values: Sequence[SupportsFloat]) -> Vector3:
+    """Three numbers as a centre; ValueError where there are not three."""
+    x, y, z = values
+    return float(x), float(y), float(z)
 
 
 def _find_link(urdf_path: Path, link_name: str) -> ET.Element:
@@ -70,7 +82,7 @@ def _find_link(urdf_path: Path, link_name: str) -> ET.Element:
         root = ET.parse(urdf_path).getroot()
     except (OSError, ET.ParseError) as e:
         raise InputError(f"cannot read URDF {urdf_path}: {e}") from e
-    links = {lk.get("name"): lk for lk in root.findall("link")}
+    links = {attribute(lk, "name", urdf_path.name): lk for lk in root.findall("link")}
     if link_name not in links:
         raise InputError(f"{urdf_path.name}: no link {link_name!r}; links: {sorted(links)}")
     return links[link_name]
@@ -90,7 +102,7 @@ def fit_link(urdf_path: Path, link: ET.Element, opts: FitOptions, cache: bool = 
         key = _cache_key(urdf_path, link, _mesh_files(urdf_path, link), opts)
         path = cache_dir() / "spheres" / f"{key}.json"
         try:
-            return [(tuple(c), float(r)) for c, r in json.loads(path.read_text())]
+            return [(_point(c), float(r)) for c, r in json.loads(path.read_text())]
         except (OSError, ValueError, TypeError):
             pass                             # no entry yet (or a damaged one): fit again
     geo = link_geometry(urdf_path, link, opts.max_edge)
@@ -100,7 +112,7 @@ def fit_link(urdf_path: Path, link: ET.Element, opts: FitOptions, cache: bool = 
         centers, radii = fit_within(geo.elements, float(opts.max_excess), int(opts.max_spheres),
                                     f"{urdf_path.name}: link {link.get('name')!r}")
     # +1e-9 m: the radius is a float64 maximum; this keeps its rounding on the outside
-    out = [(tuple(float(v) for v in c), float(r) + 1e-9) for c, r in zip(centers, radii, strict=True)]
+    out = [(_point(c), float(r) + 1e-9) for c, r in zip(centers, radii, strict=True)]
     if path is not None:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -119,5 +131,6 @@ def fit_urdf_spheres(urdf_path: str | Path, links: Iterable[str] | None = None,
     root = ET.parse(urdf_path).getroot()
     opts = options or FitOptions()
     wanted = None if links is None else set(links)
-    return {lk.get("name"): fit_link_spheres(urdf_path, lk.get("name"), opts, cache=cache)
-            for lk in root.findall("link") if lk.findall("collision") and (wanted is None or lk.get("name") in wanted)}
+    names = [attribute(lk, "name", urdf_path.name) for lk in root.findall("link") if lk.findall("collision")]
+    return {name: fit_link_spheres(urdf_path, name, opts, cache=cache)
+            for name in names if wanted is None or name in wanted}
