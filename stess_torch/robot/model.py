@@ -19,6 +19,7 @@ import copy
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Literal
 
 import pytorch_kinematics as pk
 import torch
@@ -29,6 +30,7 @@ from .kinematics import (
     ChainTables,
     CompiledChain,
     CompiledKinematics,
+    FramesSource,
     Kinematics,
     PinocchioChain,
     pinocchio_available,
@@ -62,22 +64,22 @@ class Robot:
         self.off_chain_joint_positions: dict[str, float] = {str(k): float(v) for k, v in
                                                              (off_chain_joint_positions or {}).items()}
         self.urdf_path = Path(urdf_path).resolve()
-        self.dtype = chain.dtype
+        self.dtype: torch.dtype = chain.dtype
         self.device = torch.device(chain.device)
-        dd = dict(dtype=self.dtype, device=self.device)
+        dtype, device = self.dtype, self.device
         self.ee_link = ee_link
-        self.q_lower, self.q_upper = q_lower.to(**dd), q_upper.to(**dd)
-        self.qd_max, self.q_home = qd_max.to(**dd), q_home.to(**dd)
-        self.collision_spheres = [CollisionSphere(s.link, s.center.to(**dd), float(s.radius))
+        self.q_lower, self.q_upper = q_lower.to(dtype=dtype, device=device), q_upper.to(dtype=dtype, device=device)
+        self.qd_max, self.q_home = qd_max.to(dtype=dtype, device=device), q_home.to(dtype=dtype, device=device)
+        self.collision_spheres = [CollisionSphere(s.link, s.center.to(dtype=dtype, device=device), float(s.radius))
                                   for s in collision_spheres]
         # Spheres on the links no joint moves (the base, YuMi's body): obstacles for self-collision only.
-        self.static_spheres = [CollisionSphere(s.link, s.center.to(**dd), float(s.radius))
+        self.static_spheres = [CollisionSphere(s.link, s.center.to(dtype=dtype, device=device), float(s.radius))
                                for s in (static_spheres or [])]
         S = self.collision_spheres
         # What the kinematics back-ends need, built once: they take these tables, never the robot.
         self.tables = ChainTables.build(
             chain, ee_link=ee_link, tcp_offset=tcp_offset, sphere_links=[s.link for s in S],
-            sphere_centers=torch.stack([s.center for s in S]) if S else torch.zeros(0, 3, **dd),
+            sphere_centers=torch.stack([s.center for s in S]) if S else torch.zeros(0, 3, dtype=dtype, device=device),
             sphere_radii=[s.radius for s in S], name=name, urdf_name=self.urdf_path.name)
         t = self.tables
         self.joint_names: list[str] = list(t.joint_names)   # q order
@@ -88,8 +90,10 @@ class Robot:
         # "torch" by default: Pinocchio's FK differs from it at 1e-16, which a chaotic Exp 2 roll-out
         # grows to 0.1 rad within a trial (docs/scale.md); "auto" is the fast path, opted into
         self._kinematics_mode = "torch"
-        self._pinocchio = None            # the PinocchioChain, built on first use (False: not installed)
-        self._compiled_chain = None       # "compiled": the CompiledChain (C++ FK), built on first use
+        # the PinocchioChain, built on first use (False: not installed)
+        self._pinocchio: PinocchioChain | Literal[False] | None = None
+        # "compiled": the CompiledChain (C++ FK), built on first use
+        self._compiled_chain: CompiledChain | None = None
         self.pinocchio_max_batch = 8      # "auto"/"compiled": B <= 8 on the compiled chain (the break-even
                                           # with pytorch-kinematics is ~12-16 on Pinocchio)
         self.compiled_rows = False        # on CPU float64 frames without gradients, the C++ rows (Kinematics)
@@ -262,7 +266,7 @@ class Robot:
             raise InputError(f"kinematics: max_batch must be an integer >= 1, got {max_batch!r}")
         if not isinstance(compiled_rows, bool):
             raise InputError(f"kinematics: compiled_rows must be true or false, got {compiled_rows!r}")
-        chain = None
+        chain: PinocchioChain | None = None
         if mode == "pinocchio":
             if not self._plain:
                 raise InputError(f"kinematics='pinocchio' runs on the CPU in float64; robot {self.name!r} is "
@@ -307,7 +311,7 @@ class Robot:
     def _plain(self) -> bool:
         return self.device.type == "cpu" and self.dtype == torch.float64
 
-    def _small_batch_chain(self, mode: str):
+    def _small_batch_chain(self, mode: str) -> FramesSource | None:
         """The compiled chain "auto" / "compiled" use for a small batch, or None where there is none (not
         CPU float64; "auto" without Pinocchio). Built on first use (and after unpickling), so a robot
         that never runs small batches never imports Pinocchio ("auto": False, once, when it is not
@@ -322,7 +326,7 @@ class Robot:
             self._pinocchio = PinocchioChain(self.tables) if pinocchio_available() else False
         return self._pinocchio or None
 
-    def __getstate__(self) -> dict:
+    def __getstate__(self) -> dict[str, object]:
         # Pinocchio's model and the C++ chain are rebuilt where the robot is unpickled (worker processes)
         state = self.__dict__.copy()
         state["_pinocchio"] = None

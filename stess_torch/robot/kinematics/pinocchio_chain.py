@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import logging
 from types import ModuleType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -25,10 +25,11 @@ if TYPE_CHECKING:
 __all__ = ["PinocchioChain", "pinocchio_available"]
 
 _log = logging.getLogger(__name__)
-_pin = None          # the module once imported; False when it is not installed
+_pin: ModuleType | Literal[False] | None = None   # the module once imported; False when it is not installed
 
 
-def _import_pin() -> ModuleType | bool:
+def _import_pin() -> ModuleType | None:
+    """The pinocchio module, or None where it is not installed (tried once)."""
     global _pin
     if _pin is None:
         try:
@@ -37,15 +38,15 @@ def _import_pin() -> ModuleType | bool:
         except ImportError as e:
             _log.debug("pinocchio is not installed (%s): kinematics stay on pytorch-kinematics", e)
             _pin = False
-    return _pin
+    return _pin or None
 
 
 def pinocchio_available() -> bool:
     """Whether ``import pinocchio`` works (package ``pin``, extra ``fast``)."""
-    return bool(_import_pin())
+    return _import_pin() is not None
 
 
-def _joint_model(pin, kind: int, axis: np.ndarray):
+def _joint_model(pin: ModuleType, kind: int, axis: np.ndarray) -> object:
     """Pinocchio's joint for a pytorch-kinematics joint type (1 revolute, 2 prismatic) about ``axis``."""
     unit = {(1, 0): pin.JointModelRX, (1, 1): pin.JointModelRY, (1, 2): pin.JointModelRZ,
             (2, 0): pin.JointModelPX, (2, 1): pin.JointModelPY, (2, 2): pin.JointModelPZ}
@@ -67,7 +68,7 @@ class PinocchioChain:
 
     def __init__(self, tables: ChainTables) -> None:
         pin = _import_pin()
-        if not pin:
+        if pin is None:
             raise InputError("kinematics='pinocchio' needs Pinocchio: pip install -e '.[fast]' (package pin)")
         static = tables.offsets_np   # (F,4,4)
         parents = tables.parents_np.tolist()

@@ -91,7 +91,7 @@ class ChainTables:
         joint_names = list(chain.get_joint_parameter_names())
         n = len(joint_names)
         frame_index: dict[str, int] = dict(chain.frame_to_idx)
-        link_names = sorted(frame_index, key=frame_index.get)
+        link_names = sorted(frame_index, key=frame_index.__getitem__)
 
         def frame(link: str) -> int:
             return _frame(frame_index, link, name, link_names)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from functools import cached_property
 from types import ModuleType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal, overload
 
 import numpy as np
 import torch
@@ -58,17 +58,19 @@ class Kinematics:
         self._batched = batched
         self.compiled_rows = compiled_rows and frames.dtype is torch.float64 and \
             frames.device.type == "cpu" and not (frames.requires_grad and torch.is_grad_enabled())
-        self._basis = None               # (B,4,3n) Jacobian basis, built on first Jacobian
-        self._centers = None             # (B,S,4) homogeneous sphere centres, built on first use
-        self._ee = None                  # ee_position(), ee_jacobian(): built on first use (a step asks
-        self._ee_jac = None              # for the position twice: the movement task and the policy's state)
+        self._basis: torch.Tensor | None = None     # (B,4,3n) Jacobian basis, built on first Jacobian
+        self._centers: torch.Tensor | None = None   # (B,S,4) homogeneous sphere centres, built on first use
+        # ee_position(), ee_jacobian(): built on first use (a step asks for the position twice: the
+        # movement task and the policy's state)
+        self._ee: torch.Tensor | None = None
+        self._ee_jac: torch.Tensor | None = None
 
     # ---- helpers -------------------------------------------------------------------------
 
     def _out(self, t: torch.Tensor) -> torch.Tensor:
         return t if self._batched else t[0]
 
-    def _local(self, value, name: str, w: float) -> torch.Tensor | None:
+    def _local(self, value: Vector | None, name: str, w: float) -> torch.Tensor | None:
         """A link-frame point (w=1) or direction (w=0) as (3,), (1,3) or (B,3) in the robot's dtype/device,
         its shape checked; None for the default point (the link's origin)."""
         t = self.tables
@@ -83,7 +85,7 @@ class Kinematics:
             raise InputError(f"{name}: expected shape {expected}, got shape {tuple(v.shape)}")
         return v
 
-    def _homogeneous(self, value, name: str, w: float) -> torch.Tensor:
+    def _homogeneous(self, value: Vector | None, name: str, w: float) -> torch.Tensor:
         """A link-frame point (w=1) or direction (w=0) as (4,) or (B,4) in the robot's dtype/device."""
         v = self._local(value, name, w)
         if v is None:
@@ -97,7 +99,7 @@ class Kinematics:
         """(F,B,4,4) the frames as a C-contiguous float64 array: a view of them (CompiledKinematics sets it)."""
         return np.ascontiguousarray(self._frames.detach().numpy())
 
-    def _compiled_local(self, value, name: str, w: float) -> np.ndarray | None:
+    def _compiled_local(self, value: Vector | None, name: str, w: float) -> np.ndarray | None:
         """``value`` checked as ``_homogeneous`` checks it, as (1,3) or (B,3) for the C++ call; None where a
         gradient must reach it (it requires grad, grad mode on): then the torch path takes the call."""
         v = self._local(value, name, w)
@@ -107,8 +109,18 @@ class Kinematics:
             return None
         return np.ascontiguousarray(v.detach().numpy()).reshape(-1, 3)
 
-    def _compiled_point(self, who: str, f: int, local: np.ndarray, w: float, jacobian: bool):
-        """(x (B,3), J (B,3,n) or None) of the vector [local; w] fixed in frame f, from _clearance.cpp."""
+    @overload
+    def _compiled_point(self, who: str, f: int, local: np.ndarray, w: float,
+                        jacobian: Literal[True]) -> tuple[torch.Tensor, torch.Tensor]: ...
+
+    @overload
+    def _compiled_point(self, who: str, f: int, local: np.ndarray, w: float,
+                        jacobian: Literal[False]) -> tuple[torch.Tensor, None]: ...
+
+    def _compiled_point(self, who: str, f: int, local: np.ndarray, w: float,
+                        jacobian: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(x (B,3), J (B,3,n), None without ``jacobian``) of the vector [local; w] fixed in frame f, from
+        _clearance.cpp."""
         t = self.tables
         try:
             x, J = rows_extension(who).point(self._frames_np, f, local, w, jacobian, t.dof_frames_np,
