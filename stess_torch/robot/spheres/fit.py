@@ -79,7 +79,7 @@ def fit_elements(elements: np.ndarray, n_spheres: int) -> tuple[np.ndarray, np.n
         idx.append(int(np.argmax(dmin)))
         dmin = np.minimum(dmin, np.linalg.norm(cent - cent[idx[-1]], axis=1))
     centers = cent[idx]
-    labels = None
+    labels: np.ndarray = np.full(E, -1)   # no cluster yet: the first pass never equals it
     # elements share their points: work on the distinct points, elements index them
     verts, inv = np.unique(elements.reshape(-1, 3), axis=0, return_inverse=True)
     inv = inv.reshape(E, ELEMENT_POINTS)
@@ -88,7 +88,7 @@ def fit_elements(elements: np.ndarray, n_spheres: int) -> tuple[np.ndarray, np.n
         d = ((verts[:, None] - centers[None]) ** 2).sum(-1)                     # (V,K)
         reach = d[inv].max(axis=1)                                             # (E,K)
         new = reach.argmin(axis=1)
-        if labels is not None and np.array_equal(new, labels):
+        if np.array_equal(new, labels):
             break
         used = np.unique(new)                        # drop clusters that lost every element
         labels = np.searchsorted(used, new)
@@ -166,7 +166,8 @@ def fit_within(elements: np.ndarray, max_excess: float, max_spheres: int = 64,
         more, more_holds = holding(elements[lone].mean(axis=1))
         cand, holds = np.concatenate([cand, more]), np.concatenate([holds, more_holds], axis=1)
     free = np.ones(E, dtype=bool)
-    chosen, labels = [], np.full(E, -1)
+    chosen: list[int] = []
+    labels = np.full(E, -1)
     while free.any():
         gain = holds[free].sum(axis=0)
         m = int(np.argmax(gain))
@@ -186,13 +187,16 @@ def fit_within(elements: np.ndarray, max_excess: float, max_spheres: int = 64,
     return centers, radii
 
 
-def _radii(verts: np.ndarray, inv: np.ndarray, centers: np.ndarray, labels: np.ndarray):
+def _radii(verts: np.ndarray, inv: np.ndarray, centers: np.ndarray,
+           labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(reach (E,K): the radius sphere k needs to hold element e, r (K,): each sphere's radius over its elements)."""
     reach = np.sqrt(((verts[:, None] - centers[None]) ** 2).sum(-1))[inv].max(axis=1)     # (E,K)
     r = np.array([reach[labels == k, k].max() if (labels == k).any() else 0.0 for k in range(len(centers))])
     return reach, r
 
 
-def _shrink(verts, inv, centers, labels, rounds: int = 10):
+def _shrink(verts: np.ndarray, inv: np.ndarray, centers: np.ndarray, labels: np.ndarray,
+            rounds: int = 10) -> tuple[np.ndarray, np.ndarray]:
     """Less volume: an element that a smaller sphere already holds moves there, and the spheres it left
     are re-centred on what they keep. A round is kept only if it lowers the sum of r³."""
     reach, r = _radii(verts, inv, centers, labels)
