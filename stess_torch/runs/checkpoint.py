@@ -53,8 +53,11 @@ def _same_dict(original: dict, items: dict) -> dict:
     if not isinstance(original, OrderedDict):
         return items
     out = OrderedDict(items)
-    if hasattr(original, "_metadata"):   # module versions that load_state_dict reads
-        out._metadata = original._metadata
+    # Module versions that load_state_dict reads: torch sets them as an instance attribute, which
+    # OrderedDict does not declare, so they are read and written through the instance's __dict__.
+    attributes = vars(original)
+    if "_metadata" in attributes:
+        vars(out)["_metadata"] = attributes["_metadata"]
     return out
 
 
@@ -133,7 +136,8 @@ def load_run_file(path: Path) -> dict:
 
 def _split(trial) -> tuple[dict, dict]:
     """A trial's (scalar records, list records)."""
-    scalars, lists = {}, {}
+    scalars: dict[str, Any] = {}
+    lists: dict[str, list[Any]] = {}
     for f in dataclasses.fields(trial):
         if f.name in _OBJECTS:
             continue

@@ -52,7 +52,7 @@ def check_start(setup, sim, robot) -> None:
     bad = {k: v for k, v in clear.items() if v < 0}
     if not bad:
         return
-    name = min(bad, key=bad.get)
+    name = min(bad, key=bad.__getitem__)
     # Which link: the robot's collision sphere deepest inside that obstacle.
     c = robot.kinematics(setup.q0.unsqueeze(0)).sphere_centers()[0]
     c = c @ quaternion_to_matrix(scene.base_orientation).to(c).T + torch.as_tensor(scene.base_position).to(c)

@@ -17,7 +17,7 @@ from importlib.resources import files
 
 from omegaconf import DictConfig, OmegaConf
 
-from ..errors import InputError
+from ..errors import ConfigError, InputError
 
 __all__ = ["CONF_MODULE", "compose_config", "load_exp", "exp_names"]
 
@@ -61,4 +61,6 @@ def load_exp(name: str, overrides: Mapping | None = None) -> DictConfig:
     exp = OmegaConf.create(OmegaConf.to_container(compose_config([f"exp={name}"]).exp))
     if overrides:
         exp = OmegaConf.merge(exp, OmegaConf.create(dict(overrides)))
+    if not isinstance(exp, DictConfig):
+        raise ConfigError(f"exp={name}: conf/exp/{name}.yaml composes to a {type(exp).__name__}, not a mapping")
     return exp

@@ -80,10 +80,11 @@ def make_policy(cfg_policy, setup, seed: int = 0) -> Policy:
     raise InputError(f"unknown policy.name {name!r}; choose 'rbf' or 'mlp'")
 
 
-def _gamma(exp, policy, cfg_policy) -> float | list:
+def _gamma(exp, policy, cfg_policy) -> float | list[float] | torch.Tensor:
     """exp.gamma, per parameter for an RBF with learned centers/widths: ``policy.explore_centers``
     (units of σ²) and ``policy.explore_widths`` (of log σ) on those, so centers are not perturbed by metres."""
-    gamma = list(exp.gamma) if not isinstance(exp.gamma, (int, float)) else float(exp.gamma)
+    gamma: float | list[float] | torch.Tensor = (list(exp.gamma) if not isinstance(exp.gamma, (int, float))
+                                                 else float(exp.gamma))
     if isinstance(policy, RBFPolicy) and policy.n_params > policy.n_kernels * policy.out_dim:
         cp = cfg_policy or {}
         gamma = policy.exploration_rates(gamma, centers=float(cp.get("explore_centers", 0.0)),

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -81,10 +82,15 @@ def write_trial(out_dir: Path, t: Trial, steps: int, n_dof: int, policy_cfg: dic
     return d
 
 
-def container(cfg) -> dict:
-    """A config as plain dicts and lists (what checkpoints and policy.pt hold)."""
+def container(cfg: Any) -> dict[Any, Any]:
+    """A config mapping as plain dicts and lists (what checkpoints and policy.pt hold)."""
     from omegaconf import OmegaConf
-    return OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
+    if not OmegaConf.is_config(cfg):
+        return dict(cfg)
+    out = OmegaConf.to_container(cfg, resolve=True)
+    if not isinstance(out, dict):
+        raise ConfigError(f"expected a config mapping, got a {type(cfg).__name__}")
+    return out
 
 
 # Keys that may differ between the sessions of one run: they do not change its results.

@@ -193,6 +193,8 @@ def run_sharded(cfg, run_dir, workers: int | None, resume: bool = False, progres
             return json.loads((run_dir / "summary.json").read_text())
         shards, wall_before = manifest["shards"], float(manifest["wall_time_s"])
     else:
+        if workers is None:
+            raise InputError("run_sharded: a new run needs workers, the number of processes")
         shards, wall_before = shard_indices(int(cfg.trials), workers), 0.0
         write_manifest(run_dir, config, shards)
     start = time.perf_counter()

@@ -45,10 +45,9 @@ def return_curve(run_dir: Path, max_rollouts: int) -> tuple[np.ndarray, np.ndarr
         if info["converged"] and len(data["R"]) < max_rollouts:
             R[len(data["R"]):] = data["eval_R"][-1]
         curves.append(R)
-    curves = np.array(curves)
     with warnings.catch_warnings():  # roll-outs after every trial ended are NaN, not a warning
         warnings.simplefilter("ignore", RuntimeWarning)
-        return np.arange(1, max_rollouts + 1), np.nanmean(curves, axis=0)
+        return np.arange(1, max_rollouts + 1), np.nanmean(np.array(curves), axis=0)
 
 
 def plot_returns(curves: dict, path: Path, title: str = "Average return over roll-outs") -> Path:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from ..learners.base import Learner
+from ..policies import Policy
 
 __all__ = ["Trial"]
 
@@ -15,7 +16,7 @@ class Trial:
 
     index: int
     seed: int
-    policy: object
+    policy: Policy
     learner: Learner
     done: bool = False
     collided: bool = False
