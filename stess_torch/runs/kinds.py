@@ -14,15 +14,16 @@ and ``exp.kind: mine`` then runs through ``stess-train`` like the paper's kinds.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from importlib import import_module
-from typing import Any
+from pathlib import Path
+from typing import Any, Protocol
 
 from ..errors import ConfigError
 
-__all__ = ["DEFAULT_KIND", "ExperimentKind", "SetupBuilder", "Scorer", "KINDS", "register_kind", "experiment_kind",
-           "runner_class"]
+__all__ = ["DEFAULT_KIND", "ExperimentKind", "SetupBuilder", "Scorer", "Runner", "RunnerClass", "KINDS",
+           "register_kind", "experiment_kind", "runner_class"]
 
 # (exp config, robot on the CPU, solver spec {"backend": ..., **options}, damping λ) -> the setup a roll-out needs:
 # robot, scene, q0, hierarchy with its policy slot, kernel layout (experiments/reach.py's ReachSetup).
@@ -30,6 +31,25 @@ SetupBuilder = Callable[..., Any]
 # (setup, exp config, roll-out batch) -> (d (B,), Q (B,T), R (B,), success (B,) bool); differentiable in the batch.
 Scorer = Callable[..., tuple]
 Ref = str | Callable | type   # an object, or "module:attribute" imported when first asked for
+
+
+class Runner(Protocol):
+    """What ``run.py`` and ``parallel.py`` drive of a kind's runner (``runner.TrialRunner``, its subclasses)."""
+
+    observers: list[Callable[..., None]]   # called after every lockstep iteration (the live viewer)
+
+    def run(self, progress: Any = None, resume: bool = False) -> dict[str, Any]: ...
+
+    def close(self) -> None: ...
+
+
+class RunnerClass(Protocol):
+    """A kind's runner class: named here by protocol, as ``runner.py`` imports this module."""
+
+    shardable: bool   # its trials may run in separate processes (parallel.py)
+
+    def __call__(self, cfg: Any, out_dir: Path, writer_factory: Callable[..., Any] | None = None, *,
+                 trial_indices: Sequence[int] | None = None) -> Runner: ...
 
 DEFAULT_KIND = "reach"   # what a config without exp.kind runs (the reach experiments, Exp 1-3)
 _RUNNER = "stess_torch.runs.runner:TrialRunner"
@@ -41,7 +61,7 @@ class ExperimentKind:
 
     build: SetupBuilder
     score: Scorer
-    runner: type
+    runner: RunnerClass
 
 
 KINDS: dict[str, tuple[Ref, Ref, Ref]] = {
@@ -72,6 +92,6 @@ def experiment_kind(name: str | None) -> ExperimentKind:
     return ExperimentKind(*(_resolve(ref) for ref in KINDS[name]))
 
 
-def runner_class(cfg) -> type:
+def runner_class(cfg: Any) -> RunnerClass:
     """The runner for ``exp.kind``; every learner runs through it (the learner is a plug-in, not a kind)."""
     return experiment_kind(cfg.exp.get("kind")).runner

@@ -46,7 +46,11 @@ def run_experiment(cfg, out_dir: Path, resume: bool = False, workers: int | None
         try:
             if cfg.get("view"):
                 from ..viewer import LiveView  # viser only when asked for (the viewer extra)
+                from .runner import TrialRunner
 
+                if not isinstance(runner, TrialRunner):   # the view reads a TrialRunner's robot, setup and trials
+                    raise ConfigError(f"view=true shows the trials of a TrialRunner; exp.kind "
+                                      f"{cfg.exp.get('kind')!r} runs a {type(runner).__name__}")
                 live = LiveView(runner, port=int(cfg.get("view_port", 8080)))
                 runner.observers.append(live)
             return runner.run(progress=bar, resume=resume)
