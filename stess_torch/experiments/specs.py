@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 from ..errors import ConfigError
 
@@ -23,7 +24,7 @@ __all__ = ["BoxSpec", "KernelGrid", "ReachGains", "ReachSpec", "PartSpec", "Obje
            "GraspGains", "GraspSpec"]
 
 
-def _get(cfg: Mapping, key: str, where: str, default=..., required: bool = True):
+def _get(cfg: Mapping[str, Any], key: str, where: str, default: Any = ..., required: bool = True) -> Any:
     value = cfg.get(key, None) if hasattr(cfg, "get") else None
     if value is None:
         if default is not ...:
@@ -33,10 +34,8 @@ def _get(cfg: Mapping, key: str, where: str, default=..., required: bool = True)
     return value
 
 
-def _floats(cfg: Mapping, key: str, where: str, size: int | None = 3, default=...) -> tuple[float, ...] | None:
-    value = _get(cfg, key, where, default)
-    if value is None:
-        return None
+def _numbers(value: Any, key: str, where: str, size: int | None) -> tuple[float, ...]:
+    """``value`` (the config's ``where.key``) as floats, ``size`` of them when given."""
     try:
         out = tuple(float(v) for v in value)
     except (TypeError, ValueError):
@@ -44,6 +43,28 @@ def _floats(cfg: Mapping, key: str, where: str, size: int | None = 3, default=..
     if size is not None and len(out) != size:
         raise ConfigError(f"{where}.{key} must have {size} numbers, got {list(out)}")
     return out
+
+
+def _floats(cfg: Mapping[str, Any], key: str, where: str, size: int | None) -> tuple[float, ...]:
+    """The numbers at ``where.key``; a ConfigError when they are missing."""
+    return _numbers(_get(cfg, key, where), key, where, size)
+
+
+def _optional_floats(cfg: Mapping[str, Any], key: str, where: str, size: int | None) -> tuple[float, ...] | None:
+    """The numbers at ``where.key``, None when the key is missing or null."""
+    value = _get(cfg, key, where, None)
+    return None if value is None else _numbers(value, key, where, size)
+
+
+# Numbers already checked for their count (``_numbers``' size) as the fixed-size tuples the specs hold.
+def _two(v: tuple[float, ...]) -> tuple[float, float]:
+    a, b = v
+    return a, b
+
+
+def _three(v: tuple[float, ...]) -> tuple[float, float, float]:
+    x, y, z = v
+    return x, y, z
 
 
 @dataclass(frozen=True)
@@ -56,7 +77,7 @@ class BoxSpec:
 
     @classmethod
     def from_config(cls, cfg: Mapping, where: str) -> BoxSpec:
-        return cls(_floats(cfg, "center", where), _floats(cfg, "half_extents", where),
+        return cls(_three(_floats(cfg, "center", where, 3)), _three(_floats(cfg, "half_extents", where, 3)),
                    float(_get(cfg, "yaw_deg", where, 0.0)))
 
 
@@ -117,9 +138,10 @@ class ReachSpec:
         g = _get(exp, "gains", "exp", {})
         gains = ReachGains(**{k: float(g[k]) for k in ("joint_limits", "avoidance", "projection") if k in g})
         rows = _get(exp, "clearance_rows", "exp", None)
-        return cls(_floats(exp, "target", "exp"), BoxSpec.from_config(_get(exp, "plate", "exp"), "exp.plate"),
+        return cls(_three(_floats(exp, "target", "exp", 3)),
+                   BoxSpec.from_config(_get(exp, "plate", "exp"), "exp.plate"),
                    KernelGrid.from_config(_get(exp, "kernels", "exp")), bool(_get(exp, "avoidance", "exp", False)),
-                   bool(_get(exp, "projection", "exp", False)), _floats(exp, "start_q", "exp", None, None),
+                   bool(_get(exp, "projection", "exp", False)), _optional_floats(exp, "start_q", "exp", None),
                    float(_get(exp, "joint_margin", "exp", 0.05)), float(_get(exp, "clearance_margin", "exp", 0.01)),
                    None if rows is None else int(rows), gains,
                    None if _get(exp, "geometry_robot", "exp", None) is None else str(exp["geometry_robot"]),
@@ -161,18 +183,21 @@ class ObjectSpec:
             w = f"{where}.parts.{name}"
             kind = p.get("type")
             if kind == "box":
-                parts[str(name)] = PartSpec("box", _floats(p, "center", w), half_extents=_floats(p, "half_extents", w))
+                parts[str(name)] = PartSpec("box", _three(_floats(p, "center", w, 3)),
+                                            half_extents=_three(_floats(p, "half_extents", w, 3)))
             elif kind == "sphere":
-                parts[str(name)] = PartSpec("sphere", _floats(p, "center", w), radius=float(_get(p, "radius", w)))
+                parts[str(name)] = PartSpec("sphere", _three(_floats(p, "center", w, 3)),
+                                            radius=float(_get(p, "radius", w)))
             else:
                 raise ConfigError(f"{w}.type must be 'box' or 'sphere', got {kind!r}")
         axis = _get(cfg, "principal_axis", where)
-        return cls(str(_get(cfg, "name", where)), parts, _floats(cfg, "position", where),
-                   _floats(axis, "point", f"{where}.principal_axis"),
-                   _floats(axis, "direction", f"{where}.principal_axis"), float(_get(cfg, "yaw_deg", where, 0.0)),
+        r, g, b, a = _numbers(_get(cfg, "rgba", where, (0.8, 0.55, 0.3, 1.0)), "rgba", where, 4)
+        return cls(str(_get(cfg, "name", where)), parts, _three(_floats(cfg, "position", where, 3)),
+                   _three(_floats(axis, "point", f"{where}.principal_axis", 3)),
+                   _three(_floats(axis, "direction", f"{where}.principal_axis", 3)),
+                   float(_get(cfg, "yaw_deg", where, 0.0)),
                    float(_get(cfg, "mass", where)), float(_get(cfg, "friction", where)),
-                   tuple(str(s) for s in _get(cfg, "no_contact_links", where, ())),
-                   tuple(float(c) for c in _get(cfg, "rgba", where, (0.8, 0.55, 0.3, 1.0))))
+                   tuple(str(s) for s in _get(cfg, "no_contact_links", where, ())), (r, g, b, a))
 
 
 @dataclass(frozen=True)
@@ -202,13 +227,24 @@ class EnvelopeSpec:
         """A 2-D search (around and along the cylinder: the toy) rather than 1-D (around it: the box)."""
         return self.planes is not None
 
+    def heights(self) -> tuple[float, float]:
+        """(lower, upper) height of the plane(s) the gripper point stays between; the one plane's twice."""
+        if self.planes is not None:
+            return float(self.planes[0]), float(self.planes[1])
+        if self.plane_height is None:   # __post_init__ refuses such a spec: not reached
+            raise ConfigError("exp.envelope has neither plane_height nor planes")
+        h = float(self.plane_height)
+        return h, h
+
     @classmethod
     def from_config(cls, cfg: Mapping, where: str = "exp.envelope") -> EnvelopeSpec:
-        planes = _floats(cfg, "planes", where, 2, None)
+        planes = _optional_floats(cfg, "planes", where, 2)
         height = _get(cfg, "plane_height", where, None)
+        point = _optional_floats(cfg, "axis_point", where, 3)
         return cls(float(_get(cfg, "outer_radius", where)), float(_get(cfg, "inner_radius", where)),
-                   _floats(cfg, "vertical_axis", where), _floats(cfg, "approach_axis", where),
-                   None if height is None else float(height), planes, _floats(cfg, "axis_point", where, 3, None),
+                   _three(_floats(cfg, "vertical_axis", where, 3)), _three(_floats(cfg, "approach_axis", where, 3)),
+                   None if height is None else float(height), None if planes is None else _two(planes),
+                   None if point is None else _three(point),
                    float(_get(cfg, "hemisphere_deg", where, 60.0)))
 
 
@@ -244,6 +280,6 @@ class GraspSpec:
                    ObjectSpec.from_config(_get(exp, "object", "exp")),
                    EnvelopeSpec.from_config(_get(exp, "envelope", "exp")),
                    tuple(int(c) for c in _get(k, "counts", "exp.kernels")),
-                   _floats(k, "angle_deg", "exp.kernels", 2), _floats(exp, "start_q", "exp", None, None),
+                   _two(_floats(k, "angle_deg", "exp.kernels", 2)), _optional_floats(exp, "start_q", "exp", None),
                    float(_get(exp, "joint_margin", "exp", 0.05)), float(_get(exp, "clearance_margin", "exp", 0.01)),
                    None if rows is None else int(rows), gains)
