@@ -17,18 +17,42 @@ Both replace a non-finite output row by 0, and the roll-out then stops that row
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, fields, replace
+from typing import TYPE_CHECKING, Any, Protocol, Self
 
 import numpy as np
 import torch
 
 from ..errors import InputError
+from ..tasks import PolicyDynamics
 
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
-    from ..robot import Kinematics
+    from ..hierarchy.task_hierarchy import TaskHierarchy
+    from ..robot import Kinematics, Robot
 
-__all__ = ["RolloutBatch", "ExploringCommand", "ModuleCommand", "rollout"]
+__all__ = ["RolloutBatch", "RolloutSetup", "ExploringCommand", "ModuleCommand", "rollout", "slot_dynamics"]
+
+
+class RolloutSetup(Protocol):
+    """What a roll-out reads of an experiment's setup (``ReachSetup``, ``GraspSetup``, ...)."""
+
+    @property
+    def robot(self) -> Robot: ...
+    @property
+    def q0(self) -> torch.Tensor: ...   # (n,) start configuration
+    @property
+    def hierarchy(self) -> TaskHierarchy: ...
+    @property
+    def policy_slot(self) -> PolicyDynamics: ...
+
+
+def slot_dynamics(hierarchy: TaskHierarchy, name: str) -> PolicyDynamics:
+    """The dynamics of task ``name``, the policy slot a roll-out drives; an InputError if it is not one."""
+    dynamics = hierarchy.task(name).dynamics
+    if not isinstance(dynamics, PolicyDynamics):
+        raise InputError(f"task {name!r} is the policy slot, but its dynamics is a {type(dynamics).__name__}, "
+                         "not a PolicyDynamics")
+    return dynamics
 
 
 @dataclass
@@ -46,6 +70,15 @@ class RolloutBatch:
     nan_step: torch.Tensor | None = None  # (B,) long: first step with a non-finite policy output, -1 without
     replay_error: float = 0.0     # differentiable: largest |q̇ replay − numeric| (hierarchy/differentiable.py)
     self_contacts: torch.Tensor | None = None   # (B,) long: steps with a self-contact; None: the sim does not count
+
+    def detached_cpu(self) -> Self:
+        """A copy whose tensors are detached and on the CPU (what the runner records and logs)."""
+        changes: dict[str, Any] = {}   # field name -> value: replace() takes each field's own type
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, torch.Tensor):
+                changes[f.name] = value.detach().cpu()
+        return replace(self, **changes)
 
 
 class _Command:
@@ -106,6 +139,8 @@ class ModuleCommand(_Command):
 def _clearance(sim, kin: Kinematics | None, differentiable: bool) -> torch.Tensor:
     """(B,) smallest clearance at the simulator's current q, whose FK ``kin`` the hierarchy computed."""
     if differentiable:   # from the step's own FK, outside the graph (KinematicSim does no FK of its own then)
+        if kin is None:
+            raise InputError("rollout(differentiable=True): the clearance needs the step's kinematics, got none")
         with torch.no_grad():
             per = list(sim.clearances_of(kin.sphere_centers().detach()).values())
         return torch.stack(per).min(0).values if per else torch.full((kin.q.shape[0],), float("inf"),
@@ -116,7 +151,7 @@ def _clearance(sim, kin: Kinematics | None, differentiable: bool) -> torch.Tenso
     return sim.min_clearance()
 
 
-def rollout(setup, sim, command, steps: int, q0: torch.Tensor | None = None, batch: int | None = None,
+def rollout(setup: RolloutSetup, sim, command, steps: int, q0: torch.Tensor | None = None, batch: int | None = None,
             differentiable: bool = False) -> RolloutBatch:
     """Run ``steps`` control steps of B roll-outs of ``command`` in the policy slot of ``setup``.
 
@@ -138,8 +173,12 @@ def rollout(setup, sim, command, steps: int, q0: torch.Tensor | None = None, bat
     if differentiable and not getattr(sim, "differentiable", False):
         raise InputError("rollout(differentiable=True) needs KinematicSim(..., differentiable=True)")
     if q0 is None:
-        B = batch if batch is not None else getattr(command, "base", None).shape[0]
-        q0 = setup.q0.expand(B, n).clone()
+        if batch is None:   # as many rows as the command's parameters
+            base = getattr(command, "base", None)
+            if not isinstance(base, torch.Tensor):
+                raise InputError("rollout: give q0 or batch; the command has no base (B,P) to count the rows of")
+            batch = base.shape[0]
+        q0 = setup.q0.expand(batch, n).clone()
     B = q0.shape[0]
     was = h.differentiable
     h.differentiable = differentiable
@@ -162,6 +201,7 @@ def rollout(setup, sim, command, steps: int, q0: torch.Tensor | None = None, bat
         # clearance can reuse that step's FK.
         step = h.step(q)
         min_clear = _clearance(sim, step.kinematics, differentiable).clone()
+        kin: Kinematics | None = None   # the FK at the q after each step, where the roll-out needs it
         for t in range(steps):
             if bad and bool(bad[-1].any()):   # the policy's output in ``step``
                 new = bad[-1].to(dev) & (nan_step < 0)
@@ -191,7 +231,11 @@ def rollout(setup, sim, command, steps: int, q0: torch.Tensor | None = None, bat
             collision_step[hit] = t
             collided |= hit
             stopped = stopped | hit
-        final_ee = (kin if differentiable else robot.kinematics(q)).ee_position().to(dev)
+        if not differentiable:
+            kin = robot.kinematics(q)
+        elif kin is None:   # the last step's FK, above; absent only when no step ran
+            raise InputError(f"rollout(differentiable=True) needs steps >= 1, got {steps}")
+        final_ee = kin.ee_position().to(dev)
     finally:
         h.differentiable = was
     log = getattr(command, "active", None)

@@ -198,8 +198,7 @@ class TrialRunner:
                 torch.stack([t.learner.loss(R[b]) for b, (t, _, _) in enumerate(chunk)]).sum().backward()
             d, Q, R, ok = (v.detach().cpu() for v in (d, Q, R, ok))
             if self.device.type != "cpu" or self.differentiable:
-                batch = type(batch)(**{k: v.detach().cpu() if isinstance(v, torch.Tensor) else v
-                                       for k, v in vars(batch).items()})
+                batch = batch.detached_cpu()
             out += [(batch, b, d[b].item(), Q[b], R[b].item(), bool(ok[b])) for b in range(len(chunk))]
         return out
 
