@@ -31,14 +31,16 @@ import numpy as np
 import torch
 
 from ..errors import ConfigError, InputError
+from ..learners.gradient import GradientLearner
 from ..policies import ContextMLPPolicy
 from ..runs.outputs import write_summary
 from ..runs.runner import TrialRunner
+from .reach import ReachSetup
 from .reward import reach_rewards, returns
 from .rollout import ModuleCommand, rollout
 
 
-def plane_frame(setup) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def plane_frame(setup: ReachSetup) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(origin, u, v) of a 2-D reach setup's plane coordinates (``build_reach`` keeps them)."""
     if setup.plane_frame is None:
         raise InputError("plane_frame: the setup has no plane (exp.projection is false)")
@@ -160,9 +162,14 @@ class GlobalReachRunner(TrialRunner):
                 t.min_clearance = min(t.min_clearance, float(batch.min_clearance[sl].min()))
                 t.safety_slack = max(t.safety_slack, float(batch.safety_slack[sl].max()))
                 for j in range(sl.start, sl.stop):
-                    t.q.append(batch.q[j].float().numpy()), t.ee.append(batch.ee[j].float().numpy())
-                    t.returns.append(float(R[j])), t.collided_flags.append(bool(batch.collided[j]))
+                    t.q.append(batch.q[j].float().numpy())
+                    t.ee.append(batch.ee[j].float().numpy())
+                    t.returns.append(float(R[j]))
+                    t.collided_flags.append(bool(batch.collided[j]))
                 t.final_distance = float(d[sl].mean())
+                if not isinstance(t.learner, GradientLearner):   # __init__ asks for learner=gradient
+                    raise ConfigError(f"exp.kind 'reach_global' steps a GradientLearner, trial {t.index} has a "
+                                      f"{type(t.learner).__name__}")
                 t.learner.step(None, episodes=M, update=not col.any())
                 if t.index in writers:
                     w = writers[t.index]

@@ -21,10 +21,12 @@ roll-out's final gripper point to the object's principal axis line v.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import torch
+from omegaconf import DictConfig
 
 from ..errors import ConfigError, InputError
 from ..geometry import Box, Cylinder, Line, Plane, Sphere
@@ -46,25 +48,35 @@ from ..tasks import (
     Task,
     safety_tasks,
 )
-from .grasping import GraspPhase
+from .grasping import GraspOutcome, GraspPhase
 from .reward import grasp_reward
-from .rollout import RolloutBatch
+from .rollout import RolloutBatch, slot_dynamics
 from .specs import EnvelopeSpec, GraspGains, GraspSpec, ObjectSpec
+
+if TYPE_CHECKING:
+    from ..robot import Robot
 
 MOVE = "move"  # the policy-driven task, as in the reach hierarchies
 UP = (0.0, 0.0, 1.0)
+_UP = torch.tensor(UP, dtype=torch.float64)   # as the geometry primitives hold their vectors
 SAFETY_LEVELS = (0, 1)  # joint limits, arm–table clearance: the levels whose slack is checked
 
 
-def build_object(spec: ObjectSpec | Mapping) -> SceneObject:
+def build_object(spec: ObjectSpec | Mapping[str, Any]) -> SceneObject:
     """The object to grasp (``exp.object``): parts (box/sphere in the object frame), pose, mass, friction."""
     if not isinstance(spec, ObjectSpec):
         spec = ObjectSpec.from_config(spec)
-    parts = {}
+    parts: dict[str, Box | Sphere] = {}
     for name, p in spec.parts.items():
         center = torch.tensor(p.center, dtype=torch.float64)
-        parts[name] = (Box(center, torch.tensor(p.half_extents, dtype=torch.float64)) if p.type == "box"
-                       else Sphere(center, float(p.radius)))
+        if p.type == "box":
+            if p.half_extents is None:
+                raise ConfigError(f"exp.object.parts.{name}: a box needs half_extents")
+            parts[name] = Box(center, torch.tensor(p.half_extents, dtype=torch.float64))
+        else:
+            if p.radius is None:
+                raise ConfigError(f"exp.object.parts.{name}: a sphere needs a radius")
+            parts[name] = Sphere(center, float(p.radius))
     return SceneObject(parts, tuple(float(x) for x in spec.position), yaw_quaternion(spec.yaw_deg), spec.mass,
                        spec.friction, tuple(spec.no_contact_links), tuple(spec.rgba))
 
@@ -73,23 +85,24 @@ def build_object(spec: ObjectSpec | Mapping) -> SceneObject:
 class GraspSetup:
     """Everything a grasp roll-out needs (the fields ``rollout`` and the runner read, as ``ReachSetup``)."""
 
-    robot: object
+    robot: Robot
     scene: Scene
     q0: torch.Tensor              # (n,)
     target: torch.Tensor          # (3,) a point of the principal axis v (for logs)
-    hierarchy: TaskHierarchy      # the policy slot is hierarchy.task(MOVE).dynamics
+    # the policy slot is hierarchy.task(MOVE).dynamics; set by build_grasp once the setup gives its levels
+    hierarchy: TaskHierarchy = field(init=False)
     kernel_centers: torch.Tensor  # (N, d) in policy-state coordinates
-    kernel_counts: tuple
+    kernel_counts: tuple[int, ...]
     state_lower: torch.Tensor
     state_upper: torch.Tensor
     out_dim: int
-    to_state: object
+    to_state: Callable[[torch.Tensor], torch.Tensor]   # (B,3) end-effector positions -> (B,d) policy states
     object_name: str
     principal: Line               # v: the reward's d is the distance to this line
     outer: Cylinder
     inner: Cylinder
     axial: bool                   # 2-D search (toy) or 1-D (box)
-    ref_dir: tuple
+    ref_dir: tuple[float, float, float]
     table: Box
     envelope: EnvelopeSpec
     gains: GraspGains
@@ -99,9 +112,9 @@ class GraspSetup:
 
     @property
     def policy_slot(self) -> PolicyDynamics:
-        return self.hierarchy.task(MOVE).dynamics
+        return slot_dynamics(self.hierarchy, MOVE)
 
-    def safety_tasks(self) -> list:
+    def safety_tasks(self) -> list[Task]:
         """Joint limits, then arm–table clearance: the levels above the envelope."""
         g = self.gains
         return safety_tasks(self.robot, {"table": self.table}, joint_margin=self.joint_margin,
@@ -109,7 +122,7 @@ class GraspSetup:
                             clearance_gain=float(g.avoidance), clearance_rows=self.clearance_rows,
                             clearance_name="table_clearance")
 
-    def envelope_tasks(self, cylinder: Cylinder, planes: bool = True) -> list:
+    def envelope_tasks(self, cylinder: Cylinder, planes: bool = True) -> list[Task]:
         """One level: axis alignment, approach axis at the cylinder axis, point on ``cylinder``, the plane(s)."""
         env, g = self.envelope, float(self.gains.envelope)
         ee = self.robot.ee_link
@@ -126,14 +139,15 @@ class GraspSetup:
         ]
         if planes:
             if env.plane_height is not None:
-                tasks.append(Task("on_plane", PointOnPlane(Plane(UP, float(env.plane_height)), "on"), FirstOrder(g)))
+                tasks.append(Task("on_plane", PointOnPlane(Plane(_UP, float(env.plane_height)), "on"), FirstOrder(g)))
             else:
-                lo, hi = float(env.planes[0]), float(env.planes[1])
+                lo, hi = env.heights()
                 tasks.append(Task("between_planes", PointBetweenPlanes(UP, lo, hi), FirstOrder(g)))
         return tasks
 
 
-def build_grasp(spec: GraspSpec | Mapping, robot, solver: str = "proxsuite", damping: float = 1e-4) -> GraspSetup:
+def build_grasp(spec: GraspSpec | Mapping[str, Any], robot: Robot, solver: str | Mapping[str, Any] = "proxsuite",
+                damping: float = 1e-4) -> GraspSetup:
     """Scene (table + dynamic object), envelope hierarchy with the policy slot, and kernel layout.
 
     spec: a :class:`GraspSpec` (or a config mapping, read by ``GraspSpec.from_config``).
@@ -157,7 +171,7 @@ def build_grasp(spec: GraspSpec | Mapping, robot, solver: str = "proxsuite", dam
     axis_point = axis_point.clone()
     axis_point[2] = 0.0
     r_out, r_in = env.outer_radius, env.inner_radius
-    outer, inner = Cylinder(axis_point, UP, r_out), Cylinder(axis_point, UP, r_in)
+    outer, inner = Cylinder(axis_point, _UP, r_out), Cylinder(axis_point, _UP, r_in)
     principal = Line(obj.to_world(torch.tensor(spec.object.principal_point, dtype=torch.float64)),
                      obj.rotation @ torch.tensor(spec.object.principal_direction, dtype=torch.float64))
     scene = Scene(robot.name, obstacles={"table": table}, objects={name: obj},
@@ -169,12 +183,11 @@ def build_grasp(spec: GraspSpec | Mapping, robot, solver: str = "proxsuite", dam
     # Kernels on the outer cylinder over the reachable angles (and heights for the toy).
     counts = tuple(spec.kernel_counts)
     angles = tuple(math.radians(a) for a in spec.kernel_angle_deg)
+    heights = env.heights()
     if axial:
-        heights = (float(env.planes[0]), float(env.planes[1]))
         if len(counts) != 2:
             raise InputError(f"exp.kernels.counts must be [n_angle, n_height] for a 2-D search, got {list(counts)}")
     else:
-        heights = (float(env.plane_height),) * 2
         if len(counts) != 1:
             raise InputError(f"exp.kernels.counts must be [n_angle] for a 1-D search, got {list(counts)}")
         counts = (counts[0], 1)
@@ -185,10 +198,10 @@ def build_grasp(spec: GraspSpec | Mapping, robot, solver: str = "proxsuite", dam
     pad = (hi - lo < 1e-6).to(lo.dtype) * 0.05  # a flat dimension (box height) still gets a range for an MLP
     lo, hi = lo - pad, hi + pad
 
-    def to_state(p):
+    def to_state(p: torch.Tensor) -> torch.Tensor:
         return p[..., :dims]
 
-    setup = GraspSetup(robot, scene, q0, principal.point.clone(), None, centers, counts if axial else counts[:1],
+    setup = GraspSetup(robot, scene, q0, principal.point.clone(), centers, counts if axial else counts[:1],
                        lo, hi, 2 if axial else 1, to_state, name, principal, outer, inner, axial,
                        (1.0, 0.0, 0.0), table, env, spec.gains, spec.joint_margin,
                        spec.clearance_margin, spec.clearance_rows)
@@ -202,7 +215,14 @@ def build_grasp(spec: GraspSpec | Mapping, robot, solver: str = "proxsuite", dam
     return setup
 
 
-def grasp_score(setup: GraspSetup, exp: Mapping, batch: RolloutBatch) -> tuple[torch.Tensor, ...]:
+@dataclass
+class GraspBatch(RolloutBatch):
+    """A batch of roll-outs with the grasp phase that followed them (``GraspRunner.after_rollout``)."""
+
+    grasp: GraspOutcome = field(kw_only=True)
+
+
+def grasp_score(setup: GraspSetup, exp: DictConfig, batch: GraspBatch) -> tuple[torch.Tensor, ...]:
     """Eq. 9 at the end of the roll-out (after the grasp phase, ``batch.grasp``); the reward-to-go of a
     terminal-only reward is R at every step. d: the final gripper point's distance to the principal axis."""
     d = setup.principal.distance(batch.final_ee)
@@ -233,27 +253,33 @@ class GraspRunner(TrialRunner):
         spec = super().solver_spec
         return {**spec, "backend": self.exp.get("solver_backend") or spec["backend"]}
 
-    def after_rollout(self, batch):
+    def after_rollout(self, batch: RolloutBatch) -> GraspBatch:
         """Grasp in the worlds that still hold the roll-outs' final states; the grasp phase's table
         clearance counts like the roll-out's."""
         out = self.grasp.run(self.sim, batch.final_q)
-        batch.grasp = out
-        batch.min_clearance = torch.minimum(batch.min_clearance, out.min_clearance)
-        batch.collided = batch.collided | (out.min_clearance < 0)
-        return batch
+        grasped = GraspBatch(**vars(batch), grasp=out)
+        grasped.min_clearance = torch.minimum(batch.min_clearance, out.min_clearance)
+        grasped.collided = batch.collided | (out.min_clearance < 0)
+        return grasped
 
 
-def pose_controller(setup: GraspSetup, angle_deg, height=None, gain: float = 2.0, max_speed: float = 0.1):
+def pose_controller(setup: GraspSetup, angle_deg: float | torch.Tensor, height: float | torch.Tensor | None = None,
+                    gain: float = 2.0, max_speed: float = 0.1) -> Callable[[torch.Tensor], torch.Tensor]:
     """A scripted policy for the slot: drive the gripper to ``angle_deg`` about the cylinder axis (and to
     ``height`` for a 2-D search), ė* = −gain·error clipped to ``max_speed``. angle_deg, height: floats or (B,).
 
     Used to grasp at known poses (tests, demos), with the same hierarchy the learned policy drives.
     """
     tangent = setup.hierarchy.task(MOVE).definition
+    if not isinstance(tangent, CylinderTangentCoordinates):
+        raise InputError(f"pose_controller: task {MOVE!r} measures {type(tangent).__name__}, not the "
+                         "CylinderTangentCoordinates of build_grasp")
     target = torch.deg2rad(torch.as_tensor(angle_deg, dtype=torch.float64)).reshape(-1)
-    if setup.axial and height is None:
-        raise InputError("pose_controller: a 2-D (toy) setup needs a height")
-    z = None if height is None else torch.as_tensor(height, dtype=torch.float64).reshape(-1)
+    z: torch.Tensor | None = None   # the height to drive to: a 2-D search only
+    if setup.axial:
+        if height is None:
+            raise InputError("pose_controller: a 2-D (toy) setup needs a height")
+        z = torch.as_tensor(height, dtype=torch.float64).reshape(-1)
     R = setup.outer.radius
 
     def policy(x: torch.Tensor) -> torch.Tensor:
@@ -261,7 +287,7 @@ def pose_controller(setup: GraspSetup, angle_deg, height=None, gain: float = 2.0
         err = tangent.angle(p) - target.to(x)
         err = torch.atan2(torch.sin(err), torch.cos(err))  # shortest way round
         out = [(-gain * R * err).clamp(-max_speed, max_speed)]
-        if setup.axial:
+        if z is not None:
             out.append((-gain * (x[:, 2] - z.to(x))).clamp(-max_speed, max_speed))
         return torch.stack(out, 1)
 

@@ -13,10 +13,12 @@ coordinates, x the end-effector position (3-D) or its plane coordinates (2-D).
 from __future__ import annotations
 
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
 
 import torch
+from omegaconf import DictConfig
 
 from ..errors import ConfigError
 from ..geometry import Box, Plane, axis_rotation
@@ -26,8 +28,11 @@ from ..sim.scene import Scene
 from ..tasks import PointCoordinates, PointOnPlane, PolicyDynamics, Task, safety_tasks
 from ..tasks.dynamics import FirstOrder
 from .reward import reach_rewards, returns
-from .rollout import RolloutBatch
+from .rollout import RolloutBatch, slot_dynamics
 from .specs import BoxSpec, ReachSpec
+
+if TYPE_CHECKING:   # annotations only: the reference arm is loaded lazily (place_for_robot)
+    from ..robot import Robot
 
 MOVE = "move"  # name of the policy-driven task in every reach hierarchy
 
@@ -36,33 +41,35 @@ MOVE = "move"  # name of the policy-driven task in every reach hierarchy
 class ReachSetup:
     """Everything a roll-out of a reaching experiment needs."""
 
-    robot: object
+    robot: Robot
     scene: Scene
     q0: torch.Tensor              # (n,) start configuration
     target: torch.Tensor          # (3,)
     hierarchy: TaskHierarchy      # the policy slot is hierarchy.task(MOVE).dynamics
     kernel_centers: torch.Tensor  # (N, d) in policy-state coordinates
-    kernel_counts: tuple
+    kernel_counts: tuple[int, ...]
     state_lower: torch.Tensor     # (d,) the search box, to normalise MLP inputs
     state_upper: torch.Tensor
     out_dim: int
-    to_state: object              # (B,3) end-effector positions -> (B,d) policy states
+    to_state: Callable[[torch.Tensor], torch.Tensor]   # (B,3) end-effector positions -> (B,d) policy states
     plane: Plane | None = None
-    plane_frame: tuple | None = None  # (origin, u, v) of the plane coordinates: x = origin + c_u·u + c_v·v
+    # (origin, u, v) of the plane coordinates: x = origin + c_u·u + c_v·v
+    plane_frame: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
 
     @property
     def policy_slot(self) -> PolicyDynamics:
-        return self.hierarchy.task(MOVE).dynamics
+        return slot_dynamics(self.hierarchy, MOVE)
 
 
-def _tensor(values, key: str, size: int) -> torch.Tensor:
+def _tensor(values: Sequence[float], key: str, size: int) -> torch.Tensor:
     t = torch.tensor(values, dtype=torch.float64)
     if t.numel() != size:
         raise ConfigError(f"exp.{key} must have {size} numbers, got {list(values)}")
     return t
 
 
-def build_reach(spec: ReachSpec | Mapping, robot, solver="proxsuite", damping: float = 1e-4) -> ReachSetup:
+def build_reach(spec: ReachSpec | Mapping[str, Any], robot: Robot, solver: str | Mapping[str, Any] = "proxsuite",
+                damping: float = 1e-4) -> ReachSetup:
     """The scene, hierarchy and kernel layout of a reaching experiment.
 
     spec: a :class:`ReachSpec` (or a config mapping, read by ``ReachSpec.from_config``).
@@ -78,7 +85,7 @@ def build_reach(spec: ReachSpec | Mapping, robot, solver="proxsuite", damping: f
     pc = spec.plate
     plate = Box(torch.tensor(pc.center, dtype=torch.float64), torch.tensor(pc.half_extents, dtype=torch.float64),
                 axis_rotation("z", pc.yaw_deg))
-    scene = Scene(robot.name, obstacles={"plate": plate}, target=target.tolist())
+    scene = Scene(robot.name, obstacles={"plate": plate}, target=target)
     gains = spec.gains
 
     levels = safety_tasks(robot, scene.obstacles if spec.avoidance else None,
@@ -88,7 +95,9 @@ def build_reach(spec: ReachSpec | Mapping, robot, solver="proxsuite", damping: f
                           self_collision=spec.self_collision)
 
     kernels = spec.kernels
-    plane = frame = None
+    plane: Plane | None = None
+    frame: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
+    counts: tuple[int, ...]
     if spec.projection:
         # A vertical plane through start and target: the learned motion stays in it.
         along = target - p0
@@ -112,7 +121,7 @@ def build_reach(spec: ReachSpec | Mapping, robot, solver="proxsuite", damping: f
         origin = p0.clone()
         frame = (origin, u, v)
 
-        def to_state(p):
+        def to_state(p: torch.Tensor) -> torch.Tensor:
             return plane_coordinates(p, origin, u, v)
     else:
         lo, hi = _tensor(kernels.lower, "kernels.lower", 3), _tensor(kernels.upper, "kernels.upper", 3)
@@ -120,11 +129,13 @@ def build_reach(spec: ReachSpec | Mapping, robot, solver="proxsuite", damping: f
         if kernels.counts is not None:
             counts = tuple(kernels.counts)
             centers = grid_centers(lo, hi, counts)
-        else:
+        elif kernels.count is not None:
             centers, counts = grid_for_count(lo, hi, int(kernels.count))
+        else:
+            raise ConfigError("exp.kernels needs counts (per axis) or count")
         directions = torch.eye(3, dtype=torch.float64)
 
-        def to_state(p):
+        def to_state(p: torch.Tensor) -> torch.Tensor:
             return p
 
     # The slot starts with a zero command; roll-outs plug the (explored) policy in.
@@ -138,7 +149,7 @@ def build_reach(spec: ReachSpec | Mapping, robot, solver="proxsuite", damping: f
 
 
 
-def reach_score(setup: ReachSetup, exp: Mapping, batch: RolloutBatch) -> tuple[torch.Tensor, ...]:
+def reach_score(setup: ReachSetup, exp: DictConfig, batch: RolloutBatch) -> tuple[torch.Tensor, ...]:
     """(d (B,), Q (B,T), R (B,), success (B,) bool) of a batch of reach roll-outs (eq. 8).
 
     d is the final end-effector distance to the target, logged as ``final_distance``; success is
@@ -150,7 +161,7 @@ def reach_score(setup: ReachSetup, exp: Mapping, batch: RolloutBatch) -> tuple[t
     Q, R = returns(r, rw.returns)
     return d, Q, R, d < float(exp.converge_tol)
 
-def place_for_robot(spec: ReachSpec, robot) -> ReachSpec:
+def place_for_robot(spec: ReachSpec, robot: Robot) -> ReachSpec:
     """The spec's geometry moved from ``spec.geometry_robot`` (the arm it was written for) onto ``robot``.
 
     A point p becomes p0' + s·(p − p0): p0, p0' the two arms' end-effector at their
@@ -175,8 +186,9 @@ def place_for_robot(spec: ReachSpec, robot) -> ReachSpec:
     p_new = robot.kinematics(robot.q_home.unsqueeze(0)).ee_position()[0]
     s = robot.reach()[1] / ref.reach()[1]
 
-    def move(p):
-        return tuple(float(x) for x in p_new + s * (torch.as_tensor(p, dtype=torch.float64) - p_ref))
+    def move(p: Sequence[float]) -> tuple[float, float, float]:
+        x, y, z = (float(c) for c in p_new + s * (torch.as_tensor(p, dtype=torch.float64) - p_ref))
+        return x, y, z
 
     pc, k = spec.plate, spec.kernels
     h = pc.half_extents
@@ -188,7 +200,7 @@ def place_for_robot(spec: ReachSpec, robot) -> ReachSpec:
     return replace(spec, target=move(spec.target), plate=plate, kernels=kernels, geometry_robot=robot.name)
 
 
-def check_reachable(robot, point: torch.Tensor, key: str) -> None:
+def check_reachable(robot: Robot, point: torch.Tensor, key: str) -> None:
     """ConfigError when ``point`` lies beyond the arm's reach (``Robot.reach``): no policy could get there."""
     origin, radius = robot.reach()
     d = float((point - origin).norm())
@@ -197,7 +209,7 @@ def check_reachable(robot, point: torch.Tensor, key: str) -> None:
                           f"at {[round(float(x), 3) for x in origin]}, beyond its reach of {radius:.2f} m")
 
 
-def warn_unreachable_box(robot, lower: torch.Tensor, upper: torch.Tensor, key: str) -> None:
+def warn_unreachable_box(robot: Robot, lower: torch.Tensor, upper: torch.Tensor, key: str) -> None:
     """A warning when part of a kernel box lies beyond the arm's reach: those kernels can never be active."""
     origin, radius = robot.reach()
     corners = torch.cartesian_prod(*[torch.stack([lo, hi]) for lo, hi in zip(lower, upper, strict=True)])
