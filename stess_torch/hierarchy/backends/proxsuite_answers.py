@@ -19,12 +19,19 @@ import numpy as np
 
 from .active_set import multiplier_gaps, polish, polish_one
 from .base import SolverError
+from .proxsuite_qp import QPInfo, QPResults
 
-__all__ = ["complementary", "certify", "exact", "polish_answers"]
+__all__ = ["Gaps", "Answer", "complementary", "certify", "exact", "polish_answers"]
+
+# active_set.multiplier_gaps of an answer: (C x, y > 0, distance of each row from its multiplier's bound)
+Gaps = tuple[np.ndarray, np.ndarray, np.ndarray]
+# one answer to polish: (index in z, H or None, g, C, lo, hi, x, y, gaps or None)
+Answer = tuple[int, np.ndarray | None, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+               Gaps | None]
 
 
-def complementary(res, C: np.ndarray, l: np.ndarray, u: np.ndarray, tol: float,  # noqa: E741
-                  gaps: tuple | None = None) -> bool:
+def complementary(res: QPResults, C: np.ndarray, l: np.ndarray, u: np.ndarray, tol: float,  # noqa: E741
+                  gaps: Gaps | None = None) -> bool:
     """Whether every multiplier of ``res`` belongs to a bound its row is at (capped distance × |z|).
 
     ProxQP has been seen to return, with status "solved" and a duality gap of
@@ -41,7 +48,7 @@ def complementary(res, C: np.ndarray, l: np.ndarray, u: np.ndarray, tol: float, 
     return float(np.max(np.abs(z) * np.minimum(gap, 1.0))) <= tol
 
 
-def certify(H: np.ndarray, g: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.ndarray, res,
+def certify(H: np.ndarray, g: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.ndarray, res: QPResults,
             kkt_tol: float) -> np.ndarray | None:
     """The exact optimum at the active set of an answer that failed ``complementary``, or None
     when that set fails the KKT checks (active_set.polish_one).
@@ -57,7 +64,7 @@ def certify(H: np.ndarray, g: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.
 
 
 def exact(H: np.ndarray, g: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.ndarray, level: int, b: int,
-          info, backend: str, fallback: bool) -> np.ndarray:
+          info: QPInfo, backend: str, fallback: bool) -> np.ndarray:
     """DAQP's answer where ProxQP gave none. A Panda Exp 3 movement level under the
     self-clearance rows once took ProxQP 134,337 inner iterations (1.2 s; its primal
     factorization, which such shapes no longer get: proxsuite_backend.py, "Factorization"); DAQP, an
@@ -72,7 +79,7 @@ def exact(H: np.ndarray, g: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.nd
     return np.asarray(x)
 
 
-def polish_answers(answers: list, r: int, z: np.ndarray, kkt_tol: float,
+def polish_answers(answers: list[Answer], r: int, z: np.ndarray, kkt_tol: float,
                    full_H: Callable[[np.ndarray | None, int, int], np.ndarray]) -> int:
     """Replace each answer by the exact optimum at the active set it identifies (active_set.polish).
 
@@ -90,17 +97,18 @@ def polish_answers(answers: list, r: int, z: np.ndarray, kkt_tol: float,
     """
     if len(answers) == 1:   # B=1 and small levels: no stacking (half the cost)
         i, Hj, g, C, lo, hi, x, y, gaps = answers[0]
-        xp, ok = polish_one(full_H(Hj, r, len(g)), g, C, lo, hi, x, y, kkt_tol, gaps=gaps)
-        if ok:
-            z[i] = xp[:r]
-        return 0 if ok else 1
+        x1, ok1 = polish_one(full_H(Hj, r, len(g)), g, C, lo, hi, x, y, kkt_tol, gaps=gaps)
+        if ok1:
+            z[i] = x1[:r]
+        return 0 if ok1 else 1
     misses = 0
-    by_shape: dict[tuple, list] = {}
+    by_shape: dict[tuple[int, int], list[Answer]] = {}
     for a in answers:
         by_shape.setdefault((len(a[2]), len(a[4])), []).append(a)
     for (nv, _), grp in by_shape.items():
         H = np.stack([full_H(a[1], r, nv) for a in grp])
-        g, C, lo, hi, x, y = (np.stack([a[j] for a in grp]) for j in range(2, 8))
+        # (g, C, lo, hi, x, y) of every answer, each stacked over the group
+        g, C, lo, hi, x, y = (np.stack(column) for column in zip(*(a[2:8] for a in grp), strict=True))
         xp, ok = polish(H, g, C, lo, hi, x, y, kkt_tol)
         misses += int(len(grp) - np.count_nonzero(ok))
         for a, xa, good in zip(grp, xp, ok, strict=True):

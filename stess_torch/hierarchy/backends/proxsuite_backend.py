@@ -9,7 +9,8 @@ Equality rows of the level are folded into the cost (w_E = M_E z - b_E exactly),
 so only inequality rows carry a slack variable; all constraints are box rows
 l <= Cx <= u (no equality block: the frozen equalities were eliminated).
 The packing is ``proxsuite_pack.py``; the checks and rescues of the answers
-(complementarity, certified active set, DAQP, polish) ``proxsuite_answers.py``.
+(complementarity, certified active set, DAQP, polish) ``proxsuite_answers.py``; what
+is used of ProxSuite's QP objects (Protocols: proxsuite is untyped) ``proxsuite_qp.py``.
 
 Accuracy: the q̇ directions no row acts on have curvature ``damping`` only, so
 a dual residual ε moves q̇ by ε/damping. eps_abs = 1e-11 keeps that below
@@ -63,8 +64,9 @@ import proxsuite
 from ...errors import InputError
 from .active_set import multiplier_gaps
 from .base import CascadeBackend, ReducedLevel
-from .proxsuite_answers import certify, complementary, exact, polish_answers
-from .proxsuite_pack import LevelPacking
+from .proxsuite_answers import Answer, Gaps, certify, complementary, exact, polish_answers
+from .proxsuite_pack import LevelPacking, Packed
+from .proxsuite_qp import DenseQP, QPInfo, QPResults
 
 __all__ = ["ProxsuiteBackend"]
 
@@ -105,7 +107,7 @@ def batch_factorizes_primal_dual(n: int, n_in: int) -> bool:
     return _dense.QP(n, 0, n_in).which_dense_backend() == _PRIMAL_DUAL
 
 
-def _count_option(name: str, value) -> int:
+def _count_option(name: str, value: object) -> int:
     """``num_threads``/``parallel_min``: an integer >= 1, else an ``InputError`` naming the option
     (both loops; int() used to take 0, negative counts and floats silently)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
@@ -113,13 +115,17 @@ def _count_option(name: str, value) -> int:
     return int(value)
 
 
+# A QP's problem signature: (r, f, equality flags, inequality flags), or ("failed",): rebuild it
+_Signature = tuple[int, int, bytes, bytes] | tuple[str]
+
+
 class _LevelBatch:
     """The QP objects of one level: a BatchQP with a slot per batch element."""
 
-    def __init__(self, batch_size: int):
+    def __init__(self, batch_size: int) -> None:
         self.batch = _dense.BatchQP(batch_size)   # reserves capacity for batch_size QPs
-        self.slot = [None] * batch_size           # element -> QP reference
-        self.sig = [None] * batch_size            # element -> problem signature
+        self.slot: list[DenseQP | None] = [None] * batch_size      # element -> QP reference
+        self.sig: list[_Signature | None] = [None] * batch_size    # element -> problem signature
         self.solved_at = [-1] * batch_size        # element -> backend.solves when its QP last ran
         self.alone = [False] * batch_size         # element -> its QP is its own, outside the batch
 
@@ -198,15 +204,15 @@ class ProxsuiteBackend(CascadeBackend):
         return ProxsuiteBackend(**self._twin_options)
 
     # -- packing (proxsuite_pack.py) ---------------------------------------------
-    def _pack(self, prob: ReducedLevel, sel, eq: np.ndarray, ineq: np.ndarray) -> tuple:
+    def _pack(self, prob: ReducedLevel, sel: np.ndarray | None, eq: np.ndarray, ineq: np.ndarray) -> Packed:
         """Stacked (H, g, C, l, u) for the elements ``sel`` (None: all) sharing one row pattern."""
         return self._packing.pack(prob, sel, eq, ineq)
 
-    def _full_H(self, H, r: int, nv: int) -> np.ndarray:
+    def _full_H(self, H: np.ndarray | None, r: int, nv: int) -> np.ndarray:
         return self._packing.full_H(H, r, nv)
 
     @staticmethod
-    def _new_qp(lb: _LevelBatch, b: int, n: int, n_in: int):
+    def _new_qp(lb: _LevelBatch, b: int, n: int, n_in: int) -> DenseQP:
         """Element b's QP: a slot of the level's batch where ProxSuite factorizes its shape the
         primal-dual way, else a primal-dual QP of its own (the primal factorization stalls on
         the many-row levels: module doc, "Factorization")."""
@@ -215,41 +221,42 @@ class ProxsuiteBackend(CascadeBackend):
             return _dense.QP(n, 0, n_in, False, _dense.HessianType.Dense, _PRIMAL_DUAL)
         return lb.batch.init_qp_in_place(n, 0, n_in)
 
-    def _init(self, qp, H, g, C, l, u, warm: bool, eps: float | None = None):
+    def _init(self, qp: DenseQP, H: np.ndarray, g: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+              warm: bool, eps: float | None = None) -> None:
         s = qp.settings
         for key, val in self.settings.items():
             setattr(s, key, val)
         if eps is not None:
             s.eps_abs = s.eps_duality_gap_abs = eps
         s.initial_guess = _WARM if warm else _COLD
-        qp.init(H, g, None, None, C, l, u)
+        qp.init(H, g, None, None, C, lo, hi)
 
-    def _retry(self, qp):
+    def _retry(self, qp: DenseQP) -> QPResults:
         """A cold re-solve after a warm-started one failed: a stale warm start can stall ProxQP
         (YuMi Exp 2: 7 in 300 roll-outs hit max_iter warm, and were solved cold in 3–7 iterations)."""
         mdl = qp.model   # the QP's own (unscaled) copy of its data
-        H, g, C, l, u = (np.array(a) for a in (mdl.H, mdl.g, mdl.C, mdl.l, mdl.u))
-        self._init(qp, H, g, C, l, u, False)
+        H, g, C, lo, hi = (np.array(a) for a in (mdl.H, mdl.g, mdl.C, mdl.l, mdl.u))
+        self._init(qp, H, g, C, lo, hi, False)
         qp.solve()
         res = qp.results
         # Later warm starts use the normal settings again.
         self._init_settings_only(qp)
         return res
 
-    def _init_settings_only(self, qp):
+    def _init_settings_only(self, qp: DenseQP) -> None:
         s = qp.settings
         for key, val in self.settings.items():
             setattr(s, key, val)
         s.initial_guess = _WARM if self.warm_start else _COLD
 
     # -- solve -----------------------------------------------------------------
-    def solve_reduced(self, prob: ReducedLevel, batch_size: int):
+    def solve_reduced(self, prob: ReducedLevel, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
         elems = prob.elems.tolist()
         k, r = len(elems), prob.r
         eq_all, act_all = prob.eq, prob.active
         # Elements with the same equality/inequality pattern are packed together.
         if k == 1 or ((eq_all == eq_all[0]).all() and (act_all == act_all[0]).all()):
-            groups = [None]
+            groups: list[np.ndarray | None] = [None]
         else:
             _, inv = np.unique(np.concatenate([eq_all, act_all], axis=1), axis=0, return_inverse=True)
             groups = [np.flatnonzero(inv.ravel() == i) for i in range(inv.max() + 1)]
@@ -277,7 +284,7 @@ class ProxsuiteBackend(CascadeBackend):
         keep = (lambda a: a) if len(plan) == 1 else np.copy
         for sel, eq, ineq, sig, idx in plan:
             # Packed into shared buffers: hand each group to its QPs before the next is packed.
-            H, g, C, l, u = self._pack(prob, sel, eq, ineq)
+            H, g, C, lo, hi = self._pack(prob, sel, eq, ineq)
             for j, i in enumerate(idx):
                 b = elems[i]
                 Hj = None if H is None else H[j]
@@ -285,24 +292,24 @@ class ProxsuiteBackend(CascadeBackend):
                 if qp is None:
                     qp = self._new_qp(lb, b, g.shape[1], C.shape[1])
                     # A new QP has no previous result to start from: cold (warm from the next call).
-                    self._init(qp, self._full_H(Hj, r, g.shape[1]), g[j], C[j], l[j], u[j], False)
+                    self._init(qp, self._full_H(Hj, r, g.shape[1]), g[j], C[j], lo[j], hi[j], False)
                     cold.append(qp)
                     lb.slot[b], lb.sig[b] = qp, sig
                 elif self.warm_start and lb.solved_at[b] == self.solves - 1:
                     if qp.results.info.mu_in <= _MU_IN_SMALL:
                         # x, y, z start warm, the penalties from their defaults (see _MU_IN_SMALL)
-                        qp.update(H=Hj, g=g[j], C=C[j], l=l[j], u=u[j], mu_eq=mu_eq, mu_in=mu_in)
+                        qp.update(H=Hj, g=g[j], C=C[j], l=lo[j], u=hi[j], mu_eq=mu_eq, mu_in=mu_in)
                     else:
-                        qp.update(H=Hj, g=g[j], C=C[j], l=l[j], u=u[j])
+                        qp.update(H=Hj, g=g[j], C=C[j], l=lo[j], u=hi[j])
                 else:
                     # Warm starts only from the previous control step's answer: an older one (the
                     # level was skipped or guessed since) is a poor guess. On a recorded Exp 2 sequence
                     # cold starts were faster (0.58 against 0.63 ms a step) and needed fewer retries.
-                    self._init(qp, self._full_H(Hj, r, g.shape[1]), g[j], C[j], l[j], u[j], False)
+                    self._init(qp, self._full_H(Hj, r, g.shape[1]), g[j], C[j], lo[j], hi[j], False)
                     cold.append(qp)
                 lb.solved_at[b] = self.solves
                 # Copies when there are more groups: the packing buffers are shared with the next one.
-                work.append((i, b, qp, keep(C[j]), keep(l[j]), keep(u[j]), None if Hj is None else keep(Hj),
+                work.append((i, b, qp, keep(C[j]), keep(lo[j]), keep(hi[j]), None if Hj is None else keep(Hj),
                              keep(g[j])))
         # solve_in_parallel solves every QP of the batch, also those of elements that
         # skip this level (stale, cheap to re-solve): only worth it for most of them,
@@ -323,7 +330,7 @@ class ProxsuiteBackend(CascadeBackend):
 
         z = np.empty((k, r))
         iters = np.empty(k, dtype=np.int64)
-        answers = []
+        answers: list[Answer] = []
         cold_ids = {id(qp) for qp in cold}
         for i, b, qp, Cj, lj, uj, Hj, gj in work:
             res = qp.results
@@ -357,18 +364,21 @@ class ProxsuiteBackend(CascadeBackend):
         return z, iters
 
     # -- answers checked, rescued, polished (proxsuite_answers.py) ---------------
-    def _polish(self, answers: list, r: int, z: np.ndarray) -> None:
+    def _polish(self, answers: list[Answer], r: int, z: np.ndarray) -> None:
         self.polish_misses += polish_answers(answers, r, z, self.kkt_tol, self._full_H)
 
-    def _certify(self, H, g, C, lo, hi, res) -> np.ndarray | None:
+    def _certify(self, H: np.ndarray, g: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                 res: QPResults) -> np.ndarray | None:
         x = certify(H, g, C, lo, hi, res, self.kkt_tol)
         self.certified += x is not None
         return x
 
-    def _exact(self, H, g, C, lo, hi, level: int, b: int, info) -> np.ndarray:
+    def _exact(self, H: np.ndarray, g: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.ndarray, level: int, b: int,
+               info: QPInfo) -> np.ndarray:
         x = exact(H, g, C, lo, hi, level, b, info, self.name, self.exact_fallback)
         self.exact += 1
         return x
 
-    def _complementary(self, res, C, l, u, gaps=None) -> bool:  # noqa: E741 (ProxQP's l, u)
+    def _complementary(self, res: QPResults, C: np.ndarray, l: np.ndarray, u: np.ndarray,  # noqa: E741 (ProxQP's)
+                       gaps: Gaps | None = None) -> bool:
         return complementary(res, C, l, u, self.complementarity_tol, gaps)

@@ -14,7 +14,12 @@ import numpy as np
 
 from .base import ReducedLevel
 
-__all__ = ["LevelPacking"]
+__all__ = ["LevelPacking", "Packed"]
+
+# (H or None: the QP keeps its own, g, C, l, u), stacked over the packed elements
+Packed = tuple[np.ndarray | None, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+# a packing's buffers: (H0 the constant part of H, H, g, C)
+_Buffers = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 class LevelPacking:
@@ -23,12 +28,14 @@ class LevelPacking:
 
     def __init__(self, damping: float) -> None:
         self.damping = damping
-        self._buffers: dict[tuple, tuple] = {}   # packing buffers per (level, k, sizes)
+        self._buffers: dict[tuple[int, int, int, int, int], _Buffers] = {}   # per (level, k, r, f, mi)
+        self._diagonals: dict[tuple[int, int], np.ndarray] = {}   # full_H's constant H per (r, nv)
 
     def clear(self) -> None:
         self._buffers.clear()
+        self._diagonals.clear()
 
-    def pack(self, prob: ReducedLevel, sel, eq: np.ndarray, ineq: np.ndarray) -> tuple:
+    def pack(self, prob: ReducedLevel, sel: np.ndarray | None, eq: np.ndarray, ineq: np.ndarray) -> Packed:
         """Stacked (H, g, C, l, u) for the elements ``sel`` (None: all) sharing one
         row pattern (``eq``/``ineq`` flags of this level's rows).
 
@@ -53,17 +60,17 @@ class LevelPacking:
             C0 = np.zeros((k, f + mi, nv))
             C0[:, np.arange(f, f + mi), np.arange(r, nv)] = -1.0
             buf = self._buffers[key] = (H0, H0.copy(), np.zeros((k, nv)), C0)
-        H0, H, g, C = buf
+        H0, Hb, g, C = buf
         if ne == 0:
-            H = None
             g[:, :r] = c
         else:
             Me = Cs[:, f:] if ne == m else Cs[:, f:][:, eq]
             be = los[:, f:] if ne == m else los[:, f:][:, eq]
             MeT = Me.transpose(0, 2, 1)
-            np.matmul(MeT, Me, out=H[:, :r, :r])
-            H[:, :r, :r] += H0[:, :r, :r]
+            np.matmul(MeT, Me, out=Hb[:, :r, :r])
+            Hb[:, :r, :r] += H0[:, :r, :r]
             np.subtract(c, np.matmul(MeT, be[:, :, None])[:, :, 0], out=g[:, :r])
+        H = Hb if ne else None
         if mi == 0:
             return H, g, Cs[:, :f], los[:, :f], his[:, :f]
         C[:, :, :r] = Cs if mi == m else np.concatenate([Cs[:, :f], Cs[:, f:][:, ineq]], axis=1)
@@ -76,8 +83,7 @@ class LevelPacking:
         """H for init(): the constant diag(damping·I, I) when the pack left it out (cached: read only)."""
         if H is not None:
             return H
-        key = ("H", r, nv)
-        D = self._buffers.get(key)
+        D = self._diagonals.get((r, nv))
         if D is None:
-            D = self._buffers[key] = np.diag(np.concatenate([np.full(r, self.damping), np.ones(nv - r)]))
+            D = self._diagonals[(r, nv)] = np.diag(np.concatenate([np.full(r, self.damping), np.ones(nv - r)]))
         return D
