@@ -39,12 +39,13 @@ class TaskDefinition(ABC):
         """The rows of this task at the kinematics' configurations."""
 
 
-def _interval(like: torch.Tensor, lower: float, upper: float, m: int) -> tuple[torch.Tensor, ...]:
+def _interval(like: torch.Tensor, lower: float, upper: float, m: int
+              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(lo (1,m), hi (1,m), both (2,1,m)): a task's target interval, ``TaskRows``' last three arguments.
 
     Constant: built once per (bounds, m, dtype, device) and shared by every step (_constants.py).
     """
-    def make(dtype, device):
+    def make(dtype: torch.dtype, device: torch.device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         both = torch.empty((2, 1, m), dtype=dtype, device=device)
         both[0].fill_(lower)
         both[1].fill_(upper)

@@ -77,7 +77,7 @@ class SphereClearance(TaskDefinition):
 
     def __init__(self, obstacles: Mapping[str, Obstacle] | Sequence[Obstacle], radii: Vector, margin: float = 0.0,
                  n_closest: int | None = None) -> None:
-        self.obstacles = list(obstacles.values()) if isinstance(obstacles, dict) else list(obstacles)
+        self.obstacles = list(obstacles.values()) if isinstance(obstacles, Mapping) else list(obstacles)
         if not self.obstacles:
             raise InputError("SphereClearance needs at least one obstacle")
         for o in self.obstacles:

@@ -89,7 +89,7 @@ class PointBetweenPlanes(_PointTask):
         super().__init__(link, point)
         if not upper_offset >= lower_offset:
             raise InputError(f"PointBetweenPlanes: upper_offset {upper_offset} < lower_offset {lower_offset}")
-        self.plane = Plane(normal, lower_offset)
+        self.plane = Plane(torch.as_tensor(normal, dtype=torch.float64), lower_offset)
         self.width = float(upper_offset - lower_offset)
 
     def compute(self, kin: Kinematics) -> TaskRows:

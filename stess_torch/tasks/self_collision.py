@@ -24,22 +24,27 @@ are obstacles for the moving spheres, under the same rules.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import torch
 
 from ..errors import InputError
-from .base import TaskDefinition
+from .base import TaskDefinition, Vector
 from .rows import TaskRows
 
 if TYPE_CHECKING:
-    from ..robot import Kinematics
-    from ..robot import Robot
+    from ..robot import Kinematics, Robot
 
 __all__ = ["SelfClearance", "self_collision_pairs"]
 
+_Pairs = torch.Tensor | Sequence[Sequence[int]]   # (P,2) sphere index pairs
+# (a, b, bj, r_a + r_b, static centres): per row, its spheres' indices into the extended list, b's
+# Jacobian index (S: the zero block of a static sphere), the summed radii; the static centres (k,3)
+_RowIndex = tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]
 
-def _adjacent(robot: "Robot") -> set[frozenset[str]]:
+
+def _adjacent(robot: Robot) -> set[frozenset[str]]:
     """Link pairs that share a joint, counting links with no spheres as glue (panda_link8 sits between
     panda_link7 and panda_hand with a fixed joint: the two are adjacent)."""
     chain = robot.tables.chain
@@ -55,7 +60,7 @@ def _adjacent(robot: "Robot") -> set[frozenset[str]]:
     return out
 
 
-def self_collision_pairs(robot: "Robot", margin: float = 0.0, samples: int = 1000, always: float = 0.95,
+def self_collision_pairs(robot: Robot, margin: float = 0.0, samples: int = 1000, always: float = 0.95,
                          seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     """(pairs (P,2) of moving sphere indices, static pairs (Q,2): moving index, static index), per the module doc."""
     S = robot.collision_spheres
@@ -108,8 +113,9 @@ class SelfClearance(TaskDefinition):
     sphere has J = 0). ``n_closest`` keeps the k smallest rows per batch element.
     """
 
-    def __init__(self, pairs, radii, margin: float = 0.0, static_pairs=None, static_centers=None,
-                 static_radii=None, n_closest: int | None = None):
+    def __init__(self, pairs: _Pairs, radii: Vector, margin: float = 0.0, static_pairs: _Pairs | None = None,
+                 static_centers: torch.Tensor | Sequence[Sequence[float]] | None = None,
+                 static_radii: Vector | None = None, n_closest: int | None = None) -> None:
         self.pairs = torch.as_tensor(pairs, dtype=torch.long).reshape(-1, 2)
         self.static_pairs = torch.as_tensor(static_pairs if static_pairs is not None else [],
                                             dtype=torch.long).reshape(-1, 2)
@@ -126,13 +132,13 @@ class SelfClearance(TaskDefinition):
         self.margin = float(margin)
         self.margins = torch.full((total,), self.margin, dtype=torch.float64)   # per row (for_robot lowers some)
         self.home: torch.Tensor | None = None   # (P+Q,) clearances at q_home, where for_robot measured them
-        self._cache = None                      # row indices on a device (_index)
+        self._cache: tuple[tuple[torch.device, torch.dtype], _RowIndex] | None = None   # (_index) on a device
         self.n_closest = n_closest
         self.dim = n_closest or total
 
     @classmethod
-    def for_robot(cls, robot: "Robot", margin: float = 0.0, n_closest: int | None = None,
-                  samples: int = 1000, seed: int = 0) -> "SelfClearance":
+    def for_robot(cls, robot: Robot, margin: float = 0.0, n_closest: int | None = None,
+                  samples: int = 1000, seed: int = 0) -> SelfClearance:
         # pairs chosen by overlap (clearance < 0), as the simulators count contacts; a pair closer than
         # the margin at home (overlapping ones included) gets a margin 10 % of its home clearance below
         # it: a row unmet at the start would leave slack that the levels below must keep exactly, and
@@ -161,7 +167,7 @@ class SelfClearance(TaskDefinition):
             return torch.zeros_like(self.margins)
         return _below(self.home).clamp(max=0.0)
 
-    def _index(self, like: torch.Tensor):
+    def _index(self, like: torch.Tensor) -> _RowIndex:
         """Every row as a pair (a, b) of an extended sphere list: the robot's S spheres, then the
         static ones (S + k); the Jacobian of a static sphere is an appended zero block (index S).
         Built once per device and dtype: the rows are re-evaluated every control step."""
@@ -173,10 +179,10 @@ class SelfClearance(TaskDefinition):
             b = torch.cat([self.pairs[:, 1], S + self.static_pairs[:, 1]]).to(dev)
             bj = torch.cat([self.pairs[:, 1], torch.full((len(self.static_pairs),), S, dtype=torch.long)]).to(dev)
             r = torch.cat([self.radii, self.static_radii]).to(like)
-            self._cache = (key, a, b, bj, r[a] + r[b], self.static_centers.to(like))
-        return self._cache[1:]
+            self._cache = (key, (a, b, bj, r[a] + r[b], self.static_centers.to(like)))
+        return self._cache[1]
 
-    def _geometry(self, c: torch.Tensor):
+    def _geometry(self, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(differences c_a − c_b (B,R,3), their lengths (B,R), clearances (B,R)) of every row at
         sphere centres (B,S,3)."""
         a, b, _, rsum, sc = self._index(c)
@@ -189,7 +195,7 @@ class SelfClearance(TaskDefinition):
         """(B, P+Q) clearances of the pairs at sphere centres (B,S,3), static pairs last."""
         return self._geometry(centers)[2]
 
-    def compute(self, kin: "Kinematics") -> TaskRows:
+    def compute(self, kin: Kinematics) -> TaskRows:
         c = kin.sphere_centers()
         if c.ndim == 2:
             c = c.unsqueeze(0)
