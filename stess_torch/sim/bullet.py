@@ -24,6 +24,7 @@ from ..errors import InputError
 from .bullet_bodies import add_objects, add_obstacle
 from .bullet_camera import DEFAULT_CAMERA, camera_image
 from .bullet_self_collision import add_drawn_parts, exclude, exclude_adjacent, touching
+from .scene_robot import off_chain_of
 
 __all__ = ["BulletSim", "DEFAULT_CAMERA"]
 
@@ -42,17 +43,6 @@ def _c_stdout_silenced():
     finally:
         os.dup2(saved, fd)
         os.close(saved)
-
-
-def _off_chain_positions(robot) -> dict:
-    """Off-chain joint values (fingers) at which ``robot`` computed its collision spheres."""
-    pos = getattr(robot, "off_chain_joint_positions", None)
-    if pos is None:
-        # Robot does not expose them (yet): fall back to the table Robot.load builds from.
-        from stess_torch.robot import KNOWN_ROBOTS
-
-        pos = KNOWN_ROBOTS.get(getattr(robot, "name", None), {}).get("off_chain_joint_positions") or {}
-    return dict(pos)
 
 
 class BulletSim(Simulator):
@@ -152,7 +142,7 @@ class BulletSim(Simulator):
         self._map_joints()
         # Passive joints start where the robot's collision spheres assume them (fingers open for
         # the YuMi), else at the admissible value nearest 0, and are held there.
-        start = _off_chain_positions(robot) if passive_positions is None else dict(passive_positions)
+        start = off_chain_of(robot) if passive_positions is None else dict(passive_positions)
         unknown = sorted(set(start) - set(self.passive_joint_names))
         if unknown:
             raise InputError(f"passive_positions names {unknown}; the passive joints are {self.passive_joint_names}")

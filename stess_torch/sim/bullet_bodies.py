@@ -41,6 +41,7 @@ def add_obstacle(cid: int, name: str, index: int, prim, colors: dict, extent: fl
         h = prim.half_extents.tolist()
         col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=h, **kw)
         vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=h, rgbaColor=rgba, **kw)
+        assert prim.rotation is not None   # Box.__post_init__ sets it
         pos, orn = prim.center.tolist(), matrix_to_quaternion(prim.rotation)
     elif isinstance(prim, Sphere):
         col = pb.createCollisionShape(pb.GEOM_SPHERE, radius=prim.radius, **kw)
@@ -79,6 +80,7 @@ def add_object(cid: int, obj: SceneObject) -> int:
             half.append(prim.half_extents.tolist())
             radii.append(0.0)
             pos.append(prim.center.tolist())
+            assert prim.rotation is not None   # Box.__post_init__ sets it
             orn.append(matrix_to_quaternion(prim.rotation))
         else:
             types.append(pb.GEOM_SPHERE)

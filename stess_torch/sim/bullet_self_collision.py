@@ -74,7 +74,8 @@ def add_drawn_parts(rid: int, cid: int, robot, urdf_path: str, margin: float) ->
         info = pb.getJointInfo(rid, j, **kw)
         index[info[12].decode()] = j
         parent[j] = info[16]
-    bodies, by_link = [], {}
+    bodies: list[int] = []
+    by_link: dict[int, list[int]] = {}   # link index -> the static bodies drawn for it
     for name in sorted(drawn):
         j = index[name]
         if j < 0:   # the base's reported pose is its inertial frame: undo the inertial offset
@@ -110,14 +111,21 @@ def visual_shape(vis: ET.Element, link: str, cid: int, urdf_path: str) -> int:
     kind = geo[0] if geo is not None and len(geo) else None
     if kind is None:
         raise InputError(f"{Path(urdf_path).name}: link {link!r}: a <visual> without geometry")
+
+    def needed(key: str) -> str:   # a required attribute of the geometry element
+        value = kind.get(key)
+        if value is None:
+            raise InputError(f"{Path(urdf_path).name}: link {link!r}: a <{kind.tag}> visual without {key!r}")
+        return value
+
     if kind.tag == "box":
-        half = [float(v) / 2 for v in kind.get("size").split()]
+        half = [float(v) / 2 for v in needed("size").split()]
         return pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, **kw)
     if kind.tag == "sphere":
-        return pb.createCollisionShape(pb.GEOM_SPHERE, radius=float(kind.get("radius")), **kw)
+        return pb.createCollisionShape(pb.GEOM_SPHERE, radius=float(needed("radius")), **kw)
     if kind.tag == "cylinder":
-        return pb.createCollisionShape(pb.GEOM_CYLINDER, radius=float(kind.get("radius")),
-                                       height=float(kind.get("length")), **kw)
+        return pb.createCollisionShape(pb.GEOM_CYLINDER, radius=float(needed("radius")),
+                                       height=float(needed("length")), **kw)
     if kind.tag == "mesh":
         f = resolve_mesh_path(kind.get("filename", ""), Path(urdf_path))
         if f is None:

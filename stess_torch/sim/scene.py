@@ -115,7 +115,8 @@ class Scene:
         if isinstance(obstacles, dict):
             items = list(obstacles.items())
         else:
-            items, taken = [], set()
+            items = []
+            taken: set[str] = set()
             for prim in obstacles:
                 name = _auto_name(prim, taken)
                 taken.add(name)

@@ -64,11 +64,13 @@ class SceneObject:
         x = torch.as_tensor(x, dtype=torch.float64)
         return x @ self.rotation.T + torch.tensor(self.position, dtype=torch.float64)
 
-    def world_parts(self) -> dict:
+    def world_parts(self) -> dict[str, Box | Sphere]:
         """The parts as world-frame primitives at the start pose (for geometry checks and drawing)."""
-        R, out = self.rotation, {}
+        R = self.rotation
+        out: dict[str, Box | Sphere] = {}
         for name, p in self.parts.items():
             if isinstance(p, Box):
+                assert p.rotation is not None   # Box.__post_init__ sets it
                 out[name] = Box(self.to_world(p.center), p.half_extents, R @ p.rotation)
             else:
                 out[name] = Sphere(self.to_world(p.center), p.radius)

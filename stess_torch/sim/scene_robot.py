@@ -8,7 +8,7 @@ robot from what the file recorded and ``check_robot`` refuses another one.
 from __future__ import annotations
 
 from pathlib import Path, PurePosixPath
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import torch
 
@@ -16,6 +16,7 @@ from ..errors import InputError
 
 if TYPE_CHECKING:   # the robot package is imported lazily: building a Scene needs no URDF machinery
     from stess_torch.robot import Robot
+    from stess_torch.robot.collision import SphereSpec
 
 
 class RecordedRobot(Protocol):
@@ -31,7 +32,9 @@ class RecordedRobot(Protocol):
     q_home: list[float] | None
     sphere_fit: dict | None
 
-__all__ = ["RecordedRobot", "REPO_ROOT", "urdf_entry", "resolve_urdf", "off_chain_of", "rebuild_keys", "load_robot", "check_robot"]
+
+__all__ = ["RecordedRobot", "REPO_ROOT", "urdf_entry", "resolve_urdf", "off_chain_of", "rebuild_keys", "load_robot",
+           "check_robot"]
 
 # Older scene.json files stored URDF paths relative to the checkout (the folder above the package).
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -81,17 +84,19 @@ def resolve_urdf(entry: str | dict) -> Path:
     return path
 
 
-def off_chain_of(robot) -> dict[str, float]:
+def off_chain_of(robot: object) -> dict[str, float]:
     """The off-chain joint values ``robot`` holds (a robot without the attribute: its built-in ones)."""
     pos = getattr(robot, "off_chain_joint_positions", None)
     if pos is None:
         from stess_torch.robot import KNOWN_ROBOTS
 
-        pos = KNOWN_ROBOTS.get(getattr(robot, "name", None), {}).get("off_chain_joint_positions") or {}
+        name = getattr(robot, "name", None)
+        spec = KNOWN_ROBOTS.get(name, {}) if isinstance(name, str) else {}
+        pos = spec.get("off_chain_joint_positions") or {}
     return {str(k): float(v) for k, v in pos.items()}
 
 
-def rebuild_keys(robot) -> dict:
+def rebuild_keys(robot: object) -> dict[str, list[float] | dict[str, Any]]:
     """What rebuilds a robot that is not built in exactly: its q_home and its sphere fit options
     (a built-in robot brings its own)."""
     from dataclasses import asdict
@@ -100,11 +105,12 @@ def rebuild_keys(robot) -> dict:
 
     if getattr(robot, "name", None) in KNOWN_ROBOTS:
         return {}
-    out = {}
-    if getattr(robot, "q_home", None) is not None:
-        out["q_home"] = [float(v) for v in robot.q_home.tolist()]
-    if getattr(robot, "sphere_fit", None) is not None:
-        out["sphere_fit"] = asdict(robot.sphere_fit)
+    out: dict[str, list[float] | dict[str, Any]] = {}
+    q_home, sphere_fit = getattr(robot, "q_home", None), getattr(robot, "sphere_fit", None)
+    if q_home is not None:
+        out["q_home"] = [float(v) for v in q_home.tolist()]
+    if sphere_fit is not None:
+        out["sphere_fit"] = asdict(sphere_fit)
     return out
 
 
@@ -119,14 +125,18 @@ def load_robot(scene: RecordedRobot, dtype: torch.dtype = torch.float64) -> Robo
     from stess_torch.robot.spheres import FitOptions
 
     spec = KNOWN_ROBOTS.get(scene.robot_name)
+    # Robot.from_urdf's defaults (None) where the scene or the built-in table gives nothing
+    base_link: str | None = None
+    collision_spheres: SphereSpec | None = None
+    sphere_fit: FitOptions | None = None
     if spec is None:
         if scene.urdf is None or scene.ee_link is None:
             raise InputError(f"scene.json: robot {scene.robot_name!r} is not built in "
                              f"({sorted(KNOWN_ROBOTS)}) and needs robot.urdf and robot.ee_link to be rebuilt")
-        urdf, extra = resolve_urdf(scene.urdf), {"q_home": scene.q_home}
+        urdf, q_home = resolve_urdf(scene.urdf), scene.q_home
         if scene.sphere_fit is not None:
             try:
-                extra["sphere_fit"] = FitOptions(**scene.sphere_fit)
+                sphere_fit = FitOptions(**scene.sphere_fit)
             except TypeError as e:
                 raise InputError(f"scene.json robot.sphere_fit {scene.sphere_fit}: {e}") from None
     else:
@@ -136,9 +146,10 @@ def load_robot(scene: RecordedRobot, dtype: torch.dtype = torch.float64) -> Robo
             if not isinstance(scene.urdf, str) or Path(scene.urdf).is_absolute():
                 raise
             urdf = spec["urdf"]()   # an older, checkout-relative entry: the installed built-in file
-        extra = {"q_home": spec["q_home"], "collision_spheres": spec.get("collision_spheres"),
-                 "base_link": spec.get("base_link")}
+        q_home, collision_spheres, base_link = spec["q_home"], spec.get("collision_spheres"), spec.get("base_link")
     ee = scene.ee_link or (spec["end_link"] if spec else None)
+    if ee is None:   # an empty robot.ee_link of a robot not built in (None is refused above)
+        raise InputError(f"scene.json: robot {scene.robot_name!r} records no robot.ee_link")
     if scene.tcp_offset is not None:
         tcp = scene.tcp_offset
     else:
@@ -146,8 +157,9 @@ def load_robot(scene: RecordedRobot, dtype: torch.dtype = torch.float64) -> Robo
     off = scene.off_chain_joint_positions
     if off is None:
         off = spec.get("off_chain_joint_positions") if spec else None
-    robot = Robot.from_urdf(urdf, ee, extra.pop("base_link", None), tcp, name=scene.robot_name,
-                            off_chain_joint_positions=off, dtype=dtype, **extra)
+    robot = Robot.from_urdf(urdf, ee, base_link, tcp, name=scene.robot_name, q_home=q_home,
+                            collision_spheres=collision_spheres, off_chain_joint_positions=off,
+                            sphere_fit=sphere_fit, dtype=dtype)
     check_robot(scene, robot)
     return robot
 
