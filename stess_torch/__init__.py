@@ -73,8 +73,9 @@ __all__ = [
     # tasks
     "Task", "TaskDefinition", "TaskDynamics", "TaskRows", "AxisAlignment", "AxisAlongDirection", "AxisPointsAtLine",
     "AxisRadialToLine", "CylinderTangentCoordinates", "JointPositions", "PointBetweenPlanes", "PointCoordinates",
-    "PointOnCylinder", "PointOnPlane", "PointOutsideSphere", "PointPosition", "SphereClearance", "SelfClearance", "self_clearance_task", "FirstOrder",
-    "JointLimitDynamics", "PolicyDynamics", "VelocityBounds", "joint_limit_task", "clearance_task", "safety_tasks",
+    "PointOnCylinder", "PointOnPlane", "PointOutsideSphere", "PointPosition", "SphereClearance", "SelfClearance",
+    "self_clearance_task", "FirstOrder", "JointLimitDynamics", "PolicyDynamics", "VelocityBounds", "joint_limit_task",
+    "clearance_task", "safety_tasks",
     # hierarchy
     "Level", "solve_cascade", "CascadeSolver", "CascadeSolution", "TaskHierarchy", "HierarchyStep",
     # policies and learners

@@ -17,8 +17,8 @@ import viser.transforms as vtf
 
 from ..geometry import Box, Cylinder, Plane, Sphere, quaternion_to_matrix
 from ..robot import Robot
-from ..sim.scene import Scene
 from ..robot.urdf import UrdfJoint, joint_transform, parse_urdf
+from ..sim.scene import Scene
 
 if TYPE_CHECKING:   # annotations only
     import trimesh
