@@ -30,7 +30,7 @@ Answer = tuple[int, np.ndarray | None, np.ndarray, np.ndarray, np.ndarray, np.nd
                Gaps | None]
 
 
-def complementary(res: QPResults, C: np.ndarray, l: np.ndarray, u: np.ndarray, tol: float,  # noqa: E741
+def complementary(res: QPResults, C: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float,
                   gaps: Gaps | None = None) -> bool:
     """Whether every multiplier of ``res`` belongs to a bound its row is at (capped distance × |z|).
 
@@ -43,7 +43,7 @@ def complementary(res: QPResults, C: np.ndarray, l: np.ndarray, u: np.ndarray, t
     if not len(z):
         return True
     # how far each row is from the bound its multiplier belongs to (the polish reads the same gaps)
-    gap = (gaps if gaps is not None else multiplier_gaps(C, l, u, res.x, z))[2]
+    gap = (gaps if gaps is not None else multiplier_gaps(C, lo, hi, res.x, z))[2]
     # Capped at 1: an infinite distance times a 1e-90 multiplier is no violation. NaN fails.
     return float(np.max(np.abs(z) * np.minimum(gap, 1.0))) <= tol
 

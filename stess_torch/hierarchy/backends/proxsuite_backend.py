@@ -379,6 +379,6 @@ class ProxsuiteBackend(CascadeBackend):
         self.exact += 1
         return x
 
-    def _complementary(self, res: QPResults, C: np.ndarray, l: np.ndarray, u: np.ndarray,  # noqa: E741 (ProxQP's)
+    def _complementary(self, res: QPResults, C: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                        gaps: Gaps | None = None) -> bool:
-        return complementary(res, C, l, u, self.complementarity_tol, gaps)
+        return complementary(res, C, lo, hi, self.complementarity_tol, gaps)

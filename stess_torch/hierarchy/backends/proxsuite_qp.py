@@ -64,10 +64,10 @@ class DenseQP(Protocol):
     model: QPModel
     results: QPResults
 
-    def init(self, H: np.ndarray, g: np.ndarray, A: None, b: None, C: np.ndarray, l: np.ndarray,  # noqa: E741
-             u: np.ndarray, /) -> None: ...
+    def init(self, H: np.ndarray, g: np.ndarray, A: None, b: None, C: np.ndarray, lo: np.ndarray,
+             hi: np.ndarray, /) -> None: ...   # positional: ProxSuite's l and u
 
-    def update(self, *, H: np.ndarray | None, g: np.ndarray, C: np.ndarray, l: np.ndarray,  # noqa: E741
+    def update(self, *, H: np.ndarray | None, g: np.ndarray, C: np.ndarray, l: np.ndarray,  # noqa: E741 (keyword)
                u: np.ndarray, mu_eq: float = ..., mu_in: float = ...) -> None: ...
 
     def solve(self) -> None: ...
