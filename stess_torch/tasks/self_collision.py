@@ -77,13 +77,16 @@ def self_collision_pairs(robot: Robot, margin: float = 0.0, samples: int = 1000,
             and relative(S[i].link, S[j].link)]
     cand_s = [(i, k) for i in range(len(S)) for k in range(len(T))
               if frozenset((S[i].link, T[k].link)) not in adjacent and relative(S[i].link, T[k].link)]
-    dd = dict(dtype=robot.dtype, device=robot.device)
     pairs = torch.tensor(cand, dtype=torch.long, device=robot.device).reshape(-1, 2)
     spairs = torch.tensor(cand_s, dtype=torch.long, device=robot.device).reshape(-1, 2)
     lo, hi = robot.q_lower.clamp(min=-math.pi), robot.q_upper.clamp(max=math.pi)
-    u = torch.rand(samples, robot.n_dof, generator=torch.Generator().manual_seed(seed), dtype=torch.float64).to(**dd)
+    u = torch.rand(samples, robot.n_dof, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
+    u = u.to(dtype=robot.dtype, device=robot.device)
     q = torch.cat([robot.q_home.unsqueeze(0), lo + u * (hi - lo)])
-    c = robot.kinematics(q).sphere_centers() if S else torch.zeros(len(q), 0, 3, **dd)
+    if S:
+        c = robot.kinematics(q).sphere_centers()
+    else:
+        c = torch.zeros(len(q), 0, 3, dtype=robot.dtype, device=robot.device)
     r = robot.sphere_radii
     sc, sr = robot.static_centers(), robot.static_radii
 
