@@ -29,8 +29,9 @@ from .errors import (
 from .geometry import Box, Cylinder, Line, Plane, Point, Sphere, axis_rotation
 from .hierarchy import CascadeSolution, CascadeSolver, HierarchyStep, Level, TaskHierarchy, solve_cascade
 from .learners import CEM, Exploration, GradientLearner, Learner, Outcome, PoWER, Proposal
-from .policies import ContextMLPPolicy, MLPPolicy, Policy, RBFPolicy, grid_centers, plane_grid
+from .policies import ContextMLPPolicy, MLPPolicy, ModulePolicy, Policy, RBFPolicy, grid_centers, plane_grid
 from .robot import CollisionSphere, Kinematics, Robot
+from .runs.factories import register_learner, register_policy
 from .sim import BulletSim, KinematicSim, Scene, Simulator, make_sim
 from .sim.scene import SceneObject
 from .tasks import (
@@ -78,8 +79,10 @@ __all__ = [
     # hierarchy
     "Level", "solve_cascade", "CascadeSolver", "CascadeSolution", "TaskHierarchy", "HierarchyStep",
     # policies and learners
-    "Policy", "RBFPolicy", "MLPPolicy", "ContextMLPPolicy", "grid_centers", "plane_grid",
+    "Policy", "RBFPolicy", "MLPPolicy", "ContextMLPPolicy", "ModulePolicy", "grid_centers", "plane_grid",
     "Learner", "Proposal", "Outcome", "PoWER", "Exploration", "GradientLearner", "CEM",
+    # plug-ins of the trial runner (policy.name, learner.name)
+    "register_policy", "register_learner",
     # simulation
     "Scene", "SceneObject", "Simulator", "BulletSim", "KinematicSim", "make_sim",
     "__version__",

@@ -34,7 +34,7 @@ from PIL import Image
 
 from stess_torch.errors import InputError, StessError
 from stess_torch.runs.checkpoint import load_run_file
-from stess_torch.runs.factories import make_policy, use_config_kinematics
+from stess_torch.runs.factories import load_policy, use_config_kinematics
 from stess_torch.experiments.reach import build_reach
 from stess_torch.experiments.rollout import ExploringCommand
 from stess_torch.robot import Robot
@@ -109,8 +109,7 @@ def replay_reach(trial: Path, cfg: DictConfig, saved: dict[str, Any], frames_n: 
     recorded = recorded_scene(trial)
     robot = replay_robot(cfg, recorded)
     setup = build_reach(cfg.exp, robot, solver=_solver_spec(cfg), damping=float(cfg.solver.damping))
-    policy = make_policy(cfg.policy, setup)
-    policy.load_state_dict(saved["policy"])
+    policy = load_policy(cfg.policy, setup, saved["policy"], trial / "policy.pt")
     command = ExploringCommand(policy, policy.get_flat().unsqueeze(0), None, guard=False)
     setup.policy_slot.set_policy(command)
 
@@ -159,8 +158,7 @@ def replay_grasp(trial: Path, cfg: DictConfig, saved: dict[str, Any], frames_n: 
     robot = replay_robot(cfg, recorded)
     solver = _solver_spec(cfg, grasp=True)
     setup = build_grasp(cfg.exp, robot, solver=solver, damping=float(cfg.solver.damping))
-    policy = make_policy(cfg.policy, setup)
-    policy.load_state_dict(saved["policy"])
+    policy = load_policy(cfg.policy, setup, saved["policy"], trial / "policy.pt")
     theta = torch.zeros_like(policy.get_flat()) if initial else policy.get_flat()
     setup.policy_slot.set_policy(ExploringCommand(policy, theta.unsqueeze(0), None, guard=False))
     sim_kw = _sim_kwargs(cfg, gui)

@@ -17,7 +17,9 @@ that the composed config lacks is refused before anything runs.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
+import shutil
 import sys
 from importlib.resources import files
 from pathlib import Path
@@ -28,9 +30,9 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from stess_torch.errors import ConfigError
+from stess_torch.errors import ConfigError, InputError
 from stess_torch.runs.checkpoint import CHECKPOINT, CheckpointError, load_run_file
-from stess_torch.runs.report import comparison_table, plot_returns, return_curve
+from stess_torch.runs.report import comparison_table
 from stess_torch.runs.run import run_experiment
 
 CONF = "pkg://stess_torch.conf"   # inside the package: found from a wheel as from a checkout
@@ -80,10 +82,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     workers = None   # the config's
     if hc.mode == RunMode.MULTIRUN and str(cfg.get("workers")) == "auto":
         workers = 1      # the launcher already runs one job per core
-    summary = run_experiment(cfg, out, resume=bool(cfg.get("resume")), workers=workers)
-    (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
-    plot_returns({cfg.exp.name: return_curve(out, int(cfg.exp.rollouts))}, out / "returns.png",
-                 title=f"{cfg.exp.name}: average return over roll-outs")
+    summary = run_experiment(cfg, out, resume=bool(cfg.get("resume")), workers=workers)   # + config.yaml, returns.png
     print(comparison_table(summary, dict(cfg.exp.paper)))
     print(f"wall time {summary['wall_time_s']:.1f} s; outputs in {out}")
     return summary
@@ -146,15 +145,48 @@ def unknown_key(argv: list[str]) -> str | None:
     return None
 
 
+def holds_a_run(out: Path) -> bool:
+    """Whether ``out`` holds anything of a run (results, or a checkpoint to resume), beyond Hydra's own
+    .hydra/ and train.log (written before the config is even looked at)."""
+    if (out / "summary.json").exists() or any(out.glob("trial_*")) or any(out.glob(f"shards/*/{CHECKPOINT}")):
+        return True
+    if not (out / CHECKPOINT).exists():
+        return False
+    try:   # a sharded run's manifest alone, written before its workers failed, is no run yet
+        return "shards" not in load_run_file(out / CHECKPOINT)
+    except CheckpointError:
+        return True
+
+
+def discard(out: Path) -> None:
+    """Remove a run folder that holds no run (a config refused at once), and its exp folder if left empty."""
+    if out.is_dir() and not holds_a_run(out):
+        shutil.rmtree(out, ignore_errors=True)
+        with contextlib.suppress(OSError):   # outputs/EXP/ is shared with other runs: only if empty
+            out.parent.rmdir()
+
+
 @hydra.main(config_path=CONF, config_name="config", version_base="1.3")
 def app(cfg: DictConfig) -> dict[str, Any]:
+    out = Path(HydraConfig.get().runtime.output_dir)
+    run_dir = Path(cfg.resume) if cfg.get("resume") else out
     try:
         return train(cfg)
-    except (ConfigError, CheckpointError) as e:
+    except InputError as e:   # ConfigError, CheckpointError, a task's or policy's bad shape: the user's to fix
         if HydraConfig.get().mode == RunMode.MULTIRUN:
             raise       # the launcher reports which job failed
+        discard(out)
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
+    except KeyboardInterrupt:
+        if run_dir != out:
+            discard(out)   # a resumed run writes into its own folder: Hydra's new one stays empty
+        if holds_a_run(run_dir) and (run_dir / CHECKPOINT).exists():
+            print(f"interrupted; resume with: stess-train resume={run_dir}", file=sys.stderr)
+        else:
+            discard(run_dir)
+            print("interrupted before the first checkpoint; nothing to resume", file=sys.stderr)
+        raise SystemExit(130) from None
 
 
 def main() -> None:

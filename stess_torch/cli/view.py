@@ -76,7 +76,7 @@ def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8
         recorded_scene,
         replay_robot,
     )
-    from stess_torch.runs.factories import make_policy
+    from stess_torch.runs.factories import load_policy
     from stess_torch.experiments.rollout import ExploringCommand
 
     trial_dir = check_run_dir(run_dir, trial)
@@ -99,8 +99,7 @@ def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8
         setup = build_reach(cfg.exp, robot, solver=_solver_spec(cfg), damping=float(cfg.solver.damping))
     else:
         raise InputError(f"{run_dir}: exp.kind={kind!r} is not viewable (reach and grasp runs are)")
-    policy = make_policy(cfg.policy, setup)
-    policy.load_state_dict(saved["policy"])
+    policy = load_policy(cfg.policy, setup, saved["policy"], trial_dir / "policy.pt")
     theta = policy.get_flat().detach()
     setup.policy_slot.set_policy(ExploringCommand(policy, theta.unsqueeze(0), None, guard=False))
 

@@ -13,8 +13,8 @@ from __future__ import annotations
 from typing import Any
 
 # The run machinery's public names, from stess_torch.runs.
-_FROM_RUNS = ("compose_config", "load_exp", "register_learner", "ExperimentKind", "experiment_kind", "register_kind",
-              "runner_class", "run_experiment", "TrialRunner", "ReachRunner")
+_FROM_RUNS = ("compose_config", "load_exp", "register_learner", "register_policy", "ExperimentKind", "experiment_kind",
+              "register_kind", "runner_class", "run_experiment", "TrialRunner", "ReachRunner")
 
 __all__ = list(_FROM_RUNS)
 

@@ -120,19 +120,24 @@ class TaskHierarchy:
                              f"robot.kinematics of this very q, or none")
         rows: dict[str, TaskRows] = {}
         qp_levels, spans = [], []
-        for lvl in self.levels:
-            A, lo, hi, span, start = [], [], [], [], 0
-            for t in lvl:
-                r, lower, upper = t.compute(kin)
-                rows[t.name] = r
-                A.append(r.J)
-                lo.append(lower)
-                hi.append(upper)
-                span.append((t.name, start, start + r.m))
-                start += r.m
-            qp_levels.append(stack_level(lvl, A, lo, hi))
-            spans.append(span)
-        sol = self.solver.solve(qp_levels)
+        try:
+            for lvl in self.levels:
+                A, lo, hi, span, start = [], [], [], [], 0
+                for t in lvl:
+                    r, lower, upper = t.compute(kin)
+                    rows[t.name] = r
+                    A.append(r.J)
+                    lo.append(lower)
+                    hi.append(upper)
+                    span.append((t.name, start, start + r.m))
+                    start += r.m
+                qp_levels.append(stack_level(lvl, A, lo, hi))
+                spans.append(span)
+            sol = self.solver.solve(qp_levels)
+        except ValueError:
+            # A NaN or inf in q reaches the levels as NaN rows: name the input, not the level it broke.
+            self._check_q(q2)
+            raise
         violations: dict[str, torch.Tensor] = {}
         for i in self.safety_levels:
             w = sol.slacks[i]
@@ -155,6 +160,14 @@ class TaskHierarchy:
             raise SafetyViolation(f"safety tasks cannot be met (max slack) {detail}")
         qdot = sol.qdot[0] if unbatched else sol.qdot
         return HierarchyStep(qdot, kin, rows, sol, violations)
+
+    @staticmethod
+    def _check_q(q: torch.Tensor) -> None:
+        bad = ~torch.isfinite(q.detach())
+        if bad.any():
+            b, j = (int(i) for i in bad.nonzero()[0])
+            raise InputError(f"TaskHierarchy: input q has a non-finite entry {float(q[b, j])} at batch {b}, "
+                             f"joint {j}; every joint angle must be a finite number")
 
     def __call__(self, q: torch.Tensor) -> torch.Tensor:
         return self.step(q).qdot

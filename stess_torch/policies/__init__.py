@@ -11,6 +11,7 @@ from .kernels import (
     plane_grid,
 )
 from .mlp import ContextMLPPolicy, MLPPolicy
+from .module import ModulePolicy
 from .rbf import RBFPolicy, default_sigma
 
 __all__ = [
@@ -19,6 +20,7 @@ __all__ = [
     "RBFPolicy",
     "MLPPolicy",
     "ContextMLPPolicy",
+    "ModulePolicy",
     "default_sigma",
     "SurfaceGrid",
     "grid_centers",

@@ -30,10 +30,12 @@ TensorLike = torch.Tensor | npt.ArrayLike
 class Policy(nn.Module):
     """Base class of the operational-space policies ė* = π(x; θ).
 
-    Subclasses set ``in_dim``, ``out_dim``, register their parameters, and
-    implement ``_forward(x)`` for a batch ``x (B, in_dim)``. They may override
-    ``exploration_groups``/``active_group`` (local exploration) and
-    ``forward_flat`` (a faster evaluation with explicit parameters).
+    ``Policy(in_dim, out_dim)``: subclasses call ``super().__init__(in_dim, out_dim)``
+    (both >= 1; kept as ``self.in_dim``, ``self.out_dim``), then register their
+    parameters, and implement ``_forward(x)`` for a batch ``x (B, in_dim)``. They
+    may override ``exploration_groups``/``active_group`` (local exploration) and
+    ``forward_flat`` (a faster evaluation with explicit parameters). A plain
+    ``nn.Module`` becomes a policy through :class:`~stess_torch.policies.ModulePolicy`.
     """
 
     #: True when only part of θ acts at a state (PoWER then perturbs and credits

@@ -6,7 +6,8 @@ What to run comes from ``kinds.py``, the one registry of experiment kinds
 for them. The rest knows no experiment:
 
 - ``config.py``: the one config loader (``compose_config``, ``load_exp``);
-- ``factories.py``: robot, policy and learner from their config groups (``register_learner``);
+- ``factories.py``: robot, policy and learner from their config groups (``register_learner``,
+  ``register_policy``);
 - ``runner.py``: :class:`TrialRunner`, one lockstep protocol for every learner; ``checks.py``: its setup checks;
 - ``trial.py``, ``checkpoint.py``, ``outputs.py``: a trial's state, its checkpoints, the run directory;
 - ``parallel.py``: a ``workers=N`` run split over processes; ``run.py``: :func:`run_experiment`;
@@ -14,10 +15,10 @@ for them. The rest knows no experiment:
 """
 
 from .config import compose_config, load_exp
-from .factories import register_learner
+from .factories import register_learner, register_policy
 from .kinds import ExperimentKind, experiment_kind, register_kind, runner_class
 from .run import run_experiment
 from .runner import ReachRunner, TrialRunner
 
-__all__ = ["compose_config", "load_exp", "register_learner", "ExperimentKind", "experiment_kind", "register_kind",
-           "runner_class", "run_experiment", "TrialRunner", "ReachRunner"]
+__all__ = ["compose_config", "load_exp", "register_learner", "register_policy", "ExperimentKind", "experiment_kind",
+           "register_kind", "runner_class", "run_experiment", "TrialRunner", "ReachRunner"]

@@ -11,18 +11,29 @@ from ..errors import ConfigError
 from ..geometry import quaternion_to_matrix
 from ..hierarchy.task_hierarchy import make_solver
 
-__all__ = ["check_counts", "solver_spec", "check_solver", "check_start"]
+__all__ = ["count", "check_counts", "solver_spec", "check_solver", "check_start"]
+
+
+def count(value, key: str, least: int | None = 1) -> int:
+    """A whole number (>= least) from config key ``key``; a ConfigError naming it otherwise (``abc``, 2.5, 0)."""
+    if isinstance(value, bool) or not (isinstance(value, int) or isinstance(value, float) and value.is_integer()):
+        at_least = "" if least is None else f" (at least {least})"
+        raise ConfigError(f"{key}={value!r}: must be a whole number{at_least}")
+    if least is not None and int(value) < least:
+        raise ConfigError(f"{key}={value}: need at least {least}")
+    return int(value)
 
 
 def check_counts(cfg) -> None:
-    """Counts that would make the protocol run forever or not at all."""
+    """Counts that would make the protocol run forever, not at all, or with a number it was not given."""
     exp = cfg.exp
     for key, value, least in (("trials", cfg.trials, 1), ("exp.rollouts", exp.rollouts, 1),
                               ("exp.max_batch", exp.get("max_batch", 64), 1),
                               ("rollouts_per_iteration", cfg.get("rollouts_per_iteration", 1), 1),
                               ("exp.n_initial", exp.get("n_initial", 1), 1)):
-        if value is None or int(value) < least:
-            raise ConfigError(f"{key}={value}: need at least {least}")
+        count(value, key, least)
+    if cfg.get("seed") is not None:
+        count(cfg.seed, "seed", None)
 
 
 def solver_spec(cfg_solver) -> dict:

@@ -10,6 +10,12 @@ A learner is a plug-in: write a :class:`~stess_torch.learners.Learner`, a builde
 
 Then ``learner.name: mine`` (a ``conf/learner/mine.yaml``) runs through the same
 trial runner as PoWER: workers, checkpoints, TensorBoard, summary.json.
+
+A policy likewise: a builder ``(cfg_policy, setup, seed) -> Policy or nn.Module``
+(a plain module is wrapped in :class:`~stess_torch.policies.ModulePolicy`), registered with
+``register_policy("mine", builder)`` and chosen with ``policy.name: mine``. The name is what
+summary.json, checkpoints and policy.pt record; resuming or replaying the run rebuilds the
+policy from it, so the process that does must have registered it too.
 """
 
 from __future__ import annotations
@@ -18,14 +24,16 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
+from torch import nn
 
-from ..errors import ConfigError, InputError, config_context
+from ..errors import CheckpointError, ConfigError, InputError, config_context
 from ..learners import CEM, GradientLearner, Learner, PoWER
-from ..policies import MLPPolicy, Policy, RBFPolicy
+from ..policies import MLPPolicy, ModulePolicy, Policy, RBFPolicy
 from ..robot import KNOWN_ROBOTS, Robot
 from ..robot.spheres import FitOptions
 
-__all__ = ["make_robot", "make_policy", "make_learner", "register_learner", "LEARNERS", "use_config_kinematics"]
+__all__ = ["make_robot", "make_policy", "load_policy", "make_learner", "register_learner", "register_policy",
+           "LEARNERS", "POLICIES", "use_config_kinematics"]
 
 
 def make_robot(rc) -> Robot:
@@ -65,19 +73,68 @@ def use_config_kinematics(robot: Robot, cfg_robot) -> Robot:
         return robot.use_kinematics(str(opts["kinematics"]), opts["max_batch"], opts["compiled_rows"])
 
 
+def _rbf(cfg_policy, setup, seed: int) -> Policy:
+    return RBFPolicy(setup.kernel_centers, setup.out_dim, sigma=cfg_policy.get("sigma"),
+                     learn_centers=bool(cfg_policy.get("learn_centers", False)),
+                     learn_widths=bool(cfg_policy.get("learn_widths", False)))
+
+
+def _mlp(cfg_policy, setup, seed: int) -> Policy:
+    lo, hi = setup.state_lower, setup.state_upper
+    return MLPPolicy(setup.kernel_centers.shape[1], setup.out_dim, hidden=tuple(cfg_policy.hidden),
+                     activation=cfg_policy.activation, output_scale=float(cfg_policy.output_scale),
+                     input_shift=(lo + hi) / 2, input_scale=(hi - lo) / 2, init_seed=seed)
+
+
+# (cfg_policy, setup, seed) -> a Policy, or an nn.Module mapping (B, d) states to (B, D) (wrapped in ModulePolicy);
+# d = setup.kernel_centers.shape[1], D = setup.out_dim, the search box setup.state_lower/state_upper (d,).
+PolicyBuilder = Callable[..., Policy | nn.Module]
+POLICIES: dict[str, PolicyBuilder] = {"rbf": _rbf, "mlp": _mlp}
+
+
+def register_policy(name: str, builder: PolicyBuilder) -> None:
+    """Make ``policy.name: NAME`` build a policy with ``builder(cfg_policy, setup, seed)``.
+
+    The builder may return a :class:`Policy` or any ``nn.Module`` from (B, d) states to (B, D)
+    (``ModulePolicy`` wraps it). Register it in every process that runs, resumes or replays such a run.
+    """
+    if not isinstance(name, str) or not name:
+        raise InputError(f"register_policy: name must be a non-empty string, got {name!r}")
+    if not callable(builder):
+        raise InputError(f"register_policy({name!r}, ...): builder must be callable, got a {type(builder).__name__}")
+    POLICIES[name] = builder
+
+
 def make_policy(cfg_policy, setup, seed: int = 0) -> Policy:
-    """The policy named by ``policy.name`` for a setup's state and output dimensions."""
-    name = cfg_policy.name
-    if name == "rbf":
-        return RBFPolicy(setup.kernel_centers, setup.out_dim, sigma=cfg_policy.get("sigma"),
-                         learn_centers=bool(cfg_policy.get("learn_centers", False)),
-                         learn_widths=bool(cfg_policy.get("learn_widths", False)))
-    if name == "mlp":
-        lo, hi = setup.state_lower, setup.state_upper
-        return MLPPolicy(setup.kernel_centers.shape[1], setup.out_dim, hidden=tuple(cfg_policy.hidden),
-                         activation=cfg_policy.activation, output_scale=float(cfg_policy.output_scale),
-                         input_shift=(lo + hi) / 2, input_scale=(hi - lo) / 2, init_seed=seed)
-    raise InputError(f"unknown policy.name {name!r}; choose 'rbf' or 'mlp'")
+    """The policy named by ``policy.name`` (a built-in or a ``register_policy`` one) for a setup."""
+    name = cfg_policy.get("name")
+    if name not in POLICIES:
+        registered = sorted(n for n in POLICIES if n not in ("rbf", "mlp"))
+        raise ConfigError(f"policy.name={name!r} is not registered in this process (built in: 'rbf', 'mlp'; "
+                          f"registered: {registered}); call stess_torch.register_policy({name!r}, builder) "
+                          f"before running, resuming or replaying a run with it")
+    policy = POLICIES[name](cfg_policy, setup, seed)
+    if isinstance(policy, Policy):
+        return policy
+    if isinstance(policy, nn.Module):
+        return ModulePolicy(policy, setup.kernel_centers.shape[1], setup.out_dim)
+    raise InputError(f"policy {name!r}: its builder returned a {type(policy).__name__}, not a Policy or nn.Module")
+
+
+def load_policy(cfg_policy, setup, state: dict, source: object) -> Policy:
+    """The policy of ``policy.name`` for ``setup`` with a saved ``state`` (policy.pt's, a checkpoint's) loaded.
+
+    A state that does not fit what this process builds under that name (another class registered
+    under it, other sizes) is a CheckpointError naming ``source`` and the name.
+    """
+    policy = make_policy(cfg_policy, setup)
+    try:
+        policy.load_state_dict(state)
+    except (RuntimeError, KeyError, TypeError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise CheckpointError(f"{source}: the saved policy does not fit policy.name={cfg_policy.get('name')!r} as "
+                              f"built in this process ({type(policy).__name__}): {first}") from None
+    return policy
 
 
 def _gamma(exp, policy, cfg_policy) -> float | list:
@@ -142,4 +199,10 @@ def make_learner(cfg_learner, exp, policy, seed: int, cfg_policy=None) -> Learne
     learner = LEARNERS[name](cfg_learner, exp, policy, seed, cfg_policy)
     if not isinstance(learner, Learner):
         raise InputError(f"learner {name!r}: its builder returned a {type(learner).__name__}, not a Learner")
+    for counter, what in (("n_rollouts", "roll-outs told to update so far"), ("n_updates", "updates of θ so far")):
+        value = getattr(learner, counter, None)
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise InputError(f"learner {name!r} ({type(learner).__name__}): the runner reads its counter {counter} "
+                             f"({what}), found {value!r}; set self.{counter} = 0 in __init__ and count in update "
+                             f"(the Learner protocol, docs/ARCHITECTURE.md)")
     return learner

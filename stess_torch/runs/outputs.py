@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import CheckpointError, ConfigError
 from .checkpoint import atomic_save
 from .trial import Trial
 
-__all__ = ["AGGREGATES", "summarize", "write_summary", "write_trial", "trial_entry", "container",
+__all__ = ["AGGREGATES", "summarize", "write_summary", "read_summary", "write_trial", "trial_entry", "container",
            "check_same_config", "tensorboard_writers"]
 
 AGGREGATES = ("collision_trials", "converged_trials", "mean_rollouts_to_converge", "nan_trials", "wall_time_s")
@@ -43,6 +43,20 @@ def write_summary(out_dir: Path, summary: dict) -> None:
     tmp = Path(out_dir) / "summary.json.tmp"
     tmp.write_text(json.dumps(summary, indent=2))
     os.replace(tmp, Path(out_dir) / "summary.json")
+
+
+def read_summary(run_dir: Path) -> dict:
+    """RUN_DIR/summary.json as a dict; a CheckpointError naming the file when it is missing or not a summary."""
+    path = Path(run_dir) / "summary.json"
+    try:
+        summary = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: missing (the run has not finished)") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise CheckpointError(f"{path}: cannot be read as JSON ({e})") from None
+    if not isinstance(summary, dict) or not isinstance(summary.get("trials"), list):
+        raise CheckpointError(f"{path}: not a run's summary (expected an object with a 'trials' list)")
+    return summary
 
 
 def trial_entry(t: Trial) -> dict:

@@ -22,7 +22,6 @@ Results equal those of ``workers=1`` up to the last bits of batched sums
 
 from __future__ import annotations
 
-import json
 import multiprocessing
 import os
 import pickle
@@ -37,8 +36,9 @@ from omegaconf import OmegaConf
 
 from ..errors import ConfigError, InputError, config_context
 from .checkpoint import CHECKPOINT, VERSION, CheckpointError, atomic_save, read_checkpoint
+from .factories import LEARNERS, POLICIES, register_learner, register_policy
 from .kinds import runner_class
-from .outputs import AGGREGATES, container, summarize, tensorboard_writers, write_summary
+from .outputs import AGGREGATES, container, read_summary, summarize, tensorboard_writers, write_summary
 
 SHARDS = "shards"
 MANIFEST_EVERY_S = 10.0   # how often a running sharded run updates its manifest's wall time
@@ -164,9 +164,33 @@ def _exit_with_parent() -> None:
         os._exit(3)   # like the SIGKILL the parent got: the last checkpoint stands
 
 
-def _worker(cfg: dict, run_dir: str, shard: int, indices: list[int], resume: bool, count, results) -> None:
+def plugins(cfg) -> dict:
+    """The run's registered (not built-in) policy and learner builders, to register again in each worker.
+
+    Workers are fresh interpreters: what this process registered must travel to them, so a builder that
+    cannot be pickled (a lambda, a local function) is a ConfigError before any worker starts.
+    """
+    out = {}
+    for key, table, builtin in (("policy", POLICIES, ("rbf", "mlp")),
+                                ("learner", LEARNERS, ("power", "gradient", "cem"))):
+        name = cfg[key].get("name")
+        if name in table and name not in builtin:
+            try:
+                pickle.dumps(table[name])
+            except Exception as e:  # noqa: BLE001 - lambdas, local functions, closures over unpicklable state
+                raise ConfigError(f"workers>1: {key}.name={name!r} was registered with a builder the worker "
+                                  f"processes cannot receive ({type(e).__name__}: {e}); register a module-level "
+                                  f"function instead, or run with workers=1") from None
+            out[key] = (name, table[name])
+    return out
+
+
+def _worker(cfg: dict, run_dir: str, shard: int, indices: list[int], resume: bool, count, results,
+            registered: dict) -> None:
     threading.Thread(target=_exit_with_parent, daemon=True).start()
     try:
+        for key, (name, builder) in registered.items():
+            (register_policy if key == "policy" else register_learner)(name, builder)
         results.put(("done", shard, run_shard(cfg, run_dir, shard, indices, resume, SharedCount(count))))
     except BaseException as e:  # noqa: BLE001 - every failure goes back to the parent
         try:
@@ -190,15 +214,16 @@ def run_sharded(cfg, run_dir, workers: int | None, resume: bool = False, progres
         if manifest is None:
             raise CheckpointError(f"resume: {run_dir} holds a one-process run's checkpoint, not shards")
         if manifest["finished"]:
-            return json.loads((run_dir / "summary.json").read_text())
+            return read_summary(run_dir)
         shards, wall_before = manifest["shards"], float(manifest["wall_time_s"])
     else:
         shards, wall_before = shard_indices(int(cfg.trials), workers), 0.0
         write_manifest(run_dir, config, shards)
     start = time.perf_counter()
+    registered = plugins(cfg)
     ctx = multiprocessing.get_context("spawn")   # a fresh interpreter: no forked torch/pybullet state
     count, results = ctx.Value("q", 0), ctx.Queue()
-    procs = [ctx.Process(target=_worker, args=(config, str(run_dir), k, idx, resume, count, results),
+    procs = [ctx.Process(target=_worker, args=(config, str(run_dir), k, idx, resume, count, results, registered),
                          name=f"stess-shard-{k}") for k, idx in enumerate(shards)]
     for p in procs:
         p.start()

@@ -1,12 +1,14 @@
-"""What a run shows a person: the paper-vs-ours table and the return curves (paper's Fig. 5)."""
+"""What a run shows a person: the paper-vs-ours table, the return curves (paper's Fig. 5) and the
+run directory's report files (config.yaml, returns.png)."""
 
 from __future__ import annotations
 
-import json
 import warnings
 from pathlib import Path
 
 import numpy as np
+
+from .outputs import read_summary
 
 
 def _fmt(v, digits: int = 1) -> str:
@@ -36,7 +38,7 @@ def return_curve(run_dir: Path, max_rollouts: int) -> tuple[np.ndarray, np.ndarr
     roll-outs (it would keep executing that policy); a trial that ended in a
     collision drops out of the mean from there on.
     """
-    trials = json.loads((Path(run_dir) / "summary.json").read_text())["trials"]
+    trials = read_summary(run_dir)["trials"]
     curves = []
     for i, info in enumerate(trials):
         data = np.load(Path(run_dir) / f"trial_{i:02d}" / "rollouts.npz")
@@ -70,3 +72,16 @@ def plot_returns(curves: dict, path: Path, title: str = "Average return over rol
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def write_report(cfg, run_dir: Path) -> None:
+    """RUN_DIR/config.yaml (the run's resolved config, what replay and the viewer read) and returns.png.
+
+    Written after a finished run by every entry point (``TrialRunner.run``, ``run_experiment``, ``stess-train``).
+    """
+    from omegaconf import OmegaConf
+
+    run_dir = Path(run_dir)
+    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
+    plot_returns({cfg.exp.name: return_curve(run_dir, int(cfg.exp.rollouts))}, run_dir / "returns.png",
+                 title=f"{cfg.exp.name}: average return over roll-outs")

@@ -5,15 +5,20 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import ConfigError, config_context
+from .checks import check_counts
 from .kinds import runner_class
 from .outputs import tensorboard_writers
 from .parallel import read_manifest, resolve_workers, run_sharded
+from .report import write_report
 
 __all__ = ["run_experiment", "tensorboard_writers"]
 
 
 def run_experiment(cfg, out_dir: Path, resume: bool = False, workers: int | None = None) -> dict:
     """Run ``cfg``'s experiment into ``out_dir`` with a progress bar and TensorBoard per trial.
+
+    Writes the whole run directory (docs/protocol.md): what ``TrialRunner.run`` writes, also
+    for a run split over processes or a runner with its own ``run``, and config.yaml, returns.png.
 
     ``resume``: continue the run whose checkpoint is in ``out_dir`` (``cfg`` must
     be its config), in as many processes as it started with.
@@ -23,6 +28,7 @@ def run_experiment(cfg, out_dir: Path, resume: bool = False, workers: int | None
     from tqdm import tqdm
 
     out_dir = Path(out_dir)
+    check_counts(cfg)   # before the bar and the workers read them
     if resume:
         n, sharded = None, read_manifest(out_dir) is not None   # the layout it started with
     else:
@@ -38,7 +44,9 @@ def run_experiment(cfg, out_dir: Path, resume: bool = False, workers: int | None
         if sharded:
             if cfg.get("view"):
                 raise ConfigError("view=true: this run was started in several processes; resume it with view=false")
-            return run_sharded(cfg, out_dir, n, resume=resume, progress=bar)
+            summary = run_sharded(cfg, out_dir, n, resume=resume, progress=bar)
+            write_report(cfg, out_dir)
+            return summary
         cls = runner_class(cfg)
         with config_context(f"setting up exp={cfg.exp.name!r}"):   # a subclass's own checks of its config
             runner = cls(cfg, out_dir, writer_factory=tensorboard_writers(out_dir))
@@ -49,7 +57,10 @@ def run_experiment(cfg, out_dir: Path, resume: bool = False, workers: int | None
 
                 live = LiveView(runner, port=int(cfg.get("view_port", 8080)))
                 runner.observers.append(live)
-            return runner.run(progress=bar, resume=resume)
+            summary = runner.run(progress=bar, resume=resume)
+            if not runner.reported:   # a runner with its own run() (the global one)
+                write_report(cfg, out_dir)
+            return summary
         finally:
             if live is not None:
                 live.close()

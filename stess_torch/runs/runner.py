@@ -31,7 +31,6 @@ overrides hooks only: ``after_rollout``, ``make_policy``, ``extra_state``,
 from __future__ import annotations
 
 import copy
-import json
 import time
 from pathlib import Path
 
@@ -48,7 +47,17 @@ from .checkpoint import Checkpointer
 from .devices import resolve_device, tensors_to
 from .factories import make_learner, make_policy, make_robot, use_config_kinematics
 from .kinds import DEFAULT_KIND, ExperimentKind, experiment_kind
-from .outputs import check_same_config, container, summarize, trial_entry, write_summary, write_trial
+from .outputs import (
+    check_same_config,
+    container,
+    read_summary,
+    summarize,
+    tensorboard_writers,
+    trial_entry,
+    write_summary,
+    write_trial,
+)
+from .report import write_report
 from .trial import Trial
 
 __all__ = ["TrialRunner", "ReachRunner"]
@@ -63,6 +72,12 @@ class TrialRunner:
     seed + i), as one shard of a run split over processes.
     ``kind``: the experiment's setup builder and score; by default those registered
     for ``exp.kind`` (``kinds.py``; the reach experiments when the config names none).
+    ``writer_factory``: ``f(trial_index, purge_step=None)`` -> a TensorBoard-like writer; by
+    default TensorBoard in ``out_dir/tb/trial_XX`` (``False``: none).
+
+    ``run()`` writes the whole run directory that ``run_experiment`` writes (summary.json, scene.json,
+    trial_XX/, tb/, config.yaml, returns.png); a runner over some of the trials only (a shard)
+    leaves config.yaml and returns.png to the run it is part of.
     """
 
     shardable = True   # its trials may run in separate processes (parallel.py)
@@ -114,7 +129,9 @@ class TrialRunner:
         except BaseException:
             self.sim.close()
             raise
-        self.writer_factory = writer_factory
+        self.writer_factory = tensorboard_writers(self.out_dir) if writer_factory is None else writer_factory or None
+        self.whole_run = trial_indices is None   # holds every trial: writes the run's report files
+        self.reported = False                    # config.yaml and returns.png written by run()
         self.checkpointer = Checkpointer(self.out_dir) if (checkpoint if checkpoint is not None
                                                            else cfg.get("checkpoint", True)) else None
         self.iteration = 0            # completed lockstep iterations
@@ -214,7 +231,7 @@ class TrialRunner:
             state = self.checkpointer.load(self.trials)
             check_same_config(state["config"], self.cfg)
             if state.get("finished"):
-                return json.loads((self.out_dir / "summary.json").read_text())
+                return read_summary(self.out_dir)
             self.iteration, self._wall_before = int(state["iteration"]), float(state["wall_time_s"])
             self.load_extra_state(state["extra"])
             # TensorBoard hides what the killed session logged after its last checkpoint.
@@ -244,6 +261,9 @@ class TrialRunner:
             self.checkpointer.save(self.iteration, self.trials, container(self.cfg), self.extra_state(), wall,
                                    finished=True)
             self.checkpointer.remove_logs()
+        if self.whole_run:
+            write_report(self.cfg, self.out_dir)
+            self.reported = True
         return summary
 
     def _iterate(self, live, max_rollouts: int, writers: dict, progress) -> None:

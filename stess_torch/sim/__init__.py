@@ -18,6 +18,7 @@ raised (:class:`JointLimitError`), never hidden.
 from __future__ import annotations
 
 import inspect
+import math
 from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING, Any, Self
 
@@ -50,8 +51,12 @@ class Simulator(ABC):
         if not isinstance(scene, Scene):
             raise InputError(f"scene must be a stess_torch.sim.Scene, got {type(scene).__name__}")
         scene.check_robot(robot)
-        if not dt > 0:
-            raise InputError(f"dt must be positive, got {dt}")
+        try:
+            seconds = math.nan if isinstance(dt, (bool, str)) else float(dt)
+        except (TypeError, ValueError):
+            seconds = math.nan
+        if not 0 < seconds < math.inf:
+            raise InputError(f"dt must be a positive, finite number of seconds, got {dt!r}")
         if on_limit not in ("raise", "record"):
             raise InputError(f"on_limit must be 'raise' or 'record', got {on_limit!r}")
         self.robot = robot

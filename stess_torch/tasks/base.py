@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import torch
 
 from .._constants import constant
+from ..errors import InputError
 from .rows import TaskRows
 
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
@@ -54,12 +55,27 @@ def _interval(like: torch.Tensor, lower: float, upper: float, m: int) -> tuple[t
     return constant(("interval", float(lower).hex(), float(upper).hex(), m), like, make)
 
 
+def vector3(value: Vector, what: str) -> torch.Tensor:
+    """``value`` as a (3,) float64 tensor of finite numbers; an InputError naming ``what`` (e.g.
+    ``PointPosition.target``) at construction, rather than a reshape error at the first step."""
+    try:
+        t = torch.as_tensor(value, dtype=torch.float64)
+    except (TypeError, ValueError, RuntimeError) as e:
+        raise InputError(f"{what} must be 3 numbers (x, y, z), got {value!r} ({e})") from None
+    if t.numel() != 3 or t.dim() > 2 or (t.dim() == 2 and 1 not in t.shape):
+        raise InputError(f"{what} must have shape (3,) (x, y, z), got {tuple(t.shape)}: {t.tolist()}")
+    t = t.reshape(3)
+    if not torch.isfinite(t).all():
+        raise InputError(f"{what} must be finite, got {t.tolist()}")
+    return t
+
+
 class _PointTask(TaskDefinition):
     """Shared: the position and Jacobian of the task's point."""
 
     def __init__(self, link: str | None = None, point: Vector | None = None) -> None:
         self.link = link
-        self.point = None if point is None else torch.as_tensor(point, dtype=torch.float64)
+        self.point = None if point is None else vector3(point, f"{type(self).__name__}.point")
 
     def _point(self, kin: Kinematics) -> tuple[torch.Tensor, torch.Tensor]:
         if self.link is None:

@@ -9,7 +9,7 @@ import torch
 
 from ..errors import InputError
 from ..geometry import Cylinder, Plane
-from .base import INF, Vector, _interval, _PointTask
+from .base import INF, Vector, _interval, _PointTask, vector3
 from .rows import TaskRows
 
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
@@ -23,7 +23,7 @@ class PointPosition(_PointTask):
 
     def __init__(self, target: Vector, link: str | None = None, point: Vector | None = None) -> None:
         super().__init__(link, point)
-        self.target = torch.as_tensor(target, dtype=torch.float64).reshape(3)
+        self.target = vector3(target, "PointPosition.target")
 
     def compute(self, kin: Kinematics) -> TaskRows:
         p, Jp = self._point(kin)
@@ -140,7 +140,7 @@ class CylinderTangentCoordinates(_PointTask):
                  link: str | None = None, point: Vector | None = None) -> None:
         super().__init__(link, point)
         a = cylinder.axis
-        e1 = torch.as_tensor(ref_dir, dtype=torch.float64).reshape(3)
+        e1 = vector3(ref_dir, "CylinderTangentCoordinates.ref_dir")
         e1 = e1 - (e1 @ a) * a
         if e1.norm() < 1e-9:
             raise InputError(f"CylinderTangentCoordinates.ref_dir {list(ref_dir)} is parallel to the cylinder axis")

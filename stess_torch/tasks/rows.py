@@ -28,6 +28,9 @@ class TaskRows:
     interval: torch.Tensor | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
+        if not isinstance(self.e, torch.Tensor) or self.e.dim() != 2:
+            got = tuple(self.e.shape) if isinstance(self.e, torch.Tensor) else type(self.e).__name__
+            raise InputError(f"TaskRows: e must have shape (B, m) (batch, rows; one row: (B, 1)), got {got}")
         B, m = self.e.shape
         if self.J.shape[:2] != (B, m):
             raise InputError(f"TaskRows: J has shape {tuple(self.J.shape)}, expected ({B}, {m}, n)")

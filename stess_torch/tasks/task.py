@@ -24,7 +24,13 @@ class Task:
 
     def compute(self, kin: Kinematics) -> tuple[TaskRows, torch.Tensor, torch.Tensor]:
         """Rows of this task at ``kin`` and the bounds on J q̇ they ask for."""
-        rows = self.definition.compute(kin)
+        try:
+            rows = self.definition.compute(kin)
+        except InputError as e:   # a definition's own shapes: say which task gave them (same error type)
+            raise type(e)(f"task {self.name!r} ({type(self.definition).__name__}): {e}") from e
+        if not isinstance(rows, TaskRows):
+            raise InputError(f"task {self.name!r}: {type(self.definition).__name__}.compute returned a "
+                             f"{type(rows).__name__}, expected TaskRows(e (B,m), J (B,m,n), e_lower, e_upper)")
         lower, upper = self.dynamics(rows, kin)
         if lower.shape != rows.e.shape or upper.shape != rows.e.shape:
             raise InputError(f"task {self.name!r}: dynamics bounds {tuple(lower.shape)}/{tuple(upper.shape)} "
