@@ -32,7 +32,14 @@ def overrides_of(run_dir: Path) -> list[str]:
 def collect(sweep: Path) -> list[dict]:
     rows = []
     for f in sorted(sweep.rglob("summary.json")):
-        s = json.loads(f.read_text())
+        try:
+            s = json.loads(f.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            print(f"warning: skipped {f}: not readable as JSON ({e})", file=sys.stderr)
+            continue
+        if not isinstance(s, dict) or not isinstance(s.get("trials", []), list):
+            print(f"warning: skipped {f}: not a run's summary (an object with a 'trials' list)", file=sys.stderr)
+            continue
         run = f.parent
         trials = s.get("trials", [])
         conv = [t["rollouts_to_converge"] for t in trials if t.get("converged")]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import re
 import socket
@@ -95,3 +96,25 @@ def test_05_gym_env_random_actions_stay_safe() -> None:
     assert number(out["smallest clearance over all episodes"]) > CLEAR
     assert number(out["largest safety slack"]) < 1e-3
     assert "collided True" not in " ".join(out.values())
+
+
+def test_07_custom_policy_runs_resumes_and_replays_and_a_fresh_process_says_it_is_not_registered(tmp_path) -> None:
+    run = tmp_path / "run"
+    out = run_example("07_custom_policy.py", "--trials", "2", "--rollouts", "20", "--out", str(run))
+    assert out["interrupted"].strip() == "checkpoint written True"
+    assert out["policy in summary.json"].strip() == "tiny_net"
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["policy"] == "tiny_net" and [t["rollouts"] for t in summary["trials"]] == [20, 20]
+    assert all(not t["collided"] and t["min_clearance"] > 0 for t in summary["trials"])
+    # replay (PyBullet) ends where training's noise-free roll-outs went (KinematicSim): within a few cm
+    assert abs(number(out["replayed final distance"]) - number(out["trial 0"].split("final distance ")[1])) < 0.05
+    for name in ("config.yaml", "returns.png", "tb", "trial_00/replay.png"):
+        assert (run / name).exists(), name
+    # stess-replay in a process that never registered the policy: one line naming it and how to register
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "replay.py"), str(run / "trial_00")],
+                          capture_output=True, text=True, env=env, timeout=600, check=False)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert "policy.name='tiny_net' is not registered in this process" in proc.stderr
+    assert "stess_torch.register_policy('tiny_net', builder)" in proc.stderr

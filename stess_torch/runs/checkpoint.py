@@ -207,7 +207,11 @@ class Checkpointer:
             for k in rec["lengths"]:
                 getattr(t, k).clear()
             t.learner.load_state_dict(rec["learner"])
-            t.policy.load_state_dict(rec["policy"])
+            try:
+                t.policy.load_state_dict(rec["policy"])
+            except RuntimeError as e:   # another policy under the run's policy.name in this process
+                raise CheckpointError(f"resume: {self.path}: trial {t.index}'s saved policy does not fit the "
+                                      f"{type(t.policy).__name__} built now: {str(e).splitlines()[0]}") from None
         # Logs of iterations 1..iteration; a later one was written before a kill cut its checkpoint.
         for i in range(1, state["iteration"] + 1):
             f = self.logs / f"iter_{i:06d}.pt"
