@@ -9,7 +9,9 @@ A learner is a plug-in: write a :class:`~stess_torch.learners.Learner`, a builde
     register_learner("mine", lambda cl, exp, policy, seed, cp: MyLearner(policy, seed=seed))
 
 Then ``learner.name: mine`` (a ``conf/learner/mine.yaml``) runs through the same
-trial runner as PoWER: workers, checkpoints, TensorBoard, summary.json.
+trial runner as PoWER: workers, checkpoints, TensorBoard, summary.json (``workers=N``
+sends the builder to its processes: a module-level function there, not a lambda). The
+learner keeps the counters ``n_rollouts`` and ``n_updates`` the runner reads.
 
 A policy likewise: a builder ``(cfg_policy, setup, seed) -> Policy or nn.Module``
 (a plain module is wrapped in :class:`~stess_torch.policies.ModulePolicy`), registered with
@@ -33,7 +35,7 @@ from ..robot import KNOWN_ROBOTS, Robot
 from ..robot.spheres import FitOptions
 
 __all__ = ["make_robot", "make_policy", "load_policy", "make_learner", "register_learner", "register_policy",
-           "LEARNERS", "POLICIES", "use_config_kinematics"]
+           "LEARNERS", "POLICIES", "BUILTIN_LEARNERS", "BUILTIN_POLICIES", "use_config_kinematics"]
 
 
 def make_robot(rc) -> Robot:
@@ -90,6 +92,7 @@ def _mlp(cfg_policy, setup, seed: int) -> Policy:
 # d = setup.kernel_centers.shape[1], D = setup.out_dim, the search box setup.state_lower/state_upper (d,).
 PolicyBuilder = Callable[..., Policy | nn.Module]
 POLICIES: dict[str, PolicyBuilder] = {"rbf": _rbf, "mlp": _mlp}
+BUILTIN_POLICIES = tuple(POLICIES)
 
 
 def register_policy(name: str, builder: PolicyBuilder) -> None:
@@ -109,7 +112,7 @@ def make_policy(cfg_policy, setup, seed: int = 0) -> Policy:
     """The policy named by ``policy.name`` (a built-in or a ``register_policy`` one) for a setup."""
     name = cfg_policy.get("name")
     if name not in POLICIES:
-        registered = sorted(n for n in POLICIES if n not in ("rbf", "mlp"))
+        registered = sorted(n for n in POLICIES if n not in BUILTIN_POLICIES)
         raise ConfigError(f"policy.name={name!r} is not registered in this process (built in: 'rbf', 'mlp'; "
                           f"registered: {registered}); call stess_torch.register_policy({name!r}, builder) "
                           f"before running, resuming or replaying a run with it")
@@ -184,18 +187,29 @@ def _cem(cl, exp, policy, seed: int, cp) -> CEM:
 
 LearnerBuilder = Callable[..., Learner]
 LEARNERS: dict[str, LearnerBuilder] = {"power": _power, "gradient": _gradient, "cem": _cem}
+BUILTIN_LEARNERS = tuple(LEARNERS)
 
 
 def register_learner(name: str, builder: LearnerBuilder) -> None:
-    """Make ``learner.name: NAME`` build a learner with ``builder(cfg_learner, exp, policy, seed, cfg_policy)``."""
-    LEARNERS[str(name)] = builder
+    """Make ``learner.name: NAME`` build a learner with ``builder(cfg_learner, exp, policy, seed, cfg_policy)``.
+
+    Register it in every process that runs or resumes such a run.
+    """
+    if not isinstance(name, str) or not name:
+        raise InputError(f"register_learner: name must be a non-empty string, got {name!r}")
+    if not callable(builder):
+        raise InputError(f"register_learner({name!r}, ...): builder must be callable, got a {type(builder).__name__}")
+    LEARNERS[name] = builder
 
 
 def make_learner(cfg_learner, exp, policy, seed: int, cfg_policy=None) -> Learner:
     """The learner named by ``learner.name`` over ``policy``."""
     name = cfg_learner.name
     if name not in LEARNERS:
-        raise InputError(f"unknown learner.name {name!r}; available: {sorted(LEARNERS)}")
+        registered = sorted(n for n in LEARNERS if n not in BUILTIN_LEARNERS)
+        raise ConfigError(f"learner.name={name!r} is not registered in this process (built in: "
+                          f"{', '.join(map(repr, BUILTIN_LEARNERS))}; registered: {registered}); call "
+                          f"stess_torch.register_learner({name!r}, builder) before running or resuming a run with it")
     learner = LEARNERS[name](cfg_learner, exp, policy, seed, cfg_policy)
     if not isinstance(learner, Learner):
         raise InputError(f"learner {name!r}: its builder returned a {type(learner).__name__}, not a Learner")

@@ -36,7 +36,7 @@ from omegaconf import OmegaConf
 
 from ..errors import ConfigError, InputError, config_context
 from .checkpoint import CHECKPOINT, VERSION, CheckpointError, atomic_save, read_checkpoint
-from .factories import LEARNERS, POLICIES, register_learner, register_policy
+from .factories import BUILTIN_LEARNERS, BUILTIN_POLICIES, LEARNERS, POLICIES, register_learner, register_policy
 from .kinds import runner_class
 from .outputs import AGGREGATES, container, read_summary, summarize, tensorboard_writers, write_summary
 
@@ -171,8 +171,7 @@ def plugins(cfg) -> dict:
     cannot be pickled (a lambda, a local function) is a ConfigError before any worker starts.
     """
     out = {}
-    for key, table, builtin in (("policy", POLICIES, ("rbf", "mlp")),
-                                ("learner", LEARNERS, ("power", "gradient", "cem"))):
+    for key, table, builtin in (("policy", POLICIES, BUILTIN_POLICIES), ("learner", LEARNERS, BUILTIN_LEARNERS)):
         name = cfg[key].get("name")
         if name in table and name not in builtin:
             try:
