@@ -149,6 +149,10 @@ class Robot:
         lower = torch.tensor([by_name[n].lower for n in names], dtype=torch.float64)
         upper = torch.tensor([by_name[n].upper for n in names], dtype=torch.float64)
         qd_max = torch.tensor([by_name[n].velocity for n in names], dtype=torch.float64)
+        for n, lo, hi in zip(names, lower.tolist(), upper.tolist(), strict=True):
+            if not lo <= hi:   # before q_home, which a reversed interval would be blamed on
+                raise InputError(f"{path}: joint {n!r} has lower limit {lo} > upper limit {hi}; "
+                                 f"fix that joint's <limit lower=... upper=...>")
 
         if q_home is None:
             bounded = torch.isfinite(lower) & torch.isfinite(upper)
