@@ -33,11 +33,11 @@ from omegaconf import DictConfig, OmegaConf
 from PIL import Image
 
 from stess_torch.errors import InputError, StessError
-from stess_torch.runs.checkpoint import load_run_file
-from stess_torch.runs.factories import load_policy, use_config_kinematics
 from stess_torch.experiments.reach import build_reach
 from stess_torch.experiments.rollout import ExploringCommand
 from stess_torch.robot import Robot
+from stess_torch.runs.checkpoint import load_run_file
+from stess_torch.runs.factories import load_policy, use_config_kinematics
 from stess_torch.sim import BulletSim
 from stess_torch.sim.scene import Scene
 

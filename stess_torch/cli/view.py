@@ -76,8 +76,8 @@ def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8
         recorded_scene,
         replay_robot,
     )
-    from stess_torch.runs.factories import load_policy
     from stess_torch.experiments.rollout import ExploringCommand
+    from stess_torch.runs.factories import load_policy
 
     trial_dir = check_run_dir(run_dir, trial)
     cfg, saved = load_run(trial_dir)
