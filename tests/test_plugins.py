@@ -114,6 +114,18 @@ def test_a_learner_without_the_counters_the_runner_reads_is_named(tmp_path):
         TrialRunner(cfg, tmp_path)
 
 
+def test_an_unregistered_learner_or_a_bad_registration_is_named(tmp_path):
+    cfg = compose_config([*SHORT, "exp.rollouts=17"])
+    cfg.learner = OmegaConf.create({"name": "nowhere"})
+    with pytest.raises(st.ConfigError, match=r"learner.name='nowhere' is not registered in this process.*"
+                                             r"stess_torch.register_learner\('nowhere', builder\)"):
+        TrialRunner(cfg, tmp_path)
+    with pytest.raises(st.InputError, match="builder must be callable"):
+        st.register_learner("x", "not callable")
+    with pytest.raises(st.InputError, match="name must be a non-empty string"):
+        st.register_learner("", lambda *a: None)
+
+
 @pytest.mark.parametrize("override,message", [("exp.rollouts=abc", "exp.rollouts='abc': must be a whole number"),
                                               ("trials=abc", "trials='abc': must be a whole number"),
                                               ("exp.rollouts=2.5", "exp.rollouts=2.5: must be a whole number")])
@@ -165,6 +177,33 @@ def test_a_garbage_summary_is_named_and_gather_skips_it_with_a_warning(tmp_path)
     assert res.returncode == 0, res.stderr
     assert f"warning: skipped {bad / 'summary.json'}: not readable as JSON" in res.stderr
     assert "| a | reach3d |" in res.stdout and "| b |" not in res.stdout
+
+
+def test_resuming_a_finished_run_with_a_garbage_summary_names_the_file(tmp_path):
+    cfg = compose_config([*SHORT, "exp.rollouts=17"])
+    runner = TrialRunner(cfg, tmp_path, writer_factory=False)
+    try:
+        runner.run()
+    finally:
+        runner.close()
+    (tmp_path / "summary.json").write_text("{not json")
+    with pytest.raises(st.CheckpointError, match=rf"{tmp_path / 'summary.json'}: cannot be read as JSON"):
+        run_experiment(cfg, tmp_path, resume=True)
+
+
+def test_a_urdf_joint_with_lower_above_upper_is_blamed_on_the_urdf_not_q_home(tmp_path):
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text("""<robot name="arm">
+  <link name="base"/><link name="l1"/><link name="l2"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+    <limit lower="-1" upper="1" velocity="1" effort="1"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0 0 0.3"/><axis xyz="0 1 0"/>
+    <limit lower="2" upper="-2" velocity="1" effort="1"/></joint>
+</robot>
+""")
+    with pytest.raises(st.InputError, match=rf"{urdf}: joint 'j2' has lower limit 2.0 > upper limit -2.0") as err:
+        st.Robot.from_urdf(urdf, end_link="l2")
+    assert "q_home" not in str(err.value)
 
 
 def test_simulator_task_and_hierarchy_inputs_are_named():
