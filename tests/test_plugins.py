@@ -163,20 +163,27 @@ def test_ctrl_c_says_how_to_resume_in_one_line(tmp_path):
     assert lines(err) == [f"interrupted; resume with: stess-train resume={run_dir}"]
 
 
-def test_a_garbage_summary_is_named_and_gather_skips_it_with_a_warning(tmp_path):
+def test_gather_skips_a_garbage_summary_with_a_warning_naming_it_and_prints_the_rest(tmp_path):
     good, bad = tmp_path / "sweep" / "a", tmp_path / "sweep" / "b"
     good.mkdir(parents=True)
     bad.mkdir()
     (good / "summary.json").write_text(json.dumps({"exp": "reach3d", "trials": [], "collision_trials": 0,
                                                    "converged_trials": 0, "wall_time_s": 1.0}))
     (bad / "summary.json").write_text("{not json")
-    with pytest.raises(st.CheckpointError, match=rf"{bad / 'summary.json'}: cannot be read as JSON"):
-        read_summary(bad)
     res = subprocess.run([sys.executable, str(ROOT / "scripts" / "gather.py"), str(tmp_path / "sweep")],
                          capture_output=True, text=True, timeout=120, check=False)
     assert res.returncode == 0, res.stderr
     assert f"warning: skipped {bad / 'summary.json'}: not readable as JSON" in res.stderr
     assert "| a | reach3d |" in res.stdout and "| b |" not in res.stdout
+
+
+def test_a_garbage_summary_is_named(tmp_path):
+    (tmp_path / "summary.json").write_text("{not json")
+    with pytest.raises(st.CheckpointError, match=rf"{tmp_path / 'summary.json'}: cannot be read as JSON"):
+        read_summary(tmp_path)
+    (tmp_path / "summary.json").write_text("[1, 2]")
+    with pytest.raises(st.CheckpointError, match=r"summary.json: not a run's summary"):
+        read_summary(tmp_path)
 
 
 def test_resuming_a_finished_run_with_a_garbage_summary_names_the_file(tmp_path):
@@ -206,12 +213,19 @@ def test_a_urdf_joint_with_lower_above_upper_is_blamed_on_the_urdf_not_q_home(tm
     assert "q_home" not in str(err.value)
 
 
-def test_simulator_task_and_hierarchy_inputs_are_named():
+def test_an_infinite_dt_is_named():
     robot = st.Robot.load("yumi_right")
     with pytest.raises(st.InputError, match=r"dt must be a positive, finite number of seconds, got inf"):
         st.KinematicSim(robot, st.Scene(robot.name), dt=float("inf"))
+
+
+def test_a_target_of_two_numbers_is_named_when_the_task_is_made():
     with pytest.raises(st.InputError, match=r"PointPosition.target must have shape \(3,\).*got \(2,\)"):
         st.PointPosition([1, 2])
+
+
+def test_a_custom_task_with_rows_of_the_wrong_shape_is_named():
+    robot = st.Robot.load("yumi_right")
 
     class Flat(st.TaskDefinition):   # e of shape (B,) instead of (B, 1)
         dim = 1
@@ -224,6 +238,10 @@ def test_simulator_task_and_hierarchy_inputs_are_named():
     with pytest.raises(st.InputError, match=r"task 'height' \(Flat\): TaskRows: e must have shape \(B, m\).*"
                                             r"got \(1,\)"):
         h(robot.q_home)
+
+
+def test_a_nan_in_q_is_named_as_the_input():
+    robot = st.Robot.load("yumi_right")
     h = st.TaskHierarchy(robot, [*st.safety_tasks(robot, {}), st.Task("reach", st.PointPosition([0.4, -0.2, 0.2]),
                                                                       st.FirstOrder(1.0))])
     q = robot.q_home.clone()
