@@ -37,6 +37,7 @@ class Runner(Protocol):
     """What ``run.py`` and ``parallel.py`` drive of a kind's runner (``runner.TrialRunner``, its subclasses)."""
 
     observers: list[Callable[..., None]]   # called after every lockstep iteration (the live viewer)
+    reported: bool                         # run() wrote config.yaml and returns.png itself
 
     def run(self, progress: Any = None, resume: bool = False) -> dict[str, Any]: ...
 
