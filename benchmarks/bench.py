@@ -65,7 +65,6 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-
 from bench_cascade import bench_cascade, compiled_available, time_solver
 
 from stess_torch.errors import InputError

@@ -23,9 +23,9 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from stess_torch.robot import Robot  # noqa: E402
 from stess_torch.robot.kinematics.compiled_chain import CompiledChain  # noqa: E402
 from stess_torch.robot.kinematics.pinocchio_chain import PinocchioChain  # noqa: E402
-from stess_torch.robot import Robot  # noqa: E402
 
 
 def block_time(fn, n: int) -> float:

@@ -32,8 +32,8 @@ POSTURE_COST = 1e-3
 
 
 def setup_pink(robot, target, dt: float, reach_gain: float = 2.0):
-    import pinocchio as pin
     import pink
+    import pinocchio as pin
     from pink.tasks import FrameTask, PostureTask
 
     full = pin.buildModelFromUrdf(str(robot.urdf_path))

@@ -24,11 +24,11 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from stess_torch.runs.config import compose_config  # noqa: E402
 from stess_torch.experiments.reach import build_reach  # noqa: E402
 from stess_torch.hierarchy.task_hierarchy import stack_level  # noqa: E402
 from stess_torch.policies.rbf import RBFPolicy  # noqa: E402
 from stess_torch.robot import Robot  # noqa: E402
+from stess_torch.runs.config import compose_config  # noqa: E402
 
 
 def main(argv=None):

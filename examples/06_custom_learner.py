@@ -16,10 +16,10 @@ import argparse
 import torch
 from omegaconf import OmegaConf
 
+from stess_torch.learners import Learner, Outcome, Proposal
 from stess_torch.runs.config import compose_config
 from stess_torch.runs.factories import register_learner
 from stess_torch.runs.run import run_experiment
-from stess_torch.learners import Learner, Outcome, Proposal
 
 
 class HillClimb(Learner):

@@ -21,8 +21,14 @@ import numpy as np
 import trimesh
 
 from stess_torch.robot.known import HAND_SPHERES, KNOWN_ROBOTS
-from stess_torch.robot.spheres import FitOptions, fit_link_spheres, has_fittable_geometry, link_geometry, \
-    outside_distance, union_volume
+from stess_torch.robot.spheres import (
+    FitOptions,
+    fit_link_spheres,
+    has_fittable_geometry,
+    link_geometry,
+    outside_distance,
+    union_volume,
+)
 
 
 def measure(urdf, table: dict, samples: int) -> dict:

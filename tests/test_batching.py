@@ -7,10 +7,10 @@ import pytest
 import torch
 from hydra import compose, initialize_config_module
 
-from stess_torch.runs.devices import tensors_to
 from stess_torch.experiments.rollout import ExploringCommand, rollout
-from stess_torch.runs.runner import ReachRunner
 from stess_torch.robot import Robot
+from stess_torch.runs.devices import tensors_to
+from stess_torch.runs.runner import ReachRunner
 from stess_torch.sim import make_sim
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -22,8 +22,7 @@ from conftest import require_compiled_cascade  # noqa: E402
 
 require_compiled_cascade()   # CI builds it (pip install -e .): there this module runs, or fails
 
-from test_cascade import (N, _rank_deficient_stacks, _slow_sequence, random_hierarchy,  # noqa: E402
-                          random_rows, reference, to_levels)
+from test_cascade import N, _rank_deficient_stacks, _slow_sequence, random_hierarchy, random_rows, reference, to_levels  # noqa: E402
 
 TOL = 1e-9
 ROOT = Path(__file__).resolve().parents[1]

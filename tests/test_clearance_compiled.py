@@ -16,8 +16,8 @@ pytest.importorskip("pinocchio", reason="the 'fast' extra (package pin) is not i
 
 from stess_torch.errors import InputError  # noqa: E402
 from stess_torch.geometry import Box, Cylinder, Plane, Sphere, axis_rotation  # noqa: E402
-from stess_torch.robot.kinematics.compiled_kinematics import CompiledKinematics  # noqa: E402
 from stess_torch.robot import Robot  # noqa: E402
+from stess_torch.robot.kinematics.compiled_kinematics import CompiledKinematics  # noqa: E402
 from stess_torch.tasks.clearance import SphereClearance, _clearance_extension  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))

@@ -6,12 +6,12 @@ import pytest
 import torch
 from hydra import compose, initialize_config_module
 
-from stess_torch.runs.factories import make_learner, make_policy
 from stess_torch.experiments.reach import build_reach
 from stess_torch.experiments.reward import grasp_reward, reach_rewards, returns
 from stess_torch.experiments.rollout import ExploringCommand, rollout
-from stess_torch.runs.runner import ReachRunner
 from stess_torch.robot import Robot
+from stess_torch.runs.factories import make_learner, make_policy
+from stess_torch.runs.runner import ReachRunner
 from stess_torch.sim import make_sim
 
 CONF = "stess_torch.conf"   # the configs ship inside the package

@@ -6,14 +6,14 @@ import pytest
 import torch
 from hydra import compose, initialize_config_module
 
-from stess_torch.runs.config import load_exp
 from stess_torch.experiments.reach import build_reach
 from stess_torch.experiments.reward import reach_rewards, returns
 from stess_torch.experiments.rollout import ModuleCommand, rollout
-from stess_torch.runs.runner import TrialRunner
 from stess_torch.learners import GradientLearner
 from stess_torch.policies import RBFPolicy
 from stess_torch.robot import Robot
+from stess_torch.runs.config import load_exp
+from stess_torch.runs.runner import TrialRunner
 from stess_torch.sim.kinematic import KinematicSim
 
 CONF = "stess_torch.conf"   # the configs ship inside the package

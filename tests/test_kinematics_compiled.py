@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 import torch
 
-from stess_torch.robot.kinematics.compiled_chain import CompiledChain, load_extension
 from stess_torch.errors import ConfigError, InputError
+from stess_torch.robot import Robot
 from stess_torch.robot.kinematics import Kinematics
+from stess_torch.robot.kinematics.compiled_chain import CompiledChain, load_extension
 from stess_torch.robot.kinematics.compiled_kinematics import CompiledKinematics
 from stess_torch.robot.kinematics.pinocchio_chain import PinocchioChain, pinocchio_available
-from stess_torch.robot import Robot
 from stess_torch.robot.urdf import build_chain_quietly
 
 sys.path.insert(0, str(Path(__file__).parent))

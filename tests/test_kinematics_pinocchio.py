@@ -8,9 +8,9 @@ import torch
 pytest.importorskip("pinocchio", reason="the 'fast' extra (package pin) is not installed")
 
 from stess_torch.errors import InputError  # noqa: E402
+from stess_torch.robot import KNOWN_ROBOTS, Robot  # noqa: E402
 from stess_torch.robot.kinematics import Kinematics  # noqa: E402
 from stess_torch.robot.kinematics.compiled_kinematics import CompiledKinematics  # noqa: E402
-from stess_torch.robot import KNOWN_ROBOTS, Robot  # noqa: E402
 
 
 def random_q(robot, B, seed):

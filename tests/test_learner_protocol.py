@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from stess_torch.errors import ConfigError
+from stess_torch.learners import CEM, GradientLearner
 from stess_torch.runs.config import compose_config
 from stess_torch.runs.run import run_experiment
 from stess_torch.runs.runner import TrialRunner
-from stess_torch.learners import CEM, GradientLearner
 
 ROOT = Path(__file__).resolve().parents[1]
 # DAQP: bit-for-bit repeatable, so a resumed run must equal an uninterrupted one exactly.

@@ -18,9 +18,9 @@ pytest.importorskip("pinocchio", reason="the 'fast' extra (package pin) is not i
 from stess_torch.errors import InputError, UnknownLinkError  # noqa: E402
 from stess_torch.geometry import Box, Cylinder, Plane, Sphere, axis_rotation  # noqa: E402
 from stess_torch.hierarchy.task_hierarchy import TaskHierarchy  # noqa: E402
+from stess_torch.robot import Robot  # noqa: E402
 from stess_torch.robot.kinematics import Kinematics  # noqa: E402
 from stess_torch.robot.kinematics.compiled_kinematics import CompiledKinematics  # noqa: E402
-from stess_torch.robot import Robot  # noqa: E402
 from stess_torch.tasks import FirstOrder, PointPosition, Task  # noqa: E402
 from stess_torch.tasks.clearance import SphereClearance, _clearance_extension  # noqa: E402
 
@@ -320,9 +320,9 @@ def test_closed_loop_steps_equal_torch_steps(robots, spy, source):
 def test_exp2_roll_out_with_the_policy_equals_torch(robots):
     """The Exp 2 setup (build_reach: the RBF policy's move slot reads the end effector's position) driven by a
     fixed small policy: 60 steps with compiled_rows on pytorch-kinematics' frames within 1e-9 of the torch ones."""
-    from stess_torch.runs.config import compose_config
     from stess_torch.experiments.reach import build_reach
     from stess_torch.policies.rbf import RBFPolicy
+    from stess_torch.runs.config import compose_config
 
     exp = compose_config(["exp=reach3d_avoid", "sim=kinematic"]).exp
     qs = {}

@@ -21,6 +21,8 @@ from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
 
 from stess_torch.errors import CheckpointError, StessError
+from stess_torch.learners.gradient import GradientLearner
+from stess_torch.policies import MLPPolicy
 from stess_torch.runs.checkpoint import (
     CHECKPOINT,
     LOGS,
@@ -32,8 +34,6 @@ from stess_torch.runs.checkpoint import (
     to_safe,
 )
 from stess_torch.runs.runner import ReachRunner
-from stess_torch.learners.gradient import GradientLearner
-from stess_torch.policies import MLPPolicy
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN_ARGS = ["exp=reach2d_plane", "sim=kinematic", "solver=daqp", "trials=1", "workers=1", "exp.rollouts=20",

@@ -7,13 +7,12 @@ import torch
 from omegaconf import OmegaConf
 
 from stess_torch import Robot
-from stess_torch.runs.config import load_exp
 from stess_torch.errors import ConfigError
-from stess_torch.runs.config import compose_config
 from stess_torch.experiments.grasp import build_grasp
 from stess_torch.experiments.reach import build_reach
-from stess_torch.runs.runner import TrialRunner
 from stess_torch.experiments.specs import BoxSpec, GraspSpec, KernelGrid, ReachSpec
+from stess_torch.runs.config import compose_config, load_exp
+from stess_torch.runs.runner import TrialRunner
 
 
 @pytest.fixture(scope="module")
