@@ -127,9 +127,9 @@ def hierarchy_daqp_floor(levels_seq, repeats: int = 20) -> tuple[float, list]:
 
 def _max_diff(sols_a, sols_b) -> float:
     d = 0.0
-    for a, b in zip(sols_a, sols_b):
+    for a, b in zip(sols_a, sols_b, strict=True):
         d = max(d, float((a.qdot - b.qdot).abs().max()))
-        for wa, wb in zip(a.slacks, b.slacks):
+        for wa, wb in zip(a.slacks, b.slacks, strict=True):
             d = max(d, float((wa - wb).abs().max()))
     return d
 
@@ -193,7 +193,8 @@ def bench_cascade(levels_fn, steps: int, backends=("proxsuite", "daqp", "naive")
     out["hierarchy_daqp_us"], q_h = hierarchy_daqp_floor([levels_fn(t) for t in range(n_floor)])
     # how far DAQP's own hierarchy lands from eq. 5 (it drops the per-level damping)
     out["hierarchy_daqp_vs_cascade_max_dq"] = float(max(
-        np.abs(q - (s.qdot if s.qdot.ndim == 1 else s.qdot[0]).numpy()).max() for q, s in zip(q_h, ref_sols)))
+        np.abs(q - (s.qdot if s.qdot.ndim == 1 else s.qdot[0]).numpy()).max()
+        for q, s in zip(q_h, ref_sols[:len(q_h)], strict=True)))
     return out
 
 

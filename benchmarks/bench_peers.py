@@ -84,7 +84,7 @@ def setup_mink(robot, target, plate, dt: float, reach_gain: float = 2.0):
     posture.set_target(q0)
     tasks = [reach, posture]
     limits = [mink.ConfigurationLimit(model),
-              mink.VelocityLimit(model, dict(zip(robot.joint_names, robot.qd_max.numpy()))),
+              mink.VelocityLimit(model, dict(zip(robot.joint_names, robot.qd_max.numpy(), strict=True))),
               mink.CollisionAvoidanceLimit(model, [(arm_geoms, [plate_id])], minimum_distance_from_collisions=0.01,
                                            collision_detection_distance=0.1)]
     state = {"q": q0.copy()}

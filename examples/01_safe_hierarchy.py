@@ -68,7 +68,7 @@ def main() -> None:
     distance = float((robot.kinematics(q).ee_position()[0] - scene.target.to(q)).norm())
     print(f"final distance to target: {distance:.4f} m")
     print(f"smallest clearance arm-plate: {min_clearance:.4f} m (margin asked 0.0100 m)")
-    for task, slack in zip(levels, max_slack):
+    for task, slack in zip(levels, max_slack, strict=True):
         print(f"largest slack of level {task.name}: {slack:.2e}")
     sim.close()
 

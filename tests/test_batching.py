@@ -127,6 +127,6 @@ def test_several_rollouts_per_iteration_share_an_iteration(tmp_path):
     # 15 initial roll-outs, then 3 per iteration: 1 + 2 iterations, 21 roll-outs; PoWER may update after
     # every roll-out from the 15th on (7 of them; only those that change its K best do).
     assert runner.iteration == 3
-    for t, rec in zip(runner.trials, summary["trials"]):
+    for t, rec in zip(runner.trials, summary["trials"], strict=True):
         assert rec["rollouts"] == len(t.returns) == 21 and 1 <= t.learner.n_updates <= 7
         assert len(t.eval_returns) == 2   # one noise-free evaluation per iteration after an update

@@ -159,7 +159,7 @@ def test_backends_agree_with_each_other():
         sols = [solve_cascade(levels, solver=b) for b in BACKENDS]
         for s in sols[1:]:
             torch.testing.assert_close(s.qdot, sols[0].qdot, atol=TOL, rtol=0)
-            for w, w0 in zip(s.slacks, sols[0].slacks):
+            for w, w0 in zip(s.slacks, sols[0].slacks, strict=True):
                 torch.testing.assert_close(w, w0, atol=TOL, rtol=0)
 
 
@@ -340,7 +340,8 @@ def test_proxsuite_warm_start_from_a_small_mu_in_starts_from_the_default_penalti
     iterations, no retry, and the optimum."""
     from stess_torch.hierarchy.backends.proxsuite_backend import ProxsuiteBackend
 
-    pairs = list(zip(_recorded("proxsuite_warm_mu_qps.npz", "a"), _recorded("proxsuite_warm_mu_qps.npz", "b")))
+    pairs = list(zip(_recorded("proxsuite_warm_mu_qps.npz", "a"), _recorded("proxsuite_warm_mu_qps.npz", "b"),
+                     strict=True))
     assert len(pairs) == 3
     for (first, _), (second, ref) in pairs:
         backend = ProxsuiteBackend(damping=DAMPING)
@@ -495,7 +496,7 @@ def _slow_sequence(T=100, B=2, seed=4):
     seq = []
     for t in range(T):
         s = np.sin(0.05 * t)
-        A = [a0 + s * a1 for a0, a1 in zip(A0, A1)]
+        A = [a0 + s * a1 for a0, a1 in zip(A0, A1, strict=True)]
         lim = 0.5 + 0.3 * np.cos(0.04 * t)
         # rows 0, 1 are sometimes > 0 (level 2 violated at q̇ = 0, it needs a QP)
         clear = np.where(np.arange(6) < 2, -0.25 + 0.3 * np.sin(0.07 * t + np.arange(6)), -0.2)
@@ -518,7 +519,7 @@ def test_warm_started_sequence_matches_cold_solves(backend):
         iters_warm += sum(int(info.iterations.sum()) for info in warm.info)
         iters_cold += sum(int(info.iterations.sum()) for info in cold.info)
         torch.testing.assert_close(warm.qdot, cold.qdot, atol=TOL, rtol=0)
-        for w, c in zip(warm.slacks, cold.slacks):
+        for w, c in zip(warm.slacks, cold.slacks, strict=True):
             torch.testing.assert_close(w, c, atol=TOL, rtol=0)
         solved_levels += [info.solved.any() for info in warm.info]
     # the sequence exercises both skipped and solved levels

@@ -22,7 +22,15 @@ from conftest import require_compiled_cascade  # noqa: E402
 
 require_compiled_cascade()   # CI builds it (pip install -e .): there this module runs, or fails
 
-from test_cascade import N, _rank_deficient_stacks, _slow_sequence, random_hierarchy, random_rows, reference, to_levels  # noqa: E402
+from test_cascade import (  # noqa: E402
+    N,
+    _rank_deficient_stacks,
+    _slow_sequence,
+    random_hierarchy,
+    random_rows,
+    reference,
+    to_levels,
+)
 
 TOL = 1e-9
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,12 +42,12 @@ def compiled(**kw) -> CascadeSolver:
 
 def assert_close(a, b, tol=TOL, what=""):
     np.testing.assert_allclose(a.qdot.numpy(), b.qdot.numpy(), atol=tol, rtol=0, err_msg=f"qdot {what}")
-    for p, (x, y) in enumerate(zip(a.slacks, b.slacks)):
+    for p, (x, y) in enumerate(zip(a.slacks, b.slacks, strict=True)):
         np.testing.assert_allclose(x.numpy(), y.numpy(), atol=tol, rtol=0, err_msg=f"slack level {p} {what}")
 
 
 def max_diff(a, b) -> float:
-    return max(float((x - y).abs().max()) for x, y in zip([a.qdot, *a.slacks], [b.qdot, *b.slacks]))
+    return max(float((x - y).abs().max()) for x, y in zip([a.qdot, *a.slacks], [b.qdot, *b.slacks], strict=True))
 
 
 def check_against_peers(levels, cc=None, what=""):
@@ -100,7 +108,7 @@ def test_infeasible_levels_need_slacks():
         problem = random_hierarchy(rng, feasible=False, n_levels=5)
         sol = check_against_peers([Level(*lvl) for lvl in problem], what=f"problem {t}")
         _, w_ref = reference(problem)
-        for w, r in zip(sol.slacks, w_ref):
+        for w, r in zip(sol.slacks, w_ref, strict=True):
             np.testing.assert_allclose(w.numpy(), r, atol=1e-6, rtol=0)
 
 
@@ -243,7 +251,7 @@ def test_differentiable_replay_gets_every_level():
         assert len(solver.backend.level_qdots) == 3
         sol.qdot.square().sum().backward()
         grads.append([x.grad.clone() for x in xs])
-    for a, b in zip(*grads):
+    for a, b in zip(*grads, strict=True):
         torch.testing.assert_close(a, b, atol=1e-8, rtol=0)
 
 
@@ -281,9 +289,9 @@ THREADS = (2, 3, 7)
 def assert_identical(a, b, what=""):
     """q̇, slacks, solved flags and iteration counts equal bit for bit (np.array_equal, no tolerance)."""
     assert np.array_equal(a.qdot.numpy(), b.qdot.numpy()), f"qdot {what}"
-    for p, (x, y) in enumerate(zip(a.slacks, b.slacks)):
+    for p, (x, y) in enumerate(zip(a.slacks, b.slacks, strict=True)):
         assert np.array_equal(x.numpy(), y.numpy()), f"slack level {p} {what}"
-    for p, (x, y) in enumerate(zip(a.info, b.info)):
+    for p, (x, y) in enumerate(zip(a.info, b.info, strict=True)):
         assert np.array_equal(x.solved, y.solved), f"solved level {p} {what}"
         assert np.array_equal(x.iterations, y.iterations), f"iterations level {p} {what}"
 
@@ -327,7 +335,7 @@ def test_threads_give_bit_identical_answers_on_a_random_batch(parallel_min):
         for call in range(2):
             out = {t: raw_solve(s, levels) for t, s in solvers.items()}
             for t in THREADS:
-                for k, (x, y) in enumerate(zip(out[1], out[t])):
+                for k, (x, y) in enumerate(zip(out[1], out[t], strict=True)):
                     assert np.array_equal(x, y), f"trial {trial}, call {call}, output {k}, {t} threads vs 1"
         flagged = out[1][0]
         flagged_any |= bool(flagged.any())
@@ -335,7 +343,7 @@ def test_threads_give_bit_identical_answers_on_a_random_batch(parallel_min):
         python = solve_cascade(levels, solver="proxsuite")
         for t in THREADS:
             assert np.array_equal(sols[1].qdot.numpy()[~flagged], sols[t].qdot.numpy()[~flagged]), (trial, t)
-            for x, y in zip(sols[1].slacks, sols[t].slacks):
+            for x, y in zip(sols[1].slacks, sols[t].slacks, strict=True):
                 assert np.array_equal(x.numpy()[~flagged], y.numpy()[~flagged]), (trial, t)
             assert_close(sols[t], python, what=f"trial {trial}, {t} threads vs python")
             cc = {k: v for k, v in counters(solvers[t]).items() if k.startswith("cc.") or k == "fallbacks"}

@@ -170,7 +170,7 @@ def test_degenerate_points_follow_geometry_tie_rules():
     # three prismatic joints along x, y, z on frame 1: J's columns are the gradient itself
     e, J = ext.rows(frames, np.ones(S, dtype=np.int64), pts.numpy(), r, kinds, params, None,
                     np.ones(3, dtype=np.int64), np.eye(3), np.zeros(3, dtype=bool), np.ones((2, 3), dtype=bool))
-    d, g = zip(*(o.distance_and_gradient(pts) for o in obstacles))
+    d, g = zip(*(o.distance_and_gradient(pts) for o in obstacles), strict=True)
     np.testing.assert_allclose(e[0], (torch.cat(d) - torch.cat([radii] * 4)).numpy(), atol=1e-15, rtol=0)
     np.testing.assert_allclose(J[0], torch.cat(g).numpy(), atol=1e-15, rtol=0)
     assert J[0, 0].tolist() == [1.0, 0.0, 0.0]     # box centre: the first of three equal axes, +

@@ -69,7 +69,7 @@ def test_forward_is_the_numeric_solve():
     assert sol.qdot.requires_grad and ref.replay_error is None
     # (ProxSuite itself repeats to ~1e-16, not bit for bit, between two solves.)
     assert torch.allclose(sol.qdot.detach(), ref.qdot, rtol=0, atol=1e-12)
-    for a, b in zip(sol.slacks, ref.slacks):
+    for a, b in zip(sol.slacks, ref.slacks, strict=True):
         assert torch.allclose(a.detach(), b, rtol=0, atol=1e-12)
 
 

@@ -77,7 +77,7 @@ def test_gradient_trials_split_over_workers(tmp_path):
             "learner.init_std=0.05"]
     one = run_experiment(compose_config([*args, "workers=1"]), tmp_path / "one")
     two = run_experiment(compose_config([*args, "workers=2"]), tmp_path / "two")
-    for a, b in zip(one["trials"], two["trials"]):
+    for a, b in zip(one["trials"], two["trials"], strict=True):
         assert a["rollouts"] == b["rollouts"] and a["converged"] == b["converged"]
         assert a["final_distance"] == pytest.approx(b["final_distance"], abs=1e-9)
     assert two["learner"] == "gradient" and two["sim"] == "kinematic"

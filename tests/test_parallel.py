@@ -88,7 +88,7 @@ def test_two_workers_write_the_run_directory_of_one_process(tmp_path):
     assert not (tmp_path / "two" / SHARDS).exists()
     assert [t["seed"] for t in two["trials"]] == [0, 1, 2]
     exact = ("seed", "collided", "converged", "rollouts", "rollouts_to_converge", "nan_rollouts")
-    for a, b in zip(one["trials"], two["trials"]):
+    for a, b in zip(one["trials"], two["trials"], strict=True):
         assert {k: a[k] for k in exact} == {k: b[k] for k in exact}
         assert a["final_distance"] == pytest.approx(b["final_distance"], abs=TOL)
     for k in ("collision_trials", "converged_trials", "mean_rollouts_to_converge", "kernel_counts", "exp", "sim"):

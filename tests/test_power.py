@@ -65,7 +65,7 @@ def test_episodic_update_by_hand_for_mlp():
     X2 = Exploration(base=theta0, noise=t(e2))
     learner.tell(X1, episode_return=0.6)
     learner.tell(X2, episode_return=0.2)
-    expected = [th + (0.6 * a + 0.2 * b) / (0.6 + 0.2) for th, a, b in zip(theta0.tolist(), e1, e2)]
+    expected = [th + (0.6 * a + 0.2 * b) / (0.6 + 0.2) for th, a, b in zip(theta0.tolist(), e1, e2, strict=True)]
     assert learner.theta.tolist() == pytest.approx(expected, abs=1e-15)
 
 

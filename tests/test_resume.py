@@ -113,7 +113,7 @@ def test_checkpoint_restores_trials_and_ignores_logs_after_it(tmp_path):
     try:
         state = Checkpointer(tmp_path).load(fresh.trials)
         assert state["iteration"] == 2
-        for t, (n, returns, theta) in zip(fresh.trials, expected):
+        for t, (n, returns, theta) in zip(fresh.trials, expected, strict=True):
             assert t.learner.n_rollouts == n == len(t.q) and t.returns == returns
             assert torch.equal(t.learner.theta, theta) and torch.equal(t.policy.get_flat(), theta)
     finally:

@@ -61,7 +61,7 @@ class BulletArm:
         self.robot = robot
 
     def set(self, q, extra=None):
-        values = dict(zip(self.robot.joint_names, q.tolist()), **(extra or {}))
+        values = dict(zip(self.robot.joint_names, q.tolist(), strict=True), **(extra or {}))
         for name, v in values.items():
             p.resetJointState(self.body, self.joint[name], v, physicsClientId=self.cid)
         return [values.get(n, 0.0) for n in self.movable]

@@ -144,7 +144,7 @@ def test_checkpoint_logs_hold_numpy_records_as_tensors_and_give_them_back(tmp_pa
         Checkpointer(tmp_path).load(fresh.trials)
         q_after = fresh.trials[0].q
         assert len(q_after) == len(q_before) > 0
-        for a, b in zip(q_after, q_before):
+        for a, b in zip(q_after, q_before, strict=True):
             assert isinstance(a, np.ndarray) and a.dtype == np.float32 and np.array_equal(a, b)
     finally:
         fresh.close()

@@ -211,7 +211,7 @@ def test_scene_json_round_trip_matches_design(yumi, tmp_path):
     assert torch.equal(back.target, scene.target)
     again = back.to_dict(yumi)
     assert again["robot"] == data["robot"] and again["target"] == data["target"]
-    for a, b in zip(again["obstacles"], data["obstacles"]):
+    for a, b in zip(again["obstacles"], data["obstacles"], strict=True):
         assert a.keys() == b.keys()
         for key in a:
             assert a[key] == (b[key] if isinstance(b[key], str) else pytest.approx(b[key], abs=1e-12))
