@@ -211,7 +211,7 @@ def main(argv=None) -> dict:
         steps = args.steps if B <= 64 else max(20, args.steps // 10)
         seq = yumi_levels(steps, B, dip=args.dip)
         naive_cap = args.naive_steps or (steps if B == 1 else max(5, steps // 10))
-        res = bench_cascade(lambda t: seq[t], steps, naive_steps=naive_cap, rounds=args.rounds)
+        res = bench_cascade(lambda t, seq=seq: seq[t], steps, naive_steps=naive_cap, rounds=args.rounds)
         res["level_build_us"] = level_build_us(seq[0])
         if B == 1:   # what the design choices buy, on the same sequence
             res["variants_us"] = variants(seq)

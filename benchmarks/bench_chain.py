@@ -66,8 +66,8 @@ def main(argv=None):
         qn = q.numpy()
         assert np.abs(pin.frames(qn) - cpp.frames(qn)).max() < 1e-12
         rounds = args.rounds if B < 1024 else max(5, args.rounds // 3)
-        out["us"][f"frames B={B}"] = bench({"PinocchioChain.frames": lambda: pin.frames(qn),
-                                            "CompiledChain.frames": lambda: cpp.frames(qn)}, rounds)
+        out["us"][f"frames B={B}"] = bench({"PinocchioChain.frames": lambda qn=qn: pin.frames(qn),
+                                            "CompiledChain.frames": lambda qn=qn: cpp.frames(qn)}, rounds)
 
     robots = {m: Robot.load(args.robot).use_kinematics(m, max_batch=16) for m in ("auto", "compiled")}
 
@@ -79,9 +79,9 @@ def main(argv=None):
         for B in (1, 10):
             q = qs[10][:B].clone()
             out["us"][f"robot.kinematics B={B}"] = bench(
-                {f"mode {m}": (lambda r=r: r.kinematics(q)) for m, r in robots.items()}, args.rounds)
+                {f"mode {m}": (lambda r=r, q=q: r.kinematics(q)) for m, r in robots.items()}, args.rounds)
             out["us"][f"kinematics + jacobians B={B}"] = bench(
-                {f"mode {m}": (lambda r=r: step_kin(r, q)) for m, r in robots.items()}, args.rounds)
+                {f"mode {m}": (lambda r=r, q=q: step_kin(r, q)) for m, r in robots.items()}, args.rounds)
     out["load_after"] = os.getloadavg()
     print(json.dumps(out, indent=1))
     if args.json:

@@ -35,7 +35,7 @@ def reference(levels, damping=DAMPING):
         P = np.diag(np.concatenate([np.full(n, damping), np.ones(m)]))
         G, h, Ae, be = [], [], [], []
 
-        def add(row, lower, upper):
+        def add(row, lower, upper, G=G, h=h):   # this level's lists, bound now (B023)
             if np.isfinite(upper):
                 G.append(row), h.append(upper)
             if np.isfinite(lower):
@@ -131,7 +131,7 @@ def test_random_unbatched_matches_reference(backend, feasible):
 def test_random_batched_matches_reference(backend):
     rng = np.random.default_rng(3)
     B = 4
-    for trial in range(8):
+    for _ in range(8):
         P = int(rng.integers(1, 6))
         sizes = rng.integers(1, 6, size=P)
         problems = []

@@ -331,7 +331,7 @@ def test_learning_improves_return(make_policy, gamma, seed):
     initial, _ = _point_return(pol)
     for _ in range(100):
         exp = learner.ask()
-        ret, q = _point_return(lambda x: exp.act(pol, x))
+        ret, q = _point_return(lambda x, exp=exp: exp.act(pol, x))
         learner.tell(exp, returns_to_go=q, episode_return=ret)
     final, _ = _point_return(pol)
     # Zero policy: the point stays 0.7 from the target, return exp(-10 * 0.49) ~ 0.007.

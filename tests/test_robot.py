@@ -183,8 +183,8 @@ def test_point_and_axis_jacobians_match_finite_differences(robots, name):
         link = robot.link_names[int(torch.randint(len(robot.link_names), (1,), generator=gen))]
         point = (torch.rand(3, generator=gen, dtype=torch.float64) - 0.5) * 0.2
         axis = torch.nn.functional.normalize(torch.randn(3, generator=gen, dtype=torch.float64), dim=0)
-        Jp = fd_jacobian(lambda x: robot.kinematics(x).position(link, point), q)
-        Ja = fd_jacobian(lambda x: robot.kinematics(x).axis(link, axis), q)
+        Jp = fd_jacobian(lambda x, link=link, point=point: robot.kinematics(x).position(link, point), q)
+        Ja = fd_jacobian(lambda x, link=link, axis=axis: robot.kinematics(x).axis(link, axis), q)
         assert torch.allclose(kin.point_jacobian(link, point), Jp, atol=1e-7), link
         assert torch.allclose(kin.axis_jacobian(link, axis), Ja, atol=1e-7), link
     if robot.collision_spheres:

@@ -11,7 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
-import gather
+import gather  # noqa: E402  (scripts/ is not a package: importable only after the sys.path line above)
 
 
 def test_multirun_sweep_and_gather(tmp_path):
