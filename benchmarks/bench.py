@@ -434,7 +434,8 @@ def self_collision_rounds(steps: int, rounds: int, batches: tuple[int, ...] = (1
     for per in med.values():
         per["on_over_off"] = per["on"] / per["off"]
     rows = {label: [[t.name for t in lvl] for lvl in st.hierarchy.levels] for label, st in stacks.items()}
-    return {"robot": "panda", "solver": solver, "step_us": med, "round_medians_us": times, "rounds": rounds, "levels": rows}
+    return {"robot": "panda", "solver": solver, "step_us": med, "round_medians_us": times, "rounds": rounds,
+            "levels": rows}
 
 
 def main(argv=None) -> dict:
@@ -504,7 +505,8 @@ def main(argv=None) -> dict:
                                                      "agree_proxsuite_compiled", "qp_fraction_proxsuite",
                                                      "qp_fraction_proxsuite_compiled")}
     else:
-        out["cascade_proxsuite_compiled_us"] = "skipped: the C++ extension is not built (python setup.py build_ext --inplace)"
+        out["cascade_proxsuite_compiled_us"] = ("skipped: the C++ extension is not built "
+                                                "(python setup.py build_ext --inplace)")
     out["cascade_detail"] = {k: v for k, v in cas.items() if k not in out}
     out["polish_us"] = polish_cost(levels, steps, 1 if args.quick else 5)
 

@@ -72,7 +72,8 @@ def yumi_levels(T: int, B: int = 1, seed: int = 0, d_safe: float = 0.05, dt: flo
             Level(A3, b3, b3, name="reach"),
         ])
     if B == 1:   # unbatched, as a single arm would call it
-        seq = [[Level(l.A_np[0], l.lower_np[0], l.upper_np[0], name=l.name) for l in step] for step in seq]
+        seq = [[Level(lvl.A_np[0], lvl.lower_np[0], lvl.upper_np[0], name=lvl.name) for lvl in step]
+               for step in seq]
     return seq
 
 
@@ -99,10 +100,10 @@ def time_solver(solver: CascadeSolver, levels_fn, steps: int, warmup: int = 5, c
 
 
 def _stacked(levels):
-    A = np.ascontiguousarray(np.concatenate([l.A_np[0] for l in levels]))
-    lo = np.concatenate([l.lower_np[0] for l in levels])
-    hi = np.concatenate([l.upper_np[0] for l in levels])
-    bp = np.cumsum([l.m for l in levels]).astype(np.int32)
+    A = np.ascontiguousarray(np.concatenate([lvl.A_np[0] for lvl in levels]))
+    lo = np.concatenate([lvl.lower_np[0] for lvl in levels])
+    hi = np.concatenate([lvl.upper_np[0] for lvl in levels])
+    bp = np.cumsum([lvl.m for lvl in levels]).astype(np.int32)
     return A, lo, hi, bp
 
 
@@ -153,15 +154,16 @@ def bench_cascade(levels_fn, steps: int, backends=("proxsuite", "daqp", "naive")
 
     Returns medians in µs per step over ``rounds`` interleaved runs
     (``cascade_<backend>_us``; ``_round_medians_us`` and ``_p90_us`` show the spread,
-    ``_cpu_us`` is the median CPU time, immune to other users of the machine), ``steps_per_s_<backend>`` (arm-steps/s: B / median), the fraction
-    of steps in which each level ran a QP (``qp_fraction_<backend>``), the largest
-    q̇/slack difference to the first backend (``agree_<backend>``), and
+    ``_cpu_us`` is the median CPU time, immune to other users of the machine),
+    ``steps_per_s_<backend>`` (arm-steps/s: B / median), the fraction of steps in which each
+    level ran a QP (``qp_fraction_<backend>``), the largest q̇/slack difference to the first
+    backend (``agree_<backend>``), and
     ``hierarchy_daqp_us`` (the raw floor). ``naive_steps`` caps the naive run;
     ``solver_options`` maps a backend name to extra CascadeSolver keywords.
     """
     first = levels_fn(0)
     B = first[0].batch_size
-    out: dict = {"B": B, "steps": steps, "rows_per_level": [l.m for l in first], "rounds": rounds}
+    out: dict = {"B": B, "steps": steps, "rows_per_level": [lvl.m for lvl in first], "rounds": rounds}
     times = {name: [] for name in backends}
     sols, cpu = {}, {}
     # Rounds interleave the backends so that load from other users of the machine
@@ -243,9 +245,9 @@ def variants(seq, rounds: int = 3) -> dict:
 def level_build_us(levels, repeats: int = 200) -> float:
     """Median µs to build (validate, convert) the Levels of one step from torch tensors."""
     import torch
-    args = [(torch.from_numpy(l.A_np if l.batched else l.A_np[0]),
-             torch.from_numpy(l.lower_np if l.batched else l.lower_np[0]),
-             torch.from_numpy(l.upper_np if l.batched else l.upper_np[0])) for l in levels]
+    args = [(torch.from_numpy(lvl.A_np if lvl.batched else lvl.A_np[0]),
+             torch.from_numpy(lvl.lower_np if lvl.batched else lvl.lower_np[0]),
+             torch.from_numpy(lvl.upper_np if lvl.batched else lvl.upper_np[0])) for lvl in levels]
     ts = []
     for _ in range(repeats):
         t0 = time.perf_counter()

@@ -1,7 +1,8 @@
 """What PyBullet's physics step costs inside a training run, and how well it tracks the commanded q̇.
 
     python benchmarks/profile_bullet.py [TRAIN OVERRIDES...]
-    e.g. python benchmarks/profile_bullet.py exp=reach3d_avoid workers=1 trials=5 exp.rollouts=40 +sim.constraint_solver=dantzig
+    e.g. python benchmarks/profile_bullet.py exp=reach3d_avoid workers=1 trials=5 exp.rollouts=40 \
+        +sim.constraint_solver=dantzig
 
 Runs scripts/train.py in this process (so ``workers=1``: a pool's workers would not be timed)
 with two wrappers: every ``pybullet.stepSimulation`` call is timed, and every ``BulletSim.step``

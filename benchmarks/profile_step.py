@@ -1,6 +1,7 @@
 """Where the microseconds of one control step go, at B=1 (docs/scale.md, "Performance").
 
-    python benchmarks/profile_step.py [--steps 400] [--rounds 5] [--kinematics auto|compiled] [--compiled] [--compiled-rows]
+    python benchmarks/profile_step.py [--steps 400] [--rounds 5] [--kinematics auto|compiled]
+        [--compiled] [--compiled-rows]
 
 The step of an Exp 2 roll-out (kinematic sim): FK and Jacobians, the task rows of each
 level (joint limits, plate clearance, the RBF policy's reach), the cascade (ProxSuite),
@@ -85,8 +86,8 @@ def main(argv=None):
         for lvl in h.levels:
             A, lo, hi = [], [], []
             for t in lvl:
-                r, l, u = timed(f"task {t.name}", t.compute, kin)
-                A.append(r.J), lo.append(l), hi.append(u)
+                rows, lower, upper = timed(f"task {t.name}", t.compute, kin)
+                A.append(rows.J), lo.append(lower), hi.append(upper)
             levels.append(timed("level build", stack_level, lvl, A, lo, hi))
         sol = timed("cascade", h.solver.solve, levels)
         q = timed("integrate", lambda: q + dt * sol.qdot)
@@ -112,7 +113,8 @@ def main(argv=None):
     med["level build"] *= len(h.levels)   # per step, not per level
     med["sum of top-level parts"] = sum(v for k, v in med.items() if k == "fk" or k.startswith("task ")
                                         or k in ("level build", "cascade", "integrate"))
-    out = {"B": 1, "kinematics": args.kinematics, "compiled": args.compiled, "compiled_rows": args.compiled_rows, "steps": args.steps, "rounds": args.rounds, "clock": "wall" if args.wall else "cpu",
+    out = {"B": 1, "kinematics": args.kinematics, "compiled": args.compiled, "compiled_rows": args.compiled_rows,
+           "steps": args.steps, "rounds": args.rounds, "clock": "wall" if args.wall else "cpu",
            "median_us": med, "calls_per_step": calls_per_step,
            "tasks": task_names, "levels_rows": [sum(t.compute(robot.kinematics(setup.q0[None]))[0].m for t in lvl)
                                                 for lvl in h.levels]}

@@ -1,4 +1,6 @@
-"""Compare learner/policy pairings on one experiment: python scripts/compare_learners.py [--exp reach2d_plane] [--trials 10]
+"""Compare learner/policy pairings on one experiment.
+
+    python scripts/compare_learners.py [--exp reach2d_plane] [--trials 10]
 
 Runs PoWER+RBF, PoWER+MLP, gradient+MLP and gradient+RBF (``sim=kinematic``:
 the gradient learner trains in the torch integrator, so every pairing sees the

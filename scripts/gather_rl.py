@@ -28,8 +28,9 @@ def rows(root: Path) -> list[str]:
     cells: dict[tuple, list[tuple[dict, dict | None]]] = defaultdict(list)
     for s, a in load_runs(root):
         cells[(s["env"], s["algo"], s["timesteps"])].append((s, a))
-    out = ["| env | algo | steps/run | seeds | success at the end | final distance, mm (median per seed) | steps to first success (per seed) | "
-           "training collisions (per seed) | PyBullet audit: contact steps | smallest clearance | wall s / 10k steps |",
+    out = ["| env | algo | steps/run | seeds | success at the end | final distance, mm (median per seed) "
+           "| steps to first success (per seed) | training collisions (per seed) | PyBullet audit: contact steps "
+           "| smallest clearance | wall s / 10k steps |",
            "|---|---|---|---|---|---|---|---|---|---|---|"]
     for (env, algo, steps), runs in sorted(cells.items()):
         runs.sort(key=lambda r: r[0]["seed"])

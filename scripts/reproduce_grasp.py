@@ -52,7 +52,8 @@ def grasp_table(rows: list[tuple[dict, dict]]) -> str:
 
     row("converged trials", "converged_trials", lambda s: f"{s['converged_trials']}/{len(s['trials'])}")
     row("mean roll-outs to converge", "mean_rollouts_to_converge", lambda s: _fmt(s["mean_rollouts_to_converge"]))
-    row("trials with an arm–table collision", "collision_trials", lambda s: f"{s['collision_trials']}/{len(s['trials'])}")
+    row("trials with an arm–table collision", "collision_trials",
+        lambda s: f"{s['collision_trials']}/{len(s['trials'])}")
     row("smallest arm–table clearance (mm)", None,
         lambda s: f"{1e3 * min(t['min_clearance'] for t in s['trials']):.1f}")
     row("roll-outs to converge per trial", None,

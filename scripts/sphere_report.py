@@ -69,7 +69,8 @@ def main() -> None:
         root = ET.parse(urdf).getroot()
         if name in HAND_SPHERES:
             m = measure(urdf, HAND_SPHERES[name], args.samples)
-            print(f"| {name} | {m['spheres']} | hand table | {m['over']:.2f} | {1000 * m['worst']:.1f} ({m['worst_link']}) | {1000 * m['worst_hull']:.1f} |")
+            print(f"| {name} | {m['spheres']} | hand table | {m['over']:.2f} "
+                  f"| {1000 * m['worst']:.1f} ({m['worst_link']}) | {1000 * m['worst_hull']:.1f} |")
         settings = [(k, FitOptions(spheres_per_link=k)) for k in args.spheres_per_link] + \
                    [(f"max_excess={x}", FitOptions(max_excess=x)) for x in args.max_excess]
         for k, opts in settings if name in HAND_SPHERES else [(None, FitOptions())]:
@@ -80,7 +81,8 @@ def main() -> None:
                 print(f"| {name} | {sum(map(len, table.values()))} | URDF spheres (nothing to fit) | 1 | 0 | – |")
                 continue
             m = measure(urdf, table, args.samples)
-            print(f"| {name} | {m['spheres']} | {k} | {m['over']:.2f} | {1000 * m['worst']:.3f} | {1000 * m['worst_hull']:.3f} |", flush=True)
+            print(f"| {name} | {m['spheres']} | {k} | {m['over']:.2f} | {1000 * m['worst']:.3f} "
+                  f"| {1000 * m['worst_hull']:.3f} |", flush=True)
 
 
 if __name__ == "__main__":
