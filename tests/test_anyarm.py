@@ -33,7 +33,8 @@ def test_other_arms_get_the_same_problem_at_their_home(name):
     # the target is as far from the start, relative to the arm's reach, as the YuMi's
     yumi = st.Robot.load("yumi_right")
     ys = spec()
-    d_yumi = (torch.tensor(ys.target, dtype=torch.float64) - yumi.kinematics(yumi.q_home).ee_position()).norm() / yumi.reach()[1]
+    yumi_start = yumi.kinematics(yumi.q_home).ee_position()
+    d_yumi = (torch.tensor(ys.target, dtype=torch.float64) - yumi_start).norm() / yumi.reach()[1]
     assert float((setup.target - p0).norm() / robot.reach()[1]) == pytest.approx(float(d_yumi), rel=1e-9)
     # and the arm starts clear of the plate
     c = robot.kinematics(robot.q_home).sphere_centers()

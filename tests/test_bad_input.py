@@ -62,12 +62,13 @@ def test_solver_options_reach_the_backend_and_unknown_ones_are_named(tmp_path):
         assert backend.settings["max_iter"] == 77
     finally:
         runner.close()
-    with pytest.raises(ConfigError, match=r"solver='proxsuite' with options \['eps_abz'\]: .*unknown settings \['eps_abz'\]"):
+    with pytest.raises(ConfigError, match=r"solver='proxsuite' with options \['eps_abz'\]: "
+                                          r".*unknown settings \['eps_abz'\]"):
         ReachRunner(config(*SHORT, "+solver.eps_abz=1e-9"), tmp_path)
     with pytest.raises(ConfigError, match=r"solver='daqp' with options \['warm'\]: .*unknown settings \['warm'\]"):
         ReachRunner(config(*SHORT, "solver=daqp", "+solver.warm=false"), tmp_path)
-    with pytest.raises(ConfigError, match=r"solver='daqp' with options \['compiled'\]: .*'compiled' is an option of the "
-                                          r"proxsuite backend only"):
+    with pytest.raises(ConfigError, match=r"solver='daqp' with options \['compiled'\]: "
+                                          r".*'compiled' is an option of the proxsuite backend only"):
         ReachRunner(config(*SHORT, "solver=daqp", "+solver.compiled=true"), tmp_path)
 
 

@@ -63,7 +63,8 @@ def test_bullet_batch_runs_separate_robots_like_single_ones(tmp_path):
         ex = [learner.ask() for _ in range(3)]
         base, noise = torch.stack([e.base for e in ex]), torch.stack([e.noise for e in ex])
         together = rollout(runner.setup, sim, ExploringCommand(runner.template, base, noise), 25)
-        alone = [rollout(runner.setup, sim, ExploringCommand(runner.template, base[[b]], noise[[b]]), 25) for b in range(3)]
+        alone = [rollout(runner.setup, sim, ExploringCommand(runner.template, base[[b]], noise[[b]]), 25)
+                 for b in range(3)]
     finally:
         sim.close()
         runner.close()

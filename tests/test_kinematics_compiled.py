@@ -1,6 +1,6 @@
-"""The C++ chain (stess_torch/robot/kinematics/_chain.cpp, compiled_chain.CompiledChain, kinematics mode "compiled") against
-pytorch-kinematics, Pinocchio and PyBullet, its Kinematics against the torch path and finite differences,
-when Robot uses it, and its input checks."""
+"""The C++ chain (stess_torch/robot/kinematics/_chain.cpp, compiled_chain.CompiledChain, kinematics mode
+"compiled") against pytorch-kinematics, Pinocchio and PyBullet, its Kinematics against the torch path and
+finite differences, when Robot uses it, and its input checks."""
 
 from __future__ import annotations
 

@@ -32,7 +32,8 @@ def test_per_step_update_by_hand():
     C = Exploration(base=zero, noise=t([1.0, 1.0, 1.0]))
     assert learner.tell(A, returns_to_go=t([3.0, 2.0, 1.0]), most_active=[0, 0, 1]) is False  # return 3
     assert learner.tell(B, returns_to_go=t([1.5, 1.0, 0.5]), most_active=[0, 1, 1]) is False  # return 1.5
-    assert learner.tell(C, returns_to_go=t([1.0, 0.5, 0.25]), most_active=[0, 0, 0]) is True  # return 1, not in the 2 best
+    # return 1, not in the 2 best
+    assert learner.tell(C, returns_to_go=t([1.0, 0.5, 0.25]), most_active=[0, 0, 0]) is True
     # kernel 0: A active at Q = 3, 2 -> weight 5; B at Q = 1.5 -> weight 1.5
     theta0 = (5 * 0.2 + 1.5 * -0.1) / (5 + 1.5)
     # kernel 1: A at Q = 1 -> weight 1; B at Q = 1, 0.5 -> weight 1.5
@@ -81,7 +82,8 @@ def test_k_best_equal_to_one_copies_active_rows_of_best():
 def test_empty_update_rows_stay_and_zero_weights_do_not_divide():
     pol = three_kernels()
     learner = PoWER(pol, gamma=1.0, n_initial=1, n_best_importance=5)
-    learner.tell(Exploration(torch.zeros(3, dtype=F64), t([1.0, 1.0, 1.0])), returns_to_go=t([0.0, 0.0]), most_active=[0, 1])
+    learner.tell(Exploration(torch.zeros(3, dtype=F64), t([1.0, 1.0, 1.0])), returns_to_go=t([0.0, 0.0]),
+                 most_active=[0, 1])
     assert learner.theta.tolist() == [0.0, 0.0, 0.0]
 
 

@@ -175,13 +175,15 @@ def test_a_urdf_robot_with_its_own_home_and_sphere_fit_is_rebuilt_with_the_same_
 def test_bad_scene_json_entries_name_the_key(tmp_path):
     base = {"robot": {"name": "yumi_right"}, "obstacles": []}
     with pytest.raises(InputError, match=r"robot\.urdf: package 'os' is not one of \['pybullet_data', 'stess_torch'\]"):
-        Scene.from_dict({**base, "robot": {"name": "yumi_right", "urdf": {"package": "os", "resource": "x"}}}).load_robot()
+        bad_package = {"name": "yumi_right", "urdf": {"package": "os", "resource": "x"}}
+        Scene.from_dict({**base, "robot": bad_package}).load_robot()
     with pytest.raises(InputError, match=r"robot\.urdf: resource '\.\./\.\./setup\.py' must be a path inside"):
         resolve_urdf({"package": "stess_torch", "resource": "../../setup.py"})
     with pytest.raises(InputError, match=r"robot\.urdf .*no file at"):
         resolve_urdf({"package": "stess_torch", "resource": "assets/none.urdf"})
     with pytest.raises(InputError, match=r"off_chain_joint_positions\['gripper_r_joint'\] must be a finite number"):
-        Scene.from_dict({**base, "robot": {"name": "yumi_right", "off_chain_joint_positions": {"gripper_r_joint": "open"}}})
+        Scene.from_dict({**base, "robot": {"name": "yumi_right",
+                                           "off_chain_joint_positions": {"gripper_r_joint": "open"}}})
     with pytest.raises(InputError, match=r"robot 'my_arm' is not built in .* needs robot\.urdf and robot\.ee_link"):
         Scene.from_dict({**base, "robot": {"name": "my_arm"}}).load_robot()
     bad = tmp_path / "scene.json"

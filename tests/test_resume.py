@@ -22,8 +22,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # DAQP: bit-for-bit repeatable. ProxSuite is not (two identical cold solves can differ by ~1e-9,
 # which the closed loop can amplify by switching the most active kernel), so with it a resumed
 # run matches an uninterrupted one only as closely as two uninterrupted runs match each other.
-ARGS = ["exp=reach2d_plane", "sim=kinematic", "solver=daqp", "trials=2", "workers=1", "exp.rollouts=30", "exp.horizon_s=0.3",
-        "progress=false"]
+ARGS = ["exp=reach2d_plane", "sim=kinematic", "solver=daqp", "trials=2", "workers=1", "exp.rollouts=30",
+        "exp.horizon_s=0.3", "progress=false"]
 
 
 def config(*overrides):

@@ -1,4 +1,5 @@
-"""Robot and Kinematics against PyBullet, finite differences, the YuMi fact sheet (docs/protocol.md) and the collision meshes."""
+"""Robot and Kinematics against PyBullet, finite differences, the YuMi fact sheet (docs/protocol.md) and the
+collision meshes."""
 
 import math
 import struct
@@ -82,7 +83,7 @@ class BulletArm:
         return np.array(p.getMatrixFromQuaternion(s[3])).reshape(3, 3), np.array(s[2])
 
 
-# --- YuMi facts (docs/protocol.md, "The YuMi arm") ----------------------------------------------------------------------------------
+# --- YuMi facts (docs/protocol.md, "The YuMi arm") ------------------------------------------------
 
 def test_yumi_check_value_gripper_base_at_zero(robots):
     kin = robots["yumi_right"].kinematics(torch.zeros(7, dtype=torch.float64))
@@ -158,7 +159,8 @@ def test_yumi_spheres_match_pybullet_collision_shapes(robots, bullet):
             i = int(np.argmin(d))
             assert d[i] < 1e-6 and i not in matched
             matched.add(i)
-    finger_spheres = [s for s in robot.collision_spheres if s.link == "gripper_r_base" and abs(float(s.center[0])) > 0.02]
+    finger_spheres = [s for s in robot.collision_spheres
+                      if s.link == "gripper_r_base" and abs(float(s.center[0])) > 0.02]
     assert len(finger_spheres) == 4      # finger spheres carried onto gripper_r_base, 25 mm out
 
 
@@ -238,7 +240,8 @@ def test_batched_and_unbatched_agree(robots):
         assert torch.allclose(one.sphere_centers(), kin.sphere_centers()[b], atol=1e-14)
         assert torch.allclose(one.sphere_jacobians(), kin.sphere_jacobians()[b], atol=1e-14)
         assert torch.allclose(one.ee_jacobian(), kin.ee_jacobian()[b], atol=1e-14)
-        assert torch.allclose(one.axis_jacobian("gripper_r_tcp", [0, 0, 1]), kin.axis_jacobian("gripper_r_tcp", [0, 0, 1])[b], atol=1e-14)
+        assert torch.allclose(one.axis_jacobian("gripper_r_tcp", [0, 0, 1]),
+                              kin.axis_jacobian("gripper_r_tcp", [0, 0, 1])[b], atol=1e-14)
     # per-sample points (B,3) equal one point at a time
     pts = torch.rand(5, 3, dtype=torch.float64)
     Jb = kin.point_jacobian("yumi_link_6_r", pts)

@@ -182,14 +182,16 @@ def test_policy_cfg_holding_a_listconfig_is_refused_unless_written_by_atomic_sav
 def test_gradient_learner_state_loads_with_weights_only(tmp_path):
     policy = MLPPolicy(3, 3, hidden=(8,), init_seed=0)
     learner = GradientLearner(policy, lr=0.01, lr_decay=0.9)
-    loss = policy(torch.randn(4, 3, dtype=policy_dtype(policy))).pow(2).sum() + sum(p.sum() for p in policy.parameters())
+    loss = (policy(torch.randn(4, 3, dtype=policy_dtype(policy))).pow(2).sum()
+            + sum(p.sum() for p in policy.parameters()))
     learner.step(loss, episodes=4)
     atomic_save({"learner": learner.state_dict(), "policy": policy.state_dict()}, tmp_path / "g.pt")
     raw = torch.load(tmp_path / "g.pt", weights_only=True)
     other = GradientLearner(MLPPolicy(3, 3, hidden=(8,), init_seed=1), lr=0.01, lr_decay=0.9)
     other.load_state_dict(raw["learner"])
     assert other.n_updates == learner.n_updates == 1
-    assert other.optimizer.state_dict()["state"][0]["exp_avg"].equal(learner.optimizer.state_dict()["state"][0]["exp_avg"])
+    exp_avg = learner.optimizer.state_dict()["state"][0]["exp_avg"]
+    assert other.optimizer.state_dict()["state"][0]["exp_avg"].equal(exp_avg)
 
 
 def policy_dtype(policy) -> torch.dtype:

@@ -50,7 +50,8 @@ def random_trajectories(robot, B=8, T=25, seed=0) -> torch.Tensor:
     q0 = (robot.q_home + (torch.rand(B, robot.n_dof, generator=g, dtype=torch.float64) * 2 - 1) * 0.5)
     q0 = torch.maximum(torch.minimum(q0, hi), lo)
     qdot = (torch.rand(B, robot.n_dof, generator=g, dtype=torch.float64) * 2 - 1)
-    return (q0.unsqueeze(1) + DT * torch.arange(T, dtype=torch.float64).view(1, T, 1) * qdot.unsqueeze(1)).reshape(-1, 7)
+    steps = DT * torch.arange(T, dtype=torch.float64).view(1, T, 1)
+    return (q0.unsqueeze(1) + steps * qdot.unsqueeze(1)).reshape(-1, 7)
 
 
 @pytest.mark.parametrize("make_scene", [plate_and_ball, tilted_world])
@@ -266,8 +267,8 @@ def test_errors_name_the_problem(yumi, name):
     with pytest.raises(ValueError, match="unknown simulator 'mujoco'.*bullet.*kinematic"):
         make_sim("mujoco", yumi, plate_and_ball())
     # an unknown option (+sim.KEY=VALUE) is named, with the simulator's own options
-    with pytest.raises(ValueError, match=rf"simulator '{name}': unknown option\(s\) \['solver_iters'\]; its options are "
-                                         r"\['dt', .*'on_limit'"):
+    with pytest.raises(ValueError, match=rf"simulator '{name}': unknown option\(s\) \['solver_iters'\]; "
+                                         r"its options are \['dt', .*'on_limit'"):
         make_sim(name, yumi, plate_and_ball(), solver_iters=10)
     with pytest.raises(ValueError, match="scene is for robot 'panda'"):
         make_sim(name, yumi, Scene("panda"))

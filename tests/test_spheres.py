@@ -152,7 +152,8 @@ def test_unreadable_mesh_names_file_and_link(tmp_path):
         Robot.from_urdf(urdf, "arm")
     assert "\n" not in str(err.value)
     urdf = primitive_urdf(tmp_path, '<mesh filename="package://nowhere/missing.obj"/>')
-    with pytest.raises(InputError, match=r"prim.urdf: link 'arm': collision mesh 'package://nowhere/missing.obj' not found"):
+    with pytest.raises(InputError,
+                       match=r"prim.urdf: link 'arm': collision mesh 'package://nowhere/missing.obj' not found"):
         Robot.from_urdf(urdf, "arm")
 
 

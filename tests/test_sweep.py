@@ -1,4 +1,5 @@
-"""A Hydra multirun through the joblib (or submitit) launcher writes one run directory per job; gather.py tables them."""
+"""A Hydra multirun through the joblib (or submitit) launcher writes one run directory per job; gather.py tables
+them."""
 
 import csv
 import json

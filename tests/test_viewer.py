@@ -237,7 +237,8 @@ def test_server_binds_localhost_and_serves_no_run_files(run_dir):
     try:
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=60) as r:
             assert r.status == 200 and b"<html" in r.read(2000).lower()
-        for path in ("/summary.json", "/scene.json", "/trial_00/policy.pt", "/../../../etc/passwd", "/%2e%2e/etc/passwd"):
+        for path in ("/summary.json", "/scene.json", "/trial_00/policy.pt",
+                     "/../../../etc/passwd", "/%2e%2e/etc/passwd"):
             with pytest.raises(urllib.error.HTTPError) as e:
                 urllib.request.urlopen(f"http://127.0.0.1:{port}{path}", timeout=60)
             assert e.value.code == 404, path
