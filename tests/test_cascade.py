@@ -35,7 +35,7 @@ def reference(levels, damping=DAMPING):
         P = np.diag(np.concatenate([np.full(n, damping), np.ones(m)]))
         G, h, Ae, be = [], [], [], []
 
-        def add(row, lower, upper, G=G, h=h):   # this level's lists, bound now (B023)
+        def add(row, lower, upper, G=G, h=h):   # binds this level's lists, not a later level's
             if np.isfinite(upper):
                 G.append(row), h.append(upper)
             if np.isfinite(lower):
