@@ -189,14 +189,16 @@ def bench_cascade(levels_fn, steps: int, backends=("proxsuite", "daqp", "naive")
         out[f"steps_per_s_{name}"] = B / med * 1e6
         out[f"qp_fraction_{name}"] = [float(np.mean([x.info[p].solved.mean() for x in sols[name]]))
                                       for p in range(len(first))]
-        if name != backends[0]:
-            out[f"agree_{name}"] = _max_diff(ref_sols[:len(sols[name])], sols[name])
+        if name != backends[0]:   # over the steps both ran (a capped naive run has fewer)
+            n = min(len(ref_sols), len(sols[name]))
+            out[f"agree_{name}"] = _max_diff(ref_sols[:n], sols[name][:n])
     n_floor = min(steps, 50)
     out["hierarchy_daqp_us"], q_h = hierarchy_daqp_floor([levels_fn(t) for t in range(n_floor)])
     # how far DAQP's own hierarchy lands from eq. 5 (it drops the per-level damping)
+    n = min(len(q_h), len(ref_sols))
     out["hierarchy_daqp_vs_cascade_max_dq"] = float(max(
         np.abs(q - (s.qdot if s.qdot.ndim == 1 else s.qdot[0]).numpy()).max()
-        for q, s in zip(q_h, ref_sols[:len(q_h)], strict=True)))
+        for q, s in zip(q_h[:n], ref_sols[:n], strict=True)))
     return out
 
 
