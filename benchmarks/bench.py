@@ -65,7 +65,6 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-
 from bench_cascade import bench_cascade, compiled_available, time_solver
 
 from stess_torch.errors import InputError
@@ -435,7 +434,8 @@ def self_collision_rounds(steps: int, rounds: int, batches: tuple[int, ...] = (1
     for per in med.values():
         per["on_over_off"] = per["on"] / per["off"]
     rows = {label: [[t.name for t in lvl] for lvl in st.hierarchy.levels] for label, st in stacks.items()}
-    return {"robot": "panda", "solver": solver, "step_us": med, "round_medians_us": times, "rounds": rounds, "levels": rows}
+    return {"robot": "panda", "solver": solver, "step_us": med, "round_medians_us": times, "rounds": rounds,
+            "levels": rows}
 
 
 def main(argv=None) -> dict:
@@ -505,7 +505,8 @@ def main(argv=None) -> dict:
                                                      "agree_proxsuite_compiled", "qp_fraction_proxsuite",
                                                      "qp_fraction_proxsuite_compiled")}
     else:
-        out["cascade_proxsuite_compiled_us"] = "skipped: the C++ extension is not built (python setup.py build_ext --inplace)"
+        out["cascade_proxsuite_compiled_us"] = ("skipped: the C++ extension is not built "
+                                                "(python setup.py build_ext --inplace)")
     out["cascade_detail"] = {k: v for k, v in cas.items() if k not in out}
     out["polish_us"] = polish_cost(levels, steps, 1 if args.quick else 5)
 

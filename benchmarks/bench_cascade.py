@@ -72,7 +72,8 @@ def yumi_levels(T: int, B: int = 1, seed: int = 0, d_safe: float = 0.05, dt: flo
             Level(A3, b3, b3, name="reach"),
         ])
     if B == 1:   # unbatched, as a single arm would call it
-        seq = [[Level(l.A_np[0], l.lower_np[0], l.upper_np[0], name=l.name) for l in step] for step in seq]
+        seq = [[Level(lvl.A_np[0], lvl.lower_np[0], lvl.upper_np[0], name=lvl.name) for lvl in step]
+               for step in seq]
     return seq
 
 
@@ -99,10 +100,10 @@ def time_solver(solver: CascadeSolver, levels_fn, steps: int, warmup: int = 5, c
 
 
 def _stacked(levels):
-    A = np.ascontiguousarray(np.concatenate([l.A_np[0] for l in levels]))
-    lo = np.concatenate([l.lower_np[0] for l in levels])
-    hi = np.concatenate([l.upper_np[0] for l in levels])
-    bp = np.cumsum([l.m for l in levels]).astype(np.int32)
+    A = np.ascontiguousarray(np.concatenate([lvl.A_np[0] for lvl in levels]))
+    lo = np.concatenate([lvl.lower_np[0] for lvl in levels])
+    hi = np.concatenate([lvl.upper_np[0] for lvl in levels])
+    bp = np.cumsum([lvl.m for lvl in levels]).astype(np.int32)
     return A, lo, hi, bp
 
 
@@ -127,9 +128,9 @@ def hierarchy_daqp_floor(levels_seq, repeats: int = 20) -> tuple[float, list]:
 
 def _max_diff(sols_a, sols_b) -> float:
     d = 0.0
-    for a, b in zip(sols_a, sols_b):
+    for a, b in zip(sols_a, sols_b, strict=True):
         d = max(d, float((a.qdot - b.qdot).abs().max()))
-        for wa, wb in zip(a.slacks, b.slacks):
+        for wa, wb in zip(a.slacks, b.slacks, strict=True):
             d = max(d, float((wa - wb).abs().max()))
     return d
 
@@ -153,15 +154,16 @@ def bench_cascade(levels_fn, steps: int, backends=("proxsuite", "daqp", "naive")
 
     Returns medians in µs per step over ``rounds`` interleaved runs
     (``cascade_<backend>_us``; ``_round_medians_us`` and ``_p90_us`` show the spread,
-    ``_cpu_us`` is the median CPU time, immune to other users of the machine), ``steps_per_s_<backend>`` (arm-steps/s: B / median), the fraction
-    of steps in which each level ran a QP (``qp_fraction_<backend>``), the largest
-    q̇/slack difference to the first backend (``agree_<backend>``), and
+    ``_cpu_us`` is the median CPU time, immune to other users of the machine),
+    ``steps_per_s_<backend>`` (arm-steps/s: B / median), the fraction of steps in which each
+    level ran a QP (``qp_fraction_<backend>``), the largest q̇/slack difference to the first
+    backend (``agree_<backend>``), and
     ``hierarchy_daqp_us`` (the raw floor). ``naive_steps`` caps the naive run;
     ``solver_options`` maps a backend name to extra CascadeSolver keywords.
     """
     first = levels_fn(0)
     B = first[0].batch_size
-    out: dict = {"B": B, "steps": steps, "rows_per_level": [l.m for l in first], "rounds": rounds}
+    out: dict = {"B": B, "steps": steps, "rows_per_level": [lvl.m for lvl in first], "rounds": rounds}
     times = {name: [] for name in backends}
     sols, cpu = {}, {}
     # Rounds interleave the backends so that load from other users of the machine
@@ -187,13 +189,16 @@ def bench_cascade(levels_fn, steps: int, backends=("proxsuite", "daqp", "naive")
         out[f"steps_per_s_{name}"] = B / med * 1e6
         out[f"qp_fraction_{name}"] = [float(np.mean([x.info[p].solved.mean() for x in sols[name]]))
                                       for p in range(len(first))]
-        if name != backends[0]:
-            out[f"agree_{name}"] = _max_diff(ref_sols[:len(sols[name])], sols[name])
+        if name != backends[0]:   # over the steps both ran (a capped naive run has fewer)
+            n = min(len(ref_sols), len(sols[name]))
+            out[f"agree_{name}"] = _max_diff(ref_sols[:n], sols[name][:n])
     n_floor = min(steps, 50)
     out["hierarchy_daqp_us"], q_h = hierarchy_daqp_floor([levels_fn(t) for t in range(n_floor)])
     # how far DAQP's own hierarchy lands from eq. 5 (it drops the per-level damping)
+    n = min(len(q_h), len(ref_sols))
     out["hierarchy_daqp_vs_cascade_max_dq"] = float(max(
-        np.abs(q - (s.qdot if s.qdot.ndim == 1 else s.qdot[0]).numpy()).max() for q, s in zip(q_h, ref_sols)))
+        np.abs(q - (s.qdot if s.qdot.ndim == 1 else s.qdot[0]).numpy()).max()
+        for q, s in zip(q_h[:n], ref_sols[:n], strict=True)))
     return out
 
 
@@ -210,7 +215,7 @@ def main(argv=None) -> dict:
         steps = args.steps if B <= 64 else max(20, args.steps // 10)
         seq = yumi_levels(steps, B, dip=args.dip)
         naive_cap = args.naive_steps or (steps if B == 1 else max(5, steps // 10))
-        res = bench_cascade(lambda t: seq[t], steps, naive_steps=naive_cap, rounds=args.rounds)
+        res = bench_cascade(lambda t, seq=seq: seq[t], steps, naive_steps=naive_cap, rounds=args.rounds)
         res["level_build_us"] = level_build_us(seq[0])
         if B == 1:   # what the design choices buy, on the same sequence
             res["variants_us"] = variants(seq)
@@ -242,9 +247,9 @@ def variants(seq, rounds: int = 3) -> dict:
 def level_build_us(levels, repeats: int = 200) -> float:
     """Median µs to build (validate, convert) the Levels of one step from torch tensors."""
     import torch
-    args = [(torch.from_numpy(l.A_np if l.batched else l.A_np[0]),
-             torch.from_numpy(l.lower_np if l.batched else l.lower_np[0]),
-             torch.from_numpy(l.upper_np if l.batched else l.upper_np[0])) for l in levels]
+    args = [(torch.from_numpy(lvl.A_np if lvl.batched else lvl.A_np[0]),
+             torch.from_numpy(lvl.lower_np if lvl.batched else lvl.lower_np[0]),
+             torch.from_numpy(lvl.upper_np if lvl.batched else lvl.upper_np[0])) for lvl in levels]
     ts = []
     for _ in range(repeats):
         t0 = time.perf_counter()

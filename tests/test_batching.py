@@ -7,10 +7,10 @@ import pytest
 import torch
 from hydra import compose, initialize_config_module
 
-from stess_torch.runs.devices import tensors_to
 from stess_torch.experiments.rollout import ExploringCommand, rollout
-from stess_torch.runs.runner import ReachRunner
 from stess_torch.robot import Robot
+from stess_torch.runs.devices import tensors_to
+from stess_torch.runs.runner import ReachRunner
 from stess_torch.sim import make_sim
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,7 +63,8 @@ def test_bullet_batch_runs_separate_robots_like_single_ones(tmp_path):
         ex = [learner.ask() for _ in range(3)]
         base, noise = torch.stack([e.base for e in ex]), torch.stack([e.noise for e in ex])
         together = rollout(runner.setup, sim, ExploringCommand(runner.template, base, noise), 25)
-        alone = [rollout(runner.setup, sim, ExploringCommand(runner.template, base[[b]], noise[[b]]), 25) for b in range(3)]
+        alone = [rollout(runner.setup, sim, ExploringCommand(runner.template, base[[b]], noise[[b]]), 25)
+                 for b in range(3)]
     finally:
         sim.close()
         runner.close()
@@ -127,6 +128,6 @@ def test_several_rollouts_per_iteration_share_an_iteration(tmp_path):
     # 15 initial roll-outs, then 3 per iteration: 1 + 2 iterations, 21 roll-outs; PoWER may update after
     # every roll-out from the 15th on (7 of them; only those that change its K best do).
     assert runner.iteration == 3
-    for t, rec in zip(runner.trials, summary["trials"]):
+    for t, rec in zip(runner.trials, summary["trials"], strict=True):
         assert rec["rollouts"] == len(t.returns) == 21 and 1 <= t.learner.n_updates <= 7
         assert len(t.eval_returns) == 2   # one noise-free evaluation per iteration after an update

@@ -32,7 +32,8 @@ def test_per_step_update_by_hand():
     C = Exploration(base=zero, noise=t([1.0, 1.0, 1.0]))
     assert learner.tell(A, returns_to_go=t([3.0, 2.0, 1.0]), most_active=[0, 0, 1]) is False  # return 3
     assert learner.tell(B, returns_to_go=t([1.5, 1.0, 0.5]), most_active=[0, 1, 1]) is False  # return 1.5
-    assert learner.tell(C, returns_to_go=t([1.0, 0.5, 0.25]), most_active=[0, 0, 0]) is True  # return 1, not in the 2 best
+    # return 1, not in the 2 best
+    assert learner.tell(C, returns_to_go=t([1.0, 0.5, 0.25]), most_active=[0, 0, 0]) is True
     # kernel 0: A active at Q = 3, 2 -> weight 5; B at Q = 1.5 -> weight 1.5
     theta0 = (5 * 0.2 + 1.5 * -0.1) / (5 + 1.5)
     # kernel 1: A at Q = 1 -> weight 1; B at Q = 1, 0.5 -> weight 1.5
@@ -65,7 +66,7 @@ def test_episodic_update_by_hand_for_mlp():
     X2 = Exploration(base=theta0, noise=t(e2))
     learner.tell(X1, episode_return=0.6)
     learner.tell(X2, episode_return=0.2)
-    expected = [th + (0.6 * a + 0.2 * b) / (0.6 + 0.2) for th, a, b in zip(theta0.tolist(), e1, e2)]
+    expected = [th + (0.6 * a + 0.2 * b) / (0.6 + 0.2) for th, a, b in zip(theta0.tolist(), e1, e2, strict=True)]
     assert learner.theta.tolist() == pytest.approx(expected, abs=1e-15)
 
 
@@ -81,7 +82,8 @@ def test_k_best_equal_to_one_copies_active_rows_of_best():
 def test_empty_update_rows_stay_and_zero_weights_do_not_divide():
     pol = three_kernels()
     learner = PoWER(pol, gamma=1.0, n_initial=1, n_best_importance=5)
-    learner.tell(Exploration(torch.zeros(3, dtype=F64), t([1.0, 1.0, 1.0])), returns_to_go=t([0.0, 0.0]), most_active=[0, 1])
+    learner.tell(Exploration(torch.zeros(3, dtype=F64), t([1.0, 1.0, 1.0])), returns_to_go=t([0.0, 0.0]),
+                 most_active=[0, 1])
     assert learner.theta.tolist() == [0.0, 0.0, 0.0]
 
 
@@ -331,7 +333,7 @@ def test_learning_improves_return(make_policy, gamma, seed):
     initial, _ = _point_return(pol)
     for _ in range(100):
         exp = learner.ask()
-        ret, q = _point_return(lambda x: exp.act(pol, x))
+        ret, q = _point_return(lambda x, exp=exp: exp.act(pol, x))
         learner.tell(exp, returns_to_go=q, episode_return=ret)
     final, _ = _point_return(pol)
     # Zero policy: the point stays 0.7 from the target, return exp(-10 * 0.49) ~ 0.007.

@@ -21,6 +21,8 @@ from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
 
 from stess_torch.errors import CheckpointError, StessError
+from stess_torch.learners.gradient import GradientLearner
+from stess_torch.policies import MLPPolicy
 from stess_torch.runs.checkpoint import (
     CHECKPOINT,
     LOGS,
@@ -32,8 +34,6 @@ from stess_torch.runs.checkpoint import (
     to_safe,
 )
 from stess_torch.runs.runner import ReachRunner
-from stess_torch.learners.gradient import GradientLearner
-from stess_torch.policies import MLPPolicy
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN_ARGS = ["exp=reach2d_plane", "sim=kinematic", "solver=daqp", "trials=1", "workers=1", "exp.rollouts=20",
@@ -144,7 +144,7 @@ def test_checkpoint_logs_hold_numpy_records_as_tensors_and_give_them_back(tmp_pa
         Checkpointer(tmp_path).load(fresh.trials)
         q_after = fresh.trials[0].q
         assert len(q_after) == len(q_before) > 0
-        for a, b in zip(q_after, q_before):
+        for a, b in zip(q_after, q_before, strict=True):
             assert isinstance(a, np.ndarray) and a.dtype == np.float32 and np.array_equal(a, b)
     finally:
         fresh.close()
@@ -182,14 +182,16 @@ def test_policy_cfg_holding_a_listconfig_is_refused_unless_written_by_atomic_sav
 def test_gradient_learner_state_loads_with_weights_only(tmp_path):
     policy = MLPPolicy(3, 3, hidden=(8,), init_seed=0)
     learner = GradientLearner(policy, lr=0.01, lr_decay=0.9)
-    loss = policy(torch.randn(4, 3, dtype=policy_dtype(policy))).pow(2).sum() + sum(p.sum() for p in policy.parameters())
+    loss = (policy(torch.randn(4, 3, dtype=policy_dtype(policy))).pow(2).sum()
+            + sum(p.sum() for p in policy.parameters()))
     learner.step(loss, episodes=4)
     atomic_save({"learner": learner.state_dict(), "policy": policy.state_dict()}, tmp_path / "g.pt")
     raw = torch.load(tmp_path / "g.pt", weights_only=True)
     other = GradientLearner(MLPPolicy(3, 3, hidden=(8,), init_seed=1), lr=0.01, lr_decay=0.9)
     other.load_state_dict(raw["learner"])
     assert other.n_updates == learner.n_updates == 1
-    assert other.optimizer.state_dict()["state"][0]["exp_avg"].equal(learner.optimizer.state_dict()["state"][0]["exp_avg"])
+    exp_avg = learner.optimizer.state_dict()["state"][0]["exp_avg"]
+    assert other.optimizer.state_dict()["state"][0]["exp_avg"].equal(exp_avg)
 
 
 def policy_dtype(policy) -> torch.dtype:

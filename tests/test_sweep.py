@@ -1,4 +1,5 @@
-"""A Hydra multirun through the joblib (or submitit) launcher writes one run directory per job; gather.py tables them."""
+"""A Hydra multirun through the joblib (or submitit) launcher writes one run directory per job; gather.py tables
+them."""
 
 import csv
 import json
@@ -11,7 +12,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
-import gather
+import gather  # noqa: E402  (scripts/ is not a package: importable only after the sys.path line above)
 
 
 def test_multirun_sweep_and_gather(tmp_path):
