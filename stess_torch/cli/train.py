@@ -10,7 +10,9 @@ returns.png into the Hydra run directory, and prints our figures beside the pape
 
 A run checkpoints after every iteration; resuming repeats no roll-out and loses
 none. A configuration mistake (an unknown key, link or obstacle overlapping the
-arm) ends with one line naming it, exit status 2. ``+KEY=VALUE`` may only add
+arm, a count that is not a whole number) ends with one line naming it, exit status 2,
+and leaves no run folder behind; Ctrl-C ends with one line saying how to resume (exit
+status 130). ``+KEY=VALUE`` may only add
 backend options under ``solver.`` (the backend names a bad one); any other key
 that the composed config lacks is refused before anything runs.
 """
