@@ -60,3 +60,13 @@ def test_runs_go_to_outputs_by_default():
         cfg = compose("config", overrides=["exp=reach3d_avoid"], return_hydra_config=True)
     assert str(cfg.hydra.run.dir).startswith("outputs/reach3d_avoid/"), cfg.hydra.run.dir
     assert "outputs/" in (ROOT / ".gitignore").read_text().split()
+
+
+def test_modules_stay_short_and_scale_md_current():
+    # One concept a module: a module past 400 lines holds two. docs/scale.md is the current page; its
+    # history belongs in CHANGELOG.md.
+    long = {p.relative_to(ROOT).as_posix(): n for p in (ROOT / "stess_torch").rglob("*.py")
+            if (n := len(p.read_text().splitlines())) > 400}
+    assert not long, f"modules over 400 lines: {long}"
+    n = len((ROOT / "docs" / "scale.md").read_text().splitlines())
+    assert n <= 300, f"docs/scale.md has {n} lines (at most 300: its history goes to CHANGELOG.md)"
