@@ -13,7 +13,11 @@ or its plane coordinates), c the target in the same coordinates. Reward per
 step: the decrease of the target distance (m, potential-based), minus
 eq. 8's α1·‖q̇‖₁·dt; +1 and termination when the distance drops below
 ``converge_tol``; truncation at ``horizon_s``. ``info``: distance,
-min_clearance, collided, safety_slack.
+min_clearance, collided, safety_slack, is_success, and the safe-RL ``cost``
+(1.0 on a sphere-model penetration, self-contact or clearance below
+``exp.clearance_margin``, else 0.0) with ``cost_clearance`` (the margin's
+deficit, m; envs/cost.py). ``gymnasium.make_vec`` gives B arms in one batched
+step (envs/vector.py).
 
 ``safe=False`` is the unconstrained baseline on the same scene, target, reward
 and action space: the arm–plate clearance level is dropped and the plane
@@ -42,6 +46,7 @@ from ..robot import Kinematics, Robot
 from ..runs.config import load_exp
 from ..sim import make_sim
 from .actions import command_from_action
+from .cost import SafetyCost
 
 
 class SafeReachEnv(gym.Env):
@@ -101,6 +106,7 @@ class SafeReachEnv(gym.Env):
         # robot.kinematics(self._q), shared by the observation, the sim and the next step
         self._kin: Kinematics | None = None
         self._t = 0
+        self.cost = SafetyCost(self.robot, float(self.exp.get("clearance_margin", 0.01)))
 
     # ------------------------------------------------------------------ helpers
     def _world(self, c: torch.Tensor) -> torch.Tensor:
@@ -154,22 +160,34 @@ class SafeReachEnv(gym.Env):
         self._q = self.sim.step(qdot)
         self._t += 1
         x, d = self._observe(self._q)
-        clear = float(self.sim.min_clearance()[0])
-        collided = clear < 0
-        reward = (self._dist - d) - self.alpha1 * float(qdot.abs().sum()) * self.dt
+        clearance = self.sim.min_clearance()
+        clear = float(clearance[0])
+        rewards, successes, collisions = step_outcome(np.array([self._dist]), np.array([d]),
+                                                      np.array([float(qdot.abs().sum())]), np.array([clear]),
+                                                      self.alpha1, self.dt, self.tol)
+        reward, success, collided = float(rewards[0]), bool(successes[0]), bool(collisions[0])
         self._dist = d
-        success = d < self.tol
-        if success:
-            reward += 1.0
-        if collided:
-            reward -= 1.0
         slack = max((float(v.max()) for v in step.violations.values()), default=0.0)
+        assert self._kin is not None   # _observe set it
+        cost, deficit, _ = self.cost(clearance, self._kin.sphere_centers())
         info = {"distance": d, "min_clearance": clear, "collided": collided, "safety_slack": slack,
-                "is_success": success}
-        return self._obs(x), float(reward), bool(success or collided), self._t >= self.horizon, info
+                "is_success": success, "cost": float(cost[0]), "cost_clearance": float(deficit[0])}
+        return self._obs(x), reward, success or collided, self._t >= self.horizon, info
 
     def close(self) -> None:
         self.sim.close()
+
+
+def step_outcome(dist: np.ndarray, d: np.ndarray, qdot_l1: np.ndarray, clear: np.ndarray, alpha1: float, dt: float,
+                 tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(reward, success, collided) (B,) of a step from the target distance ``dist`` to ``d``
+    with ‖q̇‖₁ ``qdot_l1`` and clearance ``clear``: one formula for the single and the vector env."""
+    reward = (dist - d) - alpha1 * qdot_l1 * dt
+    success = d < tol
+    collided = clear < 0
+    reward = reward + np.where(success, 1.0, 0.0)
+    reward = reward - np.where(collided, 1.0, 0.0)
+    return reward, success, collided
 
 
 # Levels the baseline drops (clearance) or moves beside the movement (projection); joint limits stay on top.

@@ -81,6 +81,10 @@ class CascadeSolver:
         self._backend.reset()
         self._sizes = None
 
+    def forget(self, elems: Sequence[int]) -> None:
+        """Cold starts for batch elements ``elems`` only (the others keep their warm starts)."""
+        self._backend.forget(elems)
+
     def solve(self, levels: Iterable[LevelLike]) -> CascadeSolution:
         """Solve the cascade for ``levels`` (highest priority first)."""
         levels = [lvl if isinstance(lvl, Level) else _as_level(lvl, i) for i, lvl in enumerate(levels)]

@@ -163,6 +163,15 @@ class CascadeBackend:
         Subclasses that keep more extend this."""
         self._binding.clear()
 
+    def forget(self, elems: Sequence[int]) -> None:
+        """Forget what batch elements ``elems`` carry from earlier solves (their next solve starts
+        cold, as after ``reset``), keeping the others' warm starts: one arm of a vector env resets.
+        Subclasses that keep more per element extend this."""
+        idx = np.asarray(elems, dtype=np.int64)
+        for at_lo, at_hi in self._binding.values():
+            at_lo[idx] = False
+            at_hi[idx] = False
+
     # -- subclass hook -------------------------------------------------------
     def solve_reduced(self, prob: ReducedLevel, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
         """Return (z (k,r), iterations (k,)); raise SolverError on any unsolved element."""

@@ -18,6 +18,7 @@ floor in benchmarks/bench_cascade.py, not a backend.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import daqp
@@ -85,6 +86,12 @@ class DaqpBackend(CascadeBackend):
     def reset(self) -> None:
         super().reset()
         self._models.clear()
+
+    def forget(self, elems: Sequence[int]) -> None:
+        super().forget(elems)
+        for cache in self._models.values():
+            for b in elems:
+                cache[int(b)] = None
 
     # -- problem data per formulation (cost scaled by 1/damping: H = I on z) ------------
     def _soft(self, prob: ReducedLevel) -> _Data:

@@ -56,6 +56,7 @@ primal-dual anyway (fewer rows: the YuMi's levels) stay in the batch, as before.
 from __future__ import annotations
 
 import numbers
+from collections.abc import Sequence
 from functools import cache
 
 import numpy as np
@@ -191,6 +192,15 @@ class ProxsuiteBackend(CascadeBackend):
         self._packing.clear()
         if self._compiled is not None:
             self._compiled.reset()
+
+    def forget(self, elems: Sequence[int]) -> None:
+        if self._compiled is not None:   # the C++ loop keeps its state whole: every element starts cold
+            self.reset()
+            return
+        super().forget(elems)
+        for lb in self._levels.values():
+            for b in elems:   # not solved in the last call: the next one re-initialises it cold
+                lb.solved_at[int(b)] = -1
 
     def solve(self, As, los, ups):
         if self._compiled is None:
