@@ -11,12 +11,17 @@ Importing this package registers (``gymnasium.make("stess_torch/ReachAvoid-v0")`
   ``reach3d_global`` / ``reach2d_global`` region at every reset (observation holds the target).
 * ``stess_torch/GraspBox-v0``: the box grasp in PyBullet; action: velocity around the grasp
   envelope; the grasp phase and eq. 9 end the episode (envs/grasp.py).
+
+Each reach id also has a vector entry point: ``gymnasium.make_vec(id, num_envs=B,
+vectorization_mode="vector_entry_point")`` steps B arms in one batched cascade (envs/vector.py).
+``info["cost"]`` / ``info["cost_clearance"]``: the safe-RL cost (envs/cost.py; ``CostTuple``: the 6-tuple).
 """
 
 from typing import Any
 
 from gymnasium.envs.registration import register, registry
 
+from .cost import CostTuple, SafetyCost
 from .reach import SafeReachEnv
 
 _ENVS: dict[str, dict[str, Any]] = {
@@ -31,10 +36,11 @@ _ENVS: dict[str, dict[str, Any]] = {
 
 for _id, _kw in _ENVS.items():
     if _id not in registry:
-        register(id=_id, entry_point="stess_torch.envs.reach:SafeReachEnv", kwargs=_kw)
+        register(id=_id, entry_point="stess_torch.envs.reach:SafeReachEnv",
+                 vector_entry_point="stess_torch.envs.vector:SafeReachVectorEnv", kwargs=_kw)
 if "stess_torch/GraspBox-v0" not in registry:   # the module (PyBullet) loads only when the env is made
     register(id="stess_torch/GraspBox-v0", entry_point="stess_torch.envs.grasp:SafeGraspEnv",
              kwargs={"exp": "grasp_box"})
 
 ENV_IDS = tuple(_ENVS) + ("stess_torch/GraspBox-v0",)
-__all__ = ["ENV_IDS", "SafeReachEnv"]
+__all__ = ["ENV_IDS", "CostTuple", "SafeReachEnv", "SafetyCost"]
