@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numbers
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -43,6 +43,7 @@ from gymnasium.vector.utils import batch_space
 
 from ..errors import InputError
 from ..robot import Kinematics
+from ..sim.kinematic import KinematicSim
 from .reach import SafeReachEnv, step_outcome
 
 __all__ = ["SafeReachVectorEnv", "check_num_envs"]
@@ -80,10 +81,12 @@ class SafeReachVectorEnv(VectorEnv):
         e = self.env
         self.num_envs = B
         self.render_mode = None
-        self.setup, self.robot, self.sim, self.cost = e.setup, e.robot, e.sim, e.cost
+        self.setup, self.robot, self.cost = e.setup, e.robot, e.cost
+        assert isinstance(e.sim, KinematicSim)   # sim="kinematic", checked above
+        self.sim = e.sim
         self.single_action_space = e.action_space
-        self.single_observation_space = e.observation_space
-        self.action_space = batch_space(e.action_space, B)
+        self.single_observation_space = cast(spaces.Box, e.observation_space)
+        self.action_space = cast(spaces.Box, batch_space(e.action_space, B))
         self.observation_space = batch_space(e.observation_space, B)
         self.dt, self.horizon, self.tol, self.alpha1 = e.dt, e.horizon, e.tol, e.alpha1
         d = self.setup.out_dim
@@ -141,7 +144,7 @@ class SafeReachVectorEnv(VectorEnv):
         if target is not None:
             c = self._targets(target, idx)
         elif self.env.random_target:
-            c = torch.as_tensor(np.stack([self._rngs[i].uniform(self.env.t_lower, self.env.t_upper)  # type: ignore[union-attr]
+            c = torch.as_tensor(np.stack([self._rngs[i].uniform(self.env.t_lower, self.env.t_upper)
                                           for i in idx.tolist()]), dtype=torch.float64)
         else:
             c = None
