@@ -211,3 +211,42 @@ def test_gymnasium_vector_wrappers_run():
             episodes += int(info["_episode"].sum())
             assert (info["episode"]["l"][info["_episode"]] == 5).all()
     assert episodes == 3
+
+
+def test_sb3_vec_env_adapter():
+    """SB3's checker on the single env; same-step autoreset of the adapter; a short PPO run on it."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from stess_torch.envs.sb3 import SB3VecEnv
+
+    sb3_check_env(gym.make("stess_torch/ReachAvoid-v0"))
+    kw = {"exp_overrides": {"horizon_s": 0.03}}
+    venv = SB3VecEnv(_vec("stess_torch/ReachAvoidRandom-v0", num_envs=3, **kw))
+    ref = DummyVecEnv([lambda: gym.make("stess_torch/ReachAvoidRandom-v0", **kw) for _ in range(3)])
+    venv.seed(4)
+    ref.seed(4)
+    _close(venv.reset(), ref.reset())
+    actions = np.full((3, 3), 0.2)
+    ended = 0
+    for _ in range(4):   # the third step ends every episode (3 steps): SB3 returns the reset observation
+        venv.step_async(actions)
+        ref.step_async(actions)
+        (obs, rew, done, infos), (obs_r, rew_r, done_r, infos_r) = venv.step_wait(), ref.step_wait()
+        _close(obs, obs_r)
+        _close(rew, rew_r)
+        np.testing.assert_array_equal(done, done_r)
+        for info, info_r in zip(infos, infos_r, strict=True):
+            assert info.keys() == info_r.keys() - {"episode"}
+            assert info["TimeLimit.truncated"] == info_r["TimeLimit.truncated"]
+            for key in info_r.keys() - {"episode", "terminal_observation", "TimeLimit.truncated"}:
+                _close(info[key], info_r[key])
+            if "terminal_observation" in info:
+                _close(info["terminal_observation"], info_r["terminal_observation"])
+                ended += 1
+    assert ended == 3
+    model = sb3.PPO("MlpPolicy", SB3VecEnv(_vec("stess_torch/ReachAvoid-v0", num_envs=8)), n_steps=64,
+                    batch_size=128, n_epochs=2, seed=0)
+    model.learn(total_timesteps=2048)
+    assert model.num_timesteps >= 2048
