@@ -87,6 +87,21 @@ def test_audit_counts_the_baselines_collisions(tmp_path):
 
 
 @needs_sb3
+def test_ppo_on_a_vector_env_logs_every_arm_step(tmp_path):
+    out = train_rl("algo=ppo", "env=ReachAvoid", "num_envs=8", "timesteps=512", "ppo.n_steps=32", "ppo.batch_size=128",
+                   "qlog_every=100", "checkpoint_every=256", "progress=false", f"hydra.run.dir={tmp_path}")
+    assert out.returncode == 0, out.stderr[-3000:]
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["num_envs"] == 8 and s["timesteps"] == 512 and s["training_collisions"] == 0
+    assert s["training_cost_steps"] >= 0 and s["min_clearance"] >= 0.0
+    logged = [np.load(c) for c in sorted((tmp_path / "qlog").glob("steps_*.npz"))]
+    assert sum(len(z["q"]) for z in logged) == 512
+    arms = np.concatenate([z["arm"] for z in logged])
+    assert np.bincount(arms).tolist() == [64] * 8   # every arm's every step, once
+    assert (tmp_path / "model.zip").stat().st_size > 0
+
+
+@needs_sb3
 def test_bad_config_is_one_line_and_exit_2(tmp_path):
     out = train_rl("algo=td3", f"hydra.run.dir={tmp_path}")
     assert out.returncode == 2, out.stderr[-2000:]
@@ -96,7 +111,8 @@ def test_bad_config_is_one_line_and_exit_2(tmp_path):
 
 @pytest.mark.parametrize("override, message", [("env=Reach3d", "env='Reach3d'"), ("timesteps=0", "timesteps=0"),
                                                ("eval.heldout=-1", "eval.heldout=-1"),
-                                               ("reward_scale=0", "reward_scale=0")])
+                                               ("reward_scale=0", "reward_scale=0"),
+                                               ("num_envs=0", "num_envs=0")])
 def test_bad_values_are_named(override, message):
     # the checks the entry point runs before anything is built (in-process: a subprocess costs ~10 s here)
     from hydra import compose, initialize_config_module

@@ -14,6 +14,10 @@ Hydra run directory:
 * ``qlog/steps_XXXXXXXX.npz``: every training step's joint configuration (float32), clearance,
   collided flag and episode index, so a collision audit can replay them (scripts/audit_rl.py).
 
+``num_envs=N`` (N > 1) trains on one batched vector env of N arms (envs/vector.py through
+envs/sb3.py's ``SB3VecEnv``); the counters are over every arm's steps, and a qlog row is one
+arm's step (its ``arm`` column says which; episode indices are unique over all arms).
+
 A configuration mistake ends with one line naming it, exit status 2.
 """
 
@@ -39,6 +43,7 @@ if TYPE_CHECKING:   # annotations only: SB3 and the environments load when train
     from stable_baselines3.common.callbacks import BaseCallback
 
     from stess_torch.envs.reach import SafeReachEnv
+    from stess_torch.envs.vector import SafeReachVectorEnv
 
 CONF = "pkg://stess_torch.conf"
 ALGOS = ("sac", "ppo")
@@ -71,6 +76,7 @@ class AuditWrapper(gym.Wrapper):
         self.first_success_episode: int | None = None
         self.first_success_step: int | None = None
         self.env_time = 0.0
+        self.cost_steps = 0   # steps whose info["cost"] was 1 (penetration, self-contact, clearance < margin)
         self._buf: dict[str, list[Any]] = {"q": [], "clearance": [], "collided": [], "episode": []}
         self._chunk_start = 0
         self._collided_this_episode = False
@@ -87,6 +93,7 @@ class AuditWrapper(gym.Wrapper):
         clear, hit = float(info["min_clearance"]), bool(info["collided"])
         self.min_clearance = min(self.min_clearance, clear)
         self.collisions += hit
+        self.cost_steps += int(info["cost"] > 0)
         self._collided_this_episode |= hit
         b = self._buf
         q = cast("SafeReachEnv", self.env.unwrapped)._q   # stepped above: not None
@@ -122,6 +129,85 @@ class AuditWrapper(gym.Wrapper):
             v.clear()
 
 
+class VectorAudit(gym.vector.VectorWrapper):
+    """``AuditWrapper``'s counters and qlog for the B arms of a vector env, every arm's step.
+
+    Each stepped arm's configuration (the terminal one too: SB3VecEnv resets ended arms after
+    this wrapper's step) goes into the qlog with its arm and a global episode index.
+    """
+
+    def __init__(self, env: gym.vector.VectorEnv, qlog_dir: Path, qlog_every: int) -> None:
+        super().__init__(env)
+        self.qlog_dir = Path(qlog_dir)
+        self.qlog_dir.mkdir(parents=True, exist_ok=True)
+        self.qlog_every = int(qlog_every)
+        self.steps = self.episodes = self.collisions = self.collision_episodes = self.successes = 0
+        self.cost_steps = 0
+        self.min_clearance = float("inf")
+        self.first_success_episode: int | None = None
+        self.first_success_step: int | None = None
+        self.env_time = 0.0
+        B = env.num_envs
+        self._episode = np.arange(B)   # each arm's current episode, numbered over all arms
+        self._next_episode = B
+        self._hit = np.zeros(B, dtype=bool)
+        self._buf: dict[str, list[np.ndarray]] = {"q": [], "clearance": [], "collided": [], "episode": [], "arm": []}
+        self._buffered = 0
+        self._chunk_start = 0
+
+    def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        t0 = time.perf_counter()
+        obs, reward, term, trunc, info = self.env.step(actions)
+        self.env_time += time.perf_counter() - t0
+        stepped = info.get("_min_clearance", np.zeros(self.num_envs, dtype=bool))
+        arms = np.flatnonzero(stepped)
+        clear, hit = info["min_clearance"][arms], info["collided"][arms]
+        self.steps += len(arms)
+        if len(arms):
+            self.min_clearance = min(self.min_clearance, float(clear.min()))
+        self.collisions += int(hit.sum())
+        self.cost_steps += int((info["cost"][arms] > 0).sum())
+        self._hit[arms] |= hit
+        q = cast("SafeReachVectorEnv", self.env.unwrapped)._q   # (B,n) after the step, before ended arms reset
+        assert q is not None
+        b = self._buf
+        b["q"].append(q[arms].numpy().astype(np.float32))
+        b["clearance"].append(clear.astype(np.float32))
+        b["collided"].append(hit)
+        b["episode"].append(self._episode[arms].astype(np.int32))
+        b["arm"].append(arms.astype(np.int32))
+        self._buffered += len(arms)
+        for i in np.flatnonzero(term | trunc).tolist():
+            self.episodes += 1
+            self.collision_episodes += bool(self._hit[i])
+            self._hit[i] = False
+            if info["is_success"][i]:
+                self.successes += 1
+                if self.first_success_episode is None:
+                    self.first_success_episode, self.first_success_step = self.episodes, self.steps
+            self._episode[i] = self._next_episode
+            self._next_episode += 1
+        if self._buffered >= self.qlog_every:
+            self.flush()
+        return obs, reward, term, trunc, info
+
+    def flush(self) -> None:
+        """Write the buffered arm-steps as qlog/steps_<first arm-step>.npz (whole, then renamed)."""
+        b = self._buf
+        if not self._buffered:
+            return
+        name = self.qlog_dir / f"steps_{self._chunk_start:08d}.npz"
+        tmp = name.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, q=np.concatenate(b["q"]), clearance=np.concatenate(b["clearance"]),
+                            collided=np.concatenate(b["collided"]), episode=np.concatenate(b["episode"]),
+                            arm=np.concatenate(b["arm"]), first_step=np.int64(self._chunk_start))
+        os.replace(tmp, name)
+        self._chunk_start += self._buffered
+        self._buffered = 0
+        for v in b.values():
+            v.clear()
+
+
 def check_config(cfg: DictConfig) -> None:
     """ConfigError naming the first bad value."""
     if cfg.algo not in ALGOS:
@@ -130,7 +216,8 @@ def check_config(cfg: DictConfig) -> None:
         raise ConfigError(f"env={cfg.env!r}: one of {list(ENVS)}")
     if not isinstance(cfg.reward_scale, (int, float)) or not cfg.reward_scale > 0:
         raise ConfigError(f"reward_scale={cfg.reward_scale!r}: a positive number")
-    for key in ("timesteps", "checkpoint_every", "qlog_every", "eval.episodes", "eval.heldout", "torch_threads"):
+    for key in ("timesteps", "checkpoint_every", "qlog_every", "eval.episodes", "eval.heldout", "torch_threads",
+                "num_envs"):
         v = OmegaConf.select(cfg, key)
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
             raise ConfigError(f"{key}={v!r}: a positive integer")
@@ -173,20 +260,42 @@ def evaluate(model: Any, env_id: str, random: bool, cfg: DictConfig) -> dict[str
             "median_final_distance": float(np.median(finals)), "heldout": random}
 
 
-def make_callback(audit: AuditWrapper, out: Path, every: int) -> BaseCallback:
+def _scaled(venv: Any, scale: float) -> Any:
+    """An SB3 VecEnv whose rewards are ``scale`` times ``venv``'s (the vector twin of TransformReward)."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class Scaled(VecEnvWrapper):
+        def reset(self) -> Any:
+            return self.venv.reset()
+
+        def step_wait(self) -> Any:
+            obs, reward, done, infos = self.venv.step_wait()
+            return obs, reward * scale, done, infos
+
+    return Scaled(venv)
+
+
+def make_callback(audit: AuditWrapper | VectorAudit, out: Path, every: int) -> BaseCallback:
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Audit(BaseCallback):
-        """TensorBoard scalars of the audit counters; model.zip every ``every`` steps."""
+        """TensorBoard scalars of the audit counters; model.zip every ``every`` steps (B arms: every
+        time the count passes a multiple, as it grows by B a call)."""
+
+        def _init_callback(self) -> None:
+            self._logged = self._saved = self.num_timesteps
 
         def _on_step(self) -> bool:
-            if self.num_timesteps % ROLLOUT_STEPS == 0:
+            if self.num_timesteps // ROLLOUT_STEPS > self._logged // ROLLOUT_STEPS:
                 self.logger.record("audit/collisions", audit.collisions)
+                self.logger.record("audit/cost_steps", audit.cost_steps)
                 self.logger.record("audit/min_clearance_m", audit.min_clearance)
                 self.logger.record("audit/successful_episodes", audit.successes)
                 self.logger.record("audit/episodes", audit.episodes)
-            if self.num_timesteps % every == 0:
+                self._logged = self.num_timesteps
+            if self.num_timesteps // every > self._saved // every:
                 save_model(self.model, out)
+                self._saved = self.num_timesteps
             return True
 
     return Audit()
@@ -209,10 +318,20 @@ def train(cfg: DictConfig, out: Path) -> dict[str, Any]:
     torch.set_num_threads(int(cfg.torch_threads))
     env_id, safe, random = ENVS[cfg.env]
     out.mkdir(parents=True, exist_ok=True)
-    audit = AuditWrapper(gym.make(env_id), out / "qlog", int(cfg.qlog_every))
-    # Scaled above Monitor: the agent learns from reward × scale, the logged episode returns stay the env's.
     scale = float(cfg.reward_scale)
-    env = gym.wrappers.TransformReward(Monitor(audit), lambda r: scale * float(r))   # r: the env's float
+    audit: AuditWrapper | VectorAudit
+    env: Any
+    if int(cfg.num_envs) == 1:
+        audit = AuditWrapper(gym.make(env_id), out / "qlog", int(cfg.qlog_every))
+        # Scaled above Monitor: the agent learns from reward × scale, the logged episode returns stay the env's.
+        env = gym.wrappers.TransformReward(Monitor(audit), lambda r: scale * float(r))   # r: the env's float
+    else:
+        from stable_baselines3.common.vec_env import VecMonitor
+
+        from stess_torch.envs.sb3 import SB3VecEnv
+        audit = VectorAudit(gym.make_vec(env_id, num_envs=int(cfg.num_envs), vectorization_mode="vector_entry_point"),
+                            out / "qlog", int(cfg.qlog_every))
+        env = _scaled(VecMonitor(SB3VecEnv(audit)), scale)
     options = OmegaConf.to_container(cfg[cfg.algo], resolve=True)
     if not isinstance(options, dict):
         raise ConfigError(f"{cfg.algo}: the agent's options must be a mapping, got {options!r}")
@@ -243,6 +362,8 @@ def train(cfg: DictConfig, out: Path) -> dict[str, Any]:
         "random_target": random, "timesteps": steps,
         "success_rate": ev["success_rate"],           # of the evaluation at the end (held-out for *Random)
         "training_collisions": audit.collisions,     # env steps with a collision, over all of training
+        "training_cost_steps": audit.cost_steps,     # env steps with info["cost"] = 1, over all of training
+        "num_envs": int(cfg.num_envs),
         "collision_episodes": audit.collision_episodes,
         "min_clearance": audit.min_clearance,
         "episodes": audit.episodes, "successful_episodes": audit.successes,

@@ -39,9 +39,10 @@ def _per_arm(info: dict[str, Any], n: int) -> list[dict[str, Any]]:
 
 
 class SB3VecEnv(VecEnv):
-    """The arms of ``venv`` as SB3's ``VecEnv`` (``step_async``/``step_wait``, same-step autoreset)."""
+    """The arms of ``venv`` (a SafeReachVectorEnv, or a Gymnasium vector wrapper of one) as SB3's
+    ``VecEnv`` (``step_async``/``step_wait``, same-step autoreset)."""
 
-    def __init__(self, venv: SafeReachVectorEnv) -> None:
+    def __init__(self, venv: gym.vector.VectorEnv) -> None:
         if not isinstance(venv.unwrapped, SafeReachVectorEnv):
             raise InputError(f"SB3VecEnv: venv must be a SafeReachVectorEnv (gymnasium.make_vec(..., "
                              f"vectorization_mode='vector_entry_point')), got {type(venv).__name__}")
@@ -57,7 +58,8 @@ class SB3VecEnv(VecEnv):
                 raise InputError(f"SB3VecEnv.reset: set_options takes {{'target': c}} for every arm, "
                                  f"got {self._options!r}")
             options["target"] = np.stack([np.asarray(o["target"], dtype=np.float64) for o in self._options])
-        obs, info = self.venv.reset(seed=seeds, options=options)
+        # SafeReachVectorEnv (as SyncVectorEnv) takes one seed per arm; VectorEnv.reset types only int
+        obs, info = self.venv.reset(seed=seeds, options=options)  # type: ignore[arg-type]
         self.reset_infos = _per_arm(info, self.num_envs)
         self._reset_seeds()
         self._reset_options()
