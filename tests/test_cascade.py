@@ -636,3 +636,31 @@ def test_inactive_rows_and_empty_levels_are_skipped():
         np.testing.assert_array_equal(sol.slacks[0].numpy(), 0.0)
         q_ref, _ = reference([(A[:2], np.ones(2), np.ones(2))])
         np.testing.assert_allclose(sol.qdot.numpy(), q_ref, atol=TOL)
+
+
+def _forget_problem(shift: float) -> list:
+    """Two elements: a box level, then an equality level it conflicts with (a QP for each)."""
+    rng = np.random.default_rng(0)
+    A0 = rng.normal(size=(2, 6, 7))
+    A1, b1 = rng.normal(size=(2, 3, 7)), rng.normal(size=(2, 3)) * 3 + shift
+    return [(A0, np.full((2, 6), -0.3), np.full((2, 6), 0.3)), (A1, b1, b1)]
+
+
+@pytest.mark.parametrize("backend", ["proxsuite", "daqp"])
+def test_forget_cold_starts_only_the_named_elements(backend):
+    """forget([1]): element 1 solves as a fresh solver would, element 0 keeps its warm start."""
+    def iterations(sol) -> list[int]:
+        return [int(sum(info.iterations[b] for info in sol.info)) for b in range(2)]
+
+    warm = CascadeSolver(backend)
+    warm.solve(_forget_problem(0.0))
+    w = warm.solve(_forget_problem(0.05))
+    c = CascadeSolver(backend).solve(_forget_problem(0.05))
+    part = CascadeSolver(backend)
+    part.solve(_forget_problem(0.0))
+    part.forget([1])
+    p = part.solve(_forget_problem(0.05))
+    torch.testing.assert_close(p.qdot, c.qdot, atol=1e-8, rtol=0)
+    if backend == "proxsuite":   # ProxQP's iterations tell a warm start from a cold one
+        assert iterations(w)[1] != iterations(c)[1]
+        assert iterations(p) == [iterations(w)[0], iterations(c)[1]]
