@@ -25,6 +25,7 @@ from .errors import (
     SolverError,
     StessError,
     UnknownLinkError,
+    UrdfError,
 )
 from .geometry import Box, Cylinder, Line, Plane, Point, Sphere, axis_rotation
 from .hierarchy import CascadeSolution, CascadeSolver, HierarchyStep, Level, TaskHierarchy, solve_cascade
@@ -67,7 +68,7 @@ __version__ = "0.1.0"
 __all__ = [
     # errors
     "StessError", "InputError", "ConfigError", "CheckpointError", "SolverError", "SafetyViolation",
-    "UnknownLinkError", "JointLimitError",
+    "UnknownLinkError", "JointLimitError", "UrdfError",
     # robot and geometry
     "Robot", "Kinematics", "CollisionSphere", "Point", "Line", "Plane", "Sphere", "Cylinder", "Box", "axis_rotation",
     # tasks

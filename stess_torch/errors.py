@@ -11,7 +11,7 @@ import contextlib
 from collections.abc import Iterator
 
 __all__ = ["config_context", "StessError", "InputError", "ConfigError", "CheckpointError", "SolverError",
-           "SafetyViolation", "UnknownLinkError", "JointLimitError"]
+           "SafetyViolation", "UnknownLinkError", "JointLimitError", "UrdfError"]
 
 
 class StessError(Exception):
@@ -28,6 +28,10 @@ class ConfigError(InputError):
 
 class CheckpointError(InputError):
     """A run directory's file that cannot be read back (missing, from another config, damaged, unsafe)."""
+
+
+class UrdfError(InputError):
+    """A URDF file that cannot be read or parsed; the message names the file (and the element at fault)."""
 
 
 class SafetyViolation(StessError, RuntimeError):

@@ -12,14 +12,13 @@ import copy
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import pytorch_kinematics as pk
 import torch
 
 from ..errors import InputError
 from .spheres import FitOptions, fit_link, has_fittable_geometry
-from .urdf import UrdfJoint, joint_transform
+from .urdf import UrdfFile, UrdfJoint, joint_transform
 
 __all__ = ["SphereSpec", "CollisionSphere", "host_is_moved", "moved_link_spheres", "static_link_spheres",
            "chain_spheres"]
@@ -49,23 +48,23 @@ def host_is_moved(link: str, chain: pk.SerialChain, joints: Mapping[str, UrdfJoi
     return False
 
 
-def moved_link_spheres(path: Path, text: str, chain: pk.SerialChain, joints: Mapping[str, UrdfJoint],
-                    opts: FitOptions) -> dict[str, list]:
+def moved_link_spheres(urdf: UrdfFile, chain: pk.SerialChain, joints: Mapping[str, UrdfJoint],
+                       opts: FitOptions) -> dict[str, list]:
     """Fitted spheres of every link a chain joint moves, in the link's own frame (moved later)."""
     out = {}
-    for link in ET.fromstring(text).findall("link"):
+    for link in urdf.links():
         name = link.get("name")
         if has_fittable_geometry(link) and host_is_moved(name, chain, joints):
-            out[name] = fit_link(path, link, opts)
+            out[name] = fit_link(urdf.path, link, opts, package_dirs=urdf.package_dirs)
     return out
 
 
-def static_link_spheres(path: Path, text: str, chain: pk.SerialChain, joints: Mapping[str, UrdfJoint],
-                    opts: FitOptions) -> dict[str, list]:
+def static_link_spheres(urdf: UrdfFile, chain: pk.SerialChain, joints: Mapping[str, UrdfJoint],
+                        opts: FitOptions) -> dict[str, list]:
     """Spheres on the links no chain joint moves: fitted to their collision geometry, or to their visual
     geometry where they have none (YuMi's body is drawn, not collided: it still blocks the arm)."""
     out = {}
-    for link in ET.fromstring(text).findall("link"):
+    for link in urdf.links():
         name = link.get("name")
         if host_is_moved(name, chain, joints):
             continue
@@ -79,7 +78,7 @@ def static_link_spheres(path: Path, text: str, chain: pk.SerialChain, joints: Ma
         given = [(tuple(float(v) for v in (c.find("origin").get("xyz", "0 0 0") if c.find("origin") is not None
                                            else "0 0 0").split()), float(c.find("geometry/sphere").get("radius")))
                  for c in link.findall("collision") if c.find("geometry/sphere") is not None]
-        fitted = fit_link(path, link, opts) if has_fittable_geometry(link) else []
+        fitted = fit_link(urdf.path, link, opts, package_dirs=urdf.package_dirs) if has_fittable_geometry(link) else []
         if given or fitted:
             out[name] = given + fitted
     return out

@@ -16,7 +16,6 @@ World frame = the chain's root frame (the URDF root unless ``base_link`` is give
 from __future__ import annotations
 
 import copy
-import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -36,7 +35,7 @@ from .kinematics import (
 from .kinematics.compiled_chain import load_extension as _chain_extension
 from .known import KNOWN_ROBOTS
 from .spheres import FitOptions
-from .urdf import build_chain_quietly, parse_urdf, use_exact_offsets
+from .urdf import build_chain_quietly, parse_urdf, read_urdf, use_exact_offsets
 
 __all__ = ["CollisionSphere", "Robot"]
 
@@ -52,8 +51,14 @@ class Robot:
                  tcp_offset: torch.Tensor, q_lower: torch.Tensor, q_upper: torch.Tensor,
                  qd_max: torch.Tensor, q_home: torch.Tensor, collision_spheres: list[CollisionSphere],
                  off_chain_joint_positions: Mapping[str, float] | None = None,
-                 static_spheres: list[CollisionSphere] | None = None, sphere_fit: FitOptions | None = None) -> None:
+                 static_spheres: list[CollisionSphere] | None = None, sphere_fit: FitOptions | None = None,
+                 home_given: bool = True, package_dirs: Sequence[str | Path] = ()) -> None:
         self.name = name
+        # False: q_home is only the middle of the limits, nobody chose it; an experiment may then choose
+        # its own start (experiments/start.py), and scene.json records no q_home to rebuild.
+        self.home_given = bool(home_given)
+        # Where the URDF's package:// URIs were looked up (read_urdf): a rebuild needs them too.
+        self.package_dirs: tuple[Path, ...] = tuple(Path(d) for d in package_dirs)
         # The options the spheres were fitted with (None: given, not fitted): scene.json records them
         # so that a replay of a robot built from any URDF fits the same spheres.
         self.sphere_fit = sphere_fit
@@ -107,7 +112,7 @@ class Robot:
                   name: str | None = None, q_home: Sequence[float] | torch.Tensor | None = None,
                   collision_spheres: SphereSpec | None = None,
                   off_chain_joint_positions: Mapping[str, float] | None = None,
-                  sphere_fit: FitOptions | None = None,
+                  sphere_fit: FitOptions | None = None, package_dirs: Sequence[str | Path] = (),
                   dtype: torch.dtype = torch.float64, device: str | torch.device | None = None) -> Robot:
         """The serial chain ``base_link`` (default: URDF root) -> ``end_link`` of a URDF.
 
@@ -120,13 +125,15 @@ class Robot:
         radius), ...]}`` or a list of :class:`CollisionSphere`, which is used instead.
         Spheres on links off the chain are carried onto their nearest chain ancestor,
         with the off-chain joints at ``off_chain_joint_positions`` (default 0).
-        ``q_home`` defaults to the middle of the joint limits.
+        ``q_home`` defaults to the middle of the joint limits (``home_given`` False).
+        ``package_dirs``: folders to find ``package://`` mesh URIs in (``urdf.read_urdf``).
+        A file that cannot be parsed is a ``UrdfError`` naming it.
         """
         path = Path(path).resolve()
         if not path.is_file():
             raise InputError(f"URDF not found: {path}")
-        text = path.read_text()
-        full = build_chain_quietly(text)
+        urdf = read_urdf(path, package_dirs)
+        full = build_chain_quietly(urdf)
         all_links = full.get_link_names()
         for arg, link in (("end_link", end_link), ("base_link", base_link)):
             if link is not None and link not in all_links:
@@ -142,7 +149,7 @@ class Robot:
             raise InputError(f"{path.name}: no movable joint between base link {base_link or root_link!r} and "
                              f"end link {end_link!r}: the chain has no degrees of freedom")
 
-        joints, urdf_spheres = parse_urdf(text)
+        joints, urdf_spheres = parse_urdf(urdf)
         use_exact_offsets(chain, joints)
         names = chain.get_joint_parameter_names()
         by_name = {j.name: j for j in joints.values()}
@@ -150,6 +157,7 @@ class Robot:
         upper = torch.tensor([by_name[n].upper for n in names], dtype=torch.float64)
         qd_max = torch.tensor([by_name[n].velocity for n in names], dtype=torch.float64)
 
+        home_given = q_home is not None
         if q_home is None:
             bounded = torch.isfinite(lower) & torch.isfinite(upper)
             q_home = torch.where(bounded, (lower + upper) / 2, torch.zeros_like(lower))
@@ -158,25 +166,26 @@ class Robot:
             raise InputError(f"q_home: expected shape ({len(names)},), got shape {tuple(q_home.shape)}")
         if ((q_home < lower) | (q_home > upper)).any():
             bad = [n for n, v, lo, hi in zip(names, q_home, lower, upper, strict=True) if not lo <= v <= hi]
-            raise InputError(f"q_home is outside the joint limits at {bad}")
+            raise InputError(f"q_home is outside the joint limits of {path.name} at {bad}")
 
         tcp = torch.as_tensor(tcp_offset, dtype=torch.float64)
         if tcp.shape != (3,):
             raise InputError(f"tcp_offset: expected shape (3,), got shape {tuple(tcp.shape)}")
 
-        static = chain_spheres(static_link_spheres(path, text, chain, joints, sphere_fit or FitOptions()),
+        static = chain_spheres(static_link_spheres(urdf, chain, joints, sphere_fit or FitOptions()),
                                 chain_links, joints, off_chain_joint_positions or {}, path.name)
         if collision_spheres is None:
-            fitted = moved_link_spheres(path, text, chain, joints, sphere_fit or FitOptions())
-            order = [lk.get("name") for lk in ET.fromstring(text).findall("link")]
+            fitted = moved_link_spheres(urdf, chain, joints, sphere_fit or FitOptions())
+            order = [lk.get("name") for lk in urdf.links()]
             collision_spheres = {lk: urdf_spheres.get(lk, []) + fitted.get(lk, []) for lk in order
                                  if urdf_spheres.get(lk) or fitted.get(lk)}
         spheres = chain_spheres(collision_spheres, chain_links, joints, off_chain_joint_positions or {}, path.name)
 
-        return cls(name=name or ET.fromstring(text).get("name") or path.stem, urdf_path=path, chain=chain,
+        return cls(name=name or urdf.name, urdf_path=path, chain=chain,
                    ee_link=end_link, tcp_offset=tcp, q_lower=lower, q_upper=upper, qd_max=qd_max,
                    q_home=q_home, collision_spheres=spheres, off_chain_joint_positions=off_chain_joint_positions,
-                   static_spheres=static, sphere_fit=sphere_fit or FitOptions())
+                   static_spheres=static, sphere_fit=sphere_fit or FitOptions(), home_given=home_given,
+                   package_dirs=urdf.package_dirs)
 
     @classmethod
     def load(cls, name: str, dtype: torch.dtype = torch.float64, device: str | torch.device | None = None) -> Robot:
@@ -197,7 +206,8 @@ class Robot:
                        tcp_offset=self.tcp_offset, q_lower=self.q_lower, q_upper=self.q_upper,
                        qd_max=self.qd_max, q_home=self.q_home, collision_spheres=self.collision_spheres,
                        off_chain_joint_positions=self.off_chain_joint_positions,
-                       static_spheres=self.static_spheres, sphere_fit=self.sphere_fit)
+                       static_spheres=self.static_spheres, sphere_fit=self.sphere_fit,
+                       home_given=self.home_given, package_dirs=self.package_dirs)
         return copied.use_kinematics(*self._kinematics_args())
 
     def _kinematics_args(self) -> tuple[str, int, bool]:

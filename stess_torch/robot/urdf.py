@@ -1,22 +1,121 @@
-"""URDF reading the robot model needs beyond pytorch-kinematics: joints with their exact offsets, quietly.
+"""URDF reading: one reader for every caller, the joints with their exact offsets, the chain quietly.
 
-pytorch-kinematics builds the chain; we keep our own parse of the joints (type,
-origin, axis, limits, velocity) because the chain rounds the origins and drops
-what the limits and the off-chain joints (fingers) need.
+``read_urdf`` is the only place a URDF file is parsed. It reads bytes (so that an XML declaration
+with an encoding, what xacro writes, parses), drops the elements no kinematic chain uses
+(``<transmission>``, ``<gazebo>``: pytorch-kinematics' parser fails on some of their contents),
+and keeps the package folders that ``package://`` mesh URIs resolve in (``resolve_uri``).
+pytorch-kinematics builds the chain from the cleaned tree, re-serialized; we keep our own parse
+of the joints (type, origin, axis, limits, velocity) because the chain rounds the origins and
+drops what the limits and the off-chain joints (fingers) need.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import pytorch_kinematics as pk
 import torch
 
-__all__ = ["UrdfJoint", "parse_urdf", "build_chain_quietly", "use_exact_offsets", "joint_transform"]
+from ..errors import UrdfError
+
+__all__ = ["UrdfFile", "UrdfJoint", "read_urdf", "resolve_uri", "parse_urdf", "build_chain_quietly",
+           "use_exact_offsets", "joint_transform"]
+
+# Elements that describe actuators and a simulator's plugins, never the chain or its geometry.
+_UNUSED_TAGS = ("transmission", "gazebo")
+
+
+@dataclass(frozen=True, eq=False)
+class UrdfFile:
+    """A parsed URDF: its absolute ``path``, the cleaned tree (``root``, a ``<robot>``; do not modify it)
+    and the folders its ``package://`` URIs may name (``package_dirs``)."""
+
+    path: Path
+    root: ET.Element
+    package_dirs: tuple[Path, ...] = field(default=())
+
+    @property
+    def name(self) -> str:
+        """The robot's own name (``<robot name=...>``), else the file's stem."""
+        return self.root.get("name") or self.path.stem
+
+    @property
+    def text(self) -> str:
+        """The cleaned tree as a string: what pytorch-kinematics is given."""
+        return ET.tostring(self.root, encoding="unicode")
+
+    def links(self) -> list[ET.Element]:
+        return self.root.findall("link")
+
+    def resolve(self, filename: str) -> Path | None:
+        """A mesh filename of this URDF as a file (see :func:`resolve_uri`), or None."""
+        return resolve_uri(filename, self.path, self.package_dirs)
+
+
+def read_urdf(path: str | Path, package_dirs: Sequence[str | Path] = ()) -> UrdfFile:
+    """Parse the URDF at ``path`` from its bytes; a :class:`UrdfError` naming the file when it cannot.
+
+    ``package_dirs``: folders ``package://PKG/...`` URIs are looked up in first (a folder named PKG,
+    or one holding a folder PKG), before the URDF's ancestors and ``ROS_PACKAGE_PATH``.
+    """
+    path = Path(path).resolve()
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise UrdfError(f"cannot read URDF {path}: {e.strerror or e}") from None
+    try:
+        root = ET.fromstring(data)
+    except ET.ParseError as e:
+        raise UrdfError(f"{path}: not well-formed XML: {e}") from None
+    if root.tag != "robot":
+        raise UrdfError(f"{path}: the root element is <{root.tag}>, a URDF's is <robot>")
+    for tag in _UNUSED_TAGS:
+        for el in root.findall(tag):
+            root.remove(el)
+    return UrdfFile(path, root, tuple(Path(d).expanduser().resolve() for d in package_dirs))
+
+
+def resolve_uri(filename: str, urdf_path: Path, package_dirs: Sequence[Path] = ()) -> Path | None:
+    """A URDF mesh filename (``package://PKG/rest``, ``file://...``, relative or absolute) as a file, or None.
+
+    ``package://PKG/rest`` is looked up, in this order: in ``package_dirs`` (a folder named PKG, or one
+    holding PKG); beside the URDF and in its ancestors (PKG/rest there, or rest: the URDF inside
+    PKG); in the folders of ``ROS_PACKAGE_PATH`` as in ``package_dirs``.
+    """
+    if filename.startswith("file://"):
+        p = Path(filename[len("file://"):])
+        return p if p.is_file() else None
+    base = Path(urdf_path).parent
+    if not filename.startswith("package://"):
+        p = Path(filename) if Path(filename).is_absolute() else base / filename
+        return p if p.is_file() else None
+    rest = Path(filename[len("package://"):])
+    if not rest.parts:
+        return None
+    package, inner = rest.parts[0], Path(*rest.parts[1:]) if len(rest.parts) > 1 else Path()
+
+    def in_roots(roots: Sequence[Path]) -> Path | None:
+        for root in roots:
+            for p in ([root / inner] if root.name == package else []) + [root / rest]:
+                if p.is_file():
+                    return p
+        return None
+
+    found = in_roots(package_dirs)
+    if found is not None:
+        return found
+    tails = [rest] + ([inner] if len(rest.parts) > 1 else [])
+    for d in [base, *base.parents]:
+        for tail in tails:
+            if (d / tail).is_file():
+                return d / tail
+    return in_roots([Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p])
 
 
 @dataclass(frozen=True)
@@ -37,24 +136,53 @@ def _floats(text: str | None, default: Sequence[float]) -> tuple[float, ...]:
     return tuple(float(v) for v in text.split()) if text else tuple(default)
 
 
-def parse_urdf(text: str) -> tuple[dict[str, UrdfJoint], dict[str, list[tuple[tuple[float, ...], float]]]]:
-    """Joints by child link name, and the sphere collisions of every link."""
-    root = ET.fromstring(text)
+def _element(el: ET.Element) -> str:
+    return f"<{el.tag}" + (f" name={el.get('name')!r}>" if el.get("name") is not None else ">")
+
+
+def _link_of(el: ET.Element, tag: str) -> str:
+    sub = el.find(tag)
+    link = sub.get("link") if sub is not None else None
+    if not link:
+        raise ValueError(f"no <{tag} link=...>")
+    return link
+
+
+def parse_urdf(urdf: UrdfFile | str) -> tuple[dict[str, UrdfJoint], dict[str, list[tuple[tuple[float, ...], float]]]]:
+    """Joints by child link name, and the sphere collisions of every link.
+
+    A malformed joint or sphere, or a joint whose lower limit exceeds its upper one, is a
+    :class:`UrdfError` naming the file and the element.
+    """
+    if isinstance(urdf, str):
+        try:
+            root, where = ET.fromstring(urdf.encode()), "URDF"
+        except ET.ParseError as e:
+            raise UrdfError(f"URDF: not well-formed XML: {e}") from None
+    else:
+        root, where = urdf.root, str(urdf.path)
     joints: dict[str, UrdfJoint] = {}
     for j in root.findall("joint"):
-        origin, axis, limit = j.find("origin"), j.find("axis"), j.find("limit")
-        jtype = j.get("type")
-        unbounded = jtype == "continuous" or limit is None
-        joints[j.find("child").get("link")] = UrdfJoint(
-            name=j.get("name"), type=jtype,
-            parent=j.find("parent").get("link"), child=j.find("child").get("link"),
-            xyz=_floats(origin.get("xyz") if origin is not None else None, (0, 0, 0)),
-            rpy=_floats(origin.get("rpy") if origin is not None else None, (0, 0, 0)),
-            axis=_floats(axis.get("xyz") if axis is not None else None, (1, 0, 0)),
-            lower=-math.inf if unbounded else float(limit.get("lower", 0.0)),
-            upper=math.inf if unbounded else float(limit.get("upper", 0.0)),
-            velocity=math.inf if limit is None or limit.get("velocity") is None else float(limit.get("velocity")),
-        )
+        try:
+            origin, axis, limit = j.find("origin"), j.find("axis"), j.find("limit")
+            jtype = j.get("type") or ""
+            unbounded = jtype == "continuous" or limit is None
+            joint = UrdfJoint(
+                name=j.get("name") or "", type=jtype, parent=_link_of(j, "parent"), child=_link_of(j, "child"),
+                xyz=_floats(origin.get("xyz") if origin is not None else None, (0, 0, 0)),
+                rpy=_floats(origin.get("rpy") if origin is not None else None, (0, 0, 0)),
+                axis=_floats(axis.get("xyz") if axis is not None else None, (1, 0, 0)),
+                lower=-math.inf if unbounded else float(limit.get("lower", 0.0)),
+                upper=math.inf if unbounded else float(limit.get("upper", 0.0)),
+                velocity=math.inf if limit is None or limit.get("velocity") is None else float(limit.get("velocity")),
+            )
+            if len(joint.xyz) != 3 or len(joint.rpy) != 3 or len(joint.axis) != 3:
+                raise ValueError("origin xyz/rpy and axis xyz need 3 numbers each")
+        except (ValueError, TypeError) as e:
+            raise UrdfError(f"{where}: malformed {_element(j)}: {e}") from None
+        if joint.lower > joint.upper:
+            raise UrdfError(f"{where}: joint {joint.name!r} has limit lower={joint.lower} > upper={joint.upper}")
+        joints[joint.child] = joint
     spheres: dict[str, list[tuple[tuple[float, ...], float]]] = {}
     for link in root.findall("link"):
         for col in link.findall("collision"):
@@ -62,27 +190,45 @@ def parse_urdf(text: str) -> tuple[dict[str, UrdfJoint], dict[str, list[tuple[tu
             if sphere is None:
                 continue
             origin = col.find("origin")
-            center = _floats(origin.get("xyz") if origin is not None else None, (0, 0, 0))
-            spheres.setdefault(link.get("name"), []).append((center, float(sphere.get("radius"))))
+            try:
+                center = _floats(origin.get("xyz") if origin is not None else None, (0, 0, 0))
+                radius = float(sphere.get("radius") or "nan")
+                if not radius > 0:
+                    raise ValueError(f"radius {sphere.get('radius')!r} is not a positive number")
+            except (ValueError, TypeError) as e:
+                raise UrdfError(f"{where}: malformed <sphere> collision of {_element(link)}: {e}") from None
+            spheres.setdefault(link.get("name") or "", []).append((center, radius))
     return joints, spheres
 
 
-def build_chain_quietly(text: str) -> pk.Chain:
-    """pk.build_chain_from_urdf, without its stderr notes on tags it does not model (material, contact)."""
+def build_chain_quietly(urdf: UrdfFile | str) -> pk.Chain:
+    """pk.build_chain_from_urdf, without its stderr notes on tags it does not model (material, contact).
+
+    Given a :class:`UrdfFile`, the chain is built from its cleaned tree and a failure of
+    pytorch-kinematics' parser is a :class:`UrdfError` naming the file.
+    """
+    text, where = (urdf, "URDF") if isinstance(urdf, str) else (urdf.text, str(urdf.path))
     try:
         from pytorch_kinematics.urdf_parser_py.xml_reflection import core
     except ImportError:  # another pytorch-kinematics layout: let it print
-        return pk.build_chain_from_urdf(text)
+        return _build_chain(text, where)
     notes: list[str] = []
     previous, core.on_error = core.on_error, notes.append
     try:
-        chain = pk.build_chain_from_urdf(text)
+        chain = _build_chain(text, where)
     finally:
         core.on_error = previous
     for note in notes:
         if not note.startswith("Unknown tag"):
-            warnings.warn(f"URDF parser: {note}", stacklevel=3)
+            warnings.warn(f"URDF parser: {where}: {note}", stacklevel=3)
     return chain
+
+
+def _build_chain(text: str, where: str) -> pk.Chain:
+    try:
+        return pk.build_chain_from_urdf(text)
+    except Exception as e:  # its parser raises whatever the bad value gives (ValueError, KeyError, AttributeError)
+        raise UrdfError(f"{where}: pytorch-kinematics cannot build a chain from it: {type(e).__name__}: {e}") from e
 
 
 def use_exact_offsets(chain: pk.SerialChain, joints: Mapping[str, UrdfJoint]) -> None:

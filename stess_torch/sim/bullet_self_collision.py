@@ -9,6 +9,7 @@ touch at home are left out of the count.
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from pathlib import Path
 
 import pybullet as pb
@@ -17,6 +18,7 @@ import torch
 from ..errors import InputError
 from ..geometry import matrix_to_quaternion
 from ..robot.spheres import resolve_mesh_path, urdf_origin
+from ..robot.urdf import read_urdf
 
 __all__ = ["exclude_adjacent", "add_drawn_parts", "visual_shape", "touching", "exclude"]
 
@@ -64,7 +66,8 @@ def add_drawn_parts(rid: int, cid: int, robot, urdf_path: str, margin: float) ->
     static = {s.link for s in getattr(robot, "static_spheres", [])}
     if not static:
         return []
-    links = {lk.get("name"): lk for lk in ET.parse(urdf_path).getroot().findall("link")}
+    urdf = read_urdf(urdf_path, getattr(robot, "package_dirs", ()))
+    links = {lk.get("name"): lk for lk in urdf.links()}
     drawn = {n for n in static if n in links and not links[n].findall("collision") and links[n].findall("visual")}
     if not drawn:
         return []
@@ -84,7 +87,7 @@ def add_drawn_parts(rid: int, cid: int, robot, urdf_path: str, margin: float) ->
         else:
             lp, lq = pb.getLinkState(rid, j, computeForwardKinematics=True, **kw)[4:6]
         for vis in links[name].findall("visual"):
-            col = visual_shape(vis, name, cid, urdf_path)
+            col = visual_shape(vis, name, cid, urdf_path, urdf.package_dirs)
             T = urdf_origin(vis)   # the URDF origin convention the sphere fit uses
             vp, vq = pb.multiplyTransforms(lp, lq, T[:3, 3].tolist(),
                                            matrix_to_quaternion(torch.as_tensor(T[:3, :3])))
@@ -103,7 +106,7 @@ def add_drawn_parts(rid: int, cid: int, robot, urdf_path: str, margin: float) ->
     return bodies
 
 
-def visual_shape(vis: ET.Element, link: str, cid: int, urdf_path: str) -> int:
+def visual_shape(vis: ET.Element, link: str, cid: int, urdf_path: str, package_dirs: Sequence[Path] = ()) -> int:
     """A collision shape of one ``<visual>`` element's geometry (box, sphere, cylinder or mesh)."""
     kw = {"physicsClientId": cid}
     geo = vis.find("geometry")
@@ -119,7 +122,7 @@ def visual_shape(vis: ET.Element, link: str, cid: int, urdf_path: str) -> int:
         return pb.createCollisionShape(pb.GEOM_CYLINDER, radius=float(kind.get("radius")),
                                        height=float(kind.get("length")), **kw)
     if kind.tag == "mesh":
-        f = resolve_mesh_path(kind.get("filename", ""), Path(urdf_path))
+        f = resolve_mesh_path(kind.get("filename", ""), Path(urdf_path), package_dirs)
         if f is None:
             raise InputError(f"{Path(urdf_path).name}: link {link!r}: visual mesh "
                              f"{kind.get('filename')!r} not found")

@@ -17,8 +17,8 @@ import viser.transforms as vtf
 
 from ..geometry import Box, Cylinder, Plane, Sphere, quaternion_to_matrix
 from ..robot import Robot
+from ..robot.urdf import UrdfFile, UrdfJoint, joint_transform, parse_urdf, read_urdf
 from ..sim.scene import Scene
-from ..robot.urdf import UrdfJoint, joint_transform, parse_urdf
 
 if TYPE_CHECKING:   # annotations only
     import trimesh
@@ -95,9 +95,9 @@ def _origin(el: ET.Element | None) -> np.ndarray:
     return joint_transform(UrdfJoint("", "fixed", "", "", xyz, rpy, (1, 0, 0), 0, 0, 0), 0.0).numpy()
 
 
-def _urdf_visuals(path: Path) -> dict[str, list[_Visual]]:
-    """link name -> its <visual> elements (primitives, or meshes resolved next to the URDF)."""
-    root = ET.fromstring(Path(path).read_text())
+def _urdf_visuals(urdf: UrdfFile) -> dict[str, list[_Visual]]:
+    """link name -> its <visual> elements (primitives, or meshes as the URDF's URIs resolve)."""
+    root = urdf.root
     colours: dict[str, tuple[float, ...]] = {}
     for m in root.findall("material"):
         c = m.find("color")
@@ -125,9 +125,12 @@ def _urdf_visuals(path: Path) -> dict[str, list[_Visual]]:
                 params = {"radius": float(g.attrib["radius"])}
             elif g.tag == "mesh":
                 name = g.get("filename", "")
-                rel = name.split("://", 1)[1] if "://" in name else name
+                file = urdf.resolve(name)
+                if file is None:
+                    logging.getLogger(__name__).warning("%s: visual mesh %r not found", urdf.path.name, name)
+                    continue
                 scale = tuple(float(v) for v in g.get("scale", "1 1 1").split())
-                params = {"file": Path(path).parent / rel, "scale": scale}
+                params = {"file": file, "scale": scale}
             else:
                 continue
             out.setdefault(link.get("name", ""), []).append(
@@ -241,9 +244,10 @@ class WorldView:
 
     def _draw_robot(self) -> None:
         robot, s = self.robot, self.server.scene
-        joints, _ = parse_urdf(robot.urdf_path.read_text())
+        urdf = read_urdf(robot.urdf_path, getattr(robot, "package_dirs", ()))
+        joints, _ = parse_urdf(urdf)
         chain = set(robot.link_names)
-        visuals = _urdf_visuals(robot.urdf_path)
+        visuals = _urdf_visuals(urdf)
         for link, items in visuals.items():
             host, T = link, np.eye(4)
             while host not in chain:   # off the chain (fingers): fixed to a chain ancestor at the held joint value

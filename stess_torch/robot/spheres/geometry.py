@@ -9,14 +9,17 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ...errors import InputError
+from ..urdf import resolve_uri
 
-__all__ = ["ELEMENT_POINTS", "LinkGeometry", "Spheres", "link_geometry", "resolve_mesh_path", "urdf_origin"]
+__all__ = ["ELEMENT_POINTS", "LinkGeometry", "Spheres", "link_geometry", "resolve_mesh_path", "mesh_not_found",
+           "urdf_origin"]
 
 ELEMENT_POINTS = 6   # points per element (shorter elements repeat their last point)
 
@@ -53,23 +56,17 @@ def urdf_origin(col: ET.Element) -> np.ndarray:
     return T
 
 
-def resolve_mesh_path(filename: str, urdf_path: Path) -> Path | None:
-    """A URDF mesh filename (``package://pkg/...``, ``file://...``, relative or absolute) as a file, or None."""
-    if filename.startswith("file://"):
-        p = Path(filename[len("file://"):])
-        return p if p.is_file() else None
-    base = urdf_path.parent
-    if not filename.startswith("package://"):
-        p = Path(filename) if Path(filename).is_absolute() else base / filename
-        return p if p.is_file() else None
-    rest = Path(filename[len("package://"):])
-    # no ROS package path here: look beside the URDF and in its ancestors, with and without the package name
-    tails = [rest] + ([Path(*rest.parts[1:])] if len(rest.parts) > 1 else [])
-    for d in [base, *base.parents]:
-        for tail in tails:
-            if (d / tail).is_file():
-                return d / tail
-    return None
+def resolve_mesh_path(filename: str, urdf_path: Path, package_dirs: Sequence[Path] = ()) -> Path | None:
+    """A URDF mesh filename (``package://pkg/...``, ``file://...``, relative or absolute) as a file, or None
+    (``robot.urdf.resolve_uri``)."""
+    return resolve_uri(filename, urdf_path, package_dirs)
+
+
+def mesh_not_found(where: str, filename: str, urdf_path: Path) -> InputError:
+    """The error for a mesh URI that resolves to no file: where it was looked for, and the keys that add places."""
+    how = (" (beside the URDF and in its ancestors, robot.package_dirs / package_dirs=, ROS_PACKAGE_PATH)"
+           if filename.startswith("package://") else f" (looked beside {urdf_path})")
+    return InputError(f"{where}: collision mesh {filename!r} not found{how}")
 
 
 def _triangles_to_elements(tri: np.ndarray, max_edge: float) -> np.ndarray:
@@ -128,8 +125,10 @@ def _load_mesh(path: Path, where: str):
     return merged, hulls
 
 
-def link_geometry(urdf_path: Path, link: ET.Element, max_edge: float) -> LinkGeometry:
-    """The collision geometry of one ``<link>`` element as elements (link frame), spheres and meshes."""
+def link_geometry(urdf_path: Path, link: ET.Element, max_edge: float,
+                  package_dirs: Sequence[Path] = ()) -> LinkGeometry:
+    """The collision geometry of one ``<link>`` element as elements (link frame), spheres and meshes
+    (STL, OBJ, DAE: whatever trimesh reads)."""
     import trimesh
 
     urdf_path = Path(urdf_path)
@@ -147,9 +146,9 @@ def link_geometry(urdf_path: Path, link: ET.Element, max_edge: float) -> LinkGeo
             continue
         if kind.tag == "mesh":
             filename = kind.get("filename", "")
-            path = resolve_mesh_path(filename, urdf_path)
+            path = resolve_mesh_path(filename, urdf_path, package_dirs)
             if path is None:
-                raise InputError(f"{where}: collision mesh {filename!r} not found (looked beside {urdf_path})")
+                raise mesh_not_found(where, filename, urdf_path)
             mesh, piece_hulls = _load_mesh(path, where)
             S = np.diag([*_floats(kind.get("scale"), (1, 1, 1)), 1.0])
             mesh, piece_hulls = mesh.copy(), [h.copy() for h in piece_hulls]

@@ -10,12 +10,13 @@ import hashlib
 import json
 import os
 import xml.etree.ElementTree as ET
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from ...errors import InputError
+from ..urdf import read_urdf
 from .fit import FitOptions, fit_elements, fit_within
-from .geometry import Spheres, link_geometry, resolve_mesh_path, urdf_origin
+from .geometry import Spheres, link_geometry, mesh_not_found, resolve_mesh_path, urdf_origin
 
 __all__ = ["cache_dir", "fit_link", "fit_link_spheres", "fit_urdf_spheres", "has_fittable_geometry"]
 
@@ -38,42 +39,34 @@ def _cache_key(urdf_path: Path, link: ET.Element, files: list[Path], opts: FitOp
     return h.hexdigest()
 
 
-def _mesh_files(urdf_path: Path, link: ET.Element) -> list[Path]:
+def _mesh_files(urdf_path: Path, link: ET.Element, package_dirs: Sequence[Path]) -> list[Path]:
     out = []
     for m in link.findall("collision/geometry/mesh"):
-        p = resolve_mesh_path(m.get("filename", ""), urdf_path)
+        p = resolve_mesh_path(m.get("filename", ""), urdf_path, package_dirs)
         if p is None:
-            raise InputError(f"{urdf_path.name}: link {link.get('name')!r}: collision mesh "
-                             f"{m.get('filename')!r} not found (looked beside {urdf_path})")
+            raise mesh_not_found(f"{urdf_path.name}: link {link.get('name')!r}", m.get("filename", ""), urdf_path)
         out.append(p)
     return out
 
 
 def fit_link_spheres(urdf_path: str | Path, link_name: str, options: FitOptions | None = None, *,
-                     cache: bool = True) -> Spheres:
+                     cache: bool = True, package_dirs: Sequence[str | Path] = ()) -> Spheres:
     """Spheres ``[(center, radius), ...]`` in ``link_name``'s frame enclosing its collision surface.
 
     The URDF's ``<sphere>`` collisions come first, as they are; the fitted ones follow.
     A link with no collision geometry is an InputError naming it.
     """
-    urdf_path = Path(urdf_path).resolve()
-    link = _find_link(urdf_path, link_name)
+    urdf = read_urdf(urdf_path, package_dirs)
+    urdf_path = urdf.path
+    links = {lk.get("name"): lk for lk in urdf.links()}
+    if link_name not in links:
+        raise InputError(f"{urdf_path.name}: no link {link_name!r}; links: {sorted(n or '' for n in links)}")
+    link = links[link_name]
     if not link.findall("collision"):
         raise InputError(f"{urdf_path.name}: link {link_name!r} has no collision geometry to fit spheres to")
     given = [((*urdf_origin(c)[:3, 3].tolist(),), float(c.find("geometry/sphere").get("radius")))
              for c in link.findall("collision") if c.find("geometry/sphere") is not None]
-    return given + fit_link(urdf_path, link, options or FitOptions(), cache)
-
-
-def _find_link(urdf_path: Path, link_name: str) -> ET.Element:
-    try:
-        root = ET.parse(urdf_path).getroot()
-    except (OSError, ET.ParseError) as e:
-        raise InputError(f"cannot read URDF {urdf_path}: {e}") from e
-    links = {lk.get("name"): lk for lk in root.findall("link")}
-    if link_name not in links:
-        raise InputError(f"{urdf_path.name}: no link {link_name!r}; links: {sorted(links)}")
-    return links[link_name]
+    return given + fit_link(urdf_path, link, options or FitOptions(), cache, urdf.package_dirs)
 
 
 def has_fittable_geometry(link: ET.Element) -> bool:
@@ -81,19 +74,20 @@ def has_fittable_geometry(link: ET.Element) -> bool:
     return any(c.find("geometry/sphere") is None for c in link.findall("collision"))
 
 
-def fit_link(urdf_path: Path, link: ET.Element, opts: FitOptions, cache: bool = True) -> Spheres:
+def fit_link(urdf_path: Path, link: ET.Element, opts: FitOptions, cache: bool = True,
+             package_dirs: Sequence[Path] = ()) -> Spheres:
     """The fitted spheres of one ``<link>`` element's non-sphere collision geometry (cached)."""
     if not has_fittable_geometry(link):
         return []
     path = None
     if cache:
-        key = _cache_key(urdf_path, link, _mesh_files(urdf_path, link), opts)
+        key = _cache_key(urdf_path, link, _mesh_files(urdf_path, link, package_dirs), opts)
         path = cache_dir() / "spheres" / f"{key}.json"
         try:
             return [(tuple(c), float(r)) for c, r in json.loads(path.read_text())]
         except (OSError, ValueError, TypeError):
             pass                             # no entry yet (or a damaged one): fit again
-    geo = link_geometry(urdf_path, link, opts.max_edge)
+    geo = link_geometry(urdf_path, link, opts.max_edge, package_dirs)
     if opts.max_excess is None:
         centers, radii = fit_elements(geo.elements, int(opts.spheres_per_link))
     else:
@@ -113,11 +107,12 @@ def fit_link(urdf_path: Path, link: ET.Element, opts: FitOptions, cache: bool = 
 
 
 def fit_urdf_spheres(urdf_path: str | Path, links: Iterable[str] | None = None,
-                     options: FitOptions | None = None, *, cache: bool = True) -> dict[str, Spheres]:
+                     options: FitOptions | None = None, *, cache: bool = True,
+                     package_dirs: Sequence[str | Path] = ()) -> dict[str, Spheres]:
     """``{link: spheres}`` for every link of the URDF (or those in ``links``) that has collision geometry."""
-    urdf_path = Path(urdf_path).resolve()
-    root = ET.parse(urdf_path).getroot()
+    urdf = read_urdf(urdf_path, package_dirs)
     opts = options or FitOptions()
     wanted = None if links is None else set(links)
-    return {lk.get("name"): fit_link_spheres(urdf_path, lk.get("name"), opts, cache=cache)
-            for lk in root.findall("link") if lk.findall("collision") and (wanted is None or lk.get("name") in wanted)}
+    return {lk.get("name"): fit_link_spheres(urdf.path, lk.get("name"), opts, cache=cache,
+                                             package_dirs=urdf.package_dirs)
+            for lk in urdf.links() if lk.findall("collision") and (wanted is None or lk.get("name") in wanted)}
