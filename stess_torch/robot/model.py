@@ -133,6 +133,7 @@ class Robot:
         if not path.is_file():
             raise InputError(f"URDF not found: {path}")
         urdf = read_urdf(path, package_dirs)
+        joints, urdf_spheres = parse_urdf(urdf)   # first: its errors name the joint, pytorch-kinematics' do not
         full = build_chain_quietly(urdf)
         all_links = full.get_link_names()
         for arg, link in (("end_link", end_link), ("base_link", base_link)):
@@ -149,7 +150,6 @@ class Robot:
             raise InputError(f"{path.name}: no movable joint between base link {base_link or root_link!r} and "
                              f"end link {end_link!r}: the chain has no degrees of freedom")
 
-        joints, urdf_spheres = parse_urdf(urdf)
         use_exact_offsets(chain, joints)
         names = chain.get_joint_parameter_names()
         by_name = {j.name: j for j in joints.values()}

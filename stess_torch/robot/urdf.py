@@ -124,9 +124,9 @@ class UrdfJoint:
     type: str
     parent: str
     child: str
-    xyz: tuple[float, float, float]
-    rpy: tuple[float, float, float]
-    axis: tuple[float, float, float]
+    xyz: tuple[float, ...]    # 3 numbers each (parse_urdf checks)
+    rpy: tuple[float, ...]
+    axis: tuple[float, ...]
     lower: float
     upper: float
     velocity: float
@@ -172,9 +172,9 @@ def parse_urdf(urdf: UrdfFile | str) -> tuple[dict[str, UrdfJoint], dict[str, li
                 xyz=_floats(origin.get("xyz") if origin is not None else None, (0, 0, 0)),
                 rpy=_floats(origin.get("rpy") if origin is not None else None, (0, 0, 0)),
                 axis=_floats(axis.get("xyz") if axis is not None else None, (1, 0, 0)),
-                lower=-math.inf if unbounded else float(limit.get("lower", 0.0)),
-                upper=math.inf if unbounded else float(limit.get("upper", 0.0)),
-                velocity=math.inf if limit is None or limit.get("velocity") is None else float(limit.get("velocity")),
+                lower=-math.inf if unbounded or limit is None else float(limit.get("lower", 0.0)),
+                upper=math.inf if unbounded or limit is None else float(limit.get("upper", 0.0)),
+                velocity=math.inf if limit is None else float(limit.get("velocity") or "inf"),
             )
             if len(joint.xyz) != 3 or len(joint.rpy) != 3 or len(joint.axis) != 3:
                 raise ValueError("origin xyz/rpy and axis xyz need 3 numbers each")

@@ -45,7 +45,7 @@ def make_robot(rc) -> Robot:
             return Robot.from_urdf(rc.urdf, str(ee or rc.end_link), rc.get("base_link"),
                                    tuple(rc.get("tcp_offset") or (0, 0, 0)), name=Path(str(rc.urdf)).stem,
                                    q_home=None if rc.get("q_home") is None else list(rc.q_home),
-                                   sphere_fit=fit)
+                                   sphere_fit=fit, package_dirs=[str(d) for d in rc.get("package_dirs") or ()])
     if ee is None or rc.name not in KNOWN_ROBOTS:
         return Robot.load(rc.name)   # an unknown name raises, listing the known robots
     spec = KNOWN_ROBOTS[rc.name]
