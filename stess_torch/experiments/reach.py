@@ -28,6 +28,7 @@ from ..tasks.dynamics import FirstOrder
 from .reward import reach_rewards, returns
 from .rollout import RolloutBatch
 from .specs import BoxSpec, ReachSpec
+from .start import choose_start, reference_arm
 
 MOVE = "move"  # name of the policy-driven task in every reach hierarchy
 
@@ -70,8 +71,15 @@ def build_reach(spec: ReachSpec | Mapping, robot, solver="proxsuite", damping: f
     """
     if not isinstance(spec, ReachSpec):
         spec = ReachSpec.from_config(spec)
-    spec = place_for_robot(spec, robot)
-    q0 = robot.q_home.clone() if spec.start_q is None else _tensor(spec.start_q, "start_q", robot.n_dof)
+    # An arm without a q_home of its own (robot=urdf) gets a start chosen for this experiment (start.py);
+    # every other arm starts at its q_home, as before.
+    chosen = spec.start_q is None and not getattr(robot, "home_given", True)
+    start = choose_start(spec, robot, place_for_robot) if chosen else None
+    spec = place_for_robot(spec, robot, start)
+    if start is not None:
+        q0 = start
+    else:
+        q0 = robot.q_home.clone() if spec.start_q is None else _tensor(spec.start_q, "start_q", robot.n_dof)
     target = _tensor(spec.target, "target", 3)
     p0 = robot.kinematics(q0.unsqueeze(0)).ee_position()[0]
     check_reachable(robot, target, "exp.target")
@@ -150,11 +158,12 @@ def reach_score(setup: ReachSetup, exp: Mapping, batch: RolloutBatch) -> tuple[t
     Q, R = returns(r, rw.returns)
     return d, Q, R, d < float(exp.converge_tol)
 
-def place_for_robot(spec: ReachSpec, robot) -> ReachSpec:
+def place_for_robot(spec: ReachSpec, robot, start: torch.Tensor | None = None) -> ReachSpec:
     """The spec's geometry moved from ``spec.geometry_robot`` (the arm it was written for) onto ``robot``.
 
     A point p becomes p0' + s·(p − p0): p0, p0' the two arms' end-effector at their
-    start (``start_q``, else ``q_home``), s the ratio of their reaches (``Robot.reach``).
+    start (the reference's ``q_home``; ``robot``'s ``start``, else its ``q_home``), s the ratio of their
+    reaches (``Robot.reach``).
     Only a shift and a scale: the plate keeps its yaw and the kernel box stays an
     axis-aligned box, so the search grid is the same grid, scaled. The plate's
     thickness is not scaled. For the arm the geometry was written for the spec is
@@ -163,16 +172,18 @@ def place_for_robot(spec: ReachSpec, robot) -> ReachSpec:
     ref_name = spec.geometry_robot
     if ref_name is None or ref_name == robot.name:
         return spec
-    from ..robot import KNOWN_ROBOTS, Robot  # lazily: only a moved experiment loads the reference arm
+    from ..robot import KNOWN_ROBOTS  # lazily: only a moved experiment loads the reference arm
 
     if ref_name not in KNOWN_ROBOTS:
         raise ConfigError(f"exp.geometry_robot={ref_name!r} is not a known robot {sorted(KNOWN_ROBOTS)}")
     if spec.start_q is not None:
-        raise ConfigError(f"exp.start_q is in {ref_name!r}'s joints; for robot {robot.name!r} set it to null "
-                          "(its q_home) or set exp.geometry_robot=null and give absolute geometry")
-    ref = Robot.load(ref_name)
+        raise ConfigError(f"exp.start_q is in {ref_name!r}'s joints; for robot {robot.name!r} set it to null and "
+                          "give the robot's own start as robot.q_home=[...] (robot=urdf without one: chosen for "
+                          "you), or set exp.geometry_robot=null and give absolute geometry")
+    ref = reference_arm(ref_name)
     p_ref = ref.kinematics(ref.q_home.unsqueeze(0)).ee_position()[0]
-    p_new = robot.kinematics(robot.q_home.unsqueeze(0)).ee_position()[0]
+    q_new = robot.q_home if start is None else start
+    p_new = robot.kinematics(q_new.unsqueeze(0)).ee_position()[0]
     s = robot.reach()[1] / ref.reach()[1]
 
     def move(p):

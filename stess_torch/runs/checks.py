@@ -60,4 +60,4 @@ def check_start(setup, sim, robot) -> None:
     link = robot.collision_spheres[int(d.argmin())].link
     raise ConfigError(f"obstacle {name!r} overlaps the robot at the start configuration: link {link!r} is "
                       f"{-bad[name] * 1000:.1f} mm inside it; move the obstacle (exp.{name}) or the start "
-                      f"(exp.start_q)")
+                      f"(robot.q_home, or exp.start_q)")
