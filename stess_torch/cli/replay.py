@@ -33,13 +33,14 @@ from omegaconf import DictConfig, OmegaConf
 from PIL import Image
 
 from stess_torch.errors import InputError, StessError
-from stess_torch.runs.checkpoint import load_run_file
-from stess_torch.runs.factories import make_policy, use_config_kinematics
 from stess_torch.experiments.reach import build_reach
 from stess_torch.experiments.rollout import ExploringCommand
 from stess_torch.robot import Robot
+from stess_torch.runs.checkpoint import load_run_file
+from stess_torch.runs.factories import make_policy, use_config_kinematics
 from stess_torch.sim import BulletSim
 from stess_torch.sim.scene import Scene
+from stess_torch.sim.scene_robot import check_config
 
 CAMERA = {"target": [0.4, -0.25, 0.25], "distance": 0.9, "yaw": 120, "pitch": -20}
 GRASP_CAMERA = {"target": [0.42, -0.16, 0.08], "distance": 0.6, "yaw": 0, "pitch": -28}
@@ -73,8 +74,7 @@ def replay_robot(cfg: DictConfig, scene: Scene | None) -> Robot:
     with the run's ``robot.kinematics`` options (the FK it ran on, to rounding the same, not bit for bit)."""
     if scene is None:
         return use_config_kinematics(Robot.load(cfg.robot.name), cfg.robot)
-    if scene.robot_name != cfg.robot.name:
-        raise InputError(f"scene.json is for robot {scene.robot_name!r}, the run's config for {cfg.robot.name!r}")
+    check_config(scene, cfg.robot)
     return use_config_kinematics(scene.load_robot(), cfg.robot)
 
 

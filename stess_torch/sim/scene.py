@@ -70,6 +70,10 @@ class Scene:
             :meth:`from_json` so that a replay can rebuild it (:meth:`load_robot`) and
             check its column order. None where an older scene.json has no such key
             (q_home and sphere_fit are recorded for robots that are not built in only).
+        built_in: False when scene.json says the robot is not the built-in one of its name
+            (``robot=urdf`` on a built-in robot's file); package_dirs: where its URDF's
+            ``package://`` URIs were found; urdf_sha256: the URDF file's SHA-256 when it ran, so a
+            replay can tell an edited file from the one the run used.
     """
 
     robot_name: str
@@ -86,6 +90,9 @@ class Scene:
     off_chain_joint_positions: dict[str, float] | None = None
     q_home: list[float] | None = None
     sphere_fit: dict | None = None
+    built_in: bool | None = None
+    package_dirs: list[str] | None = None
+    urdf_sha256: str | None = None
 
     def __post_init__(self):
         if not isinstance(self.robot_name, str) or not self.robot_name:
@@ -210,6 +217,9 @@ class Scene:
             off_chain_joint_positions=rob.get("off_chain_joint_positions"),
             q_home=rob.get("q_home"),
             sphere_fit=rob.get("sphere_fit"),
+            built_in=rob.get("built_in"),
+            package_dirs=rob.get("package_dirs"),
+            urdf_sha256=rob.get("urdf_sha256"),
         )
 
     @classmethod

@@ -7,8 +7,9 @@ robot from what the file recorded and ``check_robot`` refuses another one.
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path, PurePosixPath
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import torch
 
@@ -30,8 +31,12 @@ class RecordedRobot(Protocol):
     off_chain_joint_positions: dict[str, float] | None
     q_home: list[float] | None
     sphere_fit: dict | None
+    built_in: bool | None
+    package_dirs: list[str] | None
+    urdf_sha256: str | None
 
-__all__ = ["RecordedRobot", "REPO_ROOT", "urdf_entry", "resolve_urdf", "off_chain_of", "rebuild_keys", "load_robot", "check_robot"]
+__all__ = ["RecordedRobot", "REPO_ROOT", "urdf_entry", "resolve_urdf", "file_sha256", "off_chain_of", "rebuild_keys",
+           "load_robot", "check_robot", "check_config"]
 
 # Older scene.json files stored URDF paths relative to the checkout (the folder above the package).
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -81,6 +86,11 @@ def resolve_urdf(entry: str | dict) -> Path:
     return path
 
 
+def file_sha256(path) -> str:
+    """The SHA-256 of a file's bytes (hex): what identifies a URDF beyond its path."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def off_chain_of(robot) -> dict[str, float]:
     """The off-chain joint values ``robot`` holds (a robot without the attribute: its built-in ones)."""
     pos = getattr(robot, "off_chain_joint_positions", None)
@@ -91,20 +101,39 @@ def off_chain_of(robot) -> dict[str, float]:
     return {str(k): float(v) for k, v in pos.items()}
 
 
-def rebuild_keys(robot) -> dict:
-    """What rebuilds a robot that is not built in exactly: its q_home and its sphere fit options
-    (a built-in robot brings its own)."""
-    from dataclasses import asdict
-
+def _is_built_in(robot) -> bool:
+    """Whether ``robot`` is the built-in robot of its name: its URDF and q_home (``robot=urdf`` on
+    pybullet_data's panda.urdf is named "panda" too, and has neither)."""
     from stess_torch.robot import KNOWN_ROBOTS
 
-    if getattr(robot, "name", None) in KNOWN_ROBOTS:
+    spec = KNOWN_ROBOTS.get(str(getattr(robot, "name", "")))
+    if spec is None:
+        return False
+    if not getattr(robot, "home_given", True) or getattr(robot, "package_dirs", None):
+        return False
+    same_file = Path(getattr(robot, "urdf_path", spec["urdf"]())).resolve() == Path(spec["urdf"]()).resolve()
+    q_home = getattr(robot, "q_home", None)
+    return same_file and (q_home is None or q_home.tolist() == torch.tensor(spec["q_home"], dtype=torch.float64)
+                          .tolist())
+
+
+def rebuild_keys(robot) -> dict:
+    """What rebuilds a robot that is not built in exactly: ``built_in: false``, its URDF's SHA-256, its
+    q_home (null: none was given, the experiment chooses the start again), its sphere fit options and
+    package folders (a built-in robot brings its own: none of these keys)."""
+    from dataclasses import asdict
+
+    if _is_built_in(robot):
         return {}
-    out = {}
+    out: dict = {"built_in": False}
+    if getattr(robot, "urdf_path", None) is not None and Path(robot.urdf_path).is_file():
+        out["urdf_sha256"] = file_sha256(robot.urdf_path)
     if getattr(robot, "q_home", None) is not None:
-        out["q_home"] = [float(v) for v in robot.q_home.tolist()]
+        out["q_home"] = [float(v) for v in robot.q_home.tolist()] if getattr(robot, "home_given", True) else None
     if getattr(robot, "sphere_fit", None) is not None:
         out["sphere_fit"] = asdict(robot.sphere_fit)
+    if getattr(robot, "package_dirs", ()):
+        out["package_dirs"] = [str(d) for d in robot.package_dirs]
     return out
 
 
@@ -118,12 +147,13 @@ def load_robot(scene: RecordedRobot, dtype: torch.dtype = torch.float64) -> Robo
     from stess_torch.robot import KNOWN_ROBOTS, Robot
     from stess_torch.robot.spheres import FitOptions
 
-    spec = KNOWN_ROBOTS.get(scene.robot_name)
+    spec = KNOWN_ROBOTS.get(scene.robot_name) if getattr(scene, "built_in", None) is not False else None
     if spec is None:
         if scene.urdf is None or scene.ee_link is None:
             raise InputError(f"scene.json: robot {scene.robot_name!r} is not built in "
                              f"({sorted(KNOWN_ROBOTS)}) and needs robot.urdf and robot.ee_link to be rebuilt")
-        urdf, extra = resolve_urdf(scene.urdf), {"q_home": scene.q_home}
+        urdf = resolve_urdf(scene.urdf)
+        extra: dict[str, Any] = {"q_home": scene.q_home, "package_dirs": getattr(scene, "package_dirs", None) or ()}
         if scene.sphere_fit is not None:
             try:
                 extra["sphere_fit"] = FitOptions(**scene.sphere_fit)
@@ -160,3 +190,32 @@ def check_robot(scene: RecordedRobot, robot: Robot) -> None:
         raise InputError(
             f"scene.json joint_names {list(scene.joint_names)} differ from robot.joint_names {list(robot.joint_names)}"
         )
+
+
+def check_config(scene: RecordedRobot, cfg_robot) -> None:
+    """Raise if the run's ``robot`` config is not the robot this scene recorded: the same name, or for
+    ``robot=urdf`` (the robot is named after its URDF, not "urdf") the same URDF file, unchanged since
+    the run where scene.json has its SHA-256, the same end link and TCP offset."""
+    urdf = cfg_robot.get("urdf") if hasattr(cfg_robot, "get") else None
+    if urdf is None:
+        if scene.robot_name != cfg_robot.name:
+            raise InputError(f"scene.json is for robot {scene.robot_name!r}, the run's config for {cfg_robot.name!r}")
+        return
+    if scene.urdf is None:
+        raise InputError(f"scene.json records no URDF; the run's config has robot.urdf={urdf!r}")
+    recorded, configured = resolve_urdf(scene.urdf).resolve(), Path(str(urdf)).resolve()
+    if recorded != configured:
+        raise InputError(f"scene.json is for the URDF {recorded}, the run's config for robot.urdf={configured}")
+    digest = getattr(scene, "urdf_sha256", None)
+    if digest is not None and file_sha256(recorded) != digest:
+        raise InputError(f"robot.urdf={recorded} has changed since the run (scene.json records SHA-256 "
+                         f"{digest[:12]}..., the file now {file_sha256(recorded)[:12]}...)")
+    end = cfg_robot.get("ee_link") or cfg_robot.get("end_link")
+    if end is not None and scene.ee_link is not None and str(end) != scene.ee_link:
+        raise InputError(f"scene.json's end link is {scene.ee_link!r}, the run's config's {str(end)!r} "
+                         "(robot.end_link / robot.ee_link)")
+    tcp = cfg_robot.get("tcp_offset")
+    tcp = None if tcp is None else [float(v) for v in tcp]
+    if tcp is not None and scene.tcp_offset is not None and tcp != [float(v) for v in scene.tcp_offset]:
+        raise InputError(f"scene.json's TCP offset is {list(scene.tcp_offset)}, the run's config's "
+                         f"robot.tcp_offset={tcp}")
