@@ -26,7 +26,8 @@ def arm_urdf(mesh_uri: str, *, declaration: bool = True, lower: float = -1.0, up
     head = '<?xml version="1.0" encoding="utf-8"?>\n' if declaration else ""
     return head + f"""<robot name="tiny">
   <link name="base"><collision><geometry><box size="0.1 0.1 0.1"/></geometry></collision></link>
-  <link name="arm"><collision><origin xyz="0 0 0.2"/><geometry><mesh filename="{mesh_uri}"/></geometry></collision></link>
+  <link name="arm"><collision><origin xyz="0 0 0.2"/><geometry><mesh filename="{mesh_uri}"/></geometry>
+    </collision></link>
   <joint name="j1" type="revolute"><parent link="base"/><child link="arm"/><axis xyz="0 0 1"/>
     <limit lower="{lower}" upper="{upper}" effort="1" velocity="1"/></joint>
   <transmission name="t1"><mechanicalReduction>reduction</mechanicalReduction></transmission>
@@ -243,3 +244,75 @@ def test_a_replay_refuses_another_or_an_edited_urdf(tmp_path):
     urdf.write_text(arm_urdf("cube.obj", upper=0.5))
     with pytest.raises(InputError, match="changed since the run"):
         replay_robot(cfg, scene)
+
+
+def box_dae(unit: float, primitive: str) -> str:
+    """A 10 x 4 x 2 box (in the file's units), its node moved 10 along x and turned 30 degrees about z."""
+    v = [(x, y, z) for x in (-5, 5) for y in (-2, 2) for z in (-1, 1)]
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    if primitive == "polylist":
+        prim = (f'<polylist count="6"><input semantic="VERTEX" source="#box-verts" offset="0"/>'
+                f'<vcount>{" ".join("4" for _ in quads)}</vcount><p>{" ".join(str(i) for q in quads for i in q)}</p>'
+                "</polylist>")
+    else:
+        tris = " ".join(str(i) for q in quads for i in (q[0], q[1], q[2], q[0], q[2], q[3]))
+        prim = (f'<triangles count="12"><input semantic="VERTEX" source="#box-verts" offset="0"/><p>{tris}</p>'
+                "</triangles>")
+    return f"""<?xml version="1.0" encoding="utf-8"?>
+<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
+ <asset><unit meter="{unit}"/><up_axis>Z_UP</up_axis></asset>
+ <library_geometries><geometry id="box-mesh"><mesh>
+  <source id="box-pos"><float_array id="box-arr" count="24">{" ".join(str(c) for p in v for c in p)}</float_array>
+   <technique_common><accessor source="#box-arr" count="8" stride="3">
+    <param name="X" type="float"/><param name="Y" type="float"/><param name="Z" type="float"/></accessor>
+   </technique_common></source>
+  <vertices id="box-verts"><input semantic="POSITION" source="#box-pos"/></vertices>
+  {prim}
+ </mesh></geometry></library_geometries>
+ <library_visual_scenes><visual_scene id="s"><node id="n"><translate>10 0 0</translate><rotate>0 0 1 30</rotate>
+  <instance_geometry url="#box-mesh"/></node></visual_scene></library_visual_scenes>
+ <scene><instance_visual_scene url="#s"/></scene>
+</COLLADA>
+"""
+
+
+@pytest.mark.parametrize("primitive", ["triangles", "polylist"])
+def test_a_collada_mesh_is_read_where_pybullet_collides_it(tmp_path, primitive):
+    """No pycollada needed; node transform and unit applied as PyBullet's URDF importer applies them."""
+    import numpy as np
+    import pybullet as pb
+
+    from stess_torch.robot.spheres.collada import read_collada
+
+    dae = tmp_path / "box.dae"
+    dae.write_text(box_dae(0.01, primitive))
+    ours = np.concatenate([t.reshape(-1, 3) for t in read_collada(dae)])
+    urdf = tmp_path / "box.urdf"
+    urdf.write_text('<robot name="r"><link name="a"><collision><geometry><mesh filename="box.dae"/></geometry>'
+                    '</collision></link></robot>')
+    cid = pb.connect(pb.DIRECT)
+    try:
+        body = pb.loadURDF(str(urdf), useFixedBase=True, physicsClientId=cid)
+        lo, hi = (np.array(v) for v in pb.getAABB(body, -1, physicsClientId=cid))
+    finally:
+        pb.disconnect(physicsClientId=cid)
+    # PyBullet's AABB is the hull's grown by its collision margin (2 mm here)
+    assert np.allclose(ours.min(0) - 0.002, lo, atol=2e-4) and np.allclose(ours.max(0) + 0.002, hi, atol=2e-4)
+    # and a URDF arm with that mesh behind package:// gets spheres fitted to it
+    write_package(tmp_path / "pkgs")
+    shutil.copy(dae, tmp_path / "pkgs" / "my_arm_description" / "meshes" / "box.dae")
+    arm = tmp_path / "arm.urdf"
+    arm.write_text(arm_urdf("package://my_arm_description/meshes/box.dae"))
+    spheres = Robot.from_urdf(arm, "arm", package_dirs=[tmp_path / "pkgs"]).collision_spheres
+    centers = torch.stack([torch.as_tensor(s.center, dtype=torch.float64) for s in spheres])
+    assert float(centers[:, 0].mean()) == pytest.approx(0.1, abs=0.03)   # the node's translation, in metres
+
+
+def test_an_unreadable_collada_mesh_names_the_file(tmp_path):
+    (tmp_path / "bad.dae").write_text("<COLLADA><library_geometries><geometry id='g'><mesh>"
+                                      "<triangles><input semantic='VERTEX' source='#v'/><p>0 1 2</p></triangles>"
+                                      "</mesh></geometry></library_geometries></COLLADA>")
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text(arm_urdf("bad.dae"))
+    with pytest.raises(StessError, match="bad.dae"):
+        Robot.from_urdf(urdf, "arm")

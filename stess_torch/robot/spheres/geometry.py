@@ -110,11 +110,17 @@ def _load_mesh(path: Path, where: str):
     """(merged trimesh, [hull per object]) of a mesh file; InputError naming it if it cannot be read."""
     import trimesh  # imported lazily: only mesh robots need it
 
-    try:
-        scene = trimesh.load(str(path), force="scene", split_object=True, group_material=False, process=False)
-        pieces = [g for g in scene.dump() if len(getattr(g, "faces", ())) > 0]
-    except Exception as e:  # trimesh raises many types (ValueError, KeyError, ImportError for .dae, ...)
-        raise InputError(f"{where}: cannot read collision mesh {path}: {type(e).__name__}: {e}") from e
+    if path.suffix.lower() == ".dae":   # our reader: trimesh's needs pycollada, and places nodes its own way
+        from .collada import read_collada
+
+        pieces = [trimesh.Trimesh(vertices=t.reshape(-1, 3), faces=np.arange(3 * len(t)).reshape(-1, 3))
+                  for t in read_collada(path)]
+    else:
+        try:
+            scene = trimesh.load(str(path), force="scene", split_object=True, group_material=False, process=False)
+            pieces = [g for g in scene.dump() if len(getattr(g, "faces", ())) > 0]
+        except Exception as e:  # trimesh raises many types (ValueError, KeyError, ImportError for .dae, ...)
+            raise InputError(f"{where}: cannot read collision mesh {path}: {type(e).__name__}: {e}") from e
     if not pieces:
         raise InputError(f"{where}: cannot read collision mesh {path}: it holds no triangles")
     merged = trimesh.util.concatenate(pieces)
