@@ -17,12 +17,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ...errors import InputError
-from ..urdf import Vector3, attribute
+from ..urdf import Vector3, attribute, resolve_uri
 
 if TYPE_CHECKING:
     import trimesh
 
-__all__ = ["ELEMENT_POINTS", "LinkGeometry", "Spheres", "link_geometry", "resolve_mesh_path", "urdf_origin"]
+__all__ = ["ELEMENT_POINTS", "LinkGeometry", "Spheres", "link_geometry", "resolve_mesh_path", "mesh_not_found",
+           "urdf_origin"]
 
 ELEMENT_POINTS = 6   # points per element (shorter elements repeat their last point)
 
@@ -59,23 +60,17 @@ def urdf_origin(col: ET.Element) -> np.ndarray:
     return T
 
 
-def resolve_mesh_path(filename: str, urdf_path: Path) -> Path | None:
-    """A URDF mesh filename (``package://pkg/...``, ``file://...``, relative or absolute) as a file, or None."""
-    if filename.startswith("file://"):
-        p = Path(filename[len("file://"):])
-        return p if p.is_file() else None
-    base = urdf_path.parent
-    if not filename.startswith("package://"):
-        p = Path(filename) if Path(filename).is_absolute() else base / filename
-        return p if p.is_file() else None
-    rest = Path(filename[len("package://"):])
-    # no ROS package path here: look beside the URDF and in its ancestors, with and without the package name
-    tails = [rest] + ([Path(*rest.parts[1:])] if len(rest.parts) > 1 else [])
-    for d in [base, *base.parents]:
-        for tail in tails:
-            if (d / tail).is_file():
-                return d / tail
-    return None
+def resolve_mesh_path(filename: str, urdf_path: Path, package_dirs: Sequence[Path] = ()) -> Path | None:
+    """A URDF mesh filename (``package://pkg/...``, ``file://...``, relative or absolute) as a file, or None
+    (``robot.urdf.resolve_uri``)."""
+    return resolve_uri(filename, urdf_path, package_dirs)
+
+
+def mesh_not_found(where: str, filename: str, urdf_path: Path) -> InputError:
+    """The error for a mesh URI that resolves to no file: where it was looked for, and the keys that add places."""
+    how = (" (beside the URDF and in its ancestors, robot.package_dirs / package_dirs=, ROS_PACKAGE_PATH)"
+           if filename.startswith("package://") else f" (looked beside {urdf_path})")
+    return InputError(f"{where}: collision mesh {filename!r} not found{how}")
 
 
 def _triangles_to_elements(tri: np.ndarray, max_edge: float) -> np.ndarray:
@@ -119,15 +114,21 @@ def _load_mesh(path: Path, where: str) -> tuple[trimesh.Trimesh, list[trimesh.Tr
     """(merged trimesh, [hull per object]) of a mesh file; InputError naming it if it cannot be read."""
     import trimesh  # imported lazily: only mesh robots need it
 
-    try:
-        scene = trimesh.load(str(path), force="scene", split_object=True, group_material=False, process=False)
-        # force="scene" always gives a Scene, which trimesh's annotation (any Geometry) does not say
-        if not isinstance(scene, trimesh.Scene):
-            raise TypeError(f"trimesh.load gave a {type(scene).__name__}, not a Scene")
-        # the pieces with triangles: only meshes have faces (paths and point clouds have none)
-        pieces = [g for g in scene.dump() if isinstance(g, trimesh.Trimesh) and len(g.faces) > 0]
-    except Exception as e:  # trimesh raises many types (ValueError, KeyError, ImportError for .dae, ...)
-        raise InputError(f"{where}: cannot read collision mesh {path}: {type(e).__name__}: {e}") from e
+    if path.suffix.lower() == ".dae":   # our reader: trimesh's needs pycollada, and places nodes its own way
+        from .collada import read_collada
+
+        pieces = [trimesh.Trimesh(vertices=t.reshape(-1, 3), faces=np.arange(3 * len(t)).reshape(-1, 3))
+                  for t in read_collada(path)]
+    else:
+        try:
+            scene = trimesh.load(str(path), force="scene", split_object=True, group_material=False, process=False)
+            # force="scene" always gives a Scene, which trimesh's annotation (any Geometry) does not say
+            if not isinstance(scene, trimesh.Scene):
+                raise TypeError(f"trimesh.load gave a {type(scene).__name__}, not a Scene")
+            # the pieces with triangles: only meshes have faces (paths and point clouds have none)
+            pieces = [g for g in scene.dump() if isinstance(g, trimesh.Trimesh) and len(g.faces) > 0]
+        except Exception as e:  # trimesh raises many types (ValueError, KeyError, ImportError for .dae, ...)
+            raise InputError(f"{where}: cannot read collision mesh {path}: {type(e).__name__}: {e}") from e
     if not pieces:
         raise InputError(f"{where}: cannot read collision mesh {path}: it holds no triangles")
     merged = trimesh.util.concatenate(pieces)
@@ -140,8 +141,10 @@ def _load_mesh(path: Path, where: str) -> tuple[trimesh.Trimesh, list[trimesh.Tr
     return merged, hulls
 
 
-def link_geometry(urdf_path: Path, link: ET.Element, max_edge: float) -> LinkGeometry:
-    """The collision geometry of one ``<link>`` element as elements (link frame), spheres and meshes."""
+def link_geometry(urdf_path: Path, link: ET.Element, max_edge: float,
+                  package_dirs: Sequence[Path] = ()) -> LinkGeometry:
+    """The collision geometry of one ``<link>`` element as elements (link frame), spheres and meshes
+    (STL, OBJ, DAE: whatever trimesh reads)."""
     import trimesh
 
     urdf_path = Path(urdf_path)
@@ -160,9 +163,9 @@ def link_geometry(urdf_path: Path, link: ET.Element, max_edge: float) -> LinkGeo
             continue
         if kind.tag == "mesh":
             filename = kind.get("filename", "")
-            path = resolve_mesh_path(filename, urdf_path)
+            path = resolve_mesh_path(filename, urdf_path, package_dirs)
             if path is None:
-                raise InputError(f"{where}: collision mesh {filename!r} not found (looked beside {urdf_path})")
+                raise mesh_not_found(where, filename, urdf_path)
             mesh, piece_hulls = _load_mesh(path, where)
             S = np.diag([*_floats(kind.get("scale"), (1, 1, 1)), 1.0])
             mesh, piece_hulls = mesh.copy(), [h.copy() for h in piece_hulls]
