@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 import stess_torch.envs  # noqa: F401  (registers the environments)
-from stess_torch.cli.train_rl import AuditWrapper, check_config, unknown_key
+from stess_torch.cli.train_rl import check_config, unknown_key
+from stess_torch.envs.training_log import AuditWrapper
 
 ROOT = Path(__file__).resolve().parents[1]
 SAFE_ENVS = ("ReachAvoid", "ReachPlane", "ReachAvoidRandom", "ReachPlaneRandom")
