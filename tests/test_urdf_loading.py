@@ -156,9 +156,9 @@ def test_an_arm_by_urdf_alone_starts_clear_of_the_plate_itself_and_its_limits(ku
         assert min(float(v[0]) for v in sim.clearances().values()) > float(cfg.exp.clearance_margin)
     finally:
         sim.close()
-    from stess_torch.experiments.start import _MeshContacts
+    from stess_torch.sim.bullet_self_collision import MeshSelfContacts
 
-    contacts = _MeshContacts(robot)
+    contacts = MeshSelfContacts(robot)
     try:
         assert contacts.touching(setup.q0) == []    # nor touching itself
     finally:

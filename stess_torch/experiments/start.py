@@ -33,6 +33,7 @@ import torch
 
 from ..errors import ConfigError
 from ..geometry import Box, axis_rotation
+from ..sim.bullet_self_collision import MeshSelfContacts
 from .specs import ReachSpec
 
 __all__ = ["choose_start", "goal_for_robot", "reference_arm"]
@@ -129,42 +130,6 @@ def _plate_clearance(robot, spec: ReachSpec, q: torch.Tensor) -> float:
     return float((plate.signed_distance(centers) - robot.sphere_radii).min())
 
 
-class _MeshContacts:
-    """The arm in a PyBullet DIRECT client with its self-collision as ``BulletSim(self_collision=True)``
-    has it (``bullet_self_collision.exclude_adjacent``): which link pairs touch at a configuration.
-
-    Links next to each other (a link and its nearest ancestor with geometry) and off-chain links that
-    hang from the same chain link (the fingers) are left out: they meet by design.
-    """
-
-    def __init__(self, robot) -> None:
-        import pybullet as pb
-
-        from ..sim.bullet_self_collision import exclude_adjacent
-
-        self.pb, self.robot = pb, robot
-        self.cid = pb.connect(pb.DIRECT)
-        kw = {"physicsClientId": self.cid}
-        self.rid = pb.loadURDF(str(robot.urdf_path), useFixedBase=True,
-                               flags=pb.URDF_USE_SELF_COLLISION | pb.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT, **kw)
-        exclude_adjacent(self.rid, self.cid, set(robot.link_names))
-        joints = {pb.getJointInfo(self.rid, j, **kw)[1].decode(): j for j in range(pb.getNumJoints(self.rid, **kw))}
-        self.dofs = [joints[n] for n in robot.joint_names]
-        for name, value in robot.off_chain_joint_positions.items():
-            if name in joints:
-                pb.resetJointState(self.rid, joints[name], value, **kw)
-
-    def touching(self, q: torch.Tensor) -> list[tuple[int, int]]:
-        kw = {"physicsClientId": self.cid}
-        for j, v in zip(self.dofs, q.tolist(), strict=True):
-            self.pb.resetJointState(self.rid, j, v, **kw)
-        self.pb.performCollisionDetection(**kw)
-        return sorted({(p[3], p[4]) for p in self.pb.getContactPoints(self.rid, self.rid, **kw)})
-
-    def close(self) -> None:
-        self.pb.disconnect(physicsClientId=self.cid)
-
-
 def _passing(spec: ReachSpec, robot, place, q: torch.Tensor, reached: list[int],
              found: dict[str, int]) -> int | None:
     """The candidate among ``reached`` farthest from its limits that clears the plate, reaches the target and
@@ -182,7 +147,7 @@ def _passing(spec: ReachSpec, robot, place, q: torch.Tensor, reached: list[int],
     if not to_target:
         return None
     room = _limit_room(robot, q[to_target]).tolist()
-    contacts = _MeshContacts(robot)
+    contacts = MeshSelfContacts(robot)
     try:
         for _, i in sorted(zip(room, to_target, strict=True), key=lambda t: -t[0]):   # stable: ties by index
             if not contacts.touching(q[i]):

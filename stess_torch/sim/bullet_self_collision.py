@@ -11,6 +11,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pybullet as pb
 import torch
@@ -20,7 +21,10 @@ from ..geometry import matrix_to_quaternion
 from ..robot.spheres import resolve_mesh_path, urdf_origin
 from ..robot.urdf import read_urdf
 
-__all__ = ["exclude_adjacent", "add_drawn_parts", "visual_shape", "touching", "exclude"]
+if TYPE_CHECKING:   # annotations only
+    from ..robot import Robot
+
+__all__ = ["exclude_adjacent", "add_drawn_parts", "visual_shape", "touching", "exclude", "MeshSelfContacts"]
 
 
 def exclude_adjacent(rid: int, cid: int, chain_links: set[str]) -> None:
@@ -160,3 +164,36 @@ def exclude(w: dict, pairs: list[tuple[int, int, int]]) -> None:
     for a, part, lb in pairs:
         other = w["robot"] if part < 0 else w["static_parts"][part]
         pb.setCollisionFilterPair(w["robot"], other, a, lb, 0, physicsClientId=w["cid"])
+
+
+class MeshSelfContacts:
+    """The arm in a PyBullet DIRECT client with its self-collision as ``BulletSim(self_collision=True)``
+    has it (``bullet_self_collision.exclude_adjacent``): which link pairs touch at a configuration.
+
+    Links next to each other (a link and its nearest ancestor with geometry) and off-chain links that
+    hang from the same chain link (the fingers) are left out: they meet by design.
+    """
+
+    def __init__(self, robot: Robot) -> None:
+        self.pb, self.robot = pb, robot
+        self.cid = pb.connect(pb.DIRECT)
+        kw = {"physicsClientId": self.cid}
+        self.rid = pb.loadURDF(str(robot.urdf_path), useFixedBase=True,
+                               flags=pb.URDF_USE_SELF_COLLISION | pb.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT, **kw)
+        exclude_adjacent(self.rid, self.cid, set(robot.link_names))
+        joints = {pb.getJointInfo(self.rid, j, **kw)[1].decode(): j for j in range(pb.getNumJoints(self.rid, **kw))}
+        self.dofs = [joints[n] for n in robot.joint_names]
+        for name, value in robot.off_chain_joint_positions.items():
+            if name in joints:
+                pb.resetJointState(self.rid, joints[name], value, **kw)
+
+    def touching(self, q: torch.Tensor) -> list[tuple[int, int]]:
+        """The (link index, link index) pairs in contact at configuration ``q`` (n,)."""
+        kw = {"physicsClientId": self.cid}
+        for j, v in zip(self.dofs, q.tolist(), strict=True):
+            self.pb.resetJointState(self.rid, j, v, **kw)
+        self.pb.performCollisionDetection(**kw)
+        return sorted({(p[3], p[4]) for p in self.pb.getContactPoints(self.rid, self.rid, **kw)})
+
+    def close(self) -> None:
+        self.pb.disconnect(physicsClientId=self.cid)
