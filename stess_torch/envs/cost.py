@@ -64,6 +64,7 @@ class CostTuple(gym.Wrapper):
     """``step`` returns (obs, reward, cost, terminated, truncated, info), cost = ``info["cost"]``:
     what Safety-Gymnasium / OmniSafe-style code expects of a single env."""
 
+    # returns the 6-tuple, not gym.Wrapper.step's 5 (hence the override ignore): this wrapper's purpose
     def step(self, action: Any) -> tuple[Any, SupportsFloat, float, bool, bool, dict[str, Any]]:  # type: ignore[override]
         obs, reward, terminated, truncated, info = self.env.step(action)
         if "cost" not in info:

@@ -188,7 +188,7 @@ class SafeReachVectorEnv(VectorEnv):
             if self._q is None and not mask.all():
                 raise InputError("reset: options['reset_mask'] needs a first reset of every arm")
         self._reset_arms(np.flatnonzero(mask), seeds, options.get("target"))
-        dist = self._observe(self._q)   # type: ignore[arg-type]
+        dist = self._observe(self._q)   # type: ignore[arg-type]  # not None: _reset_arms set it
         self._dist = np.where(mask, dist, self._dist)
         return self._obs.copy(), self._reset_info(mask, dist)
 
