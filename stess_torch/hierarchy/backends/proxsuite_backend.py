@@ -18,14 +18,9 @@ a dual residual ε moves q̇ by ε/damping. eps_abs = 1e-11 keeps that below
 hierarchies). The duality-gap check rejects warm starts that stop at a
 stationary but non-complementary point (without it: errors of 3e-6 at 1e-11,
 and of 2e-2 at 1e-9, on slowly varying sequences).
-Any status but "solved", and any answer whose multipliers do not belong to the
-bounds their rows are at (``_complementary``: ProxQP once returned such a point,
-1e-2 from the optimum, as "solved"), gets a cold retry if it was warm-started;
-one still not answered is kept if the exact KKT point at its active set passes
-the checks (``_certify``), else solved by DAQP (``_exact``, an active-set
-method: at degenerate vertices ProxQP can creep for thousands of iterations),
-else ``SolverError`` is raised. A new QP, and one whose last answer is older
-than the previous control step, starts cold.
+An answer that is not "solved", or not complementary, is retried cold and then rescued as
+``proxsuite_answers.py`` describes (certified active set, DAQP, else ``SolverError``). A new QP,
+and one whose last answer is older than the previous control step, starts cold.
 
 Repeatability: every answer is then polished, i.e. replaced by the exact KKT point
 at the active set it identifies (``_polish``), because ProxSuite's own last bits
