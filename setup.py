@@ -95,8 +95,8 @@ if pybind11_include is not None:   # no Eigen or ProxSuite: it builds wherever p
     ext_modules.append(Extension(
         "stess_torch.robot.kinematics._clearance",
         ["stess_torch/robot/kinematics/_clearance.cpp"],
-        # the argument checks both pybind11-only extensions share
-        depends=["stess_torch/robot/kinematics/_checked_array.h"],
+        # the argument checks both pybind11-only extensions share; the row code the one-call step shares
+        depends=["stess_torch/robot/kinematics/_checked_array.h", "stess_torch/robot/kinematics/_rows.h"],
         include_dirs=[pybind11_include],
         language="c++",
         extra_compile_args=_FLAGS,
@@ -105,7 +105,7 @@ if pybind11_include is not None:   # no Eigen or ProxSuite: it builds wherever p
     ext_modules.append(Extension(
         "stess_torch.robot.kinematics._chain",
         ["stess_torch/robot/kinematics/_chain.cpp"],
-        depends=["stess_torch/robot/kinematics/_checked_array.h"],
+        depends=["stess_torch/robot/kinematics/_checked_array.h", "stess_torch/robot/kinematics/_chain.h"],
         include_dirs=[pybind11_include],
         language="c++",
         extra_compile_args=_FLAGS,
