@@ -23,7 +23,7 @@ from omegaconf import DictConfig
 from ..errors import ConfigError
 from ..geometry import Box, Plane, axis_rotation
 from ..hierarchy.task_hierarchy import TaskHierarchy
-from ..policies.kernels import grid_centers, grid_for_count, plane_coordinates, plane_grid
+from ..policies.kernels import EndEffectorState, grid_centers, grid_for_count, plane_coordinates, plane_grid
 from ..sim.scene import Scene
 from ..tasks import PointCoordinates, PointOnPlane, PolicyDynamics, Task, safety_tasks
 from ..tasks.dynamics import FirstOrder
@@ -148,8 +148,7 @@ def build_reach(spec: ReachSpec | Mapping[str, Any], robot: Robot, solver: str |
 
     # The slot starts with a zero command; roll-outs plug the (explored) policy in.
     out_dim = directions.shape[0]
-    slot = PolicyDynamics(lambda x: torch.zeros(x.shape[0], out_dim, dtype=x.dtype),
-                          lambda kin: to_state(kin.ee_position()))
+    slot = PolicyDynamics(lambda x: torch.zeros(x.shape[0], out_dim, dtype=x.dtype), EndEffectorState(frame))
     levels.append(Task(MOVE, PointCoordinates(directions), slot))
     hierarchy = TaskHierarchy(robot, levels, solver=solver, damping=damping)
     return ReachSetup(robot, scene, q0, target, hierarchy, centers, tuple(counts), lo, hi, out_dim, to_state, plane,

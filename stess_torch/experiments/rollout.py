@@ -24,6 +24,8 @@ import numpy as np
 import torch
 
 from ..errors import InputError
+from ..hierarchy.compiled_step import CompiledStep, plan_step
+from ..policies.rbf import RBFPolicy
 from ..tasks import PolicyDynamics
 
 if TYPE_CHECKING:   # annotations only: the robot module needs none of these
@@ -105,6 +107,14 @@ class _Command:
                 y = y.masked_fill(bad.unsqueeze(1), 0.0)
         return y
 
+    def record(self, active: torch.Tensor, bad: np.ndarray) -> None:
+        """What ``_output`` logs, for a step that evaluated the policy in C++ (its non-finite rows already 0)."""
+        self.active.append(active)
+        if self.bad is not None:
+            self.bad.append(torch.from_numpy(bad))
+        elif bad.any():
+            _refuse_non_finite()
+
 
 class ExploringCommand(_Command):
     """π(x; θ_b + ε_b,t) per row b: ``policy.explore`` with base (B,P) and noise (B,P) or None."""
@@ -134,6 +144,26 @@ class ModuleCommand(_Command):
         k = self.k
         y = torch.cat([p(inp[i * k:(i + 1) * k]) for i, p in enumerate(self.policies)], dim=0)
         return self._output(y, None)   # no per-kernel credit for a gradient: skip the active groups
+
+
+def _refuse_non_finite() -> None:
+    raise InputError("PolicyDynamics: the policy returned NaN/inf; refusing to command the arm with it")
+
+
+def _one_call(h: TaskHierarchy, slot: PolicyDynamics, command) -> CompiledStep | None:
+    """The roll-out's step as one C++ call where ``solver.one_call`` and the stack allow it (compiled_step.py)."""
+    if getattr(h.solver, "one_call", "auto") is False:
+        return None
+    if isinstance(command, ExploringCommand):
+        return plan_step(h, slot, command.policy, command.base, command.noise, command.record)
+    if isinstance(command, RBFPolicy):   # the policy itself, without exploration or logs
+        def check(active: torch.Tensor, bad: np.ndarray) -> None:
+            if bad.any():
+                _refuse_non_finite()
+
+        return plan_step(h, slot, command, command.weights, None, check)
+    return plan_step(h, slot, None, torch.zeros(0), None, lambda a, b: None,
+                     why_not=f"the policy slot's command is a {type(command).__name__}")
 
 
 def _clearance(sim, kin: Kinematics | None, differentiable: bool) -> torch.Tensor:
@@ -185,6 +215,9 @@ def rollout(setup: RolloutSetup, sim, command, steps: int, q0: torch.Tensor | No
     setup.policy_slot.set_policy(command)
     try:
         h.solver.reset()
+        # solver.one_call: the whole step in one C++ call where the stack allows it (compiled_step.py)
+        plan = None if differentiable else _one_call(h, setup.policy_slot, command)
+        step_at = h.step if plan is None else plan.step
         q = sim.reset(q0)
         dev = q.device
         bad = getattr(command, "bad", None)
@@ -199,7 +232,7 @@ def rollout(setup: RolloutSetup, sim, command, steps: int, q0: torch.Tensor | No
         replay_error = 0.0
         # The hierarchy's step at q_t comes before q_t's collision check, so that the
         # clearance can reuse that step's FK.
-        step = h.step(q)
+        step = step_at(q)
         min_clear = _clearance(sim, step.kinematics, differentiable).clone()
         kin: Kinematics | None = None   # the FK at the q after each step, where the roll-out needs it
         for t in range(steps):
@@ -221,7 +254,7 @@ def rollout(setup: RolloutSetup, sim, command, steps: int, q0: torch.Tensor | No
                 self_hits += (sim.self_contacts().to(dev) > 0).long()
             kin = None
             if t + 1 < steps:
-                step = h.step(q)
+                step = step_at(q)
                 kin = step.kinematics
             elif differentiable:
                 kin = robot.kinematics(q)

@@ -60,10 +60,17 @@ class CascadeSolver:
     previous answer already meets (exact, see backends/base.py). Other keywords go to the backend
     (e.g. ``eps_abs``/``max_iter``/``num_threads`` for proxsuite, ``iter_limit``
     for daqp). QP objects are kept between calls while the sizes (B, n, m_p)
-    stay the same and are rebuilt when they change.
+    stay the same and are rebuilt when they change. ``one_call`` ("auto", True, False): whether a
+    roll-out's step runs as one C++ call (hierarchy/compiled_step.py).
     """
 
-    def __init__(self, backend: str = "proxsuite", damping: float = 1e-4, **options: Any) -> None:
+    def __init__(self, backend: str = "proxsuite", damping: float = 1e-4, one_call: str | bool = "auto",
+                 **options: Any) -> None:
+        if not (isinstance(one_call, bool) or one_call == "auto"):
+            raise InputError(f"solver.one_call must be auto, true or false, got {one_call!r}")
+        # Whether a roll-out's control step runs as one C++ call (hierarchy/compiled_step.py): "auto"
+        # where the stack allows it and the compiled cascade, chain and rows are all selected.
+        self.one_call = one_call
         self.backend_name = backend
         self._backend: CascadeBackend = make_backend(backend, damping=damping, **options)
         self._sizes: tuple[int, int, tuple[int, ...]] | None = None

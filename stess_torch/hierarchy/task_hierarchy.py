@@ -149,17 +149,32 @@ class TaskHierarchy:
                         violations[name] = worst
                 continue
             # The cascade's slacks are NumPy arrays seen as tensors: checked in NumPy (a few µs less a level).
-            slack = np.abs(w.numpy())
-            slack = slack if slack.ndim == 2 else slack[None]
-            for name, a, b in spans[i]:
-                worst = np.maximum.reduce(slack[:, a:b], axis=1)
-                if np.logical_or.reduce(worst > self.slack_tol):
-                    violations[name] = torch.from_numpy(worst).to(w.dtype)
+            self._numpy_violations(i, w.numpy(), spans, violations)
+        self._raise_if_strict(violations)
+        qdot = sol.qdot[0] if unbatched else sol.qdot
+        return HierarchyStep(qdot, kin, rows, sol, violations)
+
+    def _numpy_violations(self, i: int, w: np.ndarray, spans: list, violations: dict[str, torch.Tensor]) -> None:
+        slack = np.abs(w)
+        slack = slack if slack.ndim == 2 else slack[None]
+        for name, a, b in spans[i]:
+            worst = np.maximum.reduce(slack[:, a:b], axis=1)
+            if np.logical_or.reduce(worst > self.slack_tol):
+                violations[name] = torch.from_numpy(worst)   # in the slacks' dtype
+
+    def slack_violations(self, slacks: list[np.ndarray], spans: list) -> dict[str, torch.Tensor]:
+        """``HierarchyStep.violations`` of float64 slacks (B,m_p) per level, ``spans[p]`` the (task, first
+        row, end row) of level p; ``SafetyViolation`` with ``strict``: what ``step`` reports of its own."""
+        violations: dict[str, torch.Tensor] = {}
+        for i in self.safety_levels:
+            self._numpy_violations(i, slacks[i], spans, violations)
+        self._raise_if_strict(violations)
+        return violations
+
+    def _raise_if_strict(self, violations: dict[str, torch.Tensor]) -> None:
         if violations and self.strict:
             detail = ", ".join(f"{k}: {v.max().item():.3g}" for k, v in violations.items())
             raise SafetyViolation(f"safety tasks cannot be met (max slack) {detail}")
-        qdot = sol.qdot[0] if unbatched else sol.qdot
-        return HierarchyStep(qdot, kin, rows, sol, violations)
 
     @staticmethod
     def _check_q(q: torch.Tensor) -> None:

@@ -171,6 +171,21 @@ def plane_coordinates(points: TensorLike, origin: TensorLike, u: TensorLike, v: 
     return torch.stack([d @ u, d @ v], dim=-1)
 
 
+class EndEffectorState:
+    """A policy's state from the kinematics: the end-effector position (3-D), or with ``frame`` =
+    (origin, u, v) its ``plane_coordinates`` (2-D). A callable kin -> (B,d), as ``PolicyDynamics``
+    takes it; named (not a closure) so that the one-call step (hierarchy/compiled_step.py) can read it."""
+
+    def __init__(self, frame: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None) -> None:
+        self.frame = frame
+
+    def __call__(self, kin) -> torch.Tensor:
+        p = kin.ee_position()
+        if self.frame is None:
+            return p
+        return plane_coordinates(p, *self.frame)
+
+
 def plane_grid(origin: TensorLike, u: TensorLike, v: TensorLike, extent_u: TensorLike, extent_v: TensorLike,
                counts: TensorLike) -> SurfaceGrid:
     """Centers evenly spread over a rectangle of a plane in 3-D.

@@ -36,6 +36,8 @@
 #include <Eigen/Dense>
 #include <proxsuite/proxqp/dense/dense.hpp>
 
+#include "_step.h"
+
 #include <algorithm>
 #include <cmath>
 #include <exception>
@@ -218,12 +220,7 @@ class Cascade {
       }
       offs.push_back(offs.back() + static_cast<int>(m));
     }
-    if (B != B_ || P != P_ || n != n_ || offs != offs_) {   // another problem size: start over
-      slots_.clear();
-      slots_.resize(static_cast<size_t>(B) * P);
-      B_ = B, P_ = P, n_ = n, offs_ = offs;
-    }
-    ++solves_;
+    begin(B, P, n, offs);
 
     py::array_t<double> q_out({B, n});
     std::vector<py::array_t<double>> w_out;
@@ -244,10 +241,101 @@ class Cascade {
     long long* it = iters.mutable_data();
     bool* fl = flagged.mutable_data();
     double* lq = record ? level_q.mutable_data() : nullptr;
-    // Elements are independent: each reads its own rows and writes its own outputs and slots
-    // (slots_[p*B+b]: QP, warm start, guess). From parallel_min elements on, T threads take
-    // fixed contiguous chunks; each element runs the same code on the same state whatever T
-    // is, so the answers (and the counters' totals) do not depend on the thread count.
+    for_elements(B, [&](int b, Counters& cnt) {
+      fl[b] = !element(b, a, l, u, q + static_cast<size_t>(b) * n, w, sv, it, lq, cnt);
+      if (fl[b]) ++cnt.flagged;
+    });
+    py::list slacks;
+    for (auto& x : w_out) slacks.append(x);
+    return py::make_tuple(q_out, slacks, solved, iters, flagged, record ? py::object(level_q) : py::none());
+  }
+
+  // The whole control step of a Plan (_step.h) at q (B,n) in one call: per element the FK, every level's
+  // rows and bounds, the policy, then the cascade as solve() runs it (same slots, warm starts, counters).
+  // theta, noise: (1 or B, N*D) policy weights and exploration noise (noise: None for none). Returns
+  // (q (B,n), slacks, solved (P,B), iters (P,B), flagged (B,), frames (F,B,4,4), As, los, ups, ee (B,3),
+  // active (B,), bad (B,)): the levels as solve() takes them, for the Python re-solve of flagged elements.
+  py::tuple step(const stess::step::Plan& plan, const py::array& q_a, const py::array& theta_a,
+                 const py::object& noise_o) {
+    const py::ssize_t n = plan.n(), Pn = plan.n_params();
+    std::vector<py::ssize_t> sq{-1, n};
+    const double* qin = stess::checked<double>(q_a, "q", 'f', sq, "(B,n)");
+    const int B = static_cast<int>(sq[0]);
+    if (B < 1) throw std::invalid_argument("argument 'q': no batch element");
+    for (py::ssize_t i = 0; i < B * n; ++i)
+      if (!std::isfinite(qin[i]))
+        throw std::invalid_argument("argument 'q': entry (" + std::to_string(i / n) + ", " + std::to_string(i % n) +
+                                    ") is not finite: joint values must be finite");
+    auto rows_of = [&](const py::array& a, const char* name) {
+      std::vector<py::ssize_t> s{-1, Pn};
+      const double* d = stess::checked<double>(a, name, 'f', s, "(1 or B, N*D)");
+      if (s[0] != 1 && s[0] != B) throw std::invalid_argument(std::string("argument '") + name + "': 1 or B rows");
+      return std::make_pair(d, s[0] == 1 ? py::ssize_t{0} : Pn);
+    };
+    const auto [theta, theta_step] = rows_of(theta_a, "theta");
+    const double* noise = nullptr;
+    py::ssize_t noise_step = 0;
+    if (!noise_o.is_none()) std::tie(noise, noise_step) = rows_of(noise_o.cast<py::array>(), "noise");
+    const auto& mrows = plan.level_rows();
+    const int P = static_cast<int>(mrows.size());
+    std::vector<int> offs{0};
+    for (auto m : mrows) offs.push_back(offs.back() + static_cast<int>(m));
+    begin(B, P, static_cast<int>(n), offs);
+
+    const py::ssize_t F = plan.num_frames();
+    py::array_t<double> frames_out({F, py::ssize_t{B}, py::ssize_t{4}, py::ssize_t{4}});
+    py::list As, los, ups, slacks;
+    std::vector<const double*> a(P), l(P), u(P);
+    std::vector<double*> A(P), lo(P), up(P), w(P);
+    for (int p = 0; p < P; ++p) {
+      py::array_t<double> Ap({py::ssize_t{B}, mrows[p], n}), lp({py::ssize_t{B}, mrows[p]}),
+          up_({py::ssize_t{B}, mrows[p]}), wp({py::ssize_t{B}, mrows[p]});
+      A[p] = Ap.mutable_data(), lo[p] = lp.mutable_data(), up[p] = up_.mutable_data(), w[p] = wp.mutable_data();
+      a[p] = A[p], l[p] = lo[p], u[p] = up[p];
+      As.append(Ap), los.append(lp), ups.append(up_), slacks.append(wp);
+    }
+    py::array_t<double> q_out({py::ssize_t{B}, n}), ee_out({py::ssize_t{B}, py::ssize_t{3}});
+    py::array_t<bool> solved({P, B}), flagged({B}), bad_out({B});
+    py::array_t<long long> iters({P, B}), active_out({B});
+    double *q = q_out.mutable_data(), *frames = frames_out.mutable_data(), *ee = ee_out.mutable_data();
+    bool *sv = solved.mutable_data(), *fl = flagged.mutable_data(), *bad = bad_out.mutable_data();
+    long long *it = iters.mutable_data(), *act = active_out.mutable_data();
+    for_elements(B, [&](int b, Counters& cnt) {
+      stess::step::Scratch s;
+      plan.scratch(s);
+      if (!plan.element(qin, B, b, frames, A, lo, up, theta + b * theta_step, noise ? noise + b * noise_step : nullptr,
+                        ee + 3 * b, act[b], bad[b], s))
+        throw std::invalid_argument("argument 'q': the frames of batch element " + std::to_string(b) +
+                                    " overflow (a prismatic joint's value too large to place its links)");
+      fl[b] = !element(b, a, l, u, q + static_cast<size_t>(b) * n, w, sv, it, nullptr, cnt);
+      if (fl[b]) ++cnt.flagged;
+    });
+    return py::make_tuple(q_out, slacks, solved, iters, flagged, frames_out, As, los, ups, ee_out, active_out,
+                          bad_out);
+  }
+
+  long retries = 0;        // answers that needed a cold retry (failed or not complementary)
+  long polish_misses = 0;  // answers whose active set failed the checks (element flagged)
+  long flagged_ = 0;       // elements handed back to Python
+  long qp_solves = 0;      // ProxQP solves (retries included)
+  long guessed = 0;        // QPs saved by a checked guess
+
+ private:
+  void begin(int B, int P, int n, const std::vector<int>& offs) {
+    if (B != B_ || P != P_ || n != n_ || offs != offs_) {   // another problem size: start over
+      slots_.clear();
+      slots_.resize(static_cast<size_t>(B) * P);
+      B_ = B, P_ = P, n_ = n, offs_ = offs;
+    }
+    ++solves_;
+  }
+
+  // fn(b, counters) for every element b < B. Elements are independent: each reads its own rows and writes
+  // its own outputs and slots (slots_[p*B+b]: QP, warm start, guess). From parallel_min elements on, T
+  // threads take fixed contiguous chunks; each element runs the same code on the same state whatever T
+  // is, so the answers (and the counters' totals) do not depend on the thread count. Runs without the GIL.
+  template <class Fn>
+  void for_elements(int B, Fn&& fn) {
     const int T = B >= parallel_min_ ? std::min(threads_, B) : 1;
     std::vector<Counters> cnt(T);
     std::vector<std::exception_ptr> err(T);
@@ -255,10 +343,7 @@ class Cascade {
       const int b0 = static_cast<int>(static_cast<long long>(B) * t / T);
       const int b1 = static_cast<int>(static_cast<long long>(B) * (t + 1) / T);
       try {
-        for (int b = b0; b < b1; ++b) {
-          fl[b] = !element(b, a, l, u, q + static_cast<size_t>(b) * n, w, sv, it, lq, cnt[t]);
-          if (fl[b]) ++cnt[t].flagged;
-        }
+        for (int b = b0; b < b1; ++b) fn(b, cnt[t]);
       } catch (...) {   // leaving a thread it would std::terminate: rethrown below, after the join
         err[t] = std::current_exception();
       }
@@ -287,18 +372,8 @@ class Cascade {
     // sequential loop stops at.
     for (const auto& e : err)
       if (e) std::rethrow_exception(e);
-    py::list slacks;
-    for (auto& x : w_out) slacks.append(x);
-    return py::make_tuple(q_out, slacks, solved, iters, flagged, record ? py::object(level_q) : py::none());
   }
 
-  long retries = 0;        // answers that needed a cold retry (failed or not complementary)
-  long polish_misses = 0;  // answers whose active set failed the checks (element flagged)
-  long flagged_ = 0;       // elements handed back to Python
-  long qp_solves = 0;      // ProxQP solves (retries included)
-  long guessed = 0;        // QPs saved by a checked guess
-
- private:
   void add(const Counters& c) {
     retries += c.retries;
     polish_misses += c.polish_misses;
@@ -588,11 +663,20 @@ class Cascade {
 
 PYBIND11_MODULE(_cascade, m) {
   m.doc() = "The eq. 5 cascade with ProxQP, element by element in C++, large batches over threads (see _cascade.cpp)";
+  py::class_<stess::step::Plan>(m, "StepPlan")
+      .def(py::init<const py::array&, const py::array&, const py::array&, const py::array&, const py::array&,
+                    const py::array&, const py::array&, const py::array&, const py::array&, long long,
+                    const py::array&, const py::list&, const py::dict&>(),
+           py::arg("offsets"), py::arg("parents"), py::arg("kinds"), py::arg("joints"), py::arg("axes"),
+           py::arg("dof_frame"), py::arg("dof_axis"), py::arg("revolute"), py::arg("ancestor"), py::arg("ee_frame"),
+           py::arg("tcp"), py::arg("levels"), py::arg("policy"))
+      .def_property_readonly("level_rows", &stess::step::Plan::level_rows);
   py::class_<Cascade>(m, "Cascade")
       .def(py::init<double, bool, double, bool, bool, bool, double, double, const py::dict&, int, int>(),
            py::arg("damping"), py::arg("skip_satisfied"), py::arg("rank_tol"), py::arg("guess_active_set"),
            py::arg("warm_start"), py::arg("polish"), py::arg("kkt_tol"), py::arg("complementarity_tol"),
            py::arg("settings"), py::arg("num_threads"), py::arg("parallel_min"))
+      .def("step", &Cascade::step, py::arg("plan"), py::arg("q"), py::arg("theta"), py::arg("noise"))
       .def("solve", &Cascade::solve, py::arg("As"), py::arg("los"), py::arg("ups"), py::arg("record") = false)
       .def("reset", &Cascade::reset)
       .def_readonly("retries", &Cascade::retries)

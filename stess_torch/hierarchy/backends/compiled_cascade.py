@@ -98,6 +98,27 @@ class CompiledCascade:
             q, slacks, solved, iters, flagged, level_q = self._cc.solve(As, los, ups, record)
         except ValueError as e:   # shapes, NaN: the C++ names the argument
             raise InputError(str(e)) from None
+        return self.finish(backend, As, los, ups, q, slacks, solved, iters, flagged, level_q)
+
+    def step(self, backend: ProxsuiteOptions, plan: Any, q: np.ndarray, theta: np.ndarray,
+             noise: np.ndarray | None) -> tuple[tuple[np.ndarray, list[np.ndarray], list[LevelInfo]], tuple]:
+        """The one-call control step of ``plan`` (a ``_cascade.StepPlan``, hierarchy/compiled_step.py) on this
+        cascade's state: ((q̇, slacks, infos) as ``solve`` gives them, (frames, ee, active, bad))."""
+        backend.record_levels = False
+        try:
+            q_out, slacks, solved, iters, flagged, frames, As, los, ups, ee, active, bad = \
+                self._cc.step(plan, q, theta, noise)
+        except ValueError as e:   # shapes, NaN, a bad row: the C++ names the argument or the level
+            raise InputError(str(e)) from None
+        out = self.finish(backend, list(As), list(los), list(ups), q_out, list(slacks), solved, iters, flagged, None)
+        return out, (frames, ee, active, bad)
+
+    def finish(self, backend: ProxsuiteOptions, As: Sequence[np.ndarray], los: Sequence[np.ndarray],
+               ups: Sequence[np.ndarray], q: np.ndarray, slacks: list[np.ndarray], solved: np.ndarray,
+               iters: np.ndarray, flagged: np.ndarray, level_q: np.ndarray | None
+               ) -> tuple[np.ndarray, list[np.ndarray], list[LevelInfo]]:
+        """The counters, and the Python re-solve of the elements the C++ flagged."""
+        record = backend.record_levels
         cc = self._cc
         backend.retries += cc.retries - self._seen[0]
         backend.polish_misses += cc.polish_misses - self._seen[1]
@@ -117,10 +138,10 @@ class CompiledCascade:
                 w[elems] = w_b
                 solved[p, elems] = info_b.solved
                 iters[p, elems] = info_b.iterations
-                if record:
+                if record and level_q is not None:
                     level_q[p, elems] = sub.level_qdots[p]
             backend.fallbacks += len(elems)
             for name in ("retries", "polish_misses", "certified", "exact"):
                 setattr(backend, name, getattr(backend, name) + getattr(sub, name))
-        backend.level_qdots = list(level_q) if record else []
+        backend.level_qdots = list(level_q) if record and level_q is not None else []
         return q, slacks, [LevelInfo(s, it) for s, it in zip(solved, iters, strict=True)]   # (P, B) both
