@@ -84,6 +84,9 @@ if cascade_includes is not None:
     ext_modules.append(Extension(
         "stess_torch.hierarchy.backends._cascade",
         ["stess_torch/hierarchy/backends/_cascade.cpp"],
+        # the one-call step (_step.h) runs the chain's FK and the rows of the two pybind11-only extensions
+        depends=["stess_torch/hierarchy/backends/_step.h", "stess_torch/robot/kinematics/_chain.h",
+                 "stess_torch/robot/kinematics/_rows.h", "stess_torch/robot/kinematics/_checked_array.h"],
         include_dirs=cascade_includes,
         language="c++",
         # Eigen's own maybe-uninitialized warnings are noise; -pthread: the loop splits large batches over std::threads

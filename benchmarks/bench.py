@@ -25,7 +25,9 @@ Figures (µs per control step unless noted):
                         clearance and end-effector rows too, robot.compiled_rows=true: "ours_auto_compiled_rows"),
                         and at B=1024 (with the C++ rows on pytorch-kinematics' frames: "ours_compiled_rows_B1024");
                         with the C++ chain's FK too (robot.kinematics=compiled): "ours_chain_compiled_rows", at
-                        B=1024 with robot.max_batch=1024 (pytorch-kinematics stays the default there)
+                        B=1024 with robot.max_batch=1024 (pytorch-kinematics stays the default there);
+                        those pieces as one C++ call a step (solver.one_call=true): "ours_one_call", at
+                        B=1024 serial and on every core ("ours_one_call_<cores>threads")
   peers                 the same step by pink (+ DAQP) and mink on the same arm (benchmarks/bench_peers.py:
                         the task sets, what each lacks), in interleaved rounds with ours from the same
                         start: {"step_us": medians, "round_medians_us", "setup", "skipped": reasons};
@@ -70,6 +72,7 @@ from bench_cascade import bench_cascade, compiled_available, time_solver
 from stess_torch.errors import InputError
 from stess_torch.geometry import Box, axis_rotation
 from stess_torch.hierarchy import CascadeSolver, Level
+from stess_torch.hierarchy.compiled_step import plan_step
 from stess_torch.hierarchy.task_hierarchy import TaskHierarchy
 from stess_torch.policies.kernels import grid_for_count
 from stess_torch.policies.rbf import RBFPolicy
@@ -152,9 +155,11 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
     def ours(rob=robot, solver="proxsuite"):
         h = yumi_stack(rob, solver)
         state = {"q": rob.q_home.unsqueeze(0).clone()}
+        # solver.one_call=true: the whole step in one C++ call (hierarchy/compiled_step.py)
+        at = plan_step(h).step if isinstance(solver, dict) and solver.get("one_call") is True else h.step
 
         def step():
-            state["q"] = state["q"] + DT * h(state["q"])
+            state["q"] = state["q"] + DT * at(state["q"]).qdot
         return step, {}
 
     makers = {"ours": ours,
@@ -189,6 +194,8 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
             out["skipped"]["ours_chain_compiled_rows"] = str(e)
     if chain_robot is not None:
         ours_variants["ours_chain_compiled_rows"] = lambda: ours(chain_robot, c_solver)
+        # the same pieces in one C++ call a step (solver.one_call=true)
+        ours_variants["ours_one_call"] = lambda: ours(chain_robot, {**c_solver, "one_call": True})
     makers = {**ours_variants, **{k: v for k, v in makers.items() if k != "ours"}}
     for name in ("pink", "mink"):
         try:
@@ -238,6 +245,10 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
                 big_variants.append(("ours_chain_compiled_rows",
                                      robot.to().use_kinematics("compiled", max_batch=big, compiled_rows=True),
                                      serial, 1))
+                big_variants.append(("ours_one_call", chain_robot, {**serial, "one_call": True}, 1))
+                if cores > 1:   # the one-call step splits the batch over the C++ loop's threads
+                    big_variants.append((f"ours_one_call_{cores}threads", chain_robot,
+                                         {**parallel, "one_call": True}, 1))
     for name, *_ in big_variants:
         times[f"{name}_B{big}_arm_steps_per_s"] = []
     with torch.inference_mode():
@@ -265,7 +276,7 @@ def peer_ratios(peers: dict, big: int | None) -> dict:
         if name not in peers["step_us"]:
             continue
         for ours_name in ("ours", "ours_auto", "ours_compiled", "ours_auto_compiled", "ours_auto_compiled_rows",
-                          "ours_chain_compiled_rows"):
+                          "ours_chain_compiled_rows", "ours_one_call"):
             if ours_name in peers["step_us"]:
                 ratios[f"step_us_b1_{ours_name}_over_{name}"] = peers["step_us"][ours_name] / peers["step_us"][name]
                 ratios[f"step_cpu_us_b1_{ours_name}_over_{name}"] = (peers["step_cpu_us"][ours_name]
@@ -273,7 +284,7 @@ def peer_ratios(peers: dict, big: int | None) -> dict:
         if big:
             for ours_name in ("ours", "ours_compiled", f"ours_compiled_{cores}threads", "ours_compiled_rows",
                               f"ours_compiled_rows_{cores}threads", f"ours_compiled_rows_loop{cores}threads",
-                              "ours_chain_compiled_rows"):
+                              "ours_chain_compiled_rows", "ours_one_call", f"ours_one_call_{cores}threads"):
                 key = f"{ours_name}_B{big}_arm_steps_per_s"
                 if key in peers["step_us"]:
                     ratios[f"arm_steps_per_s_B{big}_{ours_name}_over_{name}_B1"] = \
@@ -318,9 +329,10 @@ def whole_step_rate(robot, solver: str | dict, B: int, steps: int, threads: int 
     gen = torch.Generator().manual_seed(1)
     q0 = robot.q_home + 0.02 * torch.randn(B, robot.n_dof, generator=gen, dtype=torch.float64)
     state = {"q": q0.clone()}
+    at = plan_step(h).step if isinstance(solver, dict) and solver.get("one_call") is True else h.step
 
     def step():
-        state["q"] = state["q"] + DT * h(state["q"])
+        state["q"] = state["q"] + DT * at(state["q"]).qdot
 
     before = torch.get_num_threads()
     torch.set_num_threads(threads)

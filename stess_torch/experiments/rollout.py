@@ -162,8 +162,7 @@ def _one_call(h: TaskHierarchy, slot: PolicyDynamics, command) -> CompiledStep |
                 _refuse_non_finite()
 
         return plan_step(h, slot, command, command.weights, None, check)
-    return plan_step(h, slot, None, torch.zeros(0), None, lambda a, b: None,
-                     why_not=f"the policy slot's command is a {type(command).__name__}")
+    return plan_step(h, slot, why_not=f"the policy slot's command is a {type(command).__name__}")
 
 
 def _clearance(sim, kin: Kinematics | None, differentiable: bool) -> torch.Tensor:

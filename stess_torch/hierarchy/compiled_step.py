@@ -179,13 +179,14 @@ class CompiledStep:
                              violations)
 
 
-def plan_step(h: TaskHierarchy, slot: PolicyDynamics, policy: Any, theta: torch.Tensor, noise: torch.Tensor | None,
-              on_policy: PolicyLog, why_not: str | None = None) -> CompiledStep | None:
-    """A :class:`CompiledStep` for ``h`` with ``policy`` (theta, noise) in the policy slot ``slot``, or None
-    where ``h.solver.one_call`` is false, or "auto" and a piece is not one the C++ step knows or the
-    compiled cascade, chain and rows are not all selected (the reason goes to the debug log).
-    ``why_not``: a reason the caller found already (the command is not one it can read). With
-    ``one_call=true`` a reason is an ``InputError`` naming the piece."""
+def plan_step(h: TaskHierarchy, slot: PolicyDynamics | None = None, policy: Any = None,
+              theta: torch.Tensor | None = None, noise: torch.Tensor | None = None,
+              on_policy: PolicyLog | None = None, why_not: str | None = None) -> CompiledStep | None:
+    """A :class:`CompiledStep` for ``h`` with ``policy`` (weights ``theta``, exploration ``noise``) in the
+    policy slot ``slot`` (None: a hierarchy without one), or None where ``h.solver.one_call`` is false,
+    or "auto" and a piece is not one the C++ step knows or the compiled cascade, chain and rows are not
+    all selected (the reason goes to the debug log). ``why_not``: a reason the caller found already (a
+    command it cannot read). With ``one_call=true`` a reason is an ``InputError`` naming the piece."""
     mode = getattr(h.solver, "one_call", "auto")
     if mode is False:
         return None
@@ -198,10 +199,11 @@ def plan_step(h: TaskHierarchy, slot: PolicyDynamics, policy: Any, theta: torch.
             raise InputError(f"solver.one_call=true: {e}") from None
         log.debug("one-call step not used: %s", e)
         return None
-    return CompiledStep(h, plan, theta, noise, on_policy)
+    return CompiledStep(h, plan, torch.zeros(1, 0) if theta is None else theta, noise,
+                        on_policy or (lambda active, bad: None))
 
 
-def _plan(h: TaskHierarchy, slot: PolicyDynamics, policy: Any, mode: str | bool) -> Any:
+def _plan(h: TaskHierarchy, slot: PolicyDynamics | None, policy: Any, mode: str | bool) -> Any:
     robot = h.robot
     if h.differentiable:
         raise _Unsupported("the step carries gradients (differentiable)")
@@ -217,9 +219,10 @@ def _plan(h: TaskHierarchy, slot: PolicyDynamics, policy: Any, mode: str | bool)
     tables = robot.tables
     levels = [[_task(t, tables, robot.n_dof) for t in lvl] for lvl in h.levels]
     slots = [t for lvl in h.levels for t in lvl if type(t.dynamics) is PolicyDynamics]
-    if len(slots) != 1 or slots[0].dynamics is not slot:
-        raise _Unsupported(f"the hierarchy has {len(slots)} PolicyDynamics tasks, not the roll-out's slot alone")
-    spec = _policy(slots[0], policy)
+    if len(slots) != (slot is not None) or (slots and slots[0].dynamics is not slot):
+        raise _Unsupported(f"the hierarchy has {len(slots)} PolicyDynamics tasks, not "
+                           + ("the roll-out's slot alone" if slot is not None else "none"))
+    spec = _policy(slots[0], policy) if slots else {}
     from .backends.compiled_cascade import load_extension
     ext = load_extension()
     try:

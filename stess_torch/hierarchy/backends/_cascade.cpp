@@ -29,6 +29,10 @@
 // the same operations on the same data whatever thread runs it, and the answers, iteration
 // counts and counters do not depend on the thread count (tests/test_cascade_compiled.py
 // compares them bit for bit). An exception in a thread is rethrown after the join.
+//
+// Cascade::step is the whole control step of a StepPlan (_step.h, hierarchy/compiled_step.py) in one call:
+// per element the FK, the levels' rows and bounds and the policy, then the same element() on the same
+// slots, so it shares this cascade's warm starts, counters and threads with solve().
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
@@ -47,6 +51,8 @@
 #include <string>
 #include <system_error>
 #include <thread>
+#include <tuple>
+#include <utility>
 #include <vector>
 
 namespace py = pybind11;

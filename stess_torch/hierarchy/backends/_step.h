@@ -25,6 +25,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace stess::step {
@@ -127,6 +128,13 @@ class Plan {
       rows_.push_back(m);
     }
     if (levels_.empty()) throw std::invalid_argument("argument 'levels': no level");
+    int slots = 0;
+    for (const auto& lvl : levels_)
+      for (const auto& t : lvl) slots += t.kind == kCoordinates;
+    if (slots > 1) throw std::invalid_argument("argument 'levels': more than one coordinates task (the policy slot)");
+    if (slots != (policy.empty() ? 0 : 1))
+      throw std::invalid_argument("argument 'policy': a policy for the coordinates task, none without one");
+    if (policy.empty()) return;
     const std::string who = "policy";
     policy_.centers = take<double, Doubles>(policy, "centers", -1, who);
     policy_.N = policy["N"].cast<py::ssize_t>();
@@ -145,14 +153,10 @@ class Plan {
         policy_.state > 1)
       throw std::invalid_argument("policy: state " + std::to_string(policy_.state) + " with d = " +
                                   std::to_string(policy_.d));
-    int slots = 0;
     for (const auto& lvl : levels_)
       for (const auto& t : lvl)
-        if (t.kind == kCoordinates) {
-          ++slots;
-          if (t.m != policy_.D) throw std::invalid_argument("task '" + t.name + "': its rows and the policy's outputs differ");
-        }
-    if (slots != 1) throw std::invalid_argument("argument 'levels': need exactly one coordinates task (the policy slot)");
+        if (t.kind == kCoordinates && t.m != policy_.D)
+          throw std::invalid_argument("task '" + t.name + "': its rows and the policy's outputs differ");
   }
 
   py::ssize_t n() const { return n_; }
