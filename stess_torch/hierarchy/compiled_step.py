@@ -49,8 +49,8 @@ log = logging.getLogger(__name__)
 PolicyLog = Callable[[torch.Tensor, np.ndarray], None]
 
 
-class _Unsupported(Exception):
-    """A piece the one-call step does not know: the message names it."""
+class _Unsupported(InputError):
+    """A piece the one-call step does not know: the message names it (raised as such with one_call=true)."""
 
 
 def _np(t: torch.Tensor) -> np.ndarray:
