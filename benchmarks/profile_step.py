@@ -1,13 +1,15 @@
 """Where the microseconds of one control step go, at B=1 (docs/scale.md, "Performance").
 
     python benchmarks/profile_step.py [--steps 400] [--rounds 5] [--kinematics auto|compiled]
-        [--compiled] [--compiled-rows]
+        [--compiled] [--compiled-rows] [--one-call]
 
 The step of an Exp 2 roll-out (kinematic sim): FK and Jacobians, the task rows of each
 level (joint limits, plate clearance, the RBF policy's reach), the cascade (ProxSuite),
 the integration. Each part is timed with perf_counter in the step itself (medians over
 ``steps`` steps, pooled over ``rounds``), not under cProfile, whose per-call overhead would
 inflate the Python-heavy parts; ``--cprofile`` prints cProfile's top functions as well.
+``--one-call`` (with ``--compiled``) times the step as one C++ call (solver.one_call=true,
+hierarchy/compiled_step.py): it has no parts to time apart, only "whole step" and "integrate".
 """
 
 from __future__ import annotations
@@ -47,6 +49,8 @@ def main(argv=None):
                     help="the end-effector and clearance rows in C++ on the frames (robot.compiled_rows=true)")
     ap.add_argument("--compiled", action="store_true",
                     help="the cascade's level loop in C++ (ProxsuiteBackend(compiled=True), +solver.compiled=true)")
+    ap.add_argument("--one-call", action="store_true",
+                    help="the whole step as one C++ call (solver.one_call=true; needs --compiled)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     cfg = compose_config(["exp=reach3d_avoid", "sim=kinematic"])
@@ -79,8 +83,22 @@ def main(argv=None):
         fn = getattr(backend, attr)
         setattr(backend, attr, (lambda f, lab: lambda *a: timed(lab, f, *a))(fn, label))
 
+    one_call = None
+    if args.one_call:
+        from stess_torch.hierarchy.compiled_step import plan_step
+
+        h.solver.one_call = True
+        slot = h.task("move").dynamics
+        slot.set_policy(policy)
+        one_call = plan_step(h, slot, policy, policy.weights)
+
     def step(q):
         t_all = clock()
+        if one_call is not None:
+            sol = one_call.step(q)
+            q = timed("integrate", lambda: q + dt * sol.qdot)
+            parts.setdefault("whole step", []).append(clock() - t_all)
+            return q
         kin = timed("fk", robot.kinematics, q)
         levels = []
         for lvl in h.levels:
@@ -110,10 +128,12 @@ def main(argv=None):
     med = {k: float(np.median(v) * 1e6) for k, v in parts.items()}
     calls_per_step = {k: len(v) / n_steps for k, v in parts.items()}
     task_names = [k for k in med if k.startswith("task ")]
-    med["level build"] *= len(h.levels)   # per step, not per level
+    if "level build" in med:   # absent with --one-call
+        med["level build"] *= len(h.levels)   # per step, not per level
     med["sum of top-level parts"] = sum(v for k, v in med.items() if k == "fk" or k.startswith("task ")
                                         or k in ("level build", "cascade", "integrate"))
     out = {"B": 1, "kinematics": args.kinematics, "compiled": args.compiled, "compiled_rows": args.compiled_rows,
+           "one_call": args.one_call,
            "steps": args.steps, "rounds": args.rounds, "clock": "wall" if args.wall else "cpu",
            "median_us": med, "calls_per_step": calls_per_step,
            "tasks": task_names, "levels_rows": [sum(t.compute(robot.kinematics(setup.q0[None]))[0].m for t in lvl)

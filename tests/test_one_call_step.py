@@ -24,6 +24,7 @@ from stess_torch.hierarchy.compiled_step import CompiledStep, plan_step
 from stess_torch.policies.rbf import RBFPolicy
 from stess_torch.robot import Robot
 from stess_torch.runs.config import compose_config
+from stess_torch.sim.bullet import BulletSim
 from stess_torch.sim.kinematic import KinematicSim
 from stess_torch.tasks import AxisAlignment, PointPosition, Task, safety_tasks
 from stess_torch.tasks.dynamics import FirstOrder
@@ -40,7 +41,7 @@ def _robot(name: str, fast: bool = True) -> Robot:
 
 
 def _roll(exp: str, name: str, solver: dict, fast: bool = True, steps: int = 50, B: int = 2, scale: float = 0.05,
-          overrides: tuple[str, ...] = ()):
+          overrides: tuple[str, ...] = (), bullet: bool = False):
     cfg = compose_config([f"exp={exp}", "sim=kinematic", f"robot={name}", *overrides])
     robot = _robot(name, fast)
     setup = build_reach(cfg.exp, robot, solver=solver)
@@ -49,7 +50,9 @@ def _roll(exp: str, name: str, solver: dict, fast: bool = True, steps: int = 50,
     base = scale * torch.randn(B, policy.n_params, generator=gen, dtype=torch.float64)
     noise = 0.3 * scale * torch.randn(B, policy.n_params, generator=gen, dtype=torch.float64)
     cmd = ExploringCommand(policy, base, noise)
-    out = rollout(setup, KinematicSim(robot, setup.scene, dt=float(cfg.sim.dt)), cmd, steps)
+    dt = float(cfg.sim.dt)
+    sim = BulletSim(robot, setup.scene, dt=dt) if bullet else KinematicSim(robot, setup.scene, dt=dt)
+    out = rollout(setup, sim, cmd, steps)
     return out, torch.stack(cmd.active, 1), setup
 
 
@@ -71,6 +74,14 @@ def test_one_call_roll_outs_equal_the_compiled_pieces_and_the_torch_path(exp, na
     reference, active_ref, _ = _roll(exp, name, {"backend": "proxsuite", "one_call": False}, fast=False)
     _same(one, reference)
     assert torch.equal(active_one, active_ref)
+
+
+def test_in_pybullet_too():
+    one, active_one, _ = _roll("reach3d_avoid", "yumi_right", {**COMPILED, "one_call": True}, steps=20, bullet=True)
+    pieces, active_pieces, _ = _roll("reach3d_avoid", "yumi_right", {**COMPILED, "one_call": False}, steps=20,
+                                     bullet=True)
+    _same(one, pieces)
+    assert torch.equal(active_one, active_pieces)
 
 
 def test_a_non_finite_policy_output_stops_the_row_as_on_the_torch_path():

@@ -156,11 +156,12 @@ class CompiledStep:
             self._spans.append(span)
 
     def step(self, q: torch.Tensor) -> HierarchyStep:
-        """The control step at q (B,n) CPU float64."""
+        """The control step at q (B,n)."""
         h, backend = self.h, self._backend
-        q_np = q.detach().numpy() if q.dtype == torch.float64 and q.device.type == "cpu" else None
-        if q_np is None or q.ndim != 2:
-            raise InputError(f"one-call step: q must be (B, n) CPU float64, got {tuple(q.shape)} {q.dtype} {q.device}")
+        if q.ndim != 2:
+            raise InputError(f"one-call step: q must be (B, n), got shape {tuple(q.shape)}")
+        q = q.detach().to(device="cpu", dtype=torch.float64)   # the robot's, as Robot.kinematics converts it
+        q_np = np.ascontiguousarray(q.numpy())
         B = q.shape[0]
         sizes = (B, q.shape[1], tuple(self._plan.level_rows))
         solver = h.solver
