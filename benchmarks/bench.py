@@ -307,7 +307,7 @@ def peer_targets(peers: dict, ratios: dict) -> dict:
 def rows_compiled_available() -> bool:
     """Whether the C++ clearance rows (stess_torch.robot.kinematics._clearance) are built."""
     try:
-        from stess_torch.tasks import _clearance  # noqa: F401
+        from stess_torch.robot.kinematics import _clearance  # noqa: F401
     except ImportError:
         return False
     return True

@@ -247,7 +247,7 @@ class Cascade {
     long long* it = iters.mutable_data();
     bool* fl = flagged.mutable_data();
     double* lq = record ? level_q.mutable_data() : nullptr;
-    for_elements(B, [&](int b, Counters& cnt) {
+    for_elements(B, [&](int b, Counters& cnt, int) {
       fl[b] = !element(b, a, l, u, q + static_cast<size_t>(b) * n, w, sv, it, lq, cnt);
       if (fl[b]) ++cnt.flagged;
     });
@@ -306,9 +306,10 @@ class Cascade {
     double *q = q_out.mutable_data(), *frames = frames_out.mutable_data(), *ee = ee_out.mutable_data();
     bool *sv = solved.mutable_data(), *fl = flagged.mutable_data(), *bad = bad_out.mutable_data();
     long long *it = iters.mutable_data(), *act = active_out.mutable_data();
-    for_elements(B, [&](int b, Counters& cnt) {
-      stess::step::Scratch s;
-      plan.scratch(s);
+    std::vector<stess::step::Scratch> scratch(threads_for(B));   // one work space a chunk
+    for (auto& s : scratch) plan.scratch(s);
+    for_elements(B, [&](int b, Counters& cnt, int t) {
+      stess::step::Scratch& s = scratch[t];
       if (!plan.element(qin, B, b, frames, A, lo, up, theta + b * theta_step, noise ? noise + b * noise_step : nullptr,
                         ee + 3 * b, act[b], bad[b], s))
         throw std::invalid_argument("argument 'q': the frames of batch element " + std::to_string(b) +
@@ -336,20 +337,23 @@ class Cascade {
     ++solves_;
   }
 
-  // fn(b, counters) for every element b < B. Elements are independent: each reads its own rows and writes
-  // its own outputs and slots (slots_[p*B+b]: QP, warm start, guess). From parallel_min elements on, T
+  // Threads for a batch of B: T = min(num_threads, B) from parallel_min elements on, else 1.
+  int threads_for(int B) const { return B >= parallel_min_ ? std::min(threads_, B) : 1; }
+
+  // fn(b, counters, t) for every element b < B, t the chunk it runs in (< threads_for(B)). Elements are
+  // independent: each reads its own rows and writes its own outputs and slots (slots_[p*B+b]: QP, warm start, guess). From parallel_min elements on, T
   // threads take fixed contiguous chunks; each element runs the same code on the same state whatever T
   // is, so the answers (and the counters' totals) do not depend on the thread count. Runs without the GIL.
   template <class Fn>
   void for_elements(int B, Fn&& fn) {
-    const int T = B >= parallel_min_ ? std::min(threads_, B) : 1;
+    const int T = threads_for(B);
     std::vector<Counters> cnt(T);
     std::vector<std::exception_ptr> err(T);
     auto chunk = [&](int t) {
       const int b0 = static_cast<int>(static_cast<long long>(B) * t / T);
       const int b1 = static_cast<int>(static_cast<long long>(B) * (t + 1) / T);
       try {
-        for (int b = b0; b < b1; ++b) fn(b, cnt[t]);
+        for (int b = b0; b < b1; ++b) fn(b, cnt[t], t);
       } catch (...) {   // leaving a thread it would std::terminate: rethrown below, after the join
         err[t] = std::current_exception();
       }
