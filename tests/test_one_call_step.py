@@ -132,6 +132,9 @@ def test_a_users_task_takes_the_torch_path_and_an_explicit_request_names_it():
         assert_close(a.kinematics.ee_position(), b.kinematics.ee_position(), atol=1e-12, rtol=0)
         assert a.violations.keys() == b.violations.keys()
         q = q + 0.01 * b.qdot
+    q[1, 2] = float("nan")
+    with pytest.raises(InputError, match=r"argument 'q': entry \(1, 2\) is not finite"):
+        plan.step(q)
 
 
 def test_the_grasp_stacks_take_the_torch_path():

@@ -363,13 +363,18 @@ class Plan {
 
   // The checks Level makes (level.py): finite rows, bounds neither NaN nor unsatisfiable.
   void check(size_t p, py::ssize_t m, const double* A, const double* lo, const double* up) const {
-    std::string names;
-    for (const Task& t : levels_[p]) names += (names.empty() ? "" : "+") + t.name;
     for (py::ssize_t i = 0; i < m * n_; ++i)
-      if (!std::isfinite(A[i])) throw std::invalid_argument("Level '" + names + "': argument 'A' has a non-finite entry");
+      if (!std::isfinite(A[i])) throw std::invalid_argument("Level '" + name(p) + "': argument 'A' has a non-finite entry");
     for (py::ssize_t i = 0; i < m; ++i)
       if (std::isnan(lo[i]) || std::isnan(up[i]) || lo[i] > up[i] || lo[i] == kInf || up[i] == -kInf)
-        throw std::invalid_argument("Level '" + names + "': row " + std::to_string(i) + " has a bad bound");
+        throw std::invalid_argument("Level '" + name(p) + "': row " + std::to_string(i) + " has a bad bound");
+  }
+
+  // Level p's name as stack_level gives it (its tasks' names joined by "+"): for messages only.
+  std::string name(size_t p) const {
+    std::string names;
+    for (const Task& t : levels_[p]) names += (names.empty() ? "" : "+") + t.name;
+    return names;
   }
 
   chain::Chain chain_;
