@@ -224,8 +224,10 @@ def _plan(h: TaskHierarchy, slot: PolicyDynamics | None, policy: Any, mode: str 
         raise _Unsupported(f"the hierarchy has {len(slots)} PolicyDynamics tasks, not "
                            + ("the roll-out's slot alone" if slot is not None else "none"))
     spec = _policy(slots[0], policy) if slots else {}
-    from .backends.compiled_cascade import load_extension
+    from .backends.compiled_cascade import build_hint, load_extension
     ext = load_extension()
+    if not hasattr(ext, "StepPlan"):   # a _cascade built from an older checkout
+        raise _Unsupported(f"the built {ext.__name__} has no one-call step; {build_hint}")
     try:
         return ext.StepPlan(tables.offsets_np, tables.parents_np, tables.joint_types_np, tables.joint_index_np,
                             tables.axes_np, tables.dof_frames_np, np.ascontiguousarray(tables.dof_axes_np, np.float64),
