@@ -84,6 +84,9 @@ if cascade_includes is not None:
     ext_modules.append(Extension(
         "stess_torch.hierarchy.backends._cascade",
         ["stess_torch/hierarchy/backends/_cascade.cpp"],
+        # the one-call step (_step.h) runs the chain's FK and the rows of the two pybind11-only extensions
+        depends=["stess_torch/hierarchy/backends/_step.h", "stess_torch/robot/kinematics/_chain.h",
+                 "stess_torch/robot/kinematics/_rows.h", "stess_torch/robot/kinematics/_checked_array.h"],
         include_dirs=cascade_includes,
         language="c++",
         # Eigen's own maybe-uninitialized warnings are noise; -pthread: the loop splits large batches over std::threads
@@ -95,8 +98,8 @@ if pybind11_include is not None:   # no Eigen or ProxSuite: it builds wherever p
     ext_modules.append(Extension(
         "stess_torch.robot.kinematics._clearance",
         ["stess_torch/robot/kinematics/_clearance.cpp"],
-        # the argument checks both pybind11-only extensions share
-        depends=["stess_torch/robot/kinematics/_checked_array.h"],
+        # the argument checks both pybind11-only extensions share; the row code the one-call step shares
+        depends=["stess_torch/robot/kinematics/_checked_array.h", "stess_torch/robot/kinematics/_rows.h"],
         include_dirs=[pybind11_include],
         language="c++",
         extra_compile_args=_FLAGS,
@@ -105,7 +108,7 @@ if pybind11_include is not None:   # no Eigen or ProxSuite: it builds wherever p
     ext_modules.append(Extension(
         "stess_torch.robot.kinematics._chain",
         ["stess_torch/robot/kinematics/_chain.cpp"],
-        depends=["stess_torch/robot/kinematics/_checked_array.h"],
+        depends=["stess_torch/robot/kinematics/_checked_array.h", "stess_torch/robot/kinematics/_chain.h"],
         include_dirs=[pybind11_include],
         language="c++",
         extra_compile_args=_FLAGS,
