@@ -37,6 +37,30 @@ def test_pairs_skip_adjacent_links_and_guard_overlaps_at_home(robot):
     assert float(e[0, 0]) == pytest.approx(float(ref), abs=1e-12)
 
 
+def test_compiled_contacts_count_what_torch_counts(robot):
+    """contacts(compiled=True) counts the same pairs bit for bit: on draws over the joint box (many
+    contacts) and on pairs placed at their limit to within rounding (the recount in torch decides)."""
+    task = st.SelfClearance.for_robot(robot)
+    lo, hi = robot.q_lower.clamp(min=-math.pi), robot.q_upper.clamp(max=math.pi)
+    u = torch.rand(300, robot.n_dof, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    c = robot.kinematics(lo + u * (hi - lo)).sphere_centers()
+    ref = task.contacts(c)
+    assert int((ref > 0).sum()) > 50
+    assert torch.equal(task.contacts(c, compiled=True), ref)
+    # row 0's spheres moved to exactly their limit apart, and a few ulps either side
+    a, b = task.pairs[0].tolist()
+    rsum = task.radii[a] + task.radii[b]
+    lim = float(task.home_floor()[0]) - 1e-6
+    home = robot.kinematics(robot.q_home.unsqueeze(0)).sphere_centers()
+    u_dir = torch.tensor([0.6, 0.0, 0.8], dtype=torch.float64)
+    placed = home.repeat(21, 1, 1)
+    for k, eps in enumerate(torch.linspace(-1e-14, 1e-14, 21).tolist()):
+        placed[k, b] = placed[k, a] + u_dir * (rsum + lim + eps)
+    ref = task.contacts(placed)
+    assert int(ref.max() - ref.min()) == 1   # row 0 counts in some placements, not in others
+    assert torch.equal(task.contacts(placed, compiled=True), ref)
+
+
 def test_jacobian_matches_finite_differences(robot):
     task = st.SelfClearance.for_robot(robot, margin=0.01)
     g = torch.Generator().manual_seed(0)

@@ -19,6 +19,7 @@ import torch
 
 from ..errors import InputError
 from ..robot import Robot
+from ..robot.kinematics import rows_extension
 from ..tasks.self_collision import SelfClearance
 
 __all__ = ["SafetyCost", "CostTuple"]
@@ -41,11 +42,16 @@ def _self_clearance(robot: Robot) -> SelfClearance | None:
 class SafetyCost:
     """``cost, cost_clearance, self_contacts`` (B,) of clearances (B,) and sphere centres (B,S,3)."""
 
-    def __init__(self, robot: Robot, margin: float, self_collision: bool = True) -> None:
+    def __init__(self, robot: Robot, margin: float, self_collision: bool = True, compiled: bool = False) -> None:
+        """``compiled``: the self-contacts through the C++ rows extension (``SelfClearance.contacts``): the same
+        counts bit for bit, an ``InputError`` here if it is not built."""
         self.margin = float(margin)
         if not np.isfinite(self.margin) or self.margin < 0:
             raise InputError(f"exp.clearance_margin must be a finite number >= 0, got {margin}")
         self._self = _self_clearance(robot) if self_collision else None
+        self.compiled = bool(compiled)
+        if self.compiled:
+            rows_extension("SafetyCost(compiled=True)")   # fail here, not at the first step
 
     def __call__(self, clearance: torch.Tensor, centers: torch.Tensor
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -55,7 +61,7 @@ class SafetyCost:
             hits = np.zeros(clear.shape, dtype=np.int64)
         else:
             with torch.inference_mode():
-                hits = self._self.contacts(centers).cpu().numpy()
+                hits = self._self.contacts(centers, compiled=self.compiled).cpu().numpy()
         cost = ((clear < self.margin) | (hits > 0)).astype(np.float64)
         return cost, deficit, hits
 

@@ -11,7 +11,8 @@
 // the rows equal the torch rows to rounding (~1e-15), not bit for bit: sums are taken in
 // another order. With n_closest the kept rows come sorted by e (ties: by row number), where
 // torch.topk leaves them in no documented order. Both functions build their Jacobian columns
-// with the same code (`Joints`).
+// with the same code (`Joints`). `near_pairs` picks the self-contact candidates SelfClearance.contacts
+// recounts in torch.
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
@@ -282,6 +283,43 @@ py::tuple point(const py::array& frames_a, long long frame, const py::array& loc
   return py::make_tuple(x_out, J_out);
 }
 
+// The (arm, row) pairs of SelfClearance's rows whose clearance |c[arm, a_r] - c[arm, b_r]| - rsum_r comes
+// within `slack` of lim_r or below it: the only rows that can count as contacts. The caller recomputes
+// those few with torch's own arithmetic, so the counts are torch's bit for bit; `slack` (>= 0) covers the
+// rounding between the two (~1e-15 here).
+py::array_t<long long> near_pairs(const py::array& centers_a, const py::array& a_a, const py::array& b_a,
+                                  const py::array& rsum_a, const py::array& lim_a, double slack) {
+  if (!(slack >= 0.0)) throw std::invalid_argument("argument 'slack': expected a number >= 0");
+  std::vector<py::ssize_t> sc{-1, -1, 3}, sr{-1};
+  const double* c = checked<double>(centers_a, "centers", 'f', sc, "(B,E,3)");
+  const long long* a = checked<long long>(a_a, "a", 'i', sr, "(R,)");
+  const py::ssize_t B = sc[0], E = sc[1], R = sr[0];
+  std::vector<py::ssize_t> same{R};
+  const long long* b = checked<long long>(b_a, "b", 'i', same, "(R,) like 'a'");
+  const double* rsum = checked<double>(rsum_a, "rsum", 'f', same, "(R,) like 'a'");
+  const double* lim = checked<double>(lim_a, "lim", 'f', same, "(R,) like 'a'");
+  index_range(a, R, E, "a", "sphere of 'centers'");
+  index_range(b, R, E, "b", "sphere of 'centers'");
+  std::vector<long long> out;
+  {
+    py::gil_scoped_release release;
+    for (py::ssize_t k = 0; k < B; ++k) {
+      const double* ck = c + k * E * 3;
+      for (py::ssize_t r = 0; r < R; ++r) {
+        const double *x = ck + 3 * a[r], *y = ck + 3 * b[r];
+        double d[3] = {x[0] - y[0], x[1] - y[1], x[2] - y[2]};
+        if (std::sqrt(dot3(d, d)) - rsum[r] < lim[r] + slack) {
+          out.push_back(k);
+          out.push_back(r);
+        }
+      }
+    }
+  }
+  py::array_t<long long> result({static_cast<py::ssize_t>(out.size() / 2), static_cast<py::ssize_t>(2)});
+  std::copy(out.begin(), out.end(), result.mutable_data());
+  return result;
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_clearance, m) {
@@ -296,4 +334,8 @@ PYBIND11_MODULE(_clearance, m) {
         py::arg("dof_frame"), py::arg("dof_axis"), py::arg("revolute"), py::arg("ancestor"),
         "(x (B,3), J (B,3,n) or None): x = frames[frame] @ [local; w] for a point (w = 1) or direction (w = 0) "
         "given in that frame, local (1,3) or (B,3), and with jacobian=True dx/dq");
+  m.def("near_pairs", &near_pairs, py::arg("centers"), py::arg("a"), py::arg("b"), py::arg("rsum"), py::arg("lim"),
+        py::arg("slack"),
+        "(K,2) int64 (arm, row): the rows r with |centers[arm, a[r]] - centers[arm, b[r]]| - rsum[r] < lim[r] + slack "
+        "(SelfClearance.contacts' candidates, recomputed there in torch)");
 }
