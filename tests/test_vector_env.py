@@ -31,12 +31,17 @@ def _close(a, b) -> None:
                  atol=1e-12, rtol=0)
 
 
-@pytest.mark.parametrize("name", ["ReachAvoid", "ReachPlaneRandom", "ReachAvoidUnsafe"])
-def test_vector_arms_match_single_envs(name):
-    """B arms and B single envs, same seeds and actions, next-step autoreset after every end."""
+@pytest.mark.parametrize(("name", "fast"), [("ReachAvoid", False), ("ReachPlaneRandom", False),
+                                            ("ReachAvoidUnsafe", False), ("ReachAvoid", True)])
+def test_vector_arms_match_single_envs(name, fast):
+    """B arms and B single envs, same seeds and actions, next-step autoreset after every end;
+    fast=True: the compiled pieces on both sides (the vector env's C++ chain takes all B arms)."""
     env_id = f"stess_torch/{name}-v0"
-    vec = _vec(env_id, exp_overrides=SHORT)
-    singles = [gym.make(env_id, exp_overrides=SHORT).unwrapped for _ in range(B)]
+    vec = _vec(env_id, exp_overrides=SHORT, fast=fast)
+    singles = [gym.make(env_id, exp_overrides=SHORT, fast=fast).unwrapped for _ in range(B)]
+    if fast:
+        assert vec.robot.kinematics_mode == "compiled" and vec.robot.pinocchio_max_batch >= B
+        assert vec.setup.hierarchy.solver.backend.compiled and vec.cost.compiled
     obs, info = vec.reset(seed=11)
     for i, e in enumerate(singles):
         o, inf = e.reset(seed=11 + i)

@@ -56,15 +56,20 @@ class SafeReachEnv(gym.Env):
     (e.g. ``exp="reach3d_global"``), otherwise use ``exp.target``.
     exp_overrides: dict merged into the exp config.
     safe: False drops the clearance level (and puts the projection beside the movement): the baseline.
+    solver: the cascade's backend, a name or ``{"backend": name, **options}`` (the Hydra ``solver`` group).
+    fast: the compiled pieces (C++ extensions, ~1e-12 from the default path, docs/scale.md): the level
+    loop in C++ on 2 threads (``solver.compiled=true``, ``num_threads=2``), the C++ chain's FK
+    (``robot.kinematics=compiled``; the vector env raises ``robot.max_batch`` to its B), the C++ rows
+    (``robot.compiled_rows=true``) and the C++ self-contact check of the cost (the same counts).
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012  (Gymnasium's convention)
     action_space: spaces.Box
 
     def __init__(self, exp: str = "reach3d_avoid", random_target: bool = False, max_action: float = 0.5,
-                 sim: str = "kinematic", dt: float = 0.01, robot: str = "yumi_right", solver: str = "proxsuite",
-                 exp_overrides: dict[str, Any] | None = None, render_mode: str | None = None,
-                 safe: bool = True) -> None:
+                 sim: str = "kinematic", dt: float = 0.01, robot: str = "yumi_right",
+                 solver: str | Mapping[str, Any] = "proxsuite", exp_overrides: dict[str, Any] | None = None,
+                 render_mode: str | None = None, safe: bool = True, fast: bool = False) -> None:
         super().__init__()
         if render_mode is not None:
             raise InputError(f"SafeReachEnv has no render modes, got render_mode={render_mode!r}")
@@ -72,6 +77,10 @@ class SafeReachEnv(gym.Env):
             raise InputError(f"max_action must be > 0, got {max_action}")
         self.exp = load_exp(exp, exp_overrides)
         self.robot = Robot.load(robot)
+        self.fast = bool(fast)
+        if self.fast:
+            solver = fast_solver(solver)
+            self.robot.use_kinematics("compiled", 8, compiled_rows=True)
         self.setup = build_reach(self.exp, self.robot, solver=solver)
         self.safe = bool(safe)
         if not self.safe:
@@ -106,7 +115,7 @@ class SafeReachEnv(gym.Env):
         # robot.kinematics(self._q), shared by the observation, the sim and the next step
         self._kin: Kinematics | None = None
         self._t = 0
-        self.cost = SafetyCost(self.robot, float(self.exp.get("clearance_margin", 0.01)))
+        self.cost = SafetyCost(self.robot, float(self.exp.get("clearance_margin", 0.01)), compiled=self.fast)
 
     # ------------------------------------------------------------------ helpers
     def _world(self, c: torch.Tensor) -> torch.Tensor:
@@ -176,6 +185,14 @@ class SafeReachEnv(gym.Env):
 
     def close(self) -> None:
         self.sim.close()
+
+
+def fast_solver(solver: str | Mapping[str, Any]) -> dict[str, Any]:
+    """``solver`` (a name or a mapping) with the C++ level loop on 2 threads: ``fast=True``'s cascade."""
+    spec = {"backend": solver} if isinstance(solver, str) else dict(solver)
+    if spec.get("backend", "proxsuite") != "proxsuite":
+        raise InputError(f"fast=True: the compiled cascade is the proxsuite backend's, got solver={solver!r}")
+    return {"compiled": True, "num_threads": 2, **spec}
 
 
 def step_outcome(dist: np.ndarray, d: np.ndarray, qdot_l1: np.ndarray, clear: np.ndarray, alpha1: float, dt: float,

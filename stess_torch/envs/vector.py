@@ -30,7 +30,7 @@ distance, min_clearance, collided, safety_slack, is_success, and the safe-RL
 from __future__ import annotations
 
 import numbers
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, cast
 
 import numpy as np
@@ -59,7 +59,8 @@ def check_num_envs(num_envs: Any) -> int:
 class SafeReachVectorEnv(VectorEnv):
     """``SafeReachVectorEnv(num_envs, exp="reach3d_avoid", ...)``: B arms of ``SafeReachEnv(exp, ...)``.
 
-    Takes the single env's keywords; ``sim`` must be ``"kinematic"``.
+    Takes the single env's keywords; ``sim`` must be ``"kinematic"``. ``fast=True``: the single env's
+    compiled pieces, the C++ chain taking all B arms (``robot.max_batch = B``).
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}  # noqa: RUF012  (Gymnasium's)
@@ -68,8 +69,8 @@ class SafeReachVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int, exp: str = "reach3d_avoid", random_target: bool = False,
                  max_action: float = 0.5, sim: str = "kinematic", dt: float = 0.01, robot: str = "yumi_right",
-                 solver: str = "proxsuite", exp_overrides: dict[str, Any] | None = None,
-                 render_mode: str | None = None, safe: bool = True) -> None:
+                 solver: str | Mapping[str, Any] = "proxsuite", exp_overrides: dict[str, Any] | None = None,
+                 render_mode: str | None = None, safe: bool = True, fast: bool = False) -> None:
         B = check_num_envs(num_envs)
         if sim != "kinematic":
             raise InputError(f"SafeReachVectorEnv: sim must be 'kinematic' (PyBullet runs one arm per env: "
@@ -77,8 +78,10 @@ class SafeReachVectorEnv(VectorEnv):
         # One arm's setup (scene, hierarchy, targets, spaces); its simulator takes B rows.
         self.env = SafeReachEnv(exp=exp, random_target=random_target, max_action=max_action, sim=sim, dt=dt,
                                 robot=robot, solver=solver, exp_overrides=exp_overrides, render_mode=render_mode,
-                                safe=safe)
+                                safe=safe, fast=fast)
         e = self.env
+        if e.fast:   # the C++ chain for the whole batch: one call for B arms' frames
+            e.robot.use_kinematics("compiled", max(B, 8), compiled_rows=True)
         self.num_envs = B
         self.render_mode = None
         self.setup, self.robot, self.cost = e.setup, e.robot, e.cost
@@ -229,9 +232,10 @@ class SafeReachVectorEnv(VectorEnv):
         info = self._reset_info(auto, d) if auto.any() else {}
         info["distance"], info["_distance"] = d, np.ones(self.num_envs, dtype=bool)
         if stepped.any():
+            every = not auto.any()   # the usual step: no arm resets, nothing to mask out
             for key, value in (("min_clearance", clear), ("collided", collided), ("safety_slack", slack),
                                ("is_success", success), ("cost", cost), ("cost_clearance", deficit)):
-                info[key] = np.where(stepped, value, np.zeros((), dtype=value.dtype))
+                info[key] = value if every else np.where(stepped, value, np.zeros((), dtype=value.dtype))
                 info["_" + key] = stepped.copy()
         return self._obs.copy(), np.where(stepped, reward, 0.0), terminated, truncated, info
 

@@ -286,7 +286,7 @@ py::tuple point(const py::array& frames_a, long long frame, const py::array& loc
 // The (arm, row) pairs of SelfClearance's rows whose clearance |c[arm, a_r] - c[arm, b_r]| - rsum_r comes
 // within `slack` of lim_r or below it: the only rows that can count as contacts. The caller recomputes
 // those few with torch's own arithmetic, so the counts are torch's bit for bit; `slack` (>= 0) covers the
-// rounding between the two (~1e-15 here).
+// rounding between the two (~1e-15 m here; squared, ~1e-17 against the ~2 rsum slack the slack adds).
 py::array_t<long long> near_pairs(const py::array& centers_a, const py::array& a_a, const py::array& b_a,
                                   const py::array& rsum_a, const py::array& lim_a, double slack) {
   if (!(slack >= 0.0)) throw std::invalid_argument("argument 'slack': expected a number >= 0");
@@ -303,12 +303,18 @@ py::array_t<long long> near_pairs(const py::array& centers_a, const py::array& a
   std::vector<long long> out;
   {
     py::gil_scoped_release release;
+    // |d| - rsum < lim + slack as |d|^2 < (rsum + lim + slack)^2 (no row where that is <= 0): no sqrt
+    std::vector<double> reach2(R);
+    for (py::ssize_t r = 0; r < R; ++r) {
+      const double reach = rsum[r] + lim[r] + slack;
+      reach2[r] = reach > 0.0 ? reach * reach : -1.0;
+    }
     for (py::ssize_t k = 0; k < B; ++k) {
       const double* ck = c + k * E * 3;
       for (py::ssize_t r = 0; r < R; ++r) {
         const double *x = ck + 3 * a[r], *y = ck + 3 * b[r];
         double d[3] = {x[0] - y[0], x[1] - y[1], x[2] - y[2]};
-        if (std::sqrt(dot3(d, d)) - rsum[r] < lim[r] + slack) {
+        if (dot3(d, d) < reach2[r]) {
           out.push_back(k);
           out.push_back(r);
         }
