@@ -1,6 +1,6 @@
 """Benchmarks of a control step on the YuMi stack, as medians, with the machine noted.
 
-    python benchmarks/bench.py [--json FILE] [--steps 300] [--quick] [--peers-only]
+    python benchmarks/bench.py [--json FILE] [--steps 300] [--quick] [--peers-only] [--env]
 
 The stack (docs/scale.md, "Performance"): level 1 joint limits (+ velocity
 limits), level 2 clearance of the arm's spheres from a plate, level 3 a 3-row
@@ -38,6 +38,8 @@ Figures (µs per control step unless noted):
                         CUDA GPU, the GPU at B=4096 and 65,536 with the CPU figure of the same run
   table1_s              with --table1 SIMS: wall seconds of scripts/reproduce_reach.py sim=SIM
   workers_s             with --workers SIM: wall seconds of a short Exp 2 run (trials=4, 60 roll-outs)
+  --env                 only the RL envs' env-steps/s: the vector env at B = 1 ... 4096 (default and fast=True)
+                        beside the single env and Gymnasium's SyncVectorEnv (benchmarks/bench_env.py)
                         with workers=1 and with one worker per core, in interleaved rounds
   self_collision_us     with --self-collision: a whole control step of the Exp 2 stack on the Panda
                         (build_reach, geometry placed for it, the move slot driven straight at the target)
@@ -448,6 +450,8 @@ def main(argv=None) -> dict:
                          "--quick) our B=1024 variants' arm-steps/s in the same rounds, with their ratios")
     ap.add_argument("--table1", default="", help="also time reproduce_reach.py for these sims, e.g. kinematic,bullet")
     ap.add_argument("--workers", default="", help="also time a short run with workers=1 and one per core (a sim)")
+    ap.add_argument("--env", action="store_true",
+                    help="only the reach envs' env-steps/s (benchmarks/bench_env.py: vector, single, SyncVectorEnv)")
     ap.add_argument("--self-collision", action="store_true",
                     help="also time the Panda's Exp 2 step with the self-clearance level on and off (B=1, 64)")
     args = ap.parse_args(argv)
@@ -462,6 +466,10 @@ def main(argv=None) -> dict:
                              "python": platform.python_version(), "torch": torch.__version__,
                              "torch_threads": torch.get_num_threads(),
                              "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY")}}
+    if args.env:
+        from bench_env import bench_env
+        out.update(bench_env(1, 0.05, (1, 64), (1,)) if args.quick else bench_env())
+        return _report(out, args.json)
     if args.peers_only:
         big = None if args.quick else 1024
         peers = out["peers"] = peer_rounds(robot, steps, 1 if args.quick else 5, big)
