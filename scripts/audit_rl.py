@@ -1,10 +1,13 @@
 """Collision audit of stess-train-rl runs in PyBullet: python scripts/audit_rl.py RUN_DIR [RUN_DIR ...]
 
-Replays every logged training configuration (RUN_DIR/qlog/steps_*.npz) into a
+Replays every logged training configuration (RUN_DIR/qlog/steps_*.npz: one row per env step, or
+per arm-step of a ``num_envs`` run, in chunks of ``qlog_every`` rows) into a
 ``stess_torch.sim.BulletSim`` of the run's scene (the env's robot and plate) and
 counts the steps at which PyBullet's own collision query (getClosestPoints)
-puts the arm at or inside the plate. Writes RUN_DIR/audit.json and prints one
-line per run beside the count the run itself logged.
+puts the arm at or inside the plate, and those at which the arm's meshes touch
+themselves (``MeshSelfContacts``, as scripts/audit_reach.py counts them: pairs
+touching at the env's start configuration aside). Writes RUN_DIR/audit.json and
+prints one line per run beside the count the run itself logged.
 """
 
 from __future__ import annotations
@@ -24,29 +27,39 @@ def audit(run_dir: Path) -> dict:
     """PyBullet contacts over every logged configuration of one run."""
     import stess_torch.envs  # noqa: F401  (registers the environments)
     from stess_torch.sim import BulletSim
+    from stess_torch.sim.bullet_self_collision import MeshSelfContacts
 
     summary = json.loads((run_dir / "summary.json").read_text())
     env = gym.make(summary["env_id"]).unwrapped
     sim = BulletSim(env.robot, env.setup.scene, dt=env.dt)
+    meshes = MeshSelfContacts(env.robot)
+    at_start = set(meshes.touching(env.setup.q0))   # built to touch there (the YuMi's gripper on its flange)
     chunks = sorted((run_dir / "qlog").glob("steps_*.npz"))
-    steps = contacts = 0
+    steps = contacts = self_contacts = 0
     logged = 0
     closest = float("inf")
     t0 = time.perf_counter()
-    for c in chunks:
-        z = np.load(c)
-        logged += int(z["collided"].sum())
-        for q in torch.as_tensor(z["q"], dtype=torch.float64):
-            sim.reset(q.unsqueeze(0))
-            d = float(sim.min_clearance()[0])
-            closest = min(closest, d)
-            contacts += d <= 0.0
-            steps += 1
-    sim.close()
-    env.close()
+    try:
+        for c in chunks:
+            with np.load(c) as z:
+                logged += int(z["collided"].sum())
+                qs = torch.as_tensor(z["q"], dtype=torch.float64)
+            for q in qs:
+                sim.reset(q.unsqueeze(0))
+                d = float(sim.min_clearance()[0])
+                closest = min(closest, d)
+                contacts += d <= 0.0
+                self_contacts += bool(set(meshes.touching(q)) - at_start)
+                steps += 1
+    finally:
+        sim.close()
+        meshes.close()
+        env.close()
     out = {"run": str(run_dir), "env": summary["env"], "algo": summary["algo"], "seed": summary["seed"],
            "steps_replayed": steps, "steps_in_summary": summary["timesteps"], "bullet_contact_steps": contacts,
+           "bullet_self_contact_steps": self_contacts, "self_pairs_touching_at_start": len(at_start),
            "logged_collision_steps": logged, "summary_training_collisions": summary["training_collisions"],
+           "qlog_chunks": len(chunks), "qlog_bytes": sum(c.stat().st_size for c in chunks),
            "bullet_min_clearance": closest, "audit_s": time.perf_counter() - t0}
     (run_dir / "audit.json").write_text(json.dumps(out, indent=2))
     return out
@@ -66,7 +79,8 @@ def main(argv: list[str] | None = None) -> int:
         # a gap between PyBullet's count and the run's own would mean the log or the sim is wrong
         bad += a["steps_replayed"] != a["steps_in_summary"]
         print(f"{a['env']:<18} {a['algo']} seed {a['seed']}: {a['steps_replayed']} steps replayed, "
-              f"PyBullet contact steps {a['bullet_contact_steps']}, logged {a['logged_collision_steps']}, "
+              f"PyBullet contact steps {a['bullet_contact_steps']} (self {a['bullet_self_contact_steps']}), "
+              f"logged {a['logged_collision_steps']}, "
               f"closest {a['bullet_min_clearance'] * 1000:.1f} mm ({a['audit_s']:.0f} s)")
     return 1 if bad else 0
 

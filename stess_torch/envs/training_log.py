@@ -124,7 +124,9 @@ class VectorAudit(gym.vector.VectorWrapper):
         t0 = time.perf_counter()
         obs, reward, term, trunc, info = self.env.step(actions)
         self.env_time += time.perf_counter() - t0
-        stepped = info.get("_min_clearance", np.zeros(self.num_envs, dtype=bool))
+        stepped = info.get("_min_clearance")
+        if stepped is None:   # every arm reset at this step (next-step autoreset): no arm-step to log
+            return obs, reward, term, trunc, info
         arms = np.flatnonzero(stepped)
         clear, hit = info["min_clearance"][arms], info["collided"][arms]
         self.steps += len(arms)
