@@ -13,9 +13,10 @@ simulator, ProxSuite cascade, uniform random actions, autoresets included. Varia
 
 Each figure is the median over interleaved rounds (every variant once per round, so all see the same
 load) of B·steps / wall time, a round's steps lasting at least ``--min-time`` s. ``ratio_over_single``:
-each variant's median over the single env's. ``rss_mb_per_arm``: the process's resident memory after
-building, resetting and stepping the env once, minus before, over B (torch and NumPy allocate outside
-tracemalloc's view). ``load``: the 1/5/15-minute load averages before and after (a shared machine).
+each variant's median over the single env's. ``memory_per_arm_kb``: for the vector envs, the resident
+memory (VmRSS) of a fresh process that built, reset and stepped the env 3 times at B = 4096, minus that
+of one at B = 1, over 4095 (torch and NumPy allocate outside tracemalloc's view); ``rss_mb``: those
+processes' RSS. ``load``: the 1/5/15-minute load averages before and after (a shared machine).
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ import json
 import os
 import platform
 import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -40,12 +43,24 @@ BATCHES = (1, 64, 256, 1024, 4096)
 SYNC_BATCHES = (1, 64)
 
 
-def _rss_mb() -> float:
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    return float("nan")
+_RSS_CHILD = """
+import sys, gymnasium as gym, numpy as np, torch
+import stess_torch.envs
+torch.set_num_threads(1)
+B, fast = int(sys.argv[1]), sys.argv[2] == "1"
+env = gym.make_vec("{env}", num_envs=B, vectorization_mode="vector_entry_point", fast=fast)
+env.reset(seed=0)
+for _ in range(3):
+    env.step(np.zeros((B, 3)))
+print([line.split()[1] for line in open("/proc/self/status") if line.startswith("VmRSS:")][0])
+"""
+
+
+def rss_mb(B: int, fast: bool) -> float:
+    """VmRSS (MB) of a fresh process after building the vector env with B arms, a reset and 3 steps."""
+    out = subprocess.run([sys.executable, "-c", _RSS_CHILD.format(env=ENV_ID), str(B), "1" if fast else "0"],
+                         capture_output=True, text=True, check=True, timeout=600)
+    return int(out.stdout.split()[-1]) / 1024.0
 
 
 class _Runner:
@@ -53,7 +68,6 @@ class _Runner:
 
     def __init__(self, variant: str, B: int, seed: int = 0) -> None:
         self.variant, self.B = variant, B
-        before = _rss_mb()
         fast = variant.endswith("_fast")
         if variant.startswith("single"):
             self.env: Any = gym.make(ENV_ID, fast=fast)
@@ -68,7 +82,6 @@ class _Runner:
         self._k = 0
         self._batched = not variant.startswith("single")
         self.step(3)   # warm-up: QP objects, caches, the first autoresets' code paths
-        self.rss_mb_per_arm = (_rss_mb() - before) / B
         self.rates: list[float] = []
 
     def step(self, n: int) -> None:
@@ -105,8 +118,7 @@ def bench_env(rounds: int = 3, min_time: float = 0.5, batches: tuple[int, ...] =
         for r in runners:
             r.round(min_time)
     out: dict[str, Any] = {"env": ENV_ID, "rounds": rounds, "min_time_s": min_time,
-                           "env_steps_per_s": {}, "round_values": {}, "ratio_over_single": {},
-                           "rss_mb_per_arm": {}}
+                           "env_steps_per_s": {}, "round_values": {}, "ratio_over_single": {}}
     single = statistics.median(runners[0].rates)
     for r in runners:
         med = statistics.median(r.rates)
@@ -114,8 +126,10 @@ def bench_env(rounds: int = 3, min_time: float = 0.5, batches: tuple[int, ...] =
         out["env_steps_per_s"].setdefault(r.variant, {})[key] = med
         out["round_values"].setdefault(r.variant, {})[key] = r.rates
         out["ratio_over_single"].setdefault(r.variant, {})[key] = med / single
-        out["rss_mb_per_arm"].setdefault(r.variant, {})[key] = r.rss_mb_per_arm
         r.env.close()
+    big = max(batches)
+    out["rss_mb"] = {v: {str(B): rss_mb(B, v == "vector_fast") for B in (1, big)} for v in ("vector", "vector_fast")}
+    out["memory_per_arm_kb"] = {v: 1024 * (m[str(big)] - m["1"]) / (big - 1) for v, m in out["rss_mb"].items()}
     out["load"] = {"before": list(load_before), "after": list(os.getloadavg())}
     if 1024 in batches:
         rate = out["env_steps_per_s"]["vector_fast"]["1024"]

@@ -7,6 +7,7 @@ env: ReachAvoid
 seed: 0
 timesteps: 20000     # environment steps (10 ms each; a 2 s roll-out is 200)
 num_envs: 1          # > 1: one batched vector env of that many arms (stess_torch/envs/vector.py)
+fast: false          # the envs' compiled pieces (C++ level loop, chain, rows, self-contact check; ~1e-12 off)
 torch_threads: 1     # small MLPs: extra intra-op threads only spin, the more so when other jobs share the cores
 progress: true       # SB3's progress bar (tqdm + rich)
 checkpoint_every: 5000   # steps between saves of model.zip (and a final one)

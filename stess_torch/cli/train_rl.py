@@ -72,6 +72,8 @@ def check_config(cfg: DictConfig) -> None:
         v = OmegaConf.select(cfg, key)
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
             raise ConfigError(f"{key}={v!r}: a positive integer")
+    if not isinstance(cfg.get("fast", False), bool):
+        raise ConfigError(f"fast={cfg.fast!r}: true or false")
 
 
 def heldout_targets(env: gym.Env, n: int, seed: int) -> np.ndarray:
@@ -173,16 +175,17 @@ def train(cfg: DictConfig, out: Path) -> dict[str, Any]:
     scale = float(cfg.reward_scale)
     audit: AuditWrapper | VectorAudit
     env: Any
+    fast = bool(cfg.get("fast", False))
     if int(cfg.num_envs) == 1:
-        audit = AuditWrapper(gym.make(env_id), out / "qlog", int(cfg.qlog_every))
+        audit = AuditWrapper(gym.make(env_id, fast=fast), out / "qlog", int(cfg.qlog_every))
         # Scaled above Monitor: the agent learns from reward × scale, the logged episode returns stay the env's.
         env = gym.wrappers.TransformReward(Monitor(audit), lambda r: scale * float(r))   # r: the env's float
     else:
         from stable_baselines3.common.vec_env import VecMonitor
 
         from stess_torch.envs.sb3 import SB3VecEnv
-        audit = VectorAudit(gym.make_vec(env_id, num_envs=int(cfg.num_envs), vectorization_mode="vector_entry_point"),
-                            out / "qlog", int(cfg.qlog_every))
+        audit = VectorAudit(gym.make_vec(env_id, num_envs=int(cfg.num_envs), vectorization_mode="vector_entry_point",
+                                         fast=fast), out / "qlog", int(cfg.qlog_every))
         env = _scaled(VecMonitor(SB3VecEnv(audit)), scale)
     options = OmegaConf.to_container(cfg[cfg.algo], resolve=True)
     if not isinstance(options, dict):
