@@ -65,3 +65,23 @@ def test_env_rejects_bad_action():
     with pytest.raises(ValueError, match="action"):
         env.unwrapped.step(np.array([np.nan, 0.0]))
     env.close()
+
+
+def test_grasp_env_reports_the_safe_rl_cost():
+    """GraspBox carries cost / cost_clearance as the reach envs do: 0 while the table margin holds,
+    1 with the margin's deficit once the margin is raised above the clearance."""
+    env = gym.make("stess_torch/GraspBox-v0").unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for k in range(20):
+        if k == 10:
+            env.cost.margin = 10.0   # every clearance is now inside the margin
+        a = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32) * env.action_space.high
+        _, _, term, _, info = env.step(a)
+        clear = float(env.sim.min_clearance()[0])
+        if k < 10:
+            assert info["cost"] == 0.0 and info["cost_clearance"] == 0.0 and clear >= 0.01, (k, info)
+        else:
+            assert info["cost"] == 1.0 and info["cost_clearance"] == pytest.approx(10.0 - clear, abs=1e-12)
+        assert not term
+    env.close()

@@ -7,7 +7,10 @@ cylinder axis, on the cylinder, on the plane) hold whatever the action is.
 After ``horizon_s`` the experiment's grasp phase (close in, close the fingers,
 lift) runs and the episode ends with eq. 9's reward exp(−η1·d − η2·I_failed);
 every earlier step gives 0. Observation: [x, t/T], x the gripper's (x, y).
-``info``: distance to the principal axis, min_clearance, is_success (at the end).
+``info``: distance to the principal axis, min_clearance (the episode's so far), is_success (at the
+end), and the safe-RL ``cost`` / ``cost_clearance`` of the reach envs (envs/cost.py): PyBullet's
+arm–table clearance of this step against ``exp.clearance_margin``, the sphere model's self-contacts;
+the last step's counts the grasp phase's closest approach too.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from ..robot import Kinematics, Robot
 from ..runs.config import load_exp
 from ..sim import make_sim
 from .actions import command_from_action
+from .cost import SafetyCost
 
 
 class SafeGraspEnv(gym.Env):
@@ -55,6 +59,7 @@ class SafeGraspEnv(gym.Env):
         self.setup.policy_slot.set_policy(lambda x: self._action.expand(x.shape[0], -1))
         self._q: torch.Tensor | None = None
         self._kin: Kinematics | None = None   # robot.kinematics(self._q), from the last observation
+        self.cost = SafetyCost(self.robot, float(self.exp.get("clearance_margin", 0.01)))
 
     def _obs(self, q: torch.Tensor) -> np.ndarray:
         """The observation at q; its FK pass (``self._kin``) also serves the distance and the next step."""
@@ -79,16 +84,22 @@ class SafeGraspEnv(gym.Env):
         qdot = self.setup.hierarchy.step(self._q, kin=self._kin).qdot
         self._q = self.sim.step(qdot)
         self._t += 1
-        self._clear = min(self._clear, float(self.sim.min_clearance()[0]))
+        clearance = self.sim.min_clearance()
+        self._clear = min(self._clear, float(clearance[0]))
         obs = self._obs(self._q)
         assert self._kin is not None   # _obs just computed it
         with torch.inference_mode():
             d = float(self.setup.principal.distance(self._kin.ee_position())[0])
         info = {"distance": d, "min_clearance": self._clear, "is_success": False}
         if self._t < self.horizon:
+            cost, deficit, _ = self.cost(clearance, self._kin.sphere_centers())
+            info.update(cost=float(cost[0]), cost_clearance=float(deficit[0]))
             return obs, 0.0, False, False, info
         out = self.grasp.run(self.sim, self._q)
         self._clear = min(self._clear, float(out.min_clearance[0]))
+        cost, deficit, _ = self.cost(torch.minimum(clearance, torch.as_tensor(out.min_clearance).to(clearance)),
+                                     self._kin.sphere_centers())
+        info.update(cost=float(cost[0]), cost_clearance=float(deficit[0]))
         ok = bool(out.success[0])
         rw = self.exp.reward
         r = float(grasp_reward(torch.tensor([d]), torch.tensor([not ok]), float(rw.eta1), float(rw.eta2))[0])
