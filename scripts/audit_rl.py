@@ -8,6 +8,10 @@ puts the arm at or inside the plate, and those at which the arm's meshes touch
 themselves (``MeshSelfContacts``, as scripts/audit_reach.py counts them: pairs
 touching at the env's start configuration aside). Writes RUN_DIR/audit.json and
 prints one line per run beside the count the run itself logged.
+
+``--stride K`` replays every K-th logged row only, and ``--near M`` every row whose logged sphere
+clearance is below M metres as well (a 10⁶-step run takes ~1 h to replay whole at ~3 ms a row
+on a loaded core); audit.json records both and how many rows were logged.
 """
 
 from __future__ import annotations
@@ -23,8 +27,9 @@ import numpy as np
 import torch
 
 
-def audit(run_dir: Path) -> dict:
-    """PyBullet contacts over every logged configuration of one run."""
+def audit(run_dir: Path, stride: int = 1, near: float = float("-inf")) -> dict:
+    """PyBullet contacts over the logged configurations of one run: every ``stride``-th row, and
+    every row whose logged clearance is below ``near`` (m)."""
     import stess_torch.envs  # noqa: F401  (registers the environments)
     from stess_torch.sim import BulletSim
     from stess_torch.sim.bullet_self_collision import MeshSelfContacts
@@ -36,14 +41,17 @@ def audit(run_dir: Path) -> dict:
     at_start = set(meshes.touching(env.setup.q0))   # built to touch there (the YuMi's gripper on its flange)
     chunks = sorted((run_dir / "qlog").glob("steps_*.npz"))
     steps = contacts = self_contacts = 0
-    logged = 0
+    logged = rows = 0
     closest = float("inf")
     t0 = time.perf_counter()
     try:
         for c in chunks:
             with np.load(c) as z:
                 logged += int(z["collided"].sum())
-                qs = torch.as_tensor(z["q"], dtype=torch.float64)
+                index = rows + np.arange(len(z["q"]))
+                keep = (index % stride == 0) | (z["clearance"] < near)
+                rows += len(keep)
+                qs = torch.as_tensor(z["q"][keep], dtype=torch.float64)
             for q in qs:
                 sim.reset(q.unsqueeze(0))
                 d = float(sim.min_clearance()[0])
@@ -56,7 +64,8 @@ def audit(run_dir: Path) -> dict:
         meshes.close()
         env.close()
     out = {"run": str(run_dir), "env": summary["env"], "algo": summary["algo"], "seed": summary["seed"],
-           "steps_replayed": steps, "steps_in_summary": summary["timesteps"], "bullet_contact_steps": contacts,
+           "steps_replayed": steps, "steps_logged": rows, "stride": stride, "near_m": near,
+           "steps_in_summary": summary["timesteps"], "bullet_contact_steps": contacts,
            "bullet_self_contact_steps": self_contacts, "self_pairs_touching_at_start": len(at_start),
            "logged_collision_steps": logged, "summary_training_collisions": summary["training_collisions"],
            "qlog_chunks": len(chunks), "qlog_bytes": sum(c.stat().st_size for c in chunks),
@@ -68,16 +77,22 @@ def audit(run_dir: Path) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", type=Path)
+    ap.add_argument("--stride", type=int, default=1, help="replay every K-th logged row (default: all)")
+    ap.add_argument("--near", type=float, default=float("-inf"),
+                    help="replay every row whose logged clearance is below this (m) too")
     args = ap.parse_args(argv)
+    if args.stride < 1:
+        print(f"error: --stride must be an integer >= 1, got {args.stride}", file=sys.stderr)
+        return 2
     torch.set_num_threads(1)
     bad = 0
     for r in args.runs:
         if not (r / "summary.json").is_file():
             print(f"error: {r}: no summary.json (not a stess-train-rl run directory)", file=sys.stderr)
             return 2
-        a = audit(r)
-        # a gap between PyBullet's count and the run's own would mean the log or the sim is wrong
-        bad += a["steps_replayed"] != a["steps_in_summary"]
+        a = audit(r, args.stride, args.near)
+        # a gap between the logged rows and the run's own count would mean the log is wrong
+        bad += a["steps_logged"] != a["steps_in_summary"]
         print(f"{a['env']:<18} {a['algo']} seed {a['seed']}: {a['steps_replayed']} steps replayed, "
               f"PyBullet contact steps {a['bullet_contact_steps']} (self {a['bullet_self_contact_steps']}), "
               f"logged {a['logged_collision_steps']}, "

@@ -48,16 +48,18 @@ def test_vector_run_chunks_are_bounded_and_audited(tmp_path):
         env.step(rng.uniform(-0.5, 0.5, (B, 3)))
     env.flush()
     chunks = sorted((tmp_path / "qlog").glob("steps_*.npz"))
-    rows, starts = [], []
+    rows, starts, clear = [], [], []
     for c in chunks:
         with np.load(c) as z:
             rows.append(len(z["q"]))
+            clear.append(z["clearance"])
             starts.append(int(z["first_step"]))
             assert z["q"].dtype == np.float32 and len(z["arm"]) == len(z["q"])
     # three 10-step episodes end in the 40 steps, each followed by a reset step, which is no arm-step
     assert sum(rows) == env.steps == B * (STEPS - 3) and env.episodes == 3 * B
     assert len(chunks) >= 5 and max(rows) <= EVERY + B - 1            # bounded: flushed once past qlog_every
     assert starts == np.concatenate([[0], np.cumsum(rows)[:-1]]).tolist()
+    clearances = np.concatenate(clear)
     summary = {"env_id": "stess_torch/ReachAvoid-v0", "env": "ReachAvoid", "algo": "random", "seed": 0,
                "timesteps": env.steps, "training_collisions": env.collisions}
     (tmp_path / "summary.json").write_text(json.dumps(summary))
@@ -66,6 +68,9 @@ def test_vector_run_chunks_are_bounded_and_audited(tmp_path):
     assert got["steps_replayed"] == env.steps and got["qlog_chunks"] == len(chunks)
     assert got["bullet_contact_steps"] == 0 and got["bullet_self_contact_steps"] == 0
     assert got["bullet_min_clearance"] > 0
+    part = audit_rl.audit(tmp_path, stride=7, near=float(np.sort(clearances)[5]))
+    assert part["steps_logged"] == env.steps and part["steps_replayed"] == -(-env.steps // 7) + 5 - \
+        int((np.flatnonzero(clearances < np.sort(clearances)[5]) % 7 == 0).sum())
     # one logged configuration folded into itself: the mesh audit finds exactly it
     from stess_torch.sim.bullet_self_collision import MeshSelfContacts
     robot = vec.unwrapped.robot
