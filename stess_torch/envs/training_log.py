@@ -5,6 +5,11 @@ cost steps, episodes and successes over every step (every arm's step), keep the 
 and write each step's joint configuration, clearance, collided flag and episode index into
 ``qlog/steps_XXXXXXXX.npz`` chunks of ``qlog_every`` rows (float32 configurations), which
 ``scripts/audit_rl.py`` replays in PyBullet. ``stess_torch.cli.train_rl`` puts them on its envs.
+
+Memory stays bounded: a chunk is written once ``qlog_every`` rows are buffered (a vector env's
+step adds B rows, so a chunk holds fewer than ``qlog_every + B``). On disk a row is 41 bytes
+before compression (7 float32 joints of the YuMi, clearance, flag, episode, arm) and ~29 after:
+a 10⁶-step run writes ~29 MB (PPO on ReachAvoid, 256 arms, 20 000-row chunks).
 """
 
 from __future__ import annotations
