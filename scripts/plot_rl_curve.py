@@ -9,6 +9,7 @@ cumulative count of steps with cost 1 (``audit/cost_steps``) and of collisions
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -48,7 +49,11 @@ def main(argv: list[str] | None = None) -> int:
     bottom.set_ylabel("cumulative count")
     bottom.set_xlabel("env steps")
     bottom.legend()
-    top.set_title(args.run.name)
+    title = args.run.name
+    if (args.run / "summary.json").is_file():
+        s = json.loads((args.run / "summary.json").read_text())
+        title = f"{s['algo'].upper()} on {s['env']}, {s.get('num_envs', 1)} arms, seed {s['seed']}"
+    top.set_title(title)
     fig.tight_layout()
     fig.savefig(args.out, dpi=110)
     print(args.out)
