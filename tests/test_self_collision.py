@@ -132,3 +132,19 @@ def test_bullet_counts_the_yumi_striking_its_own_torso():
             sim.reset(q0)
             sim.step(torch.zeros(1, robot.n_dof))
             assert (int(sim.self_contacts()[0]) > 0) == hits, (q0, hits)
+
+
+def test_compiled_contacts_name_an_extension_built_before_near_pairs(monkeypatch):
+    import types
+
+    from stess_torch.envs.cost import SafetyCost
+    from stess_torch.errors import InputError
+
+    robot = st.Robot.load("yumi_right")
+    old = types.ModuleType("stess_torch.robot.kinematics._clearance")   # rows and point, no near_pairs
+    monkeypatch.setitem(__import__("sys").modules, "stess_torch.robot.kinematics._clearance", old)
+    with pytest.raises(InputError, match="near_pairs.*rebuild it"):
+        SafetyCost(robot, 0.01, compiled=True)
+    task = st.SelfClearance.for_robot(robot)
+    with pytest.raises(InputError, match="contacts.*near_pairs"):
+        task.contacts(robot.kinematics(robot.q_home.unsqueeze(0)).sphere_centers(), compiled=True)

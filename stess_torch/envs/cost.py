@@ -19,8 +19,7 @@ import torch
 
 from ..errors import InputError
 from ..robot import Robot
-from ..robot.kinematics import rows_extension
-from ..tasks.self_collision import SelfClearance
+from ..tasks.self_collision import SelfClearance, near_pairs_extension
 
 __all__ = ["SafetyCost", "CostTuple"]
 
@@ -51,7 +50,7 @@ class SafetyCost:
         self._self = _self_clearance(robot) if self_collision else None
         self.compiled = bool(compiled)
         if self.compiled:
-            rows_extension("SafetyCost(compiled=True)")   # fail here, not at the first step
+            near_pairs_extension("SafetyCost(compiled=True)")   # fail here, not at the first step
 
     def __call__(self, clearance: torch.Tensor, centers: torch.Tensor
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -25,11 +25,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from types import ModuleType
 from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
+from .._extensions import PYBIND11_HINT
 from ..errors import InputError
 from ..robot.kinematics import rows_extension
 from .base import TaskDefinition, Vector
@@ -38,7 +40,7 @@ from .rows import TaskRows
 if TYPE_CHECKING:
     from ..robot import Kinematics, Robot
 
-__all__ = ["SelfClearance", "self_collision_pairs"]
+__all__ = ["SelfClearance", "near_pairs_extension", "self_collision_pairs"]
 
 _Pairs = torch.Tensor | Sequence[Sequence[int]]   # (P,2) sphere index pairs
 # (a, b, bj, r_a + r_b, static centres): per row, its spheres' indices into the extended list, b's
@@ -114,6 +116,16 @@ def _below(home: torch.Tensor) -> torch.Tensor:
     return home - 0.1 * home.abs()
 
 
+def near_pairs_extension(who: str) -> ModuleType:
+    """The C++ rows module with ``near_pairs``; ``InputError`` saying how to build it where it is not
+    built, or built from a _clearance.cpp older than that function."""
+    ext = rows_extension(who)
+    if not hasattr(ext, "near_pairs"):
+        raise InputError(f"{who} needs _clearance.near_pairs, which this build of {ext.__name__} lacks (built "
+                         f"before it was added): rebuild it with {PYBIND11_HINT.removeprefix('build it with ')}")
+    return ext
+
+
 class SelfClearance(TaskDefinition):
     """Rows ``|c_a − c_b| − r_a − r_b ≥ margin`` for sphere pairs (a, b) of the robot, and
     ``|c_a − s| − r_a − r_s ≥ margin`` for moving spheres against static ones (``margins``: per row;
@@ -176,7 +188,7 @@ class SelfClearance(TaskDefinition):
         if not (compiled and centers.device.type == "cpu" and centers.dtype == torch.float64
                 and not centers.requires_grad and len(centers)):
             return (self.distances(centers) < lim).sum(dim=1)
-        ext_mod = rows_extension("SelfClearance.contacts(compiled=True)")
+        ext_mod = near_pairs_extension("SelfClearance.contacts(compiled=True)")
         a, b, _, rsum, sc = self._index(centers)
         ext = torch.cat([centers, sc.unsqueeze(0).expand(len(centers), -1, -1)], dim=1)   # as _geometry
         if self._np_index is None:
