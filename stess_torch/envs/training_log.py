@@ -5,6 +5,11 @@ cost steps, episodes and successes over every step (every arm's step), keep the 
 and write each step's joint configuration, clearance, collided flag and episode index into
 ``qlog/steps_XXXXXXXX.npz`` chunks of ``qlog_every`` rows (float32 configurations), which
 ``scripts/audit_rl.py`` replays in PyBullet. ``stess_torch.cli.train_rl`` puts them on its envs.
+
+Memory stays bounded: a chunk is written once ``qlog_every`` rows are buffered (a vector env's
+step adds B rows, so a chunk holds fewer than ``qlog_every + B``). On disk a row is 41 bytes
+before compression (7 float32 joints of the YuMi, clearance, flag, episode, arm) and ~29 after:
+a 10⁶-step run writes ~29 MB (PPO on ReachAvoid, 256 arms, 20 000-row chunks).
 """
 
 from __future__ import annotations
@@ -124,7 +129,9 @@ class VectorAudit(gym.vector.VectorWrapper):
         t0 = time.perf_counter()
         obs, reward, term, trunc, info = self.env.step(actions)
         self.env_time += time.perf_counter() - t0
-        stepped = info.get("_min_clearance", np.zeros(self.num_envs, dtype=bool))
+        stepped = info.get("_min_clearance")
+        if stepped is None:   # every arm reset at this step (next-step autoreset): no arm-step to log
+            return obs, reward, term, trunc, info
         arms = np.flatnonzero(stepped)
         clear, hit = info["min_clearance"][arms], info["collided"][arms]
         self.steps += len(arms)
