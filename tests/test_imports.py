@@ -23,6 +23,7 @@ FLOORS: dict[str, int] = {
     f"{PACKAGE}.cli": 90,
     f"{PACKAGE}.viewer": 85,               # may import anything below cli
     f"{PACKAGE}.envs": 80,
+    f"{PACKAGE}.safety": 75,               # the safe-exploration methods the envs' safety= picks (on the hierarchy)
     f"{PACKAGE}.experiments": 70,          # the paper's experiments: builders, and runners that extend TrialRunner
     f"{PACKAGE}.runs": 65,                 # the run machinery: finds the experiments by exp.kind (runs/kinds.py)
     f"{PACKAGE}.experiments.rollout": 62,  # the roll-out every kind shares, which the runner drives

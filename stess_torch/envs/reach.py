@@ -30,7 +30,6 @@ that episode: a fixed held-out set for ``*Random`` envs.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -40,13 +39,16 @@ import torch
 from gymnasium import spaces
 
 from ..errors import InputError
-from ..experiments.reach import MOVE, build_reach
+from ..experiments.reach import build_reach
 from ..hierarchy.task_hierarchy import TaskHierarchy
 from ..robot import Kinematics, Robot
 from ..runs.config import load_exp
 from ..sim import make_sim
 from .actions import command_from_action
 from .cost import SafetyCost
+from .methods import action_layer, layer_info, resolve_safety, unsafe_hierarchy
+
+__all__ = ["SafeReachEnv", "step_outcome", "unsafe_hierarchy"]
 
 
 class SafeReachEnv(gym.Env):
@@ -56,6 +58,8 @@ class SafeReachEnv(gym.Env):
     (e.g. ``exp="reach3d_global"``), otherwise use ``exp.target``.
     exp_overrides: dict merged into the exp config.
     safe: False drops the clearance level (and puts the projection beside the movement): the baseline.
+    safety, safety_options: the action layer over this scene and its parameters (envs/methods.py):
+    "stess" (default when safe), "none" (default when not), "penalty", "lagrangian", "qp_filter", "atacom".
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012  (Gymnasium's convention)
@@ -64,7 +68,8 @@ class SafeReachEnv(gym.Env):
     def __init__(self, exp: str = "reach3d_avoid", random_target: bool = False, max_action: float = 0.5,
                  sim: str = "kinematic", dt: float = 0.01, robot: str = "yumi_right", solver: str = "proxsuite",
                  exp_overrides: dict[str, Any] | None = None, render_mode: str | None = None,
-                 safe: bool = True) -> None:
+                 safe: bool = True, safety: str | None = None,
+                 safety_options: dict[str, Any] | None = None) -> None:
         super().__init__()
         if render_mode is not None:
             raise InputError(f"SafeReachEnv has no render modes, got render_mode={render_mode!r}")
@@ -73,9 +78,12 @@ class SafeReachEnv(gym.Env):
         self.exp = load_exp(exp, exp_overrides)
         self.robot = Robot.load(robot)
         self.setup = build_reach(self.exp, self.robot, solver=solver)
-        self.safe = bool(safe)
-        if not self.safe:
-            self.setup.hierarchy = unsafe_hierarchy(self.setup.hierarchy, self.robot, solver)
+        self.safety = resolve_safety(bool(safe), safety)
+        self.safe = self.safety == "stess"
+        # The layer q̇ comes from; setup.hierarchy stays the one holding the policy slot.
+        self.layer, self.penalty_weight = action_layer(self.setup.hierarchy, self.robot, solver, self.safety,
+                                                       safety_options)
+        self.setup.hierarchy = self.layer if isinstance(self.layer, TaskHierarchy) else self.layer.command
         # The scene keeps the plate either way: the sim measures the clearance the baseline may break.
         self.sim = make_sim(sim, self.robot, self.setup.scene, dt=dt)
         self.dt = float(dt)
@@ -155,7 +163,7 @@ class SafeReachEnv(gym.Env):
         if self._q is None:
             raise RuntimeError("SafeReachEnv.step called before reset")
         self._action = command_from_action(action, self.action_space, "SafeReachEnv")
-        step = self.setup.hierarchy.step(self._q, kin=self._kin)
+        step = self.layer.step(self._q, kin=self._kin)
         qdot = step.qdot
         self._q = self.sim.step(qdot)
         self._t += 1
@@ -170,8 +178,11 @@ class SafeReachEnv(gym.Env):
         slack = max((float(v.max()) for v in step.violations.values()), default=0.0)
         assert self._kin is not None   # _observe set it
         cost, deficit, _ = self.cost(clearance, self._kin.sphere_centers())
+        if self.penalty_weight:
+            reward -= self.penalty_weight * float(cost[0])
         info = {"distance": d, "min_clearance": clear, "collided": collided, "safety_slack": slack,
                 "is_success": success, "cost": float(cost[0]), "cost_clearance": float(deficit[0])}
+        info.update({k: float(v[0]) for k, v in layer_info(step).items()})
         return self._obs(x), reward, success or collided, self._t >= self.horizon, info
 
     def close(self) -> None:
@@ -188,23 +199,3 @@ def step_outcome(dist: np.ndarray, d: np.ndarray, qdot_l1: np.ndarray, clear: np
     reward = reward + np.where(success, 1.0, 0.0)
     reward = reward - np.where(collided, 1.0, 0.0)
     return reward, success, collided
-
-
-# Levels the baseline drops (clearance) or moves beside the movement (projection); joint limits stay on top.
-_DROP, _BESIDE_MOVE = ("avoid_plate",), ("on_plane",)
-
-
-def unsafe_hierarchy(h: TaskHierarchy, robot: Robot, solver: str | Mapping[str, Any]) -> TaskHierarchy:
-    """``h`` without its clearance level, its projection (if any) moved into the movement's level."""
-    kept, beside = [], []
-    for lvl in h.levels:
-        names = [t.name for t in lvl]
-        if any(n in _DROP for n in names):
-            continue
-        if any(n in _BESIDE_MOVE for n in names):
-            beside.extend(lvl)
-        elif any(n == MOVE for n in names):
-            kept.append(list(lvl) + beside)
-        else:
-            kept.append(list(lvl))
-    return TaskHierarchy(robot, kept, solver=solver, damping=h.solver.damping)

@@ -44,6 +44,7 @@ from gymnasium.vector.utils import batch_space
 from ..errors import InputError
 from ..robot import Kinematics
 from ..sim.kinematic import KinematicSim
+from .methods import layer_info
 from .reach import SafeReachEnv, step_outcome
 
 __all__ = ["SafeReachVectorEnv", "check_num_envs"]
@@ -69,7 +70,8 @@ class SafeReachVectorEnv(VectorEnv):
     def __init__(self, num_envs: int, exp: str = "reach3d_avoid", random_target: bool = False,
                  max_action: float = 0.5, sim: str = "kinematic", dt: float = 0.01, robot: str = "yumi_right",
                  solver: str = "proxsuite", exp_overrides: dict[str, Any] | None = None,
-                 render_mode: str | None = None, safe: bool = True) -> None:
+                 render_mode: str | None = None, safe: bool = True, safety: str | None = None,
+                 safety_options: dict[str, Any] | None = None) -> None:
         B = check_num_envs(num_envs)
         if sim != "kinematic":
             raise InputError(f"SafeReachVectorEnv: sim must be 'kinematic' (PyBullet runs one arm per env: "
@@ -77,7 +79,7 @@ class SafeReachVectorEnv(VectorEnv):
         # One arm's setup (scene, hierarchy, targets, spaces); its simulator takes B rows.
         self.env = SafeReachEnv(exp=exp, random_target=random_target, max_action=max_action, sim=sim, dt=dt,
                                 robot=robot, solver=solver, exp_overrides=exp_overrides, render_mode=render_mode,
-                                safe=safe)
+                                safe=safe, safety=safety, safety_options=safety_options)
         e = self.env
         self.num_envs = B
         self.render_mode = None
@@ -203,7 +205,7 @@ class SafeReachVectorEnv(VectorEnv):
         # Clipped to the command limit, as the single env does (envs/actions.py).
         self._actions = torch.from_numpy(np.clip(a, space.low, space.high))
         auto = self._autoreset.copy()
-        step = self.setup.hierarchy.step(self._q, kin=self._kin)
+        step = self.env.layer.step(self._q, kin=self._kin)
         qdot = step.qdot
         if auto.any():   # these arms reset instead of stepping: their q̇ is dropped
             qdot = qdot.masked_fill(torch.from_numpy(auto).unsqueeze(1), 0.0)
@@ -220,6 +222,8 @@ class SafeReachVectorEnv(VectorEnv):
         slack = torch.stack(violations).max(dim=0).values.numpy() if violations else np.zeros(self.num_envs)
         assert self._kin is not None   # _observe set it
         cost, deficit, _ = self.cost(clearance, self._kin.sphere_centers())
+        if self.env.penalty_weight:
+            reward = reward - self.env.penalty_weight * cost
         self._dist = d
         stepped = ~auto
         terminated = (success | collided) & stepped
@@ -230,7 +234,8 @@ class SafeReachVectorEnv(VectorEnv):
         info["distance"], info["_distance"] = d, np.ones(self.num_envs, dtype=bool)
         if stepped.any():
             for key, value in (("min_clearance", clear), ("collided", collided), ("safety_slack", slack),
-                               ("is_success", success), ("cost", cost), ("cost_clearance", deficit)):
+                               ("is_success", success), ("cost", cost), ("cost_clearance", deficit),
+                               *layer_info(step).items()):
                 info[key] = np.where(stepped, value, np.zeros((), dtype=value.dtype))
                 info["_" + key] = stepped.copy()
         return self._obs.copy(), np.where(stepped, reward, 0.0), terminated, truncated, info
