@@ -14,6 +14,16 @@ reward_scale: 100.0  # the agent sees reward × this (summary.json, TensorBoard 
                      # a step moves the hand by at most 5 mm, so the env's rewards are ~1e-3 per step and
                      # SAC's entropy bonus (α starts at 1) swamps them; 100 brings them to SB3's usual scale
 qlog_every: 5000     # steps per qlog/steps_XXXXXXXX.npz (float32 joint configurations of every step)
+safety: null         # the action layer over the env's scene (stess_torch/envs/methods.py): null = the env's own
+                     # (stess for the safe envs, none for *Unsafe); stess, none, penalty, lagrangian, qp_filter, atacom
+penalty: {weight: 0.05}   # safety=penalty: reward − weight·cost (env reward units: a success is +1; not tuned)
+atacom: {gain: 5.0}       # safety=atacom: K_c (1/s) of the error correction, as the hierarchy's task gains
+lagrangian:               # safety=lagrangian: λ ≥ 0 for cost_limit (cost steps per episode), PID form
+  cost_limit: 2.0         # 1 % of a 200-step episode in the margin
+  lr: 0.002               # K_i (plain PPO-Lagrangian's learning rate of λ); kp, kd: Stooke et al.'s P and D
+  kp: 0.0
+  kd: 0.0
+  init: 0.0
 eval:
   episodes: 1        # deterministic evaluation episodes at the end (fixed target: one is exact)
   heldout: 50        # *Random envs: held-out targets, drawn once with heldout_seed as exp.heldout is

@@ -18,6 +18,11 @@ Hydra run directory:
 envs/sb3.py's ``SB3VecEnv``); the counters are over every arm's steps, and a qlog row is one
 arm's step (its ``arm`` column says which; episode indices are unique over all arms).
 
+``safety=<method>`` picks the action layer over the env's scene (stess_torch/envs/methods.py; default:
+the env's own); its options are ``penalty.weight``, ``atacom.gain`` and ``lagrangian.*`` (the cost limit
+and the multiplier's gains: safety/lagrangian_sb3.py puts r − λ·cost before the learner, updates λ
+after every rollout and logs it as ``safety/lambda``). The evaluation runs with the same layer.
+
 A configuration mistake ends with one line naming it, exit status 2.
 """
 
@@ -56,6 +61,8 @@ ENVS = {
     "ReachAvoidUnsafe": ("stess_torch/ReachAvoidUnsafe-v0", False, False),
     "ReachPlaneUnsafe": ("stess_torch/ReachPlaneUnsafe-v0", False, False),
 }
+# safety= values (stess_torch.safety.METHODS, repeated here: the package loads only when training starts)
+METHODS = ("stess", "none", "penalty", "lagrangian", "qp_filter", "atacom")
 ROLLOUT_STEPS = 200   # one 2 s roll-out of the paper at dt = 10 ms: the unit PoWER's figures count
 
 
@@ -67,6 +74,10 @@ def check_config(cfg: DictConfig) -> None:
         raise ConfigError(f"env={cfg.env!r}: one of {list(ENVS)}")
     if not isinstance(cfg.reward_scale, (int, float)) or not cfg.reward_scale > 0:
         raise ConfigError(f"reward_scale={cfg.reward_scale!r}: a positive number")
+    if cfg.safety is not None and cfg.safety not in METHODS:
+        raise ConfigError(f"safety={cfg.safety!r}: one of {list(METHODS)} or null (the env's own)")
+    if cfg.safety == "stess" and not ENVS[cfg.env][1]:
+        raise ConfigError(f"safety=stess on env={cfg.env}: the *Unsafe envs have no clearance level; use the safe env")
     for key in ("timesteps", "checkpoint_every", "qlog_every", "eval.episodes", "eval.heldout", "torch_threads",
                 "num_envs"):
         v = OmegaConf.select(cfg, key)
@@ -84,9 +95,17 @@ def heldout_targets(env: gym.Env, n: int, seed: int) -> np.ndarray:
     return (lo + r * (hi - lo)).numpy()
 
 
+def env_kwargs(cfg: DictConfig) -> dict[str, Any]:
+    """The env's ``safety=`` keywords of the run (none: the env's own layer)."""
+    if cfg.safety is None:
+        return {}
+    options = {"penalty": {"weight": float(cfg.penalty.weight)}, "atacom": {"gain": float(cfg.atacom.gain)}}
+    return {"safety": str(cfg.safety), "safety_options": options.get(cfg.safety, {})}
+
+
 def evaluate(model: Any, env_id: str, random: bool, cfg: DictConfig) -> dict[str, Any]:
     """Deterministic episodes of the trained agent: success rate, final distances, collisions."""
-    env = gym.make(env_id)
+    env = gym.make(env_id, **env_kwargs(cfg))
     starts: list[dict[str, Any] | None]
     if random:
         targets = heldout_targets(env, int(cfg.eval.heldout), int(cfg.eval.heldout_seed))
@@ -173,17 +192,32 @@ def train(cfg: DictConfig, out: Path) -> dict[str, Any]:
     scale = float(cfg.reward_scale)
     audit: AuditWrapper | VectorAudit
     env: Any
-    if int(cfg.num_envs) == 1:
-        audit = AuditWrapper(gym.make(env_id), out / "qlog", int(cfg.qlog_every))
+    kw = env_kwargs(cfg)
+    lagrangian = None
+    if int(cfg.num_envs) == 1 and cfg.safety != "lagrangian":
+        audit = AuditWrapper(gym.make(env_id, **kw), out / "qlog", int(cfg.qlog_every))
         # Scaled above Monitor: the agent learns from reward × scale, the logged episode returns stay the env's.
         env = gym.wrappers.TransformReward(Monitor(audit), lambda r: scale * float(r))   # r: the env's float
     else:
-        from stable_baselines3.common.vec_env import VecMonitor
+        from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
         from stess_torch.envs.sb3 import SB3VecEnv
-        audit = VectorAudit(gym.make_vec(env_id, num_envs=int(cfg.num_envs), vectorization_mode="vector_entry_point"),
-                            out / "qlog", int(cfg.qlog_every))
-        env = _scaled(VecMonitor(SB3VecEnv(audit)), scale)
+        if int(cfg.num_envs) == 1:   # the Lagrangian wrapper is a VecEnv's: one arm as SB3 would wrap it
+            audit = AuditWrapper(gym.make(env_id, **kw), out / "qlog", int(cfg.qlog_every))
+            venv: Any = VecMonitor(DummyVecEnv([lambda: audit]))
+        else:
+            audit = VectorAudit(gym.make_vec(env_id, num_envs=int(cfg.num_envs),
+                                             vectorization_mode="vector_entry_point", **kw),
+                                out / "qlog", int(cfg.qlog_every))
+            venv = VecMonitor(SB3VecEnv(audit))
+        if cfg.safety == "lagrangian":   # above the Monitor: episode returns stay the env's reward
+            from stess_torch.safety import LagrangeMultiplier
+            from stess_torch.safety.lagrangian_sb3 import LagrangianCallback, LagrangianVecEnv
+            lg = cfg.lagrangian
+            venv = LagrangianVecEnv(venv, LagrangeMultiplier(float(lg.cost_limit), float(lg.lr), float(lg.kp),
+                                                            float(lg.kd), float(lg.init)))
+            lagrangian = LagrangianCallback(venv)
+        env = _scaled(venv, scale)
     options = OmegaConf.to_container(cfg[cfg.algo], resolve=True)
     if not isinstance(options, dict):
         raise ConfigError(f"{cfg.algo}: the agent's options must be a mapping, got {options!r}")
@@ -200,8 +234,11 @@ def train(cfg: DictConfig, out: Path) -> dict[str, Any]:
 
     model.train = timed_train
     t0 = time.perf_counter()
-    model.learn(total_timesteps=int(cfg.timesteps), callback=make_callback(audit, out, int(cfg.checkpoint_every)),
-                progress_bar=bool(cfg.progress), tb_log_name=cfg.algo)
+    callbacks: list[BaseCallback] = [make_callback(audit, out, int(cfg.checkpoint_every))]
+    if lagrangian is not None:
+        callbacks.append(lagrangian)
+    model.learn(total_timesteps=int(cfg.timesteps), callback=callbacks, progress_bar=bool(cfg.progress),
+                tb_log_name=cfg.algo)
     wall_train = time.perf_counter() - t0
     audit.flush()
     save_model(model, out)
@@ -211,6 +248,8 @@ def train(cfg: DictConfig, out: Path) -> dict[str, Any]:
     per10k = 1e4 / max(steps, 1)
     summary = {
         "env": cfg.env, "env_id": env_id, "algo": cfg.algo, "seed": int(cfg.seed), "safe": safe,
+        "safety": cfg.safety if cfg.safety is not None else ("stess" if safe else "none"),
+        "lagrangian": None if lagrangian is None else lagrangian.state(),
         "random_target": random, "timesteps": steps,
         "success_rate": ev["success_rate"],           # of the evaluation at the end (held-out for *Random)
         "training_collisions": audit.collisions,     # env steps with a collision, over all of training
@@ -267,7 +306,8 @@ def _app() -> Callable[[], Any]:
                 raise
             print(f"error: {e}", file=sys.stderr)
             raise SystemExit(2) from None
-        print(f"{cfg.algo} on {cfg.env} seed {cfg.seed}: success {summary['success_rate']:.2f}, "
+        print(f"{cfg.algo} on {cfg.env} (safety {summary['safety']}) seed {cfg.seed}: success "
+              f"{summary['success_rate']:.2f}, "
               f"training collisions {summary['training_collisions']}, smallest clearance "
               f"{summary['min_clearance'] * 1000:.1f} mm, first success at step {summary['first_success_step']}, "
               f"wall {summary['wall_time_s']:.0f} s")
