@@ -203,8 +203,9 @@ def train(cfg: DictConfig, out: Path) -> dict[str, Any]:
 
         from stess_torch.envs.sb3 import SB3VecEnv
         if int(cfg.num_envs) == 1:   # the Lagrangian wrapper is a VecEnv's: one arm as SB3 would wrap it
-            audit = AuditWrapper(gym.make(env_id, **kw), out / "qlog", int(cfg.qlog_every))
-            venv: Any = VecMonitor(DummyVecEnv([lambda: audit]))
+            one = AuditWrapper(gym.make(env_id, **kw), out / "qlog", int(cfg.qlog_every))
+            audit = one
+            venv: Any = VecMonitor(DummyVecEnv([lambda: one]))
         else:
             audit = VectorAudit(gym.make_vec(env_id, num_envs=int(cfg.num_envs),
                                              vectorization_mode="vector_entry_point", **kw),
