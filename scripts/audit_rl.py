@@ -45,6 +45,7 @@ def audit(run_dir: Path) -> dict:
     sim.close()
     env.close()
     out = {"run": str(run_dir), "env": summary["env"], "algo": summary["algo"], "seed": summary["seed"],
+           "safety": summary.get("safety"),   # the action layer (runs before safety= have none)
            "steps_replayed": steps, "steps_in_summary": summary["timesteps"], "bullet_contact_steps": contacts,
            "logged_collision_steps": logged, "summary_training_collisions": summary["training_collisions"],
            "bullet_min_clearance": closest, "audit_s": time.perf_counter() - t0}
@@ -65,7 +66,8 @@ def main(argv: list[str] | None = None) -> int:
         a = audit(r)
         # a gap between PyBullet's count and the run's own would mean the log or the sim is wrong
         bad += a["steps_replayed"] != a["steps_in_summary"]
-        print(f"{a['env']:<18} {a['algo']} seed {a['seed']}: {a['steps_replayed']} steps replayed, "
+        layer = f" safety={a['safety']}" if a["safety"] else ""
+        print(f"{a['env']:<18} {a['algo']}{layer} seed {a['seed']}: {a['steps_replayed']} steps replayed, "
               f"PyBullet contact steps {a['bullet_contact_steps']}, logged {a['logged_collision_steps']}, "
               f"closest {a['bullet_min_clearance'] * 1000:.1f} mm ({a['audit_s']:.0f} s)")
     return 1 if bad else 0

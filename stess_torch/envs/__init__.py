@@ -15,6 +15,8 @@ Importing this package registers (``gymnasium.make("stess_torch/ReachAvoid-v0")`
 Each reach id also has a vector entry point: ``gymnasium.make_vec(id, num_envs=B,
 vectorization_mode="vector_entry_point")`` steps B arms in one batched cascade (envs/vector.py).
 ``info["cost"]`` / ``info["cost_clearance"]``: the safe-RL cost (envs/cost.py; ``CostTuple``: the 6-tuple).
+``safety=`` (``stess``, ``none``, ``penalty``, ``lagrangian``, ``qp_filter``, ``atacom``) picks the action
+layer over an id's scene: the hierarchy or the method it is compared with (envs/methods.py, stess_torch/safety).
 """
 
 from typing import Any
