@@ -1,8 +1,9 @@
 """Table of stess-train-rl runs: python scripts/gather_rl.py [ROOT=outputs/rl] [--per-run]
 
-One row per (env, algo) over the seeds found under ROOT/<env>/<run>/summary.json
+One row per (env, algo, safety layer) over the seeds found under ROOT/<env>/<run>/summary.json
 (and the PyBullet audit.json of scripts/audit_rl.py where present), in Markdown;
-``--per-run``: one row per run, with its episodes and its wall time split.
+``--per-run``: one row per run, with its episodes and its wall time split. A run trained with a
+``safety=`` other than its env's own shows it beside the algorithm (``PPO, qp_filter``).
 """
 
 from __future__ import annotations
@@ -24,10 +25,17 @@ def load_runs(root: Path) -> list[tuple[dict, dict | None]]:
     return out
 
 
+def algo_cell(s: dict) -> str:
+    """The algorithm, with the run's safety layer where it is not the env's own (older runs: none given)."""
+    layer = s.get("safety")
+    own = "stess" if s["safe"] else "none"
+    return s["algo"].upper() if layer in (None, own) else f"{s['algo'].upper()}, {layer}"
+
+
 def rows(root: Path) -> list[str]:
     cells: dict[tuple, list[tuple[dict, dict | None]]] = defaultdict(list)
     for s, a in load_runs(root):
-        cells[(s["env"], s["algo"], s["timesteps"])].append((s, a))
+        cells[(s["env"], algo_cell(s), s["timesteps"])].append((s, a))
     out = ["| env | algo | steps/run | seeds | success at the end | final distance, mm (median per seed) "
            "| steps to first success (per seed) | training collisions (per seed) | PyBullet audit: contact steps "
            "| smallest clearance | wall s / 10k steps |",
@@ -46,7 +54,7 @@ def rows(root: Path) -> list[str]:
         rate = (f"{succ:.2f}/{len(ss)}" if any(s["random_target"] for s in ss)
                 else f"{round(succ)}/{len(ss)}")
         dist = ", ".join(f"{s['eval']['median_final_distance'] * 1000:.0f}" for s in ss)
-        out.append(f"| {env} | {algo.upper()} | {steps} | {seeds} | {rate} | {dist} | {first} | {coll} | {aud} | "
+        out.append(f"| {env} | {algo} | {steps} | {seeds} | {rate} | {dist} | {first} | {coll} | {aud} | "
                    f"{clear * 1000:.1f} mm | {wall:.0f} |")
     return out
 
@@ -56,12 +64,12 @@ def per_run_rows(root: Path) -> list[str]:
            "(step; episode) | successful training episodes | training collisions (episodes) | PyBullet audit: contact "
            "steps | smallest clearance | wall s / 10k steps (env step / update / other) |",
            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for s, a in sorted(load_runs(root), key=lambda r: (r[0]["env"], r[0]["algo"], r[0]["timesteps"], r[0]["seed"])):
+    for s, a in sorted(load_runs(root), key=lambda r: (r[0]["env"], algo_cell(r[0]), r[0]["timesteps"], r[0]["seed"])):
         rate = f"{s['success_rate']:.2f}" if s["random_target"] else f"{round(s['success_rate'])}/1"
         first = ("–" if s["first_success_step"] is None
                  else f"{s['first_success_step']}; {s['first_success_episode']}")
         t = s["per_10k_steps_s"]
-        out.append(f"| {s['env']} | {s['algo'].upper()} | {s['timesteps']} | {s['seed']} | {rate} | "
+        out.append(f"| {s['env']} | {algo_cell(s)} | {s['timesteps']} | {s['seed']} | {rate} | "
                    f"{s['eval']['median_final_distance'] * 1000:.0f} mm | {first} | "
                    f"{s['successful_episodes']} of {s['episodes']} | {s['training_collisions']} | "
                    f"{'not run' if a is None else a['bullet_contact_steps']} | {s['min_clearance'] * 1000:.1f} mm | "

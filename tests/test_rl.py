@@ -113,7 +113,10 @@ def test_bad_config_is_one_line_and_exit_2(tmp_path):
 @pytest.mark.parametrize("override, message", [("env=Reach3d", "env='Reach3d'"), ("timesteps=0", "timesteps=0"),
                                                ("eval.heldout=-1", "eval.heldout=-1"),
                                                ("reward_scale=0", "reward_scale=0"),
-                                               ("num_envs=0", "num_envs=0")])
+                                               ("num_envs=0", "num_envs=0"),
+                                               ("safety=shield", "safety='shield'"),
+                                               ("env=ReachAvoidUnsafe,safety=stess",
+                                                "safety=stess on env=ReachAvoidUnsafe")])
 def test_bad_values_are_named(override, message):
     # the checks the entry point runs before anything is built (in-process: a subprocess costs ~10 s here)
     from hydra import compose, initialize_config_module
@@ -121,7 +124,7 @@ def test_bad_values_are_named(override, message):
     from stess_torch.errors import ConfigError
 
     with initialize_config_module("stess_torch.conf", version_base="1.3"):
-        cfg = compose("rl", overrides=[override])
+        cfg = compose("rl", overrides=override.split(","))
     with pytest.raises(ConfigError, match=message.replace("(", r"\(")):
         check_config(cfg)
 
