@@ -21,7 +21,7 @@ from ..hierarchy.task_hierarchy import TaskHierarchy
 from ..robot import Robot
 from ..safety import Atacom, LayerStep, QPFilter, check_method, check_weight
 
-__all__ = ["ActionLayer", "action_layer", "resolve_safety", "unsafe_hierarchy"]
+__all__ = ["ActionLayer", "action_layer", "layer_info", "resolve_safety", "unsafe_hierarchy"]
 
 #: What the env calls each step: a TaskHierarchy or one of the filters (both: ``.step(q, kin)``, ``.solver``).
 ActionLayer = TaskHierarchy | QPFilter | Atacom

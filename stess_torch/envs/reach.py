@@ -24,6 +24,9 @@ and action space: the arm–plate clearance level is dropped and the plane
 projection (Exp 3) moves down into the movement level, so joint limits are
 the only constraint above the action. A collision ends the episode with −1
 (as it does in the safe envs, where it cannot happen).
+``safety=`` picks the action layer over the same scene instead: the hierarchy (``stess``), the
+baseline (``none``) or a method it is compared with (``penalty``, ``lagrangian``, ``qp_filter``,
+``atacom``; envs/methods.py says how it combines with the ids, stess_torch/safety holds them).
 ``reset(options={"target": c})`` sets the target (policy coordinates) for
 that episode: a fixed held-out set for ``*Random`` envs.
 """
