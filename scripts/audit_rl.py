@@ -64,6 +64,7 @@ def audit(run_dir: Path, stride: int = 1, near: float = float("-inf")) -> dict:
         meshes.close()
         env.close()
     out = {"run": str(run_dir), "env": summary["env"], "algo": summary["algo"], "seed": summary["seed"],
+           "safety": summary.get("safety"),   # the action layer (runs before safety= have none)
            "steps_replayed": steps, "steps_logged": rows, "stride": stride, "near_m": near,
            "steps_in_summary": summary["timesteps"], "bullet_contact_steps": contacts,
            "bullet_self_contact_steps": self_contacts, "self_pairs_touching_at_start": len(at_start),
@@ -93,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
         a = audit(r, args.stride, args.near)
         # a gap between the logged rows and the run's own count would mean the log is wrong
         bad += a["steps_logged"] != a["steps_in_summary"]
-        print(f"{a['env']:<18} {a['algo']} seed {a['seed']}: {a['steps_replayed']} steps replayed, "
+        layer = f" safety={a['safety']}" if a["safety"] else ""
+        print(f"{a['env']:<18} {a['algo']}{layer} seed {a['seed']}: {a['steps_replayed']} steps replayed, "
               f"PyBullet contact steps {a['bullet_contact_steps']} (self {a['bullet_self_contact_steps']}), "
               f"logged {a['logged_collision_steps']}, "
               f"closest {a['bullet_min_clearance'] * 1000:.1f} mm ({a['audit_s']:.0f} s)")
