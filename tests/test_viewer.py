@@ -177,23 +177,31 @@ def test_run_view_plays_and_follows_the_sliders(run_dir):
     """Play advances the step; the panel follows the roll-out and step sliders (no browser needed)."""
     from stess_torch.cli.view import build_view
 
-    server, view = build_view(run_dir, 0, port=_free_port(), rollout=0, step=0)
+    server, view = build_view(run_dir, 0, port=_free_port(), rollout=0, step=0, per_tab=False)
+    tab = view.open(server)
     try:
-        assert "roll-out 0**" in view.info.content and "step 0 " in view.info.content
-        view.rollout.value = 5
+        assert "roll-out 0**" in tab.info.content and "step 0 " in tab.info.content
+        tab.rollout.value = 5
         deadline = time.time() + 60
-        while "roll-out 5**" not in view.info.content and time.time() < deadline:
+        while "roll-out 5**" not in tab.info.content and time.time() < deadline:
             time.sleep(0.1)
-        assert "roll-out 5**" in view.info.content
-        view.toggle()
+        assert "roll-out 5**" in tab.info.content
+        assert tab.play.label == "play"
+        tab.toggle()
+        assert tab.play.label == "pause"   # the button says what a click does next
         time.sleep(1.0)
-        view.toggle()
+        tab.toggle()
         # The last frame may still be drawing (the loop thread, or viser's callback thread): let it land.
         deadline = time.time() + 60
-        while f"step {int(view.step.value)} " not in view.info.content and time.time() < deadline:
+        while f"step {int(tab.step.value)} " not in tab.info.content and time.time() < deadline:
             time.sleep(0.1)
-        assert int(view.step.value) > 0 and f"step {int(view.step.value)} " in view.info.content, view.info.content
-        assert "avoid_plate" in view.info.content and "binding pair" in view.info.content
+        # 1 s at 1x real time is ~100 steps of 10 ms; the loop draws at most 25 frames/s whatever the speed.
+        assert 20 < int(tab.step.value) < 200, tab.step.value
+        assert f"step {int(tab.step.value)} " in tab.info.content, tab.info.content
+        assert "avoid_plate" in tab.info.content and "binding pair" in tab.info.content
+        # The plots: one point per learning roll-out, and the clearance along the roll-out's 200 steps.
+        assert len(tab.return_plot.data[0]) == 16
+        assert all(len(d) == 200 for d in tab.clearance_plot.data)
     finally:
         view.close()
         server.stop()

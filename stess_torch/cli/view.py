@@ -66,10 +66,10 @@ def load_rollouts(trial_dir: Path) -> dict[str, np.ndarray]:
 
 
 def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8080, rollout: int = -1,
-               step: int = 0) -> tuple[viser.ViserServer, RunView]:
-    """Start the server and draw trial ``trial`` of ``run_dir`` at ``rollout``, ``step``; returns (server, RunView)."""
-    import torch
-
+               step: int = 0, per_tab: bool = True) -> tuple[viser.ViserServer, RunView]:
+    """Start the server and serve every trial of ``run_dir``, each tab starting at trial ``trial``,
+    ``rollout``, ``step``; returns (server, RunView). ``per_tab=False``: no tab of its own per browser
+    (draw one with ``RunView.open(server)``, as the export does)."""
     from stess_torch.cli.replay import (
         _solver_spec,
         load_run,
@@ -80,12 +80,13 @@ def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8
     from stess_torch.runs.factories import load_policy
 
     trial_dir = check_run_dir(run_dir, trial)
-    cfg, saved = load_run(trial_dir)
+    cfg, _ = load_run(trial_dir)
     data = load_rollouts(trial_dir)
     n, T = data["q"].shape[:2]
     if n and not (-n <= rollout < n and -T <= step < T):
         raise InputError(f"{trial_dir}: --rollout {rollout} / --step {step} outside its {n} roll-outs of {T} steps")
     scene = recorded_scene(trial_dir)
+    assert scene is not None   # check_run_dir found the run's scene.json
     robot = replay_robot(cfg, scene)
     kind = cfg.exp.get("kind", "reach")
     setup: GraspSetup | ReachSetup
@@ -99,30 +100,42 @@ def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8
         setup = build_reach(cfg.exp, robot, solver=_solver_spec(cfg), damping=float(cfg.solver.damping))
     else:
         raise InputError(f"{run_dir}: exp.kind={kind!r} is not viewable (reach and grasp runs are)")
-    policy = load_policy(cfg.policy, setup, saved["policy"], trial_dir / "policy.pt")
-    theta = policy.get_flat().detach()
-    setup.policy_slot.set_policy(ExploringCommand(policy, theta.unsqueeze(0), None, guard=False))
 
     from stess_torch import (
         viewer,  # viser only from here on: the checks above need no extra
     )
+    from stess_torch.viewer.run_data import Series, read_trial
+    from stess_torch.viewer.world import Target
+
+    trials = []
+    for d in sorted(p for p in Path(run_dir).glob("trial_[0-9][0-9]") if (p / "rollouts.npz").is_file()):
+        t = read_trial(d / "rollouts.npz", int(d.name[6:]), robot)
+        if (d / "policy.pt").is_file():
+            _, saved = load_run(d)
+            state = saved["policy"]
+            if "centers" in state:
+                t.kernels = viewer.kernel_points(setup, state["centers"])
+                t.weights = state["weights"].numpy() if "weights" in state else None
+            policy = load_policy(cfg.policy, setup, state, d / "policy.pt")
+            theta = policy.get_flat().detach()
+            t.set_policy = lambda p=policy, th=theta: setup.policy_slot.set_policy(
+                ExploringCommand(p, th, None, guard=False))
+        trials.append(t)
+    envelope = scene.extra.get("grasp_envelope") if scene.extra else None
+    if envelope is not None and "heights" not in envelope and hasattr(setup, "envelope"):
+        envelope = dict(envelope, heights=list(setup.envelope.heights()))   # runs from before scene.json had them
+
+    def make_world(target: Target) -> viewer.WorldView:
+        world = viewer.WorldView(target, robot, scene)
+        if envelope is not None:
+            world.draw_envelope(envelope)
+        return world
 
     server = viewer.start_server(host, port)
-    assert scene is not None   # check_run_dir found the run's scene.json
-    world = viewer.WorldView(server, robot, scene)
-    state = saved["policy"]
-    if "centers" in state:
-        world.draw_kernels(viewer.kernel_points(setup, state["centers"]),
-                           state["weights"].numpy() if "weights" in state else None)
-    summary_line = (f"**{cfg.exp.name}** trial {trial}: {len(data['R'])} roll-outs, robot {robot.name}, "
-                    f"sim {cfg.sim.name}")
-    dt = float(cfg.sim.get("dt", 0.01))
-
-    def slacks(q: np.ndarray) -> list[tuple[str, float]]:
-        with torch.no_grad():
-            return viewer.level_slacks(setup.hierarchy, q)
-
-    view = viewer.RunView(server, world, data, dt, hierarchy_at=slacks, title=summary_line, rollout=rollout, step=step)
+    title = f"**{cfg.exp.name}**: {len(trials)} trials, robot {robot.name}, sim {cfg.sim.name}"
+    series = Series(robot, scene, setup.hierarchy)
+    view = viewer.RunView(server, make_world, trials, float(cfg.sim.get("dt", 0.01)), series, title=title,
+                          trial=trial, rollout=rollout, step=step, per_tab=per_tab)
     return server, view
 
 

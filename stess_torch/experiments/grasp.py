@@ -176,7 +176,8 @@ def build_grasp(spec: GraspSpec | Mapping[str, Any], robot: Robot, solver: str |
                      obj.rotation @ torch.tensor(spec.object.principal_direction, dtype=torch.float64))
     scene = Scene(robot.name, obstacles={"table": table}, objects={name: obj},
                   extra={"grasp_envelope": {"axis_point": axis_point.tolist(), "outer_radius": r_out,
-                                            "inner_radius": r_in, "principal_axis": {
+                                            "inner_radius": r_in, "heights": list(env.heights()),
+                                            "principal_axis": {
                                                 "point": principal.point.tolist(),
                                                 "direction": principal.direction.tolist()}}})
 

@@ -18,15 +18,18 @@ websocket, so no file of the run directory (or elsewhere) is served.
 
 from .demo import DemoLoop, serve_demo, wait_forever
 from .live import LiveView
-from .run_view import RunView, level_slacks
-from .world import WorldView, binding_pair, kernel_points, start_server
+from .measures import binding_pair, clearance_along, kernel_points
+from .run_view import RunView, Tab, level_slacks
+from .world import WorldView, start_server
 
 __all__ = [
     "DemoLoop",
     "LiveView",
     "RunView",
     "WorldView",
+    "Tab",
     "binding_pair",
+    "clearance_along",
     "kernel_points",
     "level_slacks",
     "serve_demo",

@@ -15,7 +15,8 @@ import torch
 from ..geometry import Box
 from ..robot import Robot
 from ..sim.scene import Scene
-from .world import WorldView, binding_pair, start_server
+from .measures import binding_pair
+from .world import WorldView, frame_camera, start_server
 
 if TYPE_CHECKING:   # annotations only
     from ..hierarchy import TaskHierarchy
@@ -77,6 +78,7 @@ def serve_demo(loop: DemoLoop, host: str = "127.0.0.1", port: int = 8080, second
     """
     server = start_server(host, port)
     world = WorldView(server, loop.robot, loop.scene)
+    frame_camera(server, loop.robot, loop.scene)
     g = server.gui
     g.add_markdown("**demo hierarchy**: drag the red target and the plate; the cascade keeps the arm clear")
     info = g.add_markdown("")

@@ -9,7 +9,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .world import WorldView, binding_pair, colormap, kernel_points, start_server
+from .colors import colormap
+from .measures import binding_pair, kernel_points
+from .world import WorldView, frame_camera, start_server
 
 if TYPE_CHECKING:   # annotations only
     from ..runs.runner import TrialRunner
@@ -32,6 +34,8 @@ class LiveView:
         centers = getattr(runner.setup, "kernel_centers", None)
         self.kernel_xyz = kernel_points(runner.setup, centers) if centers is not None else None
         self.world.draw_kernels(self.kernel_xyz, None)
+        frame_camera(self.server, runner.robot, runner.setup.scene,
+                     points=[] if self.kernel_xyz is None else [self.kernel_xyz])
         self.dt = runner.dt
         g = self.server.gui
         g.add_markdown(f"**live: {runner.exp.name}** ({runner.robot.name}, {len(runner.trials)} trials)")

@@ -1,13 +1,11 @@
-"""The world drawn once for every view: robot (URDF meshes or primitives), spheres, obstacles, target, kernels."""
+"""The world drawn for every view: robot (URDF meshes or primitives), spheres, obstacles, target, kernels,
+the grasp envelope; into the whole server or into one browser tab (a viser client)."""
 
 from __future__ import annotations
 
 import logging
-import xml.etree.ElementTree as ET
 from collections.abc import Sequence
-from dataclasses import dataclass
-from pathlib import Path
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -15,30 +13,26 @@ import torch
 import viser
 import viser.transforms as vtf
 
-from ..geometry import Box, Cylinder, Plane, Sphere, quaternion_to_matrix
+from ..geometry import Box, Cylinder, Plane, Sphere
 from ..robot import Robot
-from ..robot.urdf import UrdfFile, UrdfJoint, joint_transform, parse_urdf, read_urdf
+from ..robot.urdf import joint_transform, parse_urdf, read_urdf
 from ..sim.scene import Scene
+from .colors import KERNEL_FLOOR, KERNEL_MAP, colormap
+from .measures import arm_points, camera_pose, scene_bounds
+from .visuals import RGB, load_mesh, rgb255, urdf_visuals
 
 if TYPE_CHECKING:   # annotations only
-    import trimesh
-
-    from ..experiments.grasp import GraspSetup
-    from ..experiments.reach import ReachSetup
     from ..robot import Kinematics
 
 SPHERE_RGB = (90, 160, 255)
 TARGET_RGB = (230, 40, 40)
 OBSTACLE_RGB = (60, 60, 66)
 PAIR_RGB = (255, 0, 0)
+# The grasp envelope: outer cylinder (the roll-out's), inner one (the close-in), the plane(s), the principal axis.
+OUTER_RGB, INNER_RGB, PLANE_RGB, AXIS_RGB = (0, 190, 210), (200, 60, 220), (70, 200, 110), (255, 0, 160)
 
-RGB = tuple[int, int, int]
-
-
-def _rgb255(c: Sequence[float]) -> RGB:
-    """0-255 colour of an (r, g, b) in [0, 1]."""
-    r, g, b = (int(255 * v) for v in c)
-    return r, g, b
+# A server (drawn in every tab) or one client (its tab only): both have .scene and .atomic().
+Target = viser.ViserServer | viser.ClientHandle
 
 
 def start_server(host: str = "127.0.0.1", port: int = 8080) -> viser.ViserServer:
@@ -56,154 +50,26 @@ def start_server(host: str = "127.0.0.1", port: int = 8080) -> viser.ViserServer
     return server
 
 
+def frame_camera(server: viser.ViserServer, robot: Robot, scene: Scene, q: np.ndarray | None = None,
+                 points: Sequence[np.ndarray] = ()) -> None:
+    """Start every tab's camera framing the arm along configurations q (N,n) (default: at home), the
+    obstacles, objects and target, and ``points`` (traces, kernels)."""
+    arm = arm_points(robot, scene, robot.q_home.numpy()[None] if q is None or not np.size(q) else q)
+    lo, hi = scene_bounds(scene, [*points, arm])
+    cam = server.initial_camera
+    cam.position, cam.look_at = camera_pose(lo, hi, cam.fov)
+
+
 def _wxyz(R: np.ndarray) -> np.ndarray:
     return vtf.SO3.from_matrix(np.asarray(R, dtype=np.float64)).wxyz
 
 
-def colormap(values: np.ndarray, name: str = "viridis", floor: float = 0.0) -> np.ndarray:
-    """(N,3) uint8 colours of values scaled to their own range (constant: the middle colour), from
-    ``floor`` to the end of the matplotlib colormap ``name``."""
-    from matplotlib import colormaps
+def _circle(centre: np.ndarray, radius: float, z: float, n: int = 72) -> np.ndarray:
+    """(n,2,3) segments of a horizontal circle."""
+    a = np.linspace(0, 2 * np.pi, n + 1)
+    p = np.stack([centre[0] + radius * np.cos(a), centre[1] + radius * np.sin(a), np.full(n + 1, z)], 1)
+    return np.stack([p[:-1], p[1:]], 1).astype(np.float32)
 
-    v = np.asarray(values, dtype=np.float64)
-    finite = np.isfinite(v)
-    lo, hi = (v[finite].min(), v[finite].max()) if finite.any() else (0.0, 1.0)
-    t = np.where(finite, (v - lo) / (hi - lo), 0.0) if hi > lo else np.full(v.shape, 0.5)
-    return (colormaps[name](floor + (1 - floor) * t)[:, :3] * 255).astype(np.uint8)
-
-
-# ------------------------------------------------------------------------- URDF visuals
-
-@dataclass
-class _Visual:
-    origin: np.ndarray          # (4,4) link frame -> visual frame
-    kind: str                   # box, cylinder, sphere, mesh
-    params: dict[str, Any]
-    rgb: RGB
-
-
-def _vec3(text: str) -> tuple[float, float, float]:
-    x, y, z = (float(v) for v in text.split())
-    return x, y, z
-
-
-def _origin(el: ET.Element | None) -> np.ndarray:
-    o = el.find("origin") if el is not None else None
-    xyz = _vec3(o.get("xyz", "0 0 0")) if o is not None else (0.0, 0.0, 0.0)
-    rpy = _vec3(o.get("rpy", "0 0 0")) if o is not None else (0.0, 0.0, 0.0)
-    # A fixed joint's transform is the URDF origin convention: reuse the robot's own implementation.
-    return joint_transform(UrdfJoint("", "fixed", "", "", xyz, rpy, (1, 0, 0), 0, 0, 0), 0.0).numpy()
-
-
-def _urdf_visuals(urdf: UrdfFile) -> dict[str, list[_Visual]]:
-    """link name -> its <visual> elements (primitives, or meshes as the URDF's URIs resolve)."""
-    root = urdf.root
-    colours: dict[str, tuple[float, ...]] = {}
-    for m in root.findall("material"):
-        c = m.find("color")
-        if c is not None:
-            colours[m.get("name", "")] = tuple(float(v) for v in c.attrib["rgba"].split()[:3])
-    out: dict[str, list[_Visual]] = {}
-    for link in root.findall("link"):
-        for vis in link.findall("visual"):
-            geo = vis.find("geometry")
-            if geo is None or len(geo) == 0:
-                continue
-            g = geo[0]
-            mat = vis.find("material")
-            rgb: tuple[float, ...] = (0.8, 0.8, 0.8)
-            if mat is not None:
-                c = mat.find("color")
-                rgb = tuple(float(v) for v in c.attrib["rgba"].split()[:3]) if c is not None else \
-                    colours.get(mat.get("name", ""), rgb)
-            params: dict[str, Any]
-            if g.tag == "box":
-                params = {"size": tuple(float(v) for v in g.attrib["size"].split())}
-            elif g.tag == "cylinder":
-                params = {"radius": float(g.attrib["radius"]), "length": float(g.attrib["length"])}
-            elif g.tag == "sphere":
-                params = {"radius": float(g.attrib["radius"])}
-            elif g.tag == "mesh":
-                name = g.get("filename", "")
-                file = urdf.resolve(name)
-                if file is None:
-                    logging.getLogger(__name__).warning("%s: visual mesh %r not found", urdf.path.name, name)
-                    continue
-                scale = tuple(float(v) for v in g.get("scale", "1 1 1").split())
-                params = {"file": file, "scale": scale}
-            else:
-                continue
-            out.setdefault(link.get("name", ""), []).append(
-                _Visual(_origin(vis), g.tag, params, _rgb255(rgb)))
-    return out
-
-
-def _load_mesh(file: Path, scale: tuple[float, ...]) -> trimesh.Trimesh | None:
-    """A trimesh of one URDF mesh file, textures flattened to vertex colours (None if unreadable)."""
-    import trimesh
-
-    try:
-        mesh = cast(trimesh.Trimesh, trimesh.load(str(file), force="mesh"))   # force="mesh": one Trimesh
-    except Exception:   # a missing or broken mesh file: draw the rest of the robot
-        return None
-    if scale != (1.0, 1.0, 1.0):
-        mesh.apply_scale(scale)
-    if isinstance(mesh.visual, trimesh.visual.TextureVisuals):
-        mesh.visual = mesh.visual.to_color()
-    return mesh
-
-
-# ------------------------------------------------------------------------- geometry helpers
-
-def binding_pair(robot: Robot, scene: Scene, centers: torch.Tensor) -> dict[str, Any] | None:
-    """The sphere–obstacle pair of smallest clearance for sphere centres (S,3) in the robot root frame.
-
-    Returns {clearance, sphere, link, obstacle, p_sphere, p_obstacle} (points in the world
-    frame: the sphere's surface point and the obstacle's closest point), or None without
-    spheres or obstacles.
-    """
-    if not scene.obstacles or centers.numel() == 0:
-        return None
-    R = quaternion_to_matrix(list(scene.base_orientation)).to(centers)
-    c = centers @ R.T + torch.tensor(scene.base_position, dtype=centers.dtype)
-    r = robot.sphere_radii.to(c)
-    best: tuple[float, int, str] | None = None
-    for name, prim in scene.obstacles.items():
-        d = prim.signed_distance(c) - r
-        i = int(d.argmin())
-        if best is None or float(d[i]) < best[0]:
-            best = (float(d[i]), i, name)
-    assert best is not None   # at least one obstacle (checked above)
-    clear, i, name = best
-    prim = scene.obstacles[name]
-    ci = c[i:i + 1]
-    grad = prim.distance_gradient(ci)[0]
-    sd = float(prim.signed_distance(ci)[0])
-    return {"clearance": clear, "sphere": i, "link": robot.collision_spheres[i].link, "obstacle": name,
-            "p_sphere": (c[i] - float(r[i]) * grad).numpy(), "p_obstacle": (c[i] - sd * grad).numpy()}
-
-
-def kernel_points(setup: ReachSetup | GraspSetup, centers: torch.Tensor) -> np.ndarray | None:
-    """(N,3) world positions of RBF kernel centres given in the setup's policy-state coordinates.
-
-    Reach with a projection plane: origin + c_u·u + c_v·v; 3-D reach: the centres
-    themselves; grasp (ee x, y[, z]): the missing height is the envelope plane's.
-    None where the state is not a position (no way to draw it).
-    """
-    c = centers.detach().to(torch.float64)
-    frame = getattr(setup, "plane_frame", None)
-    if frame is not None and c.shape[1] == 2:
-        origin, u, v = frame
-        return (origin + c[:, :1] * u + c[:, 1:2] * v).numpy()
-    if c.shape[1] == 3:
-        return c.numpy()
-    env = getattr(setup, "envelope_cfg", None)
-    if c.shape[1] == 2 and env is not None and env.get("plane_height") is not None:
-        return torch.cat([c, torch.full((len(c), 1), float(env.plane_height), dtype=c.dtype)], 1).numpy()
-    return None
-
-
-# ------------------------------------------------------------------------- the world
 
 class WorldView:
     """A robot, its scene's obstacles, objects and target, drawn into ``server``; :meth:`set_q` poses the arm.
@@ -212,9 +78,9 @@ class WorldView:
     primitives otherwise); collision spheres are drawn on top (``show_spheres``).
     """
 
-    def __init__(self, server: viser.ViserServer, robot: Robot, scene: Scene, spheres: bool = True) -> None:
-        self.server, self.robot, self.scene = server, robot, scene
-        s = server.scene
+    def __init__(self, target: Target, robot: Robot, scene: Scene, spheres: bool = True) -> None:
+        self.server, self.robot, self.scene = target, robot, scene
+        s = target.scene
         # 2 mm under z = 0, where tables put their top: no z-fighting with it.
         s.add_grid("/ground", width=2.0, height=2.0, cell_size=0.1, section_size=0.5, position=(0.3, 0.0, -0.002))
         self.base = s.add_frame("/robot", show_axes=False, position=np.array(scene.base_position),
@@ -229,25 +95,22 @@ class WorldView:
                           for name, prim in scene.obstacles.items()}
         for name, obj in scene.objects.items():
             for part, prim in obj.world_parts().items():
-                self._draw_primitive(f"/objects/{name}/{part}", prim, _rgb255(obj.rgba[:3]), 1.0)
+                self._draw_primitive(f"/objects/{name}/{part}", prim, rgb255(obj.rgba[:3]), 1.0)
         self.target = None
         if scene.target is not None:
             self.target = s.add_icosphere("/target", radius=0.015, color=TARGET_RGB,
                                           position=scene.target.numpy())
         self.pair = s.add_line_segments("/binding_pair", np.zeros((1, 2, 3)), PAIR_RGB, thickness=0.006,
                                         visible=False)
-        # Look at the target (or the hand) from the front right, where the reach and grasp scenes are seen best.
-        kin = robot.kinematics(robot.q_home.unsqueeze(0))
-        look = scene.target.numpy() if scene.target is not None else kin.ee_position()[0].numpy()
-        server.initial_camera.look_at = look
-        server.initial_camera.position = look + np.array([0.45, -0.62, 0.28])
+        self.kernels: viser.PointCloudHandle | None = None
+        self.envelope: list[viser.SceneNodeHandle] = []
 
     def _draw_robot(self) -> None:
         robot, s = self.robot, self.server.scene
         urdf = read_urdf(robot.urdf_path, getattr(robot, "package_dirs", ()))
         joints, _ = parse_urdf(urdf)
         chain = set(robot.link_names)
-        visuals = _urdf_visuals(urdf)
+        visuals = urdf_visuals(urdf)
         for link, items in visuals.items():
             host, T = link, np.eye(4)
             while host not in chain:   # off the chain (fingers): fixed to a chain ancestor at the held joint value
@@ -271,7 +134,7 @@ class WorldView:
                 elif v.kind == "sphere":
                     s.add_icosphere(name, radius=v.params["radius"], color=v.rgb, **kw)
                 else:
-                    mesh = _load_mesh(v.params["file"], v.params["scale"])
+                    mesh = load_mesh(v.params["file"], v.params["scale"])
                     if mesh is not None:
                         s.add_mesh_trimesh(name, mesh, **kw)
 
@@ -327,10 +190,42 @@ class WorldView:
         if points is None:
             return
         w = np.zeros(len(points)) if weights is None else np.linalg.norm(weights.reshape(len(points), -1), axis=1)
-        # Yellow (no weight) to red (the largest): apart from the traces' viridis colours.
         self.kernels = self.server.scene.add_point_cloud("/kernels", points.astype(np.float32),
-                                                         colormap(w, "YlOrRd", 0.25),
+                                                         colormap(w, KERNEL_MAP, KERNEL_FLOOR),
                                                          point_size=0.009, point_shape="circle")
+
+    def draw_envelope(self, envelope: dict[str, Any]) -> None:
+        """The grasp envelope of scene.json's ``grasp_envelope``: the outer and inner cylinders (translucent,
+        outlined at the plane heights), the plane(s) the gripper point keeps to, the object's principal axis."""
+        s = self.server.scene
+        c = np.asarray(envelope["axis_point"], dtype=np.float64)
+        lo, hi = (float(h) for h in envelope.get("heights", (c[2], c[2])))
+        top = max(hi + 0.05, 0.1)   # the cylinders from the table up past the highest plane
+        h: list[viser.SceneNodeHandle] = []
+        for key, rgb in (("outer_radius", OUTER_RGB), ("inner_radius", INNER_RGB)):
+            r = float(envelope[key])
+            h.append(s.add_cylinder(f"/envelope/{key}", radius=r, height=top, color=rgb, opacity=0.18,
+                                    position=(c[0], c[1], top / 2), cast_shadow=False, receive_shadow=False))
+            rings = np.concatenate([_circle(c, r, z) for z in sorted({lo, hi})])
+            h.append(s.add_line_segments(f"/envelope/{key}_rings", rings, rgb, thickness=0.0025))
+        for k, z in enumerate(sorted({lo, hi})):
+            r = 1.6 * float(envelope["outer_radius"])
+            h.append(s.add_cylinder(f"/envelope/plane_{k}", radius=r, height=0.001, color=PLANE_RGB, opacity=0.3,
+                                    position=(c[0], c[1], z), cast_shadow=False, receive_shadow=False))
+        ax = envelope.get("principal_axis")
+        if ax is not None:
+            p, d = np.asarray(ax["point"], dtype=np.float64), np.asarray(ax["direction"], dtype=np.float64)
+            seg = np.stack([p - 0.12 * d, p + 0.12 * d])[None].astype(np.float32)
+            h.append(s.add_line_segments("/envelope/principal_axis", seg, AXIS_RGB, thickness=0.004))
+        self.envelope = h
+
+    def show_envelope(self, on: bool) -> None:
+        for handle in self.envelope:
+            handle.visible = on
+
+    def show_kernels(self, on: bool) -> None:
+        if self.kernels is not None:
+            self.kernels.visible = on
 
 
 def _rotation_to(z: np.ndarray) -> np.ndarray:
