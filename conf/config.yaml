@@ -24,6 +24,7 @@ rollouts_per_iteration: 1  # learning roll-outs per trial and lockstep iteration
 resume: null        # a run directory: continue that run from its checkpoint
 view: false         # stream the newest roll-out of each trial to a browser (viser: pip install -e ".[viewer]")
 view_port: 8080     # the live view's port on 127.0.0.1
+view_keep: true     # view=true: after training the page says "finished" and the server stays up until Ctrl-C
 robot:
   ee_link: null     # another end-effector link of the robot's URDF (null: the robot's own)
   kinematics: torch # FK: torch (pytorch-kinematics), auto (Pinocchio for batches of <= 8 arms on the CPU without
@@ -45,6 +46,6 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [progress, resume, view, view_port]
+        exclude_keys: [progress, resume, view, view_port, view_keep]
   # joblib's own default n_jobs=-1 is one job per core (each runs one torch thread); it is not
   # set here, since hydra.launcher.n_jobs would break any other launcher (submitit has no such key).

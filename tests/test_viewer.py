@@ -317,7 +317,7 @@ def test_page_draws_the_run_in_headless_chromium(run_dir, tmp_path):
 @needs_extra
 def test_train_with_view_streams_and_writes_the_same_run(run_dir, tmp_path):
     port = _free_port()
-    done = _train(tmp_path / "live", "trials=1", "exp.rollouts=16", "view=true", f"view_port={port}")
+    done = _train(tmp_path / "live", "trials=1", "exp.rollouts=16", "view=true", f"view_port={port}", "view_keep=false")
     assert done.returncode == 0, done.stderr[-2000:]
     assert f"viewer: http://localhost:{port}" in done.stdout
     a = np.load(run_dir / "trial_00" / "rollouts.npz")

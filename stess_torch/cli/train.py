@@ -39,7 +39,7 @@ from stess_torch.runs.run import run_experiment
 
 CONF = "pkg://stess_torch.conf"   # inside the package: found from a wheel as from a checkout
 # May change between the sessions of one run.
-SESSION_KEYS = ("resume", "progress", "torch_threads", "view", "view_port")
+SESSION_KEYS = ("resume", "progress", "torch_threads", "view", "view_port", "view_keep")
 
 
 def _to_py(v: Any) -> Any:

@@ -108,7 +108,7 @@ def container(cfg: Any) -> dict[Any, Any]:
 
 
 # Keys that may differ between the sessions of one run: they do not change its results.
-SESSION_KEYS = {"progress", "resume", "torch_threads", "view", "view_port"}
+SESSION_KEYS = {"progress", "resume", "torch_threads", "view", "view_port", "view_keep"}
 
 
 def _flat(d, prefix=""):

@@ -64,6 +64,15 @@ def run_experiment(cfg, out_dir: Path, resume: bool = False, workers: int | None
             summary = runner.run(progress=bar, resume=resume)
             if not runner.reported:   # a runner with its own run() (the global one)
                 write_report(cfg, out_dir)
+            if live is not None:
+                live.finish(summary)
+                if cfg.get("view_keep", True):   # the page keeps the final state until Ctrl-C
+                    from ..viewer import wait_forever
+
+                    bar.close()
+                    print(f"training finished; the viewer stays up at port {live.server.get_port()} "
+                          "(Ctrl-C to stop, or view_keep=false)", flush=True)
+                    wait_forever()
             return summary
         finally:
             if live is not None:

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .colors import colormap
+from .colors import colormap, format_return
 from .measures import binding_pair, kernel_points
 from .world import WorldView, frame_camera, start_server
 
@@ -43,7 +43,9 @@ class LiveView:
         spheres.on_update(lambda _: self.world.show_spheres(spheres.value))
         self.trial = g.add_slider("trial", min=0, max=max(len(runner.trials) - 1, 1), step=1, initial_value=0,
                                   disabled=len(runner.trials) < 2)
+        self.status = g.add_markdown("training …")
         self.info = g.add_markdown("waiting for the first roll-out")
+        self.finished = False
         self.newest: dict[int, dict[str, Any]] = {}
         self._all_R: list[float] = []
         self._lock = threading.Lock()
@@ -88,10 +90,20 @@ class LiveView:
             centers = self.world.set_q(v["q"][t])
             pair = binding_pair(self.world.robot, self.world.scene, centers)
             self.world.show_pair(pair)
-            text = f"trial {int(self.trial.value)}, roll-out {v['n']}: return {v['R']:.3f}, step {t}"
+            text = f"trial {int(self.trial.value)}, roll-out {v['n']}: return {format_return(v['R'])}, step {t}"
             if pair is not None:
                 text += f"\n\nbinding pair: {pair['link']} – {pair['obstacle']}, {pair['clearance'] * 1e3:.1f} mm"
             self.info.content = text + f"\n\nlargest safety slack of the roll-out: {v['slack']:.2e}"
+
+    def finish(self, summary: dict[str, Any] | None = None) -> None:
+        """Training has ended: the page says so and keeps showing each trial's last roll-out."""
+        self.finished = True
+        text = "**finished**: training ended"
+        if summary:
+            rows = summary.get("trials", [])
+            text += (f"; {sum(bool(t.get('converged')) for t in rows)}/{len(rows)} trials converged, "
+                     f"{sum(bool(t.get('collided')) for t in rows)} collided")
+        self.status.content = text
 
     def close(self) -> None:
         self._stop.set()
