@@ -1,4 +1,5 @@
 """See a run in the browser: stess-view RUN_DIR [--trial K] [--port P] [--host 127.0.0.1] [--rollout R] [--step T]
+[--export OUT.mp4|OUT.gif [--fps 25]]
 
 (or: python scripts/view.py RUN_DIR ...). Serves a local web page (viser, the
 ``viewer`` extra: ``pip install -e ".[viewer]"``) with the run's robot, the
@@ -148,14 +149,35 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--host", default="127.0.0.1", help="interface to bind (default: this machine only)")
     ap.add_argument("--rollout", type=int, default=-1, help="roll-out shown first (negative: from the last)")
     ap.add_argument("--step", type=int, default=0, help="time step shown first (negative: from the end)")
+    ap.add_argument("--export", type=Path, default=None, metavar="OUT.mp4|OUT.gif",
+                    help="write roll-out --rollout of --trial as a video and OUT.viser (a recording), headless; "
+                         "then exit")
+    ap.add_argument("--fps", type=float, default=25.0, help="--export: frames per second of real time")
     args = ap.parse_args(argv)
     try:
         check_run_dir(args.run_dir, args.trial)   # before importing viser: a typo is named even without the extra
+        if args.export is not None:
+            if args.fps <= 0:
+                raise InputError(f"--fps {args.fps}: must be positive")
+            export_path = Path(args.export)
+            if export_path.suffix.lower() not in (".mp4", ".gif"):
+                raise InputError(f"--export {export_path}: the video must end in .mp4 or .gif")
         try:
             import viser  # noqa: F401  (only whether the extra is installed)
         except ImportError:
             raise InputError('stess-view needs the viewer extra: pip install -e ".[viewer]"') from None
-        server, view = build_view(args.run_dir, args.trial, args.host, args.port, args.rollout, args.step)
+        server, view = build_view(args.run_dir, args.trial, args.host, args.port, args.rollout, args.step,
+                                  per_tab=args.export is None)
+        if args.export is not None:
+            from stess_torch.viewer.export import export
+
+            try:
+                done = export(server, view, args.export, args.trial, args.rollout, fps=args.fps)
+            finally:
+                view.close()
+                server.stop()
+            print(f"wrote {done['video']} ({done['frames']} frames) and {done['recording']}", flush=True)
+            return
     except StessError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None

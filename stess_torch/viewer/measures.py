@@ -129,4 +129,5 @@ def camera_pose(lo: np.ndarray, hi: np.ndarray, fov: float, direction: Sequence[
     radius = max(float(np.linalg.norm(hi - lo)) / 2, 0.05)
     d = np.asarray(direction, dtype=np.float64)
     d /= np.linalg.norm(d)
-    return centre + d * radius / np.sin(fov / 2) * 1.05, centre
+    # 0.85: the bounding sphere of a box is larger than what the box shows from any side.
+    return centre + d * radius / np.sin(fov / 2) * 0.85, centre

@@ -119,6 +119,7 @@ class Tab:
         self.view, self.target = view, target
         self.world = world = view.make_world(target)
         self.playing, self._last = False, time.perf_counter()
+        self.panel = True   # False: steps pose the scene only (the export: no panel re-rendered per frame)
         self._lock = threading.RLock()
         self._shown: tuple[Any, ...] | None = None
         trial, rollout, step = view.start
@@ -265,6 +266,9 @@ class Tab:
                 centers = self.world.set_q(q[i, step])
                 pair = binding_pair(self.world.robot, self.world.scene, centers)
                 self.world.show_pair(pair)
+                if not self.panel:
+                    self._shown = key
+                    return
                 flag = " (collided)" if which != "evaluation" and t.collided[i] else ""
                 lines = [f"**trial {t.index}, {label}**{flag}: return {format_return(float(R[i]))}, step {step} "
                          f"(t = {step * self.view.dt:.2f} s)"]
