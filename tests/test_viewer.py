@@ -271,18 +271,11 @@ def _screenshot(driver, path: Path, tries: int = 5) -> None:
             time.sleep(2)
 
 
-@needs_extra
-@needs_browser
-def test_page_draws_the_run_in_headless_chromium(run_dir, tmp_path):
-    from PIL import Image
+def _chrome():
     from selenium import webdriver
     from selenium.webdriver.chrome.options import Options
     from selenium.webdriver.chrome.service import Service
-    from selenium.webdriver.common.by import By
-    from selenium.webdriver.support.ui import WebDriverWait
 
-    port = _free_port()
-    proc = _serve(run_dir, port)
     opts = Options()
     for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1280,800",
                 "--use-angle=swiftshader", "--enable-unsafe-swiftshader"):   # WebGL without a GPU
@@ -292,16 +285,57 @@ def test_page_draws_the_run_in_headless_chromium(run_dir, tmp_path):
     driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
     driver.set_page_load_timeout(300)   # software WebGL on a loaded machine: seconds per frame are possible
     driver.set_script_timeout(300)
+    return driver
+
+
+def _open(driver, port: int, text: str) -> str:
+    """Load the page and wait until its panel shows ``text`` (it arrives over the websocket); returns the body."""
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    driver.get(f"http://localhost:{port}/")
+    WebDriverWait(driver, 120).until(lambda d: d.find_elements(By.TAG_NAME, "canvas"))
+    WebDriverWait(driver, 120).until(lambda d: text in d.find_element(By.TAG_NAME, "body").text)
+    return driver.find_element(By.TAG_NAME, "body").text
+
+
+def _scene(path: Path) -> np.ndarray:
+    """The 3-D scene's part of a 1280-wide screenshot: below the WebGL notice, left of the control panel."""
+    from PIL import Image
+    return np.asarray(Image.open(path).convert("RGB"), dtype=np.float64)[150:, :900]
+
+
+def _has_colour(img: np.ndarray, rgb, tol: float = 12.0) -> int:
+    """How many pixels of img (H,W,3) are within ``tol`` of colour rgb."""
+    return int((np.abs(img - np.asarray(rgb, dtype=np.float64)).max(axis=-1) <= tol).sum())
+
+
+@needs_extra
+@needs_browser
+def test_page_draws_the_run_and_tabs_play_independently(run_dir, tmp_path):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    port = _free_port()
+    proc = _serve(run_dir, port)
+    driver = _chrome()
     try:
-        driver.get(f"http://localhost:{port}/")
-        WebDriverWait(driver, 60).until(lambda d: d.find_elements(By.TAG_NAME, "canvas"))
-        # The panel text arrives with the scene over the websocket: wait for it, then let the frame render.
-        WebDriverWait(driver, 60).until(lambda d: "binding pair" in d.find_element(By.TAG_NAME, "body").text)
-        time.sleep(3)
+        body = _open(driver, port, "binding pair")
+        time.sleep(3)   # let the frame render
         shot = tmp_path / "viewer.png"
         _screenshot(driver, shot)
-        body = driver.find_element(By.TAG_NAME, "body").text
+        plots = driver.find_elements(By.CSS_SELECTOR, ".uplot")
         logs = driver.get_log("browser")
+        # Tab B, opened beside tab A, plays; tab A has its own playback: still paused at step 0.
+        first = driver.current_window_handle
+        driver.switch_to.new_window("tab")
+        _open(driver, port, "binding pair")
+        driver.find_element(By.XPATH, "//button[normalize-space()='play']").click()
+        WebDriverWait(driver, 120).until(lambda d: d.find_elements(By.XPATH, "//button[normalize-space()='pause']"))
+        driver.switch_to.window(first)
+        body_a = driver.find_element(By.TAG_NAME, "body").text
+        paused_a = driver.find_elements(By.XPATH, "//button[normalize-space()='play']")
+        logs += driver.get_log("browser")
     finally:
         driver.quit()
         proc.kill()
@@ -309,9 +343,150 @@ def test_page_draws_the_run_in_headless_chromium(run_dir, tmp_path):
     severe = [e for e in logs if e["level"] == "SEVERE"]
     assert not severe, severe
     assert "reach2d_plane" in body and "slack per level" in body and "avoid_plate" in body, body
-    img = np.asarray(Image.open(shot).convert("L"), dtype=np.float64)
-    region = img[150:, :900]   # below the WebGL notice, left of the control panel: the 3-D scene alone
-    assert region.var() > MIN_VARIANCE, f"canvas looks blank: pixel variance {region.var():.0f} (screenshot {shot})"
+    assert "return per learning roll-out" in body and "clearance (mm)" in body, body
+    assert len(plots) == 3   # returns per roll-out, clearance and slacks along the roll-out
+    assert paused_a and "step 0 " in body_a, body_a
+    img = _scene(shot).mean(axis=-1)
+    assert img.var() > MIN_VARIANCE, f"canvas looks blank: pixel variance {img.var():.0f} (screenshot {shot})"
+
+
+@pytest.fixture(scope="module")
+def reach2_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("viewer2") / "run"
+    done = _train(out, "trials=2", "exp.rollouts=4")
+    assert done.returncode == 0, done.stderr[-2000:]
+    return out
+
+
+@needs_extra
+def test_trial_selector_switches_the_drawn_traces(reach2_dir):
+    from stess_torch.cli.view import build_view
+
+    server, view = build_view(reach2_dir, 0, port=_free_port(), per_tab=False)
+    tab = view.open(server)
+    try:
+        ee = {t: np.load(reach2_dir / f"trial_{t:02d}" / "rollouts.npz")["ee"] for t in (0, 1)}
+        assert not np.allclose(ee[0], ee[1])
+        assert np.allclose(tab.traces.points[:, 0], ee[0][:, :-1].reshape(-1, 3))
+        assert "trial 0," in tab.info.content
+        tab.trial.value = "1"
+        deadline = time.time() + 60
+        while "trial 1," not in tab.info.content and time.time() < deadline:
+            time.sleep(0.1)
+        assert np.allclose(tab.traces.points[:, 0], ee[1][:, :-1].reshape(-1, 3))
+        assert "trial 1," in tab.info.content
+        # Every trial's return curve, a point per roll-out; the shown roll-out marked on trial 1's.
+        x, r0, r1, _evals, _collided, shown = tab.return_plot.data
+        assert len(x) == 4 and np.isfinite(r0).sum() == 4 and np.isfinite(r1).sum() == 4
+        assert np.isfinite(shown).sum() == 1 and shown[np.isfinite(shown)][0] in r1
+    finally:
+        view.close()
+        server.stop()
+
+
+@pytest.fixture(scope="module")
+def grasp_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("grasp") / "run"
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "train.py"), "exp=grasp_box", "trials=1",
+                           "exp.rollouts=2", "exp.n_initial=2", "workers=1", "progress=false",
+                           f"hydra.run.dir={out}"], env=ENV, cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return out
+
+
+@needs_extra
+@needs_browser
+def test_grasp_page_shows_kernels_envelope_and_returns_that_differ(grasp_dir, tmp_path):
+    import torch
+
+    from stess_torch.viewer.colors import KERNEL_FLOOR, KERNEL_MAP, colormap
+    from stess_torch.viewer.world import AXIS_RGB, OUTER_RGB
+
+    state = torch.load(grasp_dir / "trial_00" / "policy.pt", weights_only=True)["policy"]
+    w = np.linalg.norm(state["weights"].numpy().reshape(len(state["centers"]), -1), axis=1)
+    kernel_rgb = colormap(w, KERNEL_MAP, KERNEL_FLOOR)
+    port = _free_port()
+    proc = _serve(grasp_dir, port)
+    driver = _chrome()
+    try:
+        body = _open(driver, port, "binding pair")
+        time.sleep(3)
+        shot = tmp_path / "grasp.png"
+        _screenshot(driver, shot)
+    finally:
+        driver.quit()
+        proc.kill()
+        proc.wait()
+    img = _scene(shot)
+    # Kernels (points, unlit: their exact colours) and the envelope's rings and principal axis.
+    assert sum(_has_colour(img, c) for c in {tuple(c) for c in kernel_rgb}) > 30, shot
+    assert _has_colour(img, OUTER_RGB, 20) > 30 and _has_colour(img, AXIS_RGB, 20) > 10, shot
+    # Eq. 9's returns (~1e-17) on the scale that tells them apart, printed with their digits.
+    assert "log10 return" in body and "return 0.000" not in body, body
+
+
+@needs_extra
+@needs_browser
+def test_live_page_says_finished_and_stays_up(tmp_path):
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "train.py"), "exp=reach2d_plane",
+                             "sim=kinematic", "workers=1", "progress=false", "trials=1", "exp.rollouts=4",
+                             "view=true", f"view_port={port}", f"hydra.run.dir={tmp_path / 'live'}"],
+                            env=ENV, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    driver = None
+    try:
+        deadline, seen = time.time() + 600, ""
+        while time.time() < deadline and "training finished" not in seen:
+            line = proc.stdout.readline()
+            assert line or proc.poll() is None, seen
+            seen += line
+        assert "training finished" in seen, seen
+        assert proc.poll() is None   # view_keep (default true): the server stays up
+        driver = _chrome()
+        body = _open(driver, port, "finished")
+    finally:
+        if driver is not None:
+            driver.quit()
+        proc.kill()
+        proc.wait()
+    assert "finished" in body and "roll-out" in body, body
+
+
+@needs_extra
+@needs_browser
+def test_export_writes_a_video_that_moves_and_starts_as_the_page(run_dir, tmp_path):
+    import imageio.v2 as imageio
+    from PIL import Image
+
+    from stess_torch.viewer.export import frame_steps
+
+    out = tmp_path / "rollout.gif"
+    done = _view(str(run_dir), "--rollout", "3", "--export", str(out), "--fps", "3", "--port", str(_free_port()))
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    assert out.is_file() and out.with_suffix(".viser").stat().st_size > 1000
+    frames = [np.asarray(f)[..., :3].astype(np.float64) for f in imageio.mimread(out)]
+    assert len(frames) == len(frame_steps(200, 0.01, 3.0)) == 8   # 2 s at 3 frames/s, and the last step
+    assert np.abs(frames[-1] - frames[0]).mean() > 0.5   # the arm moves
+    # The page at the same roll-out and step, from the same first camera: the same objects in view.
+    port = _free_port()
+    proc = _serve(run_dir, port, "--rollout", "3")
+    driver = _chrome()
+    try:
+        _open(driver, port, "binding pair")
+        time.sleep(3)
+        shot = tmp_path / "page.png"
+        _screenshot(driver, shot)
+    finally:
+        driver.quit()
+        proc.kill()
+        proc.wait()
+    page = np.asarray(Image.open(shot).convert("L"), dtype=np.float64)
+    first = np.asarray(Image.fromarray(frames[0].astype(np.uint8)).convert("L").resize(page.shape[::-1]),
+                       dtype=np.float64)
+    a, b = page[150:, :900], first[150:, :900]   # the scene left of the panel, below the notice
+    small = [np.asarray(Image.fromarray(x.astype(np.uint8)).resize((90, 60)), dtype=np.float64) for x in (a, b)]
+    corr = np.corrcoef(small[0].ravel(), small[1].ravel())[0, 1]
+    assert corr > 0.8, f"first frame and page differ: correlation {corr:.2f} ({shot}, {out})"
 
 
 @needs_extra

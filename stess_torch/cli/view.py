@@ -3,12 +3,17 @@
 
 (or: python scripts/view.py RUN_DIR ...). Serves a local web page (viser, the
 ``viewer`` extra: ``pip install -e ".[viewer]"``) with the run's robot, the
-collision spheres (toggle), the scene's obstacles, objects and target, the RBF
-kernel centres coloured by the norm of their learned weights, and the trial's
-logged roll-outs as end-effector traces coloured by return. A slider picks the
-roll-out, play/pause runs it over time; at the current step the page shows the
-binding clearance pair (the sphere–obstacle pair of smallest clearance) and
-each level's slack of the run's own cascade at that configuration.
+collision spheres, the scene's obstacles, objects and target, the grasp
+envelope, the RBF kernel centres coloured by the norm of their learned weights,
+and the shown trial's logged roll-outs as end-effector traces coloured by
+return. Each browser tab picks its own trial, roll-out set (learning,
+evaluation, collided) and roll-out, and plays it over time; at the current step
+the page shows the binding clearance pair (the sphere–obstacle pair of smallest
+clearance) and each level's slack of the run's own cascade at that
+configuration, with plots of the returns and of clearance and slacks along the
+roll-out. ``--export OUT.mp4`` (or .gif) writes the roll-out ``--rollout`` of
+``--trial`` as a video rendered by a headless Chromium, and OUT.viser, viser's
+recording of it, then exits (viewer/export.py).
 
 The slacks are recomputed with the trial's learned θ in the movement slot: the
 exploration noise of a logged roll-out is not stored, so the movement level's

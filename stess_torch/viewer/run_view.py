@@ -31,6 +31,9 @@ if TYPE_CHECKING:   # annotations only
     from ..hierarchy import TaskHierarchy
 
 FRAME_S = 0.04   # at most 25 frames/s, as the live view: a playing tab must not starve the renderer
+# While playing, the panel's text and plots follow at most 5 times a second: re-rendering them at every
+# frame kept a software-rendered page from answering (chromedriver timed out after 120 s under load 14).
+PANEL_S = 0.2
 
 
 def _short(level: str) -> str:
@@ -120,6 +123,7 @@ class Tab:
         self.world = world = view.make_world(target)
         self.playing, self._last = False, time.perf_counter()
         self.panel = True   # False: steps pose the scene only (the export: no panel re-rendered per frame)
+        self._panel_at = 0.0
         self._lock = threading.RLock()
         self._shown: tuple[Any, ...] | None = None
         trial, rollout, step = view.start
@@ -228,6 +232,8 @@ class Tab:
             self._last = time.perf_counter()
             self.play.label = "pause" if self.playing else "play"
             self.play.icon = viser.Icon.PLAYER_PAUSE if self.playing else viser.Icon.PLAYER_PLAY
+            self._shown = None   # paused: the panel catches up with the frame shown
+        self.show()
 
     def tick(self, now: float) -> None:
         """Advance a playing tab by the time since its last frame at its speed (a frame every FRAME_S or more)."""
@@ -266,9 +272,11 @@ class Tab:
                 centers = self.world.set_q(q[i, step])
                 pair = binding_pair(self.world.robot, self.world.scene, centers)
                 self.world.show_pair(pair)
-                if not self.panel:
+                now = time.perf_counter()
+                if not self.panel or (self.playing and now - self._panel_at < PANEL_S):
                     self._shown = key
                     return
+                self._panel_at = now
                 flag = " (collided)" if which != "evaluation" and t.collided[i] else ""
                 lines = [f"**trial {t.index}, {label}**{flag}: return {format_return(float(R[i]))}, step {step} "
                          f"(t = {step * self.view.dt:.2f} s)"]
