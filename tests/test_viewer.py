@@ -400,27 +400,39 @@ def test_grasp_page_shows_kernels_envelope_and_returns_that_differ(grasp_dir, tm
     import torch
 
     from stess_torch.viewer.colors import KERNEL_FLOOR, KERNEL_MAP, colormap
-    from stess_torch.viewer.world import AXIS_RGB, OUTER_RGB
 
     state = torch.load(grasp_dir / "trial_00" / "policy.pt", weights_only=True)["policy"]
     w = np.linalg.norm(state["weights"].numpy().reshape(len(state["centers"]), -1), axis=1)
     kernel_rgb = colormap(w, KERNEL_MAP, KERNEL_FLOOR)
+    from stess_torch.cli.view import build_view
+
     port = _free_port()
-    proc = _serve(grasp_dir, port)
+    server, view = build_view(grasp_dir, 0, port=port)   # served from this process: its tabs can be reached
     driver = _chrome()
     try:
         body = _open(driver, port, "binding pair")
         time.sleep(3)
-        shot = tmp_path / "grasp.png"
-        _screenshot(driver, shot)
+        shots = [tmp_path / "grasp.png", tmp_path / "grasp_no_envelope.png"]
+        _screenshot(driver, shots[0])
+        (tab,) = view.tabs.values()
+        tab.toggles["envelope"].value = False   # as its checkbox does
+        time.sleep(3)
+        _screenshot(driver, shots[1])
     finally:
         driver.quit()
-        proc.kill()
-        proc.wait()
-    img = _scene(shot)
-    # Kernels (points, unlit: their exact colours) and the envelope's rings and principal axis.
-    assert sum(_has_colour(img, c) for c in {tuple(c) for c in kernel_rgb}) > 30, shot
-    assert _has_colour(img, OUTER_RGB, 20) > 30 and _has_colour(img, AXIS_RGB, 20) > 10, shot
+        view.close()
+        server.stop()
+    img, bare = (_scene(p) for p in shots)
+    # Kernels (points, unlit: their exact colours).
+    assert sum(_has_colour(img, c) for c in {tuple(c) for c in kernel_rgb}) > 30, shots[0]
+    # The envelope: hiding it changes the picture, and takes away cyan (the outer cylinder and its ring) and
+    # magenta (the principal axis). Thin lines come antialiased: counted by hue.
+    def hues(x):
+        r, g, b = x[..., 0], x[..., 1], x[..., 2]
+        return ((r < 110) & (g > 140) & (np.abs(g - b) < 45)).sum(), ((r > 170) & (g < 110) & (b > 100)).sum()
+    (c1, m1), (c0, m0) = hues(img), hues(bare)
+    changed = int((np.abs(img - bare).max(axis=-1) > 30).sum())
+    assert changed > 300 and c1 - c0 > 30 and m1 - m0 > 10, (changed, c1, c0, m1, m0, shots)
     # Eq. 9's returns (~1e-17) on the scale that tells them apart, printed with their digits.
     assert "log10 return" in body and "return 0.000" not in body, body
 

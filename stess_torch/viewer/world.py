@@ -207,7 +207,7 @@ class WorldView:
             h.append(s.add_cylinder(f"/envelope/{key}", radius=r, height=top, color=rgb, opacity=0.18,
                                     position=(c[0], c[1], top / 2), cast_shadow=False, receive_shadow=False))
             rings = np.concatenate([_circle(c, r, z) for z in sorted({lo, hi})])
-            h.append(s.add_line_segments(f"/envelope/{key}_rings", rings, rgb, thickness=0.0025))
+            h.append(s.add_line_segments(f"/envelope/{key}_rings", rings, rgb, thickness=0.004))
         for k, z in enumerate(sorted({lo, hi})):
             r = 1.6 * float(envelope["outer_radius"])
             h.append(s.add_cylinder(f"/envelope/plane_{k}", radius=r, height=0.001, color=PLANE_RGB, opacity=0.3,
@@ -216,7 +216,7 @@ class WorldView:
         if ax is not None:
             p, d = np.asarray(ax["point"], dtype=np.float64), np.asarray(ax["direction"], dtype=np.float64)
             seg = np.stack([p - 0.12 * d, p + 0.12 * d])[None].astype(np.float32)
-            h.append(s.add_line_segments("/envelope/principal_axis", seg, AXIS_RGB, thickness=0.004))
+            h.append(s.add_line_segments("/envelope/principal_axis", seg, AXIS_RGB, thickness=0.006))
         self.envelope = h
 
     def show_envelope(self, on: bool) -> None:
