@@ -399,11 +399,11 @@ def grasp_dir(tmp_path_factory) -> Path:
 def test_grasp_page_shows_kernels_envelope_and_returns_that_differ(grasp_dir, tmp_path):
     import torch
 
-    from stess_torch.viewer.colors import KERNEL_FLOOR, KERNEL_MAP, colormap
+    from stess_torch.viewer.colors import kernel_colours
 
     state = torch.load(grasp_dir / "trial_00" / "policy.pt", weights_only=True)["policy"]
     w = np.linalg.norm(state["weights"].numpy().reshape(len(state["centers"]), -1), axis=1)
-    kernel_rgb = colormap(w, KERNEL_MAP, KERNEL_FLOOR)
+    kernel_rgb = kernel_colours(w)
     from stess_torch.cli.view import build_view
 
     port = _free_port()

@@ -23,6 +23,13 @@ def colormap(values: np.ndarray, name: str = TRACE_MAP, floor: float = 0.0,
     return (colormaps[name](floor + (1 - floor) * t)[:, :3] * 255).astype(np.uint8)
 
 
+def kernel_colours(norms: np.ndarray) -> np.ndarray:
+    """(N,3) colours of kernels by the norm of their weights, from 0 (pale yellow: no weight) to the largest
+    (red); all zero (nothing learned yet): all pale yellow."""
+    hi = float(np.max(norms, initial=0.0))
+    return colormap(norms, KERNEL_MAP, KERNEL_FLOOR, 0.0, hi if hi > 0 else 1.0)
+
+
 def return_scale(R: np.ndarray) -> tuple[np.ndarray, str]:
     """Returns on the scale that shows their differences, and its name.
 

@@ -183,7 +183,7 @@ class Tab:
                 self.world.show_kernels(bool(self.toggles["kernels"].value))
                 w = np.zeros(len(t.kernels)) if t.weights is None else \
                     np.linalg.norm(t.weights.reshape(len(t.kernels), -1), axis=1)
-                self.kernel_legend.content = legend_html(f"kernels of trial {t.index}: |weight|", float(w.min()),
+                self.kernel_legend.content = legend_html(f"kernels of trial {t.index}: |weight|", 0.0,
                                                          float(w.max()), KERNEL_MAP, KERNEL_FLOOR)
 
     def _show_traces(self, on: bool) -> None:

@@ -17,7 +17,7 @@ from ..geometry import Box, Cylinder, Plane, Sphere
 from ..robot import Robot
 from ..robot.urdf import joint_transform, parse_urdf, read_urdf
 from ..sim.scene import Scene
-from .colors import KERNEL_FLOOR, KERNEL_MAP, colormap
+from .colors import kernel_colours
 from .measures import arm_points, camera_pose, scene_bounds
 from .visuals import RGB, load_mesh, rgb255, urdf_visuals
 
@@ -191,7 +191,7 @@ class WorldView:
             return
         w = np.zeros(len(points)) if weights is None else np.linalg.norm(weights.reshape(len(points), -1), axis=1)
         self.kernels = self.server.scene.add_point_cloud("/kernels", points.astype(np.float32),
-                                                         colormap(w, KERNEL_MAP, KERNEL_FLOOR),
+                                                         kernel_colours(w),
                                                          point_size=0.009, point_shape="circle")
 
     def draw_envelope(self, envelope: dict[str, Any]) -> None:
