@@ -1,13 +1,19 @@
 """See a run in the browser: stess-view RUN_DIR [--trial K] [--port P] [--host 127.0.0.1] [--rollout R] [--step T]
+[--export OUT.mp4|OUT.gif [--fps 25]]
 
 (or: python scripts/view.py RUN_DIR ...). Serves a local web page (viser, the
 ``viewer`` extra: ``pip install -e ".[viewer]"``) with the run's robot, the
-collision spheres (toggle), the scene's obstacles, objects and target, the RBF
-kernel centres coloured by the norm of their learned weights, and the trial's
-logged roll-outs as end-effector traces coloured by return. A slider picks the
-roll-out, play/pause runs it over time; at the current step the page shows the
-binding clearance pair (the sphere–obstacle pair of smallest clearance) and
-each level's slack of the run's own cascade at that configuration.
+collision spheres, the scene's obstacles, objects and target, the grasp
+envelope, the RBF kernel centres coloured by the norm of their learned weights,
+and the shown trial's logged roll-outs as end-effector traces coloured by
+return. Each browser tab picks its own trial, roll-out set (learning,
+evaluation, collided) and roll-out, and plays it over time; at the current step
+the page shows the binding clearance pair (the sphere–obstacle pair of smallest
+clearance) and each level's slack of the run's own cascade at that
+configuration, with plots of the returns and of clearance and slacks along the
+roll-out. ``--export OUT.mp4`` (or .gif) writes the roll-out ``--rollout`` of
+``--trial`` as a video rendered by a headless Chromium, and OUT.viser, viser's
+recording of it, then exits (viewer/export.py).
 
 The slacks are recomputed with the trial's learned θ in the movement slot: the
 exploration noise of a logged roll-out is not stored, so the movement level's
@@ -66,10 +72,10 @@ def load_rollouts(trial_dir: Path) -> dict[str, np.ndarray]:
 
 
 def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8080, rollout: int = -1,
-               step: int = 0) -> tuple[viser.ViserServer, RunView]:
-    """Start the server and draw trial ``trial`` of ``run_dir`` at ``rollout``, ``step``; returns (server, RunView)."""
-    import torch
-
+               step: int = 0, per_tab: bool = True) -> tuple[viser.ViserServer, RunView]:
+    """Start the server and serve every trial of ``run_dir``, each tab starting at trial ``trial``,
+    ``rollout``, ``step``; returns (server, RunView). ``per_tab=False``: no tab of its own per browser
+    (draw one with ``RunView.open(server)``, as the export does)."""
     from stess_torch.cli.replay import (
         _solver_spec,
         load_run,
@@ -80,12 +86,13 @@ def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8
     from stess_torch.runs.factories import load_policy
 
     trial_dir = check_run_dir(run_dir, trial)
-    cfg, saved = load_run(trial_dir)
+    cfg, _ = load_run(trial_dir)
     data = load_rollouts(trial_dir)
     n, T = data["q"].shape[:2]
     if n and not (-n <= rollout < n and -T <= step < T):
         raise InputError(f"{trial_dir}: --rollout {rollout} / --step {step} outside its {n} roll-outs of {T} steps")
     scene = recorded_scene(trial_dir)
+    assert scene is not None   # check_run_dir found the run's scene.json
     robot = replay_robot(cfg, scene)
     kind = cfg.exp.get("kind", "reach")
     setup: GraspSetup | ReachSetup
@@ -99,30 +106,42 @@ def build_view(run_dir: Path, trial: int, host: str = "127.0.0.1", port: int = 8
         setup = build_reach(cfg.exp, robot, solver=_solver_spec(cfg), damping=float(cfg.solver.damping))
     else:
         raise InputError(f"{run_dir}: exp.kind={kind!r} is not viewable (reach and grasp runs are)")
-    policy = load_policy(cfg.policy, setup, saved["policy"], trial_dir / "policy.pt")
-    theta = policy.get_flat().detach()
-    setup.policy_slot.set_policy(ExploringCommand(policy, theta.unsqueeze(0), None, guard=False))
 
     from stess_torch import (
         viewer,  # viser only from here on: the checks above need no extra
     )
+    from stess_torch.viewer.run_data import Series, read_trial
+    from stess_torch.viewer.world import Target
+
+    trials = []
+    for d in sorted(p for p in Path(run_dir).glob("trial_[0-9][0-9]") if (p / "rollouts.npz").is_file()):
+        t = read_trial(d / "rollouts.npz", int(d.name[6:]), robot)
+        if (d / "policy.pt").is_file():
+            _, saved = load_run(d)
+            state = saved["policy"]
+            if "centers" in state:
+                t.kernels = viewer.kernel_points(setup, state["centers"])
+                t.weights = state["weights"].numpy() if "weights" in state else None
+            policy = load_policy(cfg.policy, setup, state, d / "policy.pt")
+            theta = policy.get_flat().detach()
+            t.set_policy = lambda p=policy, th=theta: setup.policy_slot.set_policy(
+                ExploringCommand(p, th, None, guard=False))
+        trials.append(t)
+    envelope = scene.extra.get("grasp_envelope") if scene.extra else None
+    if envelope is not None and "heights" not in envelope and hasattr(setup, "envelope"):
+        envelope = dict(envelope, heights=list(setup.envelope.heights()))   # runs from before scene.json had them
+
+    def make_world(target: Target) -> viewer.WorldView:
+        world = viewer.WorldView(target, robot, scene)
+        if envelope is not None:
+            world.draw_envelope(envelope)
+        return world
 
     server = viewer.start_server(host, port)
-    assert scene is not None   # check_run_dir found the run's scene.json
-    world = viewer.WorldView(server, robot, scene)
-    state = saved["policy"]
-    if "centers" in state:
-        world.draw_kernels(viewer.kernel_points(setup, state["centers"]),
-                           state["weights"].numpy() if "weights" in state else None)
-    summary_line = (f"**{cfg.exp.name}** trial {trial}: {len(data['R'])} roll-outs, robot {robot.name}, "
-                    f"sim {cfg.sim.name}")
-    dt = float(cfg.sim.get("dt", 0.01))
-
-    def slacks(q: np.ndarray) -> list[tuple[str, float]]:
-        with torch.no_grad():
-            return viewer.level_slacks(setup.hierarchy, q)
-
-    view = viewer.RunView(server, world, data, dt, hierarchy_at=slacks, title=summary_line, rollout=rollout, step=step)
+    title = f"**{cfg.exp.name}**: {len(trials)} trials, robot {robot.name}, sim {cfg.sim.name}"
+    series = Series(robot, scene, setup.hierarchy)
+    view = viewer.RunView(server, make_world, trials, float(cfg.sim.get("dt", 0.01)), series, title=title,
+                          trial=trial, rollout=rollout, step=step, per_tab=per_tab)
     return server, view
 
 
@@ -135,14 +154,35 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--host", default="127.0.0.1", help="interface to bind (default: this machine only)")
     ap.add_argument("--rollout", type=int, default=-1, help="roll-out shown first (negative: from the last)")
     ap.add_argument("--step", type=int, default=0, help="time step shown first (negative: from the end)")
+    ap.add_argument("--export", type=Path, default=None, metavar="OUT.mp4|OUT.gif",
+                    help="write roll-out --rollout of --trial as a video and OUT.viser (a recording), headless; "
+                         "then exit")
+    ap.add_argument("--fps", type=float, default=25.0, help="--export: frames per second of real time")
     args = ap.parse_args(argv)
     try:
         check_run_dir(args.run_dir, args.trial)   # before importing viser: a typo is named even without the extra
+        if args.export is not None:
+            if args.fps <= 0:
+                raise InputError(f"--fps {args.fps}: must be positive")
+            export_path = Path(args.export)
+            if export_path.suffix.lower() not in (".mp4", ".gif"):
+                raise InputError(f"--export {export_path}: the video must end in .mp4 or .gif")
         try:
             import viser  # noqa: F401  (only whether the extra is installed)
         except ImportError:
             raise InputError('stess-view needs the viewer extra: pip install -e ".[viewer]"') from None
-        server, view = build_view(args.run_dir, args.trial, args.host, args.port, args.rollout, args.step)
+        server, view = build_view(args.run_dir, args.trial, args.host, args.port, args.rollout, args.step,
+                                  per_tab=args.export is None)
+        if args.export is not None:
+            from stess_torch.viewer.export import export
+
+            try:
+                done = export(server, view, args.export, args.trial, args.rollout, fps=args.fps)
+            finally:
+                view.close()
+                server.stop()
+            print(f"wrote {done['video']} ({done['frames']} frames) and {done['recording']}", flush=True)
+            return
     except StessError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -9,7 +9,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .world import WorldView, binding_pair, colormap, kernel_points, start_server
+from .colors import colormap, format_return
+from .measures import binding_pair, kernel_points
+from .world import WorldView, frame_camera, start_server
 
 if TYPE_CHECKING:   # annotations only
     from ..runs.runner import TrialRunner
@@ -32,6 +34,8 @@ class LiveView:
         centers = getattr(runner.setup, "kernel_centers", None)
         self.kernel_xyz = kernel_points(runner.setup, centers) if centers is not None else None
         self.world.draw_kernels(self.kernel_xyz, None)
+        frame_camera(self.server, runner.robot, runner.setup.scene,
+                     points=[] if self.kernel_xyz is None else [self.kernel_xyz])
         self.dt = runner.dt
         g = self.server.gui
         g.add_markdown(f"**live: {runner.exp.name}** ({runner.robot.name}, {len(runner.trials)} trials)")
@@ -39,7 +43,9 @@ class LiveView:
         spheres.on_update(lambda _: self.world.show_spheres(spheres.value))
         self.trial = g.add_slider("trial", min=0, max=max(len(runner.trials) - 1, 1), step=1, initial_value=0,
                                   disabled=len(runner.trials) < 2)
+        self.status = g.add_markdown("training …")
         self.info = g.add_markdown("waiting for the first roll-out")
+        self.finished = False
         self.newest: dict[int, dict[str, Any]] = {}
         self._all_R: list[float] = []
         self._lock = threading.Lock()
@@ -84,10 +90,20 @@ class LiveView:
             centers = self.world.set_q(v["q"][t])
             pair = binding_pair(self.world.robot, self.world.scene, centers)
             self.world.show_pair(pair)
-            text = f"trial {int(self.trial.value)}, roll-out {v['n']}: return {v['R']:.3f}, step {t}"
+            text = f"trial {int(self.trial.value)}, roll-out {v['n']}: return {format_return(v['R'])}, step {t}"
             if pair is not None:
                 text += f"\n\nbinding pair: {pair['link']} – {pair['obstacle']}, {pair['clearance'] * 1e3:.1f} mm"
             self.info.content = text + f"\n\nlargest safety slack of the roll-out: {v['slack']:.2e}"
+
+    def finish(self, summary: dict[str, Any] | None = None) -> None:
+        """Training has ended: the page says so and keeps showing each trial's last roll-out."""
+        self.finished = True
+        text = "**finished**: training ended"
+        if summary:
+            rows = summary.get("trials", [])
+            text += (f"; {sum(bool(t.get('converged')) for t in rows)}/{len(rows)} trials converged, "
+                     f"{sum(bool(t.get('collided')) for t in rows)} collided")
+        self.status.content = text
 
     def close(self) -> None:
         self._stop.set()
