@@ -26,14 +26,19 @@ view: false         # stream the newest roll-out of each trial to a browser (vis
 view_port: 8080     # the live view's port on 127.0.0.1
 robot:
   ee_link: null     # another end-effector link of the robot's URDF (null: the robot's own)
-  kinematics: torch # FK: torch (pytorch-kinematics), auto (Pinocchio for batches of <= 8 arms on the CPU without
-                    # gradients, if installed: ~15x faster FK at B=1, equal to 1e-15, not bit for bit),
-                    # pinocchio (always; an error where it cannot be had; pip install -e '.[fast]'), or
-                    # compiled (as auto, with our C++ chain, stess_torch/robot/kinematics/_chain.cpp, in place of Pinocchio: the
-                    # batch's frames in one call, ~3 us for 10 arms; equal to 1e-16; an error if not built)
-  max_batch: 8      # auto/compiled: the largest batch that runs on the compiled chain
-  compiled_rows: false  # the end-effector/point and clearance rows in C++ on CPU float64 frames without gradients, in any
-                        # kinematics mode (equal to 1e-12, not bit for bit; GPU, float32, gradients: the torch rows)
+  # The fastest available path is the default: each fast path whose C++ extension is built (pip install
+  # builds all three), else the torch path and one warning at start saying which extension is missing and
+  # how to build it; naming a fast path explicitly where its extension is missing is an error.
+  # The reference path: robot.kinematics=torch +solver.compiled=false (answers equal to ~1e-12, not bit for bit).
+  kinematics: fastest  # FK: fastest (compiled where built, else torch), torch (pytorch-kinematics: the reference),
+                    # compiled (our C++ chain, stess_torch/robot/kinematics/_chain.cpp, for batches of <= max_batch
+                    # arms on the CPU without gradients: the batch's frames in one call, ~3 us for 10 arms; equal
+                    # to 1e-16; an error if not built), auto (Pinocchio in place of our chain, if installed; equal
+                    # to 1e-15), or pinocchio (always; an error where it cannot be had; pip install -e '.[fast]')
+  max_batch: 8      # fastest/compiled/auto: the largest batch that runs on the compiled chain
+  compiled_rows: auto   # the end-effector/point and clearance rows in C++ on CPU float64 frames without gradients
+                        # (equal to 1e-12, not bit for bit; GPU, float32, gradients: the torch rows); auto: where
+                        # built, unless robot.kinematics=torch; true/false: always/never
 
 hydra:
   run:

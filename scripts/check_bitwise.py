@@ -4,7 +4,9 @@
                                     [--only NAME ...] [--rerun-base]
 
 Runs each case below with scripts/train.py of both checkouts (each in its own process, its own
-package first on sys.path) and compares summary.json (less its timing fields) with ==, and every
+package first on sys.path), on the reference path (``REFERENCE``: the fast paths are the defaults
+now, and equal the reference to ~1e-12, not bit for bit; a checkout from before they were has
+these switches as its defaults) and compares summary.json (less its timing fields) with ==, and every
 array of every trial's rollouts.npz and every tensor of its policy.pt with np.array_equal
 (NaNs equal where both are NaN). The baseline's runs are kept under OUT/base and reused unless
 --rerun-base. Exit status 1 if any case differs.
@@ -34,12 +36,23 @@ CASES = {
     "gradient": ["exp=reach3d_avoid", "sim=kinematic", "trials=1", "exp.rollouts=6", "learner=gradient"],
     "panda": ["exp=reach3d_avoid", "sim=kinematic", "trials=1", "exp.rollouts=20", "robot=panda"],
 }
+# The reference path: pytorch-kinematics' FK (or Pinocchio's, "auto") with the torch rows; ProxSuite's level
+# loop in Python (DAQP, solver=daqp or a grasp experiment's, has no other and takes no such key).
+REFERENCE = ["robot.kinematics=torch", "robot.compiled_rows=false"]
+PYTHON_LOOP = "+solver.compiled=false"
+
+
+def reference_args(args: list[str]) -> list[str]:
+    """A case's overrides on the reference path: its own robot.kinematics (auto) wins over torch."""
+    ref = [a for a in REFERENCE if not any(c.split("=")[0] == a.split("=")[0] for c in args)]
+    daqp = "solver=daqp" in args or any(a.startswith("exp=grasp") for a in args)
+    return [*ref, *args] + ([] if daqp else [PYTHON_LOOP])
 TIMING_KEYS = {"wall_time_s"}
 
 
 def run_case(root: Path, args: list[str], out: Path) -> None:
     env = dict(os.environ, PYTHONPATH=str(root), OMP_NUM_THREADS="1")
-    cmd = [sys.executable, str(root / "scripts" / "train.py"), *args, "workers=1", "progress=false",
+    cmd = [sys.executable, str(root / "scripts" / "train.py"), *reference_args(args), "workers=1", "progress=false",
            "checkpoint=false", f"hydra.run.dir={out}"]
     t0 = time.time()
     p = subprocess.run(cmd, env=env, cwd=root, capture_output=True, text=True)

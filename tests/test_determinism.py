@@ -1,4 +1,6 @@
-"""Two identical runs with the default solver=proxsuite give identical run directories.
+"""Two identical runs with the defaults (solver=proxsuite, the fastest available paths: the compiled level
+loop, chain and rows) give identical run directories, in one process, in two, and with the trials split
+over two worker processes; so do runs on the reference path (the torch kinematics and the Python loop).
 
 ProxSuite's vectorized builds answer the same QP differently in the last bits
 depending on where its workspace lies in memory (docs/scale.md, "Bit for bit");
@@ -71,16 +73,36 @@ def test_two_runs_in_two_processes_are_identical(tmp_path):
     assert_identical(tmp_path / "a", tmp_path / "b")
 
 
-def test_compiled_level_loop_runs_are_identical_in_one_and_in_two_processes(tmp_path):
-    """+solver.compiled=true (the C++ loop, backends/_cascade.cpp): a run in this process and two
-    in fresh processes give the same run directory. Its ProxSuite is compiled from the headers
-    with the compiler's default instruction set (SSE2 here), which does not depend on where the
-    workspace lies (these runs were identical even with +solver.polish=false); the polish is
-    what makes its answers exact."""
+def test_runs_with_the_trials_over_two_workers_are_identical(tmp_path):
+    """workers=2: each trial in one of two worker processes computes what it does in one (runs/parallel.py)."""
+    run_experiment(compose_config(OVERRIDES), tmp_path / "one")
+    run_experiment(compose_config([*OVERRIDES, "workers=2"]), tmp_path / "two", workers=2)
+    assert_identical(tmp_path / "one", tmp_path / "two")
+
+
+def test_the_defaults_are_the_compiled_paths_where_built():
+    """What the runs above exercise: every fast path, where its extension is built."""
     from conftest import require_compiled_cascade
 
+    from stess_torch.hierarchy.task_hierarchy import make_solver
+    from stess_torch.robot import Robot
+    from stess_torch.runs.factories import use_config_kinematics
+
     require_compiled_cascade()
-    overrides = [*OVERRIDES, "+solver.compiled=true"]
+    cfg = compose_config(OVERRIDES)
+    robot = use_config_kinematics(Robot.load("yumi_right"), cfg.robot)
+    assert robot._kinematics_args() == ("compiled", 8, True)
+    assert make_solver({"backend": "proxsuite"}).backend.compiled
+
+
+def test_reference_path_runs_are_identical_in_one_and_in_two_processes(tmp_path):
+    """robot.kinematics=torch +solver.compiled=false (pytorch-kinematics, the torch rows, the Python level
+    loop): a run in this process and two in fresh processes give the same run directory. The compiled
+    loop's ProxSuite is compiled from the headers with the compiler's default instruction set (SSE2
+    here), which does not depend on where the workspace lies (those runs were identical even with
+    +solver.polish=false); for the Python loop's vectorized ProxSuite the polish is what makes its
+    answers exact."""
+    overrides = [*OVERRIDES, "robot.kinematics=torch", "+solver.compiled=false"]
     run_experiment(compose_config(overrides), tmp_path / "here")
     run_in_processes(overrides, tmp_path)
     assert_identical(tmp_path / "here", tmp_path / "a")

@@ -23,6 +23,7 @@ from typing import Literal
 import pytorch_kinematics as pk
 import torch
 
+from .._extensions import available
 from ..errors import InputError, UnknownLinkError
 from .collision import CollisionSphere, SphereSpec, chain_spheres, moved_link_spheres, static_link_spheres
 from .kinematics import (
@@ -34,7 +35,9 @@ from .kinematics import (
     PinocchioChain,
     pinocchio_available,
 )
+from .kinematics.compiled_chain import CHAIN_EXTENSION
 from .kinematics.compiled_chain import load_extension as _chain_extension
+from .kinematics.torch_kinematics import ROWS_EXTENSION
 from .known import KNOWN_ROBOTS
 from .spheres import FitOptions
 from .urdf import attribute, build_chain_quietly, parse_urdf, read_urdf, use_exact_offsets
@@ -92,8 +95,7 @@ class Robot:
         self.link_names: list[str] = list(t.link_names)     # chain order, root -> end link
         self.tcp_offset = t.tcp_offset                       # (3,) in ee_link's frame
         self.sphere_radii = t.sphere_radii                   # (S,) of collision_spheres, in that order
-        # "torch" by default: Pinocchio's FK differs from it at 1e-16, which a chaotic Exp 2 roll-out
-        # grows to 0.1 rad within a trial (docs/scale.md); "auto" is the fast path, opted into
+        # the fastest available by default (use_kinematics below); "torch" is the reference
         self._kinematics_mode = "torch"
         # the PinocchioChain, built on first use (False: not installed)
         self._pinocchio: PinocchioChain | Literal[False] | None = None
@@ -102,6 +104,7 @@ class Robot:
         self.pinocchio_max_batch = 8      # "auto"/"compiled": B <= 8 on the compiled chain (the break-even
                                           # with pytorch-kinematics is ~12-16 on Pinocchio)
         self.compiled_rows = False        # on CPU float64 frames without gradients, the C++ rows (Kinematics)
+        self.use_kinematics()
 
     @property
     def chain(self) -> pk.SerialChain:
@@ -243,17 +246,19 @@ class Robot:
     def static_radii(self) -> torch.Tensor:
         return torch.tensor([s.radius for s in self.static_spheres], dtype=self.dtype, device=self.device)
 
-    KINEMATICS_MODES = ("auto", "torch", "pinocchio", "compiled")
+    KINEMATICS_MODES = ("fastest", "auto", "torch", "pinocchio", "compiled")
 
     @property
     def kinematics_mode(self) -> str:
-        """"torch", "auto", "pinocchio" or "compiled" (``use_kinematics``)."""
+        """"torch", "auto", "pinocchio" or "compiled" (``use_kinematics``; "fastest" is one of these once set)."""
         return self._kinematics_mode
 
-    def use_kinematics(self, mode: str = "auto", max_batch: int = 8, compiled_rows: bool = False) -> Robot:
+    def use_kinematics(self, mode: str = "fastest", max_batch: int = 8, compiled_rows: bool | str = "auto") -> Robot:
         """Which FK ``kinematics(q)`` runs (returns self).
 
-        "torch" (the default): pytorch-kinematics always (batched, differentiable, any device).
+        "fastest" (a robot's default): "compiled" where its extension is built, else "torch" (said once, in
+        one logging warning; ``_extensions.available``); ``kinematics_mode`` then says which.
+        "torch": pytorch-kinematics always (batched, differentiable, any device): the reference path.
         "auto": Pinocchio (kinematics/pinocchio_chain.py) for batches of at most ``max_batch`` on the
         CPU in float64 when q needs no gradient and Pinocchio is installed, else pytorch-kinematics;
         the two agree to ~1e-15. "pinocchio": Pinocchio for every call, any batch size; raises
@@ -263,7 +268,9 @@ class Robot:
         of Pinocchio; it needs that extension built and raises ``InputError`` here, saying how to
         build it, when it is not (no silent fallback); the two agree to ~1e-16.
 
-        ``compiled_rows``: wherever the frames are CPU float64 and carry no gradient (Pinocchio's
+        ``compiled_rows`` ("auto", the default: True where its extension is built, except in mode "torch",
+        which stays the reference path unless asked; True; False): wherever the frames are CPU float64
+        and carry no gradient (Pinocchio's
         always; pytorch-kinematics' in any mode when q needs no gradient, ``Kinematics.compiled_rows``),
         the end-effector, point and axis vectors and Jacobians and the tasks that have a C++ version
         of their rows (``SphereClearance``) are computed from those frames in C++
@@ -274,8 +281,12 @@ class Robot:
             raise InputError(f"kinematics: unknown mode {mode!r}; expected one of {list(self.KINEMATICS_MODES)}")
         if isinstance(max_batch, bool) or not isinstance(max_batch, int) or max_batch < 1:
             raise InputError(f"kinematics: max_batch must be an integer >= 1, got {max_batch!r}")
+        if mode == "fastest":
+            mode = "compiled" if available(CHAIN_EXTENSION) else "torch"
+        if compiled_rows == "auto":
+            compiled_rows = mode != "torch" and available(ROWS_EXTENSION)
         if not isinstance(compiled_rows, bool):
-            raise InputError(f"kinematics: compiled_rows must be true or false, got {compiled_rows!r}")
+            raise InputError(f"kinematics: compiled_rows must be true, false or 'auto', got {compiled_rows!r}")
         chain: PinocchioChain | None = None
         if mode == "pinocchio":
             if not self._plain:

@@ -62,7 +62,9 @@ class ProxsuiteOptions(Protocol):
         """A fresh, cold Python backend with the same options: re-solves what the loop flags."""
         ...
 
-__all__ = ["build_hint", "load_extension", "CompiledCascade"]
+__all__ = ["CASCADE_EXTENSION", "build_hint", "load_extension", "CompiledCascade"]
+
+CASCADE_EXTENSION = f"{__package__}._cascade"
 
 build_hint = ("build it with `pip install -e .` (its build requirements bring pybind11, cmeel-eigen and "
               "proxsuite's headers) or, in a checkout with those installed, `python setup.py build_ext --inplace`")
@@ -70,7 +72,7 @@ build_hint = ("build it with `pip install -e .` (its build requirements bring py
 
 def load_extension() -> ModuleType:
     """The ``_cascade`` module; ``InputError`` naming how to build it when it is not built."""
-    return _load(f"{__package__}._cascade", "proxsuite backend: compiled=True", build_hint)
+    return _load(CASCADE_EXTENSION, "proxsuite backend: compiled=True", build_hint)
 
 
 class CompiledCascade:

@@ -68,7 +68,11 @@ class DaqpBackend(CascadeBackend):
             raise InputError(f"daqp backend: formulation must be 'soft' or 'slack', got {formulation!r}")
         self.warm_start = bool(warm_start)
         self.formulation = formulation
-        if "compiled" in settings:   # +solver.compiled=true on a run whose solver is DAQP (the grasp experiments)
+        # "auto"/false (the fastest available / the reference) is DAQP's own loop: it has no compiled one.
+        # True (+solver.compiled=true on a run whose solver is DAQP, the grasp experiments) cannot be met.
+        if settings.get("compiled", False) in (False, "auto"):
+            settings.pop("compiled", None)
+        else:
             raise InputError("daqp backend: 'compiled' is an option of the proxsuite backend only (its level loop "
                              "in C++); use solver=proxsuite with it, or leave it out")
         bad = sorted(set(settings) - set(daqp.Model().settings))

@@ -57,9 +57,11 @@ from functools import cache
 import numpy as np
 import proxsuite
 
+from ..._extensions import resolve_switch
 from ...errors import InputError
 from .active_set import multiplier_gaps
 from .base import CascadeBackend, ReducedLevel
+from .compiled_cascade import CASCADE_EXTENSION, build_hint
 from .proxsuite_answers import Answer, Gaps, certify, complementary, exact, polish_answers
 from .proxsuite_pack import LevelPacking, Packed
 from .proxsuite_qp import DenseQP, QPInfo, QPResults
@@ -131,9 +133,10 @@ class ProxsuiteBackend(CascadeBackend):
     ``DEFAULT_SETTINGS`` (any ``qp.settings`` attribute, e.g. ``max_iter``);
     ``num_threads`` is used by ``solve_in_parallel`` for levels with at least
     ``parallel_min`` QPs to solve (smaller ones are solved one by one).
-    ``compiled=True`` runs the level loop in C++ (compiled_cascade.py, _cascade.cpp; an
-    ``InputError`` when the extension is not built); there a batch of at least ``parallel_min``
-    elements is split over ``min(num_threads, B)`` threads in fixed contiguous chunks, and its
+    ``compiled`` ("auto", the default: wherever the extension is built, else the Python loop with one
+    warning, ``_extensions.available``; True: an ``InputError`` when it is not built; False: the Python
+    loop, the reference) runs the level loop in C++ (compiled_cascade.py, _cascade.cpp); there a batch
+    of at least ``parallel_min`` elements is split over ``min(num_threads, B)`` threads in fixed contiguous chunks, and its
     answers are the same bit for bit whatever ``num_threads`` is (each element's QPs and warm
     starts are its own; compiled_cascade.py). Both must be integers >= 1 (``InputError`` otherwise)."""
 
@@ -142,14 +145,15 @@ class ProxsuiteBackend(CascadeBackend):
     def __init__(self, damping: float = 1e-4, skip_satisfied: bool = True, rank_tol: float = 1e-10,
                  guess_active_set: bool = True,
                  warm_start: bool = True, num_threads: int = 2, parallel_min: int = 256,
-                 polish: bool = True, exact_fallback: bool = True, compiled: bool = False, **settings):
+                 polish: bool = True, exact_fallback: bool = True, compiled: bool | str = "auto", **settings):
         super().__init__(damping, skip_satisfied, rank_tol, guess_active_set)
         num_threads = _count_option("num_threads", num_threads)
         parallel_min = _count_option("parallel_min", parallel_min)
-        # The same options without ``compiled``: the Python re-solve of what the C++ loop flags.
+        # The same options with the Python loop: the re-solve of what the C++ loop flags.
         self._twin_options = dict(damping=damping, skip_satisfied=skip_satisfied, rank_tol=rank_tol,
                                   guess_active_set=guess_active_set, warm_start=warm_start, num_threads=num_threads,
-                                  parallel_min=parallel_min, polish=polish, exact_fallback=exact_fallback, **settings)
+                                  parallel_min=parallel_min, polish=polish, exact_fallback=exact_fallback,
+                                  compiled=False, **settings)
         self.warm_start = bool(warm_start)
         # Exact KKT solve at the active set of every answer: repeatable bit for bit (proxsuite_answers.py).
         self.polish = bool(polish)
@@ -171,9 +175,9 @@ class ProxsuiteBackend(CascadeBackend):
                                   for k in ("default_mu_eq", "default_mu_in"))
         self._levels: dict[int, _LevelBatch] = {}
         self._packing = LevelPacking(self.damping)
-        # compiled=True: the level loop in C++ (compiled_cascade.py); ``fallbacks`` counts the
+        # compiled: the level loop in C++ (compiled_cascade.py); ``fallbacks`` counts the
         # elements it handed back to a Python re-solve.
-        self.compiled = bool(compiled)
+        self.compiled = resolve_switch(compiled, CASCADE_EXTENSION, "proxsuite backend: compiled", build_hint)
         self.fallbacks = 0
         self._compiled = None
         if self.compiled:

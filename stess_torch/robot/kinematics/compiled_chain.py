@@ -28,15 +28,15 @@ from ...errors import InputError
 if TYPE_CHECKING:
     from .tables import ChainTables
 
-__all__ = ["CompiledChain", "load_extension", "build_hint"]
+__all__ = ["CompiledChain", "load_extension", "build_hint", "CHAIN_EXTENSION"]
 
-_CHAIN = f"{__package__}._chain"
+CHAIN_EXTENSION = f"{__package__}._chain"
 build_hint = PYBIND11_HINT
 
 
 def load_extension() -> ModuleType:
     """The ``_chain`` module; ``InputError`` saying how to build it when it is not built."""
-    return _load(_CHAIN, "kinematics='compiled'")
+    return _load(CHAIN_EXTENSION, "kinematics='compiled'")
 
 
 class CompiledChain:
