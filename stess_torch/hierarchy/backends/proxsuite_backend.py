@@ -136,8 +136,8 @@ class ProxsuiteBackend(CascadeBackend):
     ``compiled`` ("auto", the default: wherever the extension is built, else the Python loop with one
     warning, ``_extensions.available``; True: an ``InputError`` when it is not built; False: the Python
     loop, the reference) runs the level loop in C++ (compiled_cascade.py, _cascade.cpp); there a batch
-    of at least ``parallel_min`` elements is split over ``min(num_threads, B)`` threads in fixed contiguous chunks, and its
-    answers are the same bit for bit whatever ``num_threads`` is (each element's QPs and warm
+    of at least ``parallel_min`` elements is split over ``min(num_threads, B)`` threads in fixed
+    contiguous chunks, and its answers are the same bit for bit whatever ``num_threads`` is (each element's QPs and warm
     starts are its own; compiled_cascade.py). Both must be integers >= 1 (``InputError`` otherwise)."""
 
     name = "proxsuite"
