@@ -29,16 +29,19 @@ robot:
   # The fastest available path is the default: each fast path whose C++ extension is built (pip install
   # builds all three), else the torch path and one warning at start saying which extension is missing and
   # how to build it; naming a fast path explicitly where its extension is missing is an error.
-  # The reference path: robot.kinematics=torch +solver.compiled=false (answers equal to ~1e-12, not bit for bit).
+  # The reference path: robot.kinematics=torch +solver.compiled=false (the fast one equals it to ~1e-12, not bit
+  # for bit).
   kinematics: fastest  # FK: fastest (compiled where built, else torch), torch (pytorch-kinematics: the reference),
                     # compiled (our C++ chain, stess_torch/robot/kinematics/_chain.cpp, for batches of <= max_batch
-                    # arms on the CPU without gradients: the batch's frames in one call, ~3 us for 10 arms; equal
-                    # to 1e-16; an error if not built), auto (Pinocchio in place of our chain, if installed; equal
-                    # to 1e-15), or pinocchio (always; an error where it cannot be had; pip install -e '.[fast]')
-  max_batch: 8      # fastest/compiled/auto: the largest batch that runs on the compiled chain
+                    # arms on the CPU in float64 without gradients: the batch's frames in one call, ~3 us for
+                    # 10 arms; equal to 1e-16; an error if not built), auto (Pinocchio in place of our chain, if
+                    # installed; equal to 1e-15), or pinocchio (always; an error where it cannot be had;
+                    # pip install -e '.[fast]')
+  max_batch: null   # the largest batch that runs on the compiled chain; null: every batch (compiled, fastest:
+                    # our chain beats pytorch-kinematics at B = 1024 too), 8 (auto, pinocchio: Pinocchio's break-even)
   compiled_rows: auto   # the end-effector/point and clearance rows in C++ on CPU float64 frames without gradients
-                        # (equal to 1e-12, not bit for bit; GPU, float32, gradients: the torch rows); auto: where
-                        # built, unless robot.kinematics=torch; true/false: always/never
+                        # (equal to 1e-12, not bit for bit; GPU, float32, gradients: the torch rows); auto: with
+                        # robot.kinematics=fastest, where built; true/false: with any kinematics, always/never
 
 hydra:
   run:

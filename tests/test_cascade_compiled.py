@@ -267,17 +267,18 @@ def test_unsupported_setting_is_an_input_error():
 
 
 def test_solver_config_reaches_the_backend(tmp_path):
-    """+solver.compiled=true reaches ProxsuiteBackend through the runner's solver spec; off by default."""
+    """solver.compiled reaches ProxsuiteBackend through the runner's solver spec: the C++ loop by default
+    (it is built here), the Python loop with +solver.compiled=false."""
     from hydra import compose, initialize_config_module
 
     from stess_torch.hierarchy.task_hierarchy import make_solver
 
     with initialize_config_module("stess_torch.conf", version_base="1.3"):
-        plain = compose("config", overrides=["exp=reach3d_avoid"])
-        on = compose("config", overrides=["exp=reach3d_avoid", "+solver.compiled=true"])
-    for cfg, want in ((plain, False), (on, True)):
+        cfgs = {want: compose("config", overrides=["exp=reach3d_avoid", *extra])
+                for want, extra in ((True, []), (False, ["+solver.compiled=false"]), (None, ["+solver.compiled=true"]))}
+    for want, cfg in cfgs.items():
         spec = {str(k): v for k, v in cfg.solver.items() if k != "damping"}
-        assert make_solver(spec, float(cfg.solver.damping)).backend.compiled is want
+        assert make_solver(spec, float(cfg.solver.damping)).backend.compiled is (want is not False)
 
 
 # ------------------------------------------------------------------ threads

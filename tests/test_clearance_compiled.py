@@ -31,8 +31,8 @@ TOL = 1e-12
 
 @pytest.fixture(scope="module")
 def robots():
-    """name -> (torch robot: the default path, compiled robot: Pinocchio frames and C++ rows)."""
-    return {name: (Robot.load(name), Robot.load(name).use_kinematics("pinocchio", compiled_rows=True))
+    """name -> (torch robot: the reference path, compiled robot: Pinocchio frames and C++ rows)."""
+    return {name: (Robot.load(name).use_kinematics("torch"), Robot.load(name).use_kinematics("pinocchio", compiled_rows=True))
             for name in ROBOTS}
 
 

@@ -91,7 +91,7 @@ def test_the_defaults_are_the_compiled_paths_where_built():
     require_compiled_cascade()
     cfg = compose_config(OVERRIDES)
     robot = use_config_kinematics(Robot.load("yumi_right"), cfg.robot)
-    assert robot._kinematics_args() == ("compiled", 8, True)
+    assert robot._kinematics_args() == ("compiled", None, True)
     assert make_solver({"backend": "proxsuite"}).backend.compiled
 
 

@@ -40,7 +40,7 @@ def test_defaults_fall_back_with_one_warning(no_extensions, caplog):
         robot = Robot.load("iiwa")
         backend = ProxsuiteBackend()
         again = Robot.load("panda").use_kinematics("fastest", compiled_rows="auto")
-    assert robot._kinematics_args() == ("torch", 8, False) and again._kinematics_args() == ("torch", 8, False)
+    assert robot._kinematics_args() == ("torch", None, False) and again._kinematics_args() == ("torch", None, False)
     assert not backend.compiled and backend._compiled is None
     lines = [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING]
     assert len(lines) == 1, lines

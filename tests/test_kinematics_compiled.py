@@ -35,7 +35,7 @@ needs_pinocchio = pytest.mark.skipif(not pinocchio_available(),
 def robots():
     """name -> (torch robot, compiled robot); ROBOTS: the known robots and yumi_finger, YuMi's chain down to a
     finger, whose last joint is prismatic."""
-    return {name: (load(name), load(name).use_kinematics("compiled")) for name in ROBOTS}
+    return {name: (load(name).use_kinematics("torch"), load(name).use_kinematics("compiled")) for name in ROBOTS}
 
 
 def toy_urdf(tmp_path) -> Path:
@@ -130,7 +130,7 @@ def test_frames_match_pybullet(robots):
 
 
 def test_prismatic_joints_and_unaligned_axes(tmp_path):
-    robot = toy_robot(tmp_path)
+    robot = toy_robot(tmp_path).use_kinematics("torch")
     assert robot.tables.axis_column is None and not robot.tables.all_revolute   # the general Jacobian branches
     fast = toy_robot(tmp_path).use_kinematics("compiled")
     q = random_q(robot, 6, seed=5)
@@ -246,7 +246,8 @@ def test_compiled_mode_dispatch():
 def test_the_other_modes_keep_their_chains_bit_for_bit():
     robot = Robot.load("panda")
     q = random_q(robot, 3, seed=6)
-    assert robot.kinematics_mode == "torch"
+    assert robot.kinematics_mode == "compiled"   # the default where it is built; "torch" is the reference
+    robot.use_kinematics("torch")
     assert torch.equal(robot.kinematics(q)._frames, robot.tables.chain.forward_kinematics_tensor(q))
     if pinocchio_available():
         for mode in ("auto", "pinocchio"):
@@ -260,7 +261,8 @@ def test_compiled_rows_on_the_compiled_chain():
     from stess_torch.geometry import Box
     from stess_torch.tasks.clearance import SphereClearance
 
-    ref, fast = Robot.load("yumi_right"), Robot.load("yumi_right").use_kinematics("compiled", compiled_rows=True)
+    ref = Robot.load("yumi_right").use_kinematics("torch")
+    fast = Robot.load("yumi_right").use_kinematics("compiled", compiled_rows=True)
     q = random_q(ref, 3, seed=12)
     task = SphereClearance.for_robot(ref, [Box([0.4, -0.2, 0.2], [0.1, 0.1, 0.1])])
     kin = fast.kinematics(q)

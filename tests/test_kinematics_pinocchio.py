@@ -51,8 +51,8 @@ def test_pinocchio_fk_and_jacobians_equal_pytorch_kinematics(pairs, name):
 
 
 def test_auto_uses_pinocchio_for_small_batches_without_gradients_only():
-    robot = Robot.load("yumi_right")
-    assert robot.kinematics_mode == "torch"                              # the default: bit-identical results
+    robot = Robot.load("yumi_right").use_kinematics("torch")
+    assert robot.kinematics_mode == "torch"                              # the reference path
     assert type(robot.kinematics(robot.q_home)) is Kinematics
     robot.use_kinematics("auto")
     q = random_q(robot, robot.pinocchio_max_batch + 1, seed=3)
@@ -99,6 +99,7 @@ def test_pinocchio_missing_raises_for_an_explicit_request(monkeypatch):
 
 
 def test_config_kinematics_options_reach_the_robot_and_bad_ones_name_the_key():
+    from stess_torch._extensions import available
     from stess_torch.errors import ConfigError
     from stess_torch.runs.config import compose_config
     from stess_torch.runs.factories import use_config_kinematics
@@ -113,14 +114,15 @@ def test_config_kinematics_options_reach_the_robot_and_bad_ones_name_the_key():
     assert pickle.loads(pickle.dumps(robot)).compiled_rows is True       # worker processes keep it
     assert robot.to()._kinematics_args() == ("auto", 16, True)
     default = use_config_kinematics(Robot.load("yumi_right"), compose_config(["exp=reach3d_avoid"]).robot)
-    assert default._kinematics_args() == ("torch", 8, False)
+    fast = available("stess_torch.robot.kinematics._chain") and available("stess_torch.robot.kinematics._clearance")
+    assert default._kinematics_args() == (("compiled", None, True) if fast else ("torch", None, False))
     for override, key in (("robot.max_batch=0", "max_batch"), ("robot.compiled_rows=3", "compiled_rows"),
                           ("robot.kinematics=fast", "unknown mode")):
         with pytest.raises(ConfigError, match=rf"robot.kinematics=.*{key}"):
             use_config_kinematics(Robot.load("iiwa"), compose_config(["exp=reach3d_avoid", override]).robot)
-    # compiled_rows with the default kinematics: the C++ rows on pytorch-kinematics' frames
-    torch_rows = use_config_kinematics(Robot.load("iiwa"), compose_config(["exp=reach3d_avoid",
-                                                                           "robot.compiled_rows=true"]).robot)
-    assert torch_rows._kinematics_args() == ("torch", 8, True)
+    # compiled_rows with the reference kinematics: the C++ rows on pytorch-kinematics' frames
+    torch_rows = use_config_kinematics(Robot.load("iiwa"), compose_config(
+        ["exp=reach3d_avoid", "robot.kinematics=torch", "robot.compiled_rows=true"]).robot)
+    assert torch_rows._kinematics_args() == ("torch", None, True)
     kin = torch_rows.kinematics(random_q(torch_rows, 2, seed=5))
     assert type(kin) is Kinematics and kin.compiled_rows is True

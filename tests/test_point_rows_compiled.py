@@ -37,14 +37,17 @@ EXT = "stess_torch.robot.kinematics._clearance"
 
 
 def load(name: str) -> Robot:
+    """The robot on the reference path (pytorch-kinematics, torch rows), not the fastest default."""
     if name == "yumi_finger":
-        return Robot.from_urdf(YUMI_URDF, end_link="gripper_r_finger_r", tcp_offset=(0.004, -0.003, 0.01))
-    return Robot.load(name)
+        robot = Robot.from_urdf(YUMI_URDF, end_link="gripper_r_finger_r", tcp_offset=(0.004, -0.003, 0.01))
+    else:
+        robot = Robot.load(name)
+    return robot.use_kinematics("torch")
 
 
 @pytest.fixture(scope="module")
 def robots():
-    """name -> {"ref": the default robot (torch rows), "pinocchio"/"torch": compiled rows on those frames}."""
+    """name -> {"ref": the reference robot (torch rows), "pinocchio"/"torch": compiled rows on those frames}."""
     return {name: {"ref": load(name), **{src: load(name).use_kinematics(src, compiled_rows=True) for src in SOURCES}}
             for name in ROBOTS}
 

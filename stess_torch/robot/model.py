@@ -101,8 +101,9 @@ class Robot:
         self._pinocchio: PinocchioChain | Literal[False] | None = None
         # "compiled": the CompiledChain (C++ FK), built on first use
         self._compiled_chain: CompiledChain | None = None
-        self.pinocchio_max_batch = 8      # "auto"/"compiled": B <= 8 on the compiled chain (the break-even
-                                          # with pytorch-kinematics is ~12-16 on Pinocchio)
+        # the largest batch on the compiled chain: None, every batch ("compiled": our chain is faster than
+        # pytorch-kinematics at any B), or 8 ("auto": the break-even with Pinocchio is ~12-16)
+        self.pinocchio_max_batch: int | None = None
         self.compiled_rows = False        # on CPU float64 frames without gradients, the C++ rows (Kinematics)
         self.use_kinematics()
 
@@ -217,7 +218,7 @@ class Robot:
                        home_given=self.home_given, package_dirs=self.package_dirs)
         return copied.use_kinematics(*self._kinematics_args())
 
-    def _kinematics_args(self) -> tuple[str, int, bool]:
+    def _kinematics_args(self) -> tuple[str, int | None, bool]:
         # "pinocchio" on a robot moved off the CPU/float64 raises there: the request cannot be met
         return self._kinematics_mode, self.pinocchio_max_batch, self.compiled_rows
 
@@ -253,23 +254,25 @@ class Robot:
         """"torch", "auto", "pinocchio" or "compiled" (``use_kinematics``; "fastest" is one of these once set)."""
         return self._kinematics_mode
 
-    def use_kinematics(self, mode: str = "fastest", max_batch: int = 8, compiled_rows: bool | str = "auto") -> Robot:
+    def use_kinematics(self, mode: str = "fastest", max_batch: int | None = None,
+                       compiled_rows: bool | str = "auto") -> Robot:
         """Which FK ``kinematics(q)`` runs (returns self).
 
         "fastest" (a robot's default): "compiled" where its extension is built, else "torch" (said once, in
         one logging warning; ``_extensions.available``); ``kinematics_mode`` then says which.
         "torch": pytorch-kinematics always (batched, differentiable, any device): the reference path.
-        "auto": Pinocchio (kinematics/pinocchio_chain.py) for batches of at most ``max_batch`` on the
+        "auto": Pinocchio (kinematics/pinocchio_chain.py) for batches of at most ``max_batch`` (default 8) on the
         CPU in float64 when q needs no gradient and Pinocchio is installed, else pytorch-kinematics;
         the two agree to ~1e-15. "pinocchio": Pinocchio for every call, any batch size; raises
         ``InputError`` here when it cannot be had (not installed, not CPU float64) and in
         ``kinematics`` for a q that requires grad. "compiled": as "auto", with our C++ chain
         (kinematics/compiled_chain.py, ``_chain.cpp``: the frames of the whole batch in one call) in place
-        of Pinocchio; it needs that extension built and raises ``InputError`` here, saying how to
+        of Pinocchio, for every batch unless ``max_batch`` is given (it beats pytorch-kinematics at B = 1024
+        too, docs/scale.md); it needs that extension built and raises ``InputError`` here, saying how to
         build it, when it is not (no silent fallback); the two agree to ~1e-16.
 
-        ``compiled_rows`` ("auto", the default: True where its extension is built, except in mode "torch",
-        which stays the reference path unless asked; True; False): wherever the frames are CPU float64
+        ``compiled_rows`` ("auto", the default: True with "fastest" where its extension is built, else False;
+        True; False): wherever the frames are CPU float64
         and carry no gradient (Pinocchio's
         always; pytorch-kinematics' in any mode when q needs no gradient, ``Kinematics.compiled_rows``),
         the end-effector, point and axis vectors and Jacobians and the tasks that have a C++ version
@@ -279,12 +282,15 @@ class Robot:
         """
         if mode not in self.KINEMATICS_MODES:
             raise InputError(f"kinematics: unknown mode {mode!r}; expected one of {list(self.KINEMATICS_MODES)}")
-        if isinstance(max_batch, bool) or not isinstance(max_batch, int) or max_batch < 1:
-            raise InputError(f"kinematics: max_batch must be an integer >= 1, got {max_batch!r}")
-        if mode == "fastest":
+        if max_batch is not None and (isinstance(max_batch, bool) or not isinstance(max_batch, int) or max_batch < 1):
+            raise InputError(f"kinematics: max_batch must be an integer >= 1 or null, got {max_batch!r}")
+        fastest = mode == "fastest"
+        if fastest:
             mode = "compiled" if available(CHAIN_EXTENSION) else "torch"
-        if compiled_rows == "auto":
-            compiled_rows = mode != "torch" and available(ROWS_EXTENSION)
+        if max_batch is None and mode in ("auto", "pinocchio"):
+            max_batch = 8
+        if compiled_rows == "auto":   # a mode named explicitly keeps the torch rows unless they are asked for
+            compiled_rows = fastest and available(ROWS_EXTENSION)
         if not isinstance(compiled_rows, bool):
             raise InputError(f"kinematics: compiled_rows must be true, false or 'auto', got {compiled_rows!r}")
         chain: PinocchioChain | None = None
@@ -321,7 +327,7 @@ class Robot:
                 if not self._pinocchio:   # unpickled: build it again (it was there when asked for)
                     self._pinocchio = PinocchioChain(self.tables)
                 return CompiledKinematics(self.tables, q2, batched, self._pinocchio, self.compiled_rows)
-            if not grad and q2.shape[0] <= self.pinocchio_max_batch:
+            if not grad and (self.pinocchio_max_batch is None or q2.shape[0] <= self.pinocchio_max_batch):
                 chain = self._small_batch_chain(mode)
                 if chain:
                     return CompiledKinematics(self.tables, q2, batched, chain, self.compiled_rows)

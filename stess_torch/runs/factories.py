@@ -71,7 +71,8 @@ def use_config_kinematics(robot: Robot, cfg_robot) -> Robot:
     ``auto``; ``robot.kinematics=torch`` is the reference path); returns robot. ``robot.compiled_rows=true``
     goes with any ``robot.kinematics`` (the C++ rows act wherever the frames are CPU float64 without
     gradients). A bad value is a ConfigError naming the keys."""
-    opts = {k: cfg_robot.get(k, d) for k, d in (("kinematics", "fastest"), ("max_batch", 8), ("compiled_rows", "auto"))}
+    opts = {k: cfg_robot.get(k, d) for k, d in (("kinematics", "fastest"), ("max_batch", None),
+                                                       ("compiled_rows", "auto"))}
     with config_context(", ".join(f"robot.{k}={v!r}" for k, v in opts.items())):
         return robot.use_kinematics(str(opts["kinematics"]), opts["max_batch"], opts["compiled_rows"])
 
