@@ -32,8 +32,8 @@ TOL = 1e-12
 @pytest.fixture(scope="module")
 def robots():
     """name -> (torch robot: the reference path, compiled robot: Pinocchio frames and C++ rows)."""
-    return {name: (Robot.load(name).use_kinematics("torch"), Robot.load(name).use_kinematics("pinocchio", compiled_rows=True))
-            for name in ROBOTS}
+    return {name: (Robot.load(name).use_kinematics("torch"),
+                   Robot.load(name).use_kinematics("pinocchio", compiled_rows=True)) for name in ROBOTS}
 
 
 def seed_of(*parts) -> int:
