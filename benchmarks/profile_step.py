@@ -1,7 +1,10 @@
 """Where the microseconds of one control step go, at B=1 (docs/scale.md, "Performance").
 
-    python benchmarks/profile_step.py [--steps 400] [--rounds 5] [--kinematics auto|compiled]
-        [--compiled] [--compiled-rows]
+    python benchmarks/profile_step.py [--steps 400] [--rounds 5] [--reference]
+
+The default step (the fastest available paths), or with ``--reference`` the reference path
+(pytorch-kinematics, the torch rows, the Python level loop); ``--kinematics``,
+``--compiled-rows`` and ``--compiled`` pick each part.
 
 The step of an Exp 2 roll-out (kinematic sim): FK and Jacobians, the task rows of each
 level (joint limits, plate clearance, the RBF policy's reach), the cascade (ProxSuite),
@@ -40,14 +43,20 @@ def main(argv=None):
     ap.add_argument("--wall", action="store_true", help="wall time (default: this process's CPU time, "
                     "which other users of a shared machine do not inflate)")
     ap.add_argument("--json", type=Path)
-    ap.add_argument("--kinematics", default="torch", choices=["torch", "auto", "pinocchio", "compiled"],
-                    help="Robot.use_kinematics: pytorch-kinematics (default) or the compiled FK (auto, "
-                         "pinocchio: Pinocchio's; compiled: the C++ chain, _chain.cpp)")
-    ap.add_argument("--compiled-rows", action="store_true",
-                    help="the end-effector and clearance rows in C++ on the frames (robot.compiled_rows=true)")
-    ap.add_argument("--compiled", action="store_true",
-                    help="the cascade's level loop in C++ (ProxsuiteBackend(compiled=True), +solver.compiled=true)")
+    ap.add_argument("--kinematics", default="fastest", choices=["fastest", "torch", "auto", "pinocchio", "compiled"],
+                    help="Robot.use_kinematics: the fastest available (default), pytorch-kinematics (torch) or "
+                         "a compiled FK (auto, pinocchio: Pinocchio's; compiled: the C++ chain, _chain.cpp)")
+    switch = {"auto": "auto", "true": True, "false": False}
+    ap.add_argument("--compiled-rows", default="auto", choices=switch,
+                    help="the end-effector and clearance rows in C++ on the frames (robot.compiled_rows)")
+    ap.add_argument("--compiled", default="auto", choices=switch,
+                    help="the cascade's level loop in C++ (ProxsuiteBackend(compiled=...), solver.compiled)")
+    ap.add_argument("--reference", action="store_true",
+                    help="the reference path: --kinematics torch --compiled-rows false --compiled false")
     args = ap.parse_args(argv)
+    if args.reference:
+        args.kinematics, args.compiled_rows, args.compiled = "torch", "false", "false"
+    args.compiled_rows, args.compiled = switch[args.compiled_rows], switch[args.compiled]
     torch.set_num_threads(1)
     cfg = compose_config(["exp=reach3d_avoid", "sim=kinematic"])
     robot = Robot.load("yumi_right").use_kinematics(args.kinematics, compiled_rows=args.compiled_rows)
@@ -72,7 +81,7 @@ def main(argv=None):
     # Inside the cascade: the backend's level loop, its ProxSuite calls and their checks
     # (with --compiled the C++ loop does all of it: backend.solve only).
     backend = h.solver.backend
-    inner = [] if args.compiled else [
+    inner = [] if backend.compiled else [
         ("solve_reduced", "cascade: ProxSuite levels (pack, solve, checks, polish)"),
         ("_polish", "cascade: polish"), ("_complementary", "cascade: complementarity check")]
     for attr, label in [("solve", "cascade: level loop (backend.solve)"), *inner]:
@@ -113,7 +122,8 @@ def main(argv=None):
     med["level build"] *= len(h.levels)   # per step, not per level
     med["sum of top-level parts"] = sum(v for k, v in med.items() if k == "fk" or k.startswith("task ")
                                         or k in ("level build", "cascade", "integrate"))
-    out = {"B": 1, "kinematics": args.kinematics, "compiled": args.compiled, "compiled_rows": args.compiled_rows,
+    out = {"B": 1, "kinematics": robot.kinematics_mode, "compiled": backend.compiled,
+           "compiled_rows": robot.compiled_rows,
            "steps": args.steps, "rounds": args.rounds, "clock": "wall" if args.wall else "cpu",
            "median_us": med, "calls_per_step": calls_per_step,
            "tasks": task_names, "levels_rows": [sum(t.compute(robot.kinematics(setup.q0[None]))[0].m for t in lvl)
