@@ -2,6 +2,10 @@
 
     python benchmarks/bench.py [--json FILE] [--steps 300] [--quick] [--peers-only]
 
+"ours" and the unsuffixed figures are the reference path (pytorch-kinematics, the torch rows, the
+Python level loop: robot.kinematics=torch +solver.compiled=false); the suffixed ones the compiled
+paths, which are the defaults (ours_chain_compiled_rows: the default step).
+
 The stack (docs/scale.md, "Performance"): level 1 joint limits (+ velocity
 limits), level 2 clearance of the arm's spheres from a plate, level 3 a 3-row
 reach, recorded along a closed-loop reach past the plate so that the rows change
@@ -86,6 +90,8 @@ def bench_plate() -> Box:
 
 
 def yumi_stack(robot, solver: str | dict):
+    if solver == "proxsuite":   # the reference: the Python level loop (the default is the C++ one)
+        solver = {"backend": "proxsuite", "compiled": False}
     plate = bench_plate()
     return TaskHierarchy(robot, [
         *safety_tasks(robot, {"plate": plate}, clearance_rows=8, clearance_name="avoid_plate"),
@@ -130,7 +136,7 @@ def polish_cost(levels, steps: int, rounds: int) -> dict:
     times = {"polished": [], "unpolished": []}
     for _ in range(rounds):
         for label in times:
-            solver = CascadeSolver("proxsuite", polish=label == "polished")
+            solver = CascadeSolver("proxsuite", polish=label == "polished", compiled=False)
             times[label].append(time_solver(solver, lambda t: levels[t], steps)[0])
     out = {k: float(np.median(np.concatenate(v))) for k, v in times.items()}
     out["cost"] = out["polished"] - out["unpolished"]
@@ -219,7 +225,7 @@ def peer_rounds(robot, steps: int, rounds: int, big: int | None) -> dict:
     # next round's B=1 figure. Serial and parallel are close at B=1024 here.
     big_variants = []
     if big:
-        big_variants.append(("ours", robot, {"backend": "proxsuite", "num_threads": 1}, 1))
+        big_variants.append(("ours", robot, {"backend": "proxsuite", "num_threads": 1, "compiled": False}, 1))
         if compiled:
             serial, parallel = {**c_solver, "num_threads": 1}, {**c_solver, "num_threads": cores}
             big_variants.append(("ours_compiled", robot, serial, 1))
@@ -403,12 +409,13 @@ def self_collision_rounds(steps: int, rounds: int, batches: tuple[int, ...] = (1
 
     from stess_torch.experiments.reach import build_reach
 
-    robot = Robot.load("panda")
+    robot = Robot.load("panda").use_kinematics("torch")
     stacks = {}
     for label, flag in (("on", "true"), ("off", "false")):
         with initialize_config_module("stess_torch.conf", version_base="1.3"):
             exp = compose("config", overrides=["exp=reach3d_avoid", "robot=panda", f"exp.self_collision={flag}"]).exp
-        setup = build_reach(exp, robot, solver=solver)
+        setup = build_reach(exp, robot, solver={"backend": "proxsuite", "compiled": False} if solver == "proxsuite"
+                            else solver)   # the reference loop, as yumi_stack's
         target = setup.target
 
         def head_for_target(x, target=target):   # 2/s towards the target, at most 0.2 m/s
@@ -456,7 +463,7 @@ def main(argv=None) -> dict:
     # Small tensors: one intra-op thread is fastest, and idle spinning threads
     # make a shared machine 20x slower (see conf/config.yaml torch_threads).
     torch.set_num_threads(1)
-    robot = Robot.load("yumi_right")
+    robot = Robot.load("yumi_right").use_kinematics("torch")   # the reference; variants make their own
 
     out: dict = {"machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
                              "python": platform.python_version(), "torch": torch.__version__,

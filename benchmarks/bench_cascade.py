@@ -136,7 +136,8 @@ def _max_diff(sols_a, sols_b) -> float:
 
 
 # Labels that name a backend with options: timed like a backend of their own.
-VARIANTS = {"proxsuite_compiled": ("proxsuite", {"compiled": True})}   # the C++ level loop (_cascade.cpp)
+VARIANTS = {"proxsuite_compiled": ("proxsuite", {"compiled": True}),   # the C++ level loop (_cascade.cpp)
+            "proxsuite": ("proxsuite", {"compiled": False})}          # the Python loop (the default is the C++)
 
 
 def compiled_available() -> bool:
@@ -240,6 +241,7 @@ def variants(seq, rounds: int = 3) -> dict:
     times = {label: [] for label, _, _ in cases}
     for _ in range(rounds):
         for label, backend, opts in cases:
+            opts = {"compiled": False, **opts} if backend == "proxsuite" else opts   # the Python loop's choices
             times[label].append(time_solver(CascadeSolver(backend, **opts), lambda t: seq[t], len(seq))[0])
     return {label: float(np.median(np.concatenate(t))) for label, t in times.items()}
 
