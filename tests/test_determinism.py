@@ -1,6 +1,6 @@
 """Two identical runs with the defaults (solver=proxsuite, the fastest available paths: the compiled level
 loop, chain and rows) give identical run directories, in one process, in two, and with the trials split
-over two worker processes; so do runs on the reference path (the torch kinematics and the Python loop).
+over two worker processes each; so do runs on the reference path (the torch kinematics and the Python loop).
 
 ProxSuite's vectorized builds answer the same QP differently in the last bits
 depending on where its workspace lies in memory (docs/scale.md, "Bit for bit");
@@ -73,11 +73,12 @@ def test_two_runs_in_two_processes_are_identical(tmp_path):
     assert_identical(tmp_path / "a", tmp_path / "b")
 
 
-def test_runs_with_the_trials_over_two_workers_are_identical(tmp_path):
-    """workers=2: each trial in one of two worker processes computes what it does in one (runs/parallel.py)."""
-    run_experiment(compose_config(OVERRIDES), tmp_path / "one")
-    run_experiment(compose_config([*OVERRIDES, "workers=2"]), tmp_path / "two", workers=2)
-    assert_identical(tmp_path / "one", tmp_path / "two")
+def test_two_runs_over_two_workers_are_identical(tmp_path):
+    """workers=2: the trials split over two worker processes, twice. (Against workers=1 the batches differ,
+    and batched sums with them: equal to the last bits only, tests/test_parallel.py.)"""
+    for name in ("a", "b"):
+        run_experiment(compose_config([*OVERRIDES, "workers=2"]), tmp_path / name, workers=2)
+    assert_identical(tmp_path / "a", tmp_path / "b")
 
 
 def test_the_defaults_are_the_compiled_paths_where_built():
