@@ -7,18 +7,33 @@ reference's own earlier solves. They are relaxed by REF_RELAX = 1e-10 because
 quadprog's exact active-set test rejects rank-deficient stacks whose right-hand
 sides agree only to rounding (1e-16); that moves the reference by ~1e-8 at most
 on these problems.
+
+"proxsuite" here is the Python level loop, ProxsuiteBackend's reference path (its internals are tested
+too); test_cascade_compiled.py tests the C++ loop, the default where it is built, against it.
 """
 
 from __future__ import annotations
+
+import sys
 
 import numpy as np
 import pytest
 import torch
 from qpsolvers import solve_qp
 
+from stess_torch import _extensions
 from stess_torch.hierarchy import CascadeSolver, Level, SolverError, solve_cascade
+from stess_torch.hierarchy.backends.compiled_cascade import CASCADE_EXTENSION
 
 BACKENDS = ["proxsuite", "daqp", "naive"]
+
+
+@pytest.fixture(autouse=True)
+def python_level_loop(monkeypatch):
+    """ProxsuiteBackend's default (compiled="auto") resolves to the Python loop, as where the C++ one is not
+    built (its one warning already said)."""
+    monkeypatch.setitem(sys.modules, CASCADE_EXTENSION, None)
+    monkeypatch.setattr(_extensions, "_warned", True)
 DAMPING = 1e-4
 TOL = 1e-6
 REF_RELAX = 1e-10
