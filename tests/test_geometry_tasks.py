@@ -166,9 +166,12 @@ def test_sphere_clearance_errors(robot):
         SphereClearance([Plane([0, 0, 1], 0.0)], [])
     with pytest.raises(ValueError, match="n_closest"):
         SphereClearance.for_robot(robot, [Plane([0, 0, 1], 0.0)], n_closest=10_000)
-    # an unbatched kinematics: said so, not misread as 3 spheres of 21
+    # an unbatched kinematics on the torch rows: said so, not misread as 3 spheres of 21 (the C++ rows
+    # read it as B = 1)
+    torch_robot = Robot.load("yumi_right").use_kinematics("torch")
     with pytest.raises(ValueError, match=r"needs a batched kinematics.*\(B, 7\); got sphere centres of shape"):
-        SphereClearance.for_robot(robot, [Plane([0, 0, 1], 0.0)]).compute(robot.kinematics(robot.q_home))
+        task = SphereClearance.for_robot(torch_robot, [Plane([0, 0, 1], 0.0)])
+        task.compute(torch_robot.kinematics(torch_robot.q_home))
 
 
 # --- dynamics ----------------------------------------------------------------------------------

@@ -189,8 +189,11 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 
 def _upward(graph: dict[str, set[str]]) -> set[tuple[str, str]]:
+    # A compiled extension imports nothing of the package, so loading one (``_extensions.py`` probes
+    # which are built) cannot close a circle: it counts as no floor.
+    binary = _extensions()
     return {(a, b) for a, targets in graph.items() for b in targets
-            if None not in (_floor(a), _floor(b)) and _floor(b) > _floor(a)}
+            if b not in binary and None not in (_floor(a), _floor(b)) and _floor(b) > _floor(a)}
 
 
 def test_the_walk_sees_the_package():

@@ -37,7 +37,7 @@ FIELDS = ("q", "ee", "qdot", "final_q", "final_ee", "min_clearance", "safety_sla
 
 def _robot(name: str, fast: bool = True) -> Robot:
     robot = Robot.load(name)
-    return robot.use_kinematics("compiled", 64, True) if fast else robot
+    return robot.use_kinematics("compiled", 64, True) if fast else robot.use_kinematics("torch")
 
 
 def _roll(exp: str, name: str, solver: dict, fast: bool = True, steps: int = 50, B: int = 2, scale: float = 0.05,
@@ -98,7 +98,7 @@ def test_auto_takes_it_with_the_compiled_pieces_only(caplog):
         _roll("reach3d", "yumi_right", COMPILED, fast=False, steps=3)
         assert "robot.kinematics=compiled robot.compiled_rows=true" in caplog.text
         caplog.clear()
-        _roll("reach3d", "yumi_right", {"backend": "proxsuite"}, steps=3)
+        _roll("reach3d", "yumi_right", {"backend": "proxsuite", "compiled": False}, steps=3)
         assert "+solver.compiled=true" in caplog.text
 
 

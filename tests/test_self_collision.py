@@ -140,8 +140,8 @@ def test_compiled_contacts_name_an_extension_built_before_near_pairs(monkeypatch
     from stess_torch.envs.cost import SafetyCost
     from stess_torch.errors import InputError
 
-    robot = st.Robot.load("yumi_right")
-    old = types.ModuleType("stess_torch.robot.kinematics._clearance")   # rows and point, no near_pairs
+    robot = st.Robot.load("yumi_right").use_kinematics("torch")   # the stand-in below has no rows to compute
+    old = types.ModuleType("stess_torch.robot.kinematics._clearance")   # an old build: no near_pairs
     monkeypatch.setitem(__import__("sys").modules, "stess_torch.robot.kinematics._clearance", old)
     with pytest.raises(InputError, match="near_pairs.*rebuild it"):
         SafetyCost(robot, 0.01, compiled=True)

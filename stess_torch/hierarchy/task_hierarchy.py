@@ -113,6 +113,7 @@ class TaskHierarchy:
         unbatched = q.ndim == 1
         q2 = q.unsqueeze(0) if unbatched else q
         if kin is None:
+            self._check_q(q2)   # named as the input, before an FK back-end reports it in its own words
             kin = self.robot.kinematics(q2)
         elif kin.q.shape != q2.shape or not torch.equal(kin.q, q2.to(kin.q)):
             raise InputError(f"TaskHierarchy.step: kin was computed at another q (kin.q of shape "
