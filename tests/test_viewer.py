@@ -49,12 +49,17 @@ def _train(out: Path, *extra: str, timeout: int = 600) -> subprocess.CompletedPr
                           timeout=timeout)
 
 
-@pytest.fixture(scope="module")
-def run_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("viewer") / "run"
-    done = _train(out, "trials=1", "exp.rollouts=16")
+def _trained(tmp_path_factory, name: str, *extra: str) -> Path:
+    """A reach2d_plane run trained into a fresh folder ``name``/run (``_train``'s overrides plus ``extra``)."""
+    out = tmp_path_factory.mktemp(name) / "run"
+    done = _train(out, *extra)
     assert done.returncode == 0, done.stderr[-2000:]
     return out
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    return _trained(tmp_path_factory, "viewer", "trials=1", "exp.rollouts=16")
 
 
 def _view(*args: str) -> subprocess.CompletedProcess:
@@ -352,10 +357,7 @@ def test_page_draws_the_run_and_tabs_play_independently(run_dir, tmp_path):
 
 @pytest.fixture(scope="module")
 def reach2_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("viewer2") / "run"
-    done = _train(out, "trials=2", "exp.rollouts=4")
-    assert done.returncode == 0, done.stderr[-2000:]
-    return out
+    return _trained(tmp_path_factory, "viewer2", "trials=2", "exp.rollouts=4")
 
 
 @needs_extra
